@@ -10,7 +10,8 @@ Inputs:
 
 Each timing is the median of at least ``--repeat`` runs, ours and theirs interleaved
 (originals that take more than ``--slow`` seconds a run are run once). An original that
-is not installed is skipped; cellpose is imported with a stand-in for torch, which ``cellpose.metrics`` does not use
+is not installed is skipped; cellpose is imported with a stand-in for torch, which
+``cellpose.metrics`` does not use
 (see ``parity_cellpose.py``). The DAVIS code is not on PyPI: ``db_eval_iou`` is timed
 against its formula written in numpy.
 
@@ -63,7 +64,9 @@ def timed_pair(theirs, ours, repeat, slow, budget=1.0):
     processes falls on both alike. A side whose run is shorter than budget / repeat is run
     more often (up to 25 times); an original slower than `slow` seconds is run once."""
     t_theirs, t_ours = [_once(theirs)], [_once(ours)]
-    n_theirs = 1 if t_theirs[0] > slow else max(repeat, min(25, int(budget / max(t_theirs[0], 1e-9))))
+    n_theirs = (
+        1 if t_theirs[0] > slow else max(repeat, min(25, int(budget / max(t_theirs[0], 1e-9))))
+    )
     n_ours = max(repeat, min(25, int(budget / max(t_ours[0], 1e-9))))
     for k in range(1, max(n_theirs, n_ours)):
         if k < n_theirs:
@@ -102,11 +105,21 @@ def davis_formula(annotation, segmentation):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--slow", type=float, default=20.0, help="run an original once if one run takes longer")
+    parser.add_argument(
+        "--slow", type=float, default=20.0, help="run an original once if one run takes longer"
+    )
     parser.add_argument("--frames", type=int, default=200, help="traffic frames")
-    parser.add_argument("--dataset", type=int, default=100, help="images in the matching_dataset input")
-    parser.add_argument("--quick", action="store_true", help="20 frames, a 10-image dataset, 1 repeat")
-    parser.add_argument("--no-coco-encode", action="store_true", help="skip pycocotools (its RLE encoding takes ~40 s)")
+    parser.add_argument(
+        "--dataset", type=int, default=100, help="images in the matching_dataset input"
+    )
+    parser.add_argument(
+        "--quick", action="store_true", help="20 frames, a 10-image dataset, 1 repeat"
+    )
+    parser.add_argument(
+        "--no-coco-encode",
+        action="store_true",
+        help="skip pycocotools (its RLE encoding takes ~40 s)",
+    )
     args = parser.parse_args(argv)
     if args.quick:
         args.frames, args.dataset, args.repeat = 20, 10, 1
@@ -144,7 +157,11 @@ def main(argv=None):
             ours()
             t_theirs, n_theirs, t_ours, n_ours = timed_pair(theirs, ours, args.repeat, args.slow)
         rows.append((function, inputs, t_theirs, t_ours, (n_theirs, n_ours), note))
-        print(f"  {function:<38} {inputs:<26} {t_theirs * 1e3:10.1f} ms {t_ours * 1e3:9.1f} ms {t_theirs / t_ours:7.1f}x", flush=True)
+        print(
+            f"  {function:<38} {inputs:<26} {t_theirs * 1e3:10.1f} ms {t_ours * 1e3:9.1f} ms "
+            f"{t_theirs / t_ours:7.1f}x",
+            flush=True,
+        )
 
     def per_frame(fn):
         return lambda: [fn(a, b) for a, b in zip(traffic_a, traffic_b)]
@@ -156,11 +173,20 @@ def main(argv=None):
     if sk is not None:
         for name, ours, theirs in [
             ("skimage.contingency_table", our_sk.contingency_table, sk.contingency_table),
-            ("skimage.variation_of_information", our_sk.variation_of_information, sk.variation_of_information),
+            (
+                "skimage.variation_of_information",
+                our_sk.variation_of_information,
+                sk.variation_of_information,
+            ),
             ("skimage.adapted_rand_error", our_sk.adapted_rand_error, sk.adapted_rand_error),
         ]:
             bench(name, traffic, per_frame(ours), per_frame(theirs))
-            bench(name, big, lambda o=ours: o(big_true, big_pred), lambda t=theirs: t(big_true, big_pred))
+            bench(
+                name,
+                big,
+                lambda o=ours: o(big_true, big_pred),
+                lambda t=theirs: t(big_true, big_pred),
+            )
     else:
         bench("skimage.*", "-", None, None)
 
@@ -172,7 +198,12 @@ def main(argv=None):
             per_frame(lambda a, b: our_skl.contingency_matrix(a.ravel(), b.ravel())),
             per_frame(lambda a, b: skl.contingency_matrix(a.ravel(), b.ravel())),
         )
-        bench("sklearn.contingency_matrix", big, lambda: our_skl.contingency_matrix(flat_t, flat_p), lambda: skl.contingency_matrix(flat_t, flat_p))
+        bench(
+            "sklearn.contingency_matrix",
+            big,
+            lambda: our_skl.contingency_matrix(flat_t, flat_p),
+            lambda: skl.contingency_matrix(flat_t, flat_p),
+        )
         bench(
             "sklearn.contingency_matrix(sparse)",
             big,
@@ -184,7 +215,12 @@ def main(argv=None):
 
     if sdm is not None:
         bench("stardist.matching", traffic, per_frame(our_sd.matching), per_frame(sdm.matching))
-        bench("stardist.matching", big, lambda: our_sd.matching(big_true, big_pred), lambda: sdm.matching(big_true, big_pred))
+        bench(
+            "stardist.matching",
+            big,
+            lambda: our_sd.matching(big_true, big_pred),
+            lambda: sdm.matching(big_true, big_pred),
+        )
         bench(
             "stardist.matching(3 thresholds)",
             big,
@@ -211,7 +247,12 @@ def main(argv=None):
             lambda: our_cp.average_precision(big_true, big_pred),
             lambda: cpm.average_precision(big_true, big_pred),
         )
-        bench("cellpose.mask_ious", big, lambda: our_cp.mask_ious(big_true, big_pred), lambda: cpm.mask_ious(big_true, big_pred))
+        bench(
+            "cellpose.mask_ious",
+            big,
+            lambda: our_cp.mask_ious(big_true, big_pred),
+            lambda: cpm.mask_ious(big_true, big_pred),
+        )
         bench(
             "cellpose.aggregated_jaccard_index",
             big,
@@ -234,13 +275,20 @@ def main(argv=None):
         ids_p = np.unique(big_pred[big_pred != 0])
 
         def encode(labels, ids):
-            return [coco_mask.encode(np.asfortranarray((labels == i).astype(np.uint8))) for i in ids]
+            return [
+                coco_mask.encode(np.asfortranarray((labels == i).astype(np.uint8))) for i in ids
+            ]
 
         t0 = time.perf_counter()
         rle_t, rle_p = encode(big_true, ids_t), encode(big_pred, ids_p)
         t_encode = time.perf_counter() - t0
         crowd = np.zeros(len(ids_t), np.uint8)
-        bench("pycocotools.mask.iou (RLEs given)", big, lambda: our_coco.iou(big_pred, big_true, crowd), lambda: coco_mask.iou(rle_p, rle_t, crowd))
+        bench(
+            "pycocotools.mask.iou (RLEs given)",
+            big,
+            lambda: our_coco.iou(big_pred, big_true, crowd),
+            lambda: coco_mask.iou(rle_p, rle_t, crowd),
+        )
         rows.append(("  + encoding the masks to RLE", big, t_encode, None, (1, 0), "once"))
         print(f"  encoding {len(ids_t) + len(ids_p)} masks to RLE took {t_encode:.1f} s (once)")
     else:
@@ -256,7 +304,10 @@ def main(argv=None):
             print(f"| {function} | {inputs} | {t_theirs * 1e3:.0f} ms | – | {note} |")
         else:
             runs_note = " (original: 1 run)" if runs[0] == 1 else ""
-            print(f"| {function} | {inputs} | {t_theirs * 1e3:.1f} ms | {t_ours * 1e3:.1f} ms | {t_theirs / t_ours:.1f}×{runs_note} |")
+            print(
+                f"| {function} | {inputs} | {t_theirs * 1e3:.1f} ms | {t_ours * 1e3:.1f} ms | "
+                f"{t_theirs / t_ours:.1f}×{runs_note} |"
+            )
     print(
         f"\nmedians of interleaved runs (at least {args.repeat} each, more for fast ones); "
         f"numpy {np.__version__}; python {sys.version.split()[0]}"

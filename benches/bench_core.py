@@ -127,8 +127,10 @@ def nearest_seed_labels(shape, spacing, seeds, ids, reach=None, block_pixels=4 <
         distance = np.empty(full, dtype=np.float32)
         key = distance.view(np.uint32)
         for number, offset in enumerate(offsets):
-            window = tuple(slice(base + 1 + o, base + 1 + o + c)
-                           for base, o, c in zip((first,) + (0,) * (ndim - 1), offset, cells))
+            window = tuple(
+                slice(base + 1 + o, base + 1 + o + c)
+                for base, o, c in zip((first,) + (0,) * (ndim - 1), offset, cells)
+            )
             candidate = seeds_p[window]
             partial = 0
             for axis in range(ndim - 1):
@@ -139,9 +141,14 @@ def nearest_seed_labels(shape, spacing, seeds, ids, reach=None, block_pixels=4 <
             np.bitwise_or(key, np.uint32(number), out=key)
             np.minimum(best, key, out=best)
         # flat index of each pixel's own cell in the padded grid, plus the winner's offset
-        own = sum((np.arange(base + 1, base + 1 + c) * stride).reshape(
-                      [c if d == axis else 1 for d in range(ndim)])
-                  for axis, (base, c, stride) in enumerate(zip((first,) + (0,) * (ndim - 1), cells, strides)))
+        own = sum(
+            (np.arange(base + 1, base + 1 + c) * stride).reshape(
+                [c if d == axis else 1 for d in range(ndim)]
+            )
+            for axis, (base, c, stride) in enumerate(
+                zip((first,) + (0,) * (ndim - 1), cells, strides)
+            )
+        )
         winner = own.reshape(as_cells) + offset_flat[best & np.uint32(31)]
         label = ids_p[winner]
         if reach is not None:
@@ -151,12 +158,14 @@ def nearest_seed_labels(shape, spacing, seeds, ids, reach=None, block_pixels=4 <
         order = tuple(itertools.chain.from_iterable((ndim + axis, axis) for axis in range(ndim)))
         image = label.transpose(order).reshape([c * spacing for c in cells])
         rows = slice(first * spacing, min(shape[0], (first + cells[0]) * spacing))
-        out[rows] = image[(slice(0, rows.stop - rows.start),) + tuple(slice(0, s) for s in shape[1:])]
+        out[rows] = image[
+            (slice(0, rows.stop - rows.start),) + tuple(slice(0, s) for s in shape[1:])
+        ]
     return out
 
 
 def many_labels_frames(n_frames=20, size=1024, n_instances=3000, seed=0):
-    """Two stacks of crowded cell-like instance segmentations, like two models on a microscopy movie.
+    """Two stacks of crowded cell-like instance segmentations, as two models give on a movie.
 
     Each frame of A is a field of about `n_instances` touching or nearly touching cells: Voronoi
     cells of jittered grid seeds, each clipped to a disc of its own radius, on background 0. B
@@ -177,10 +186,14 @@ def many_labels_frames(n_frames=20, size=1024, n_instances=3000, seed=0):
     for t in range(n_frames):
         seeds = _jittered_seeds(rng, grid, spacing, jitter=0.7)
         reach = rng.uniform(0.5, 0.8, n_cells).astype(np.float32) * spacing
-        a[t] = nearest_seed_labels(shape, spacing, seeds, _unique_random_ids(rng, n_cells, 2**32), reach)
+        a[t] = nearest_seed_labels(
+            shape, spacing, seeds, _unique_random_ids(rng, n_cells, 2**32), reach
+        )
         moved = seeds + rng.normal(0, 0.1 * spacing, seeds.shape).astype(np.float32)
         reach_b = reach * rng.uniform(0.85, 1.15, n_cells).astype(np.float32)
-        b[t] = nearest_seed_labels(shape, spacing, moved, _unique_random_ids(rng, n_cells, 2**32), reach_b)
+        b[t] = nearest_seed_labels(
+            shape, spacing, moved, _unique_random_ids(rng, n_cells, 2**32), reach_b
+        )
     return a.astype(np.uint32, copy=False), b.astype(np.uint32, copy=False)
 
 
@@ -189,7 +202,7 @@ def huge_ids_volume(shape=(128, 512, 512), n_supervoxels=50_000, seed=0):
 
     A: Voronoi supervoxels of about `n_supervoxels` jittered grid seeds filling the whole volume;
     B: the same with every seed displaced, so that each A supervoxel meets a few B ones. Both have
-    random 40-bit ids. Built a slab at a time: a few seconds and a few hundred MiB beside the output.
+    random 40-bit ids. Built a slab at a time: a few seconds, a few hundred MiB beside the output.
 
     Returns
     -------
@@ -249,8 +262,10 @@ def dense_skip(a, b):
     """Why a dense (max_a+1) x (max_b+1) table cannot be used here, or None."""
     cells = _dense_cells(a, b)
     if cells * 8 > ALLOCATION_LIMIT:
-        return (f"a dense table needs (max_a+1)*(max_b+1) = {cells:.3g} cells "
-                f"= {cells * 8 / MIB:.3g} MiB per image")
+        return (
+            f"a dense table needs (max_a+1)*(max_b+1) = {cells:.3g} cells "
+            f"= {cells * 8 / MIB:.3g} MiB per image"
+        )
     return None
 
 
@@ -263,8 +278,10 @@ def skimage_skip(a, b):
     rows = int(a.max()) + 2
     pointer = rows * (8 if rows > 2**31 else 4)
     if pointer > ALLOCATION_LIMIT:
-        return (f"the CSR row pointer alone would allocate {pointer / 2**30:,.0f} GiB "
-                f"(max id of A {rows - 2:,})")
+        return (
+            f"the CSR row pointer alone would allocate {pointer / 2**30:,.0f} GiB "
+            f"(max id of A {rows - 2:,})"
+        )
     return None
 
 
@@ -440,7 +457,9 @@ def worker(args):
     result["extra_bytes"] = extra_memory(lambda: tables.append(run(a, b, per_frame)))
     if args.worker_check:
         first = tables[0][0] if isinstance(tables[0], list) else tables[0]
-        np.savez(Path(args.worker_dir) / "check.npz", *canonical(args.worker, first, a.dtype, b.dtype))
+        np.savez(
+            Path(args.worker_dir) / "check.npz", *canonical(args.worker, first, a.dtype, b.dtype)
+        )
     tables.clear()
     if args.repeats:
         result["times"] = time_method(run, a, b, per_frame, args.repeats)
@@ -449,8 +468,18 @@ def worker(args):
 
 
 def in_subprocess(method, directory, repeats, threads=1, env=None, check=False):
-    command = [sys.executable, str(Path(__file__).resolve()), "--worker", method,
-               "--worker-dir", str(directory), "--worker-threads", str(threads), "--repeats", str(repeats)]
+    command = [
+        sys.executable,
+        str(Path(__file__).resolve()),
+        "--worker",
+        method,
+        "--worker-dir",
+        str(directory),
+        "--worker-threads",
+        str(threads),
+        "--repeats",
+        str(repeats),
+    ]
     if check:
         command.append("--worker-check")
     environment = {**os.environ, **(env or {})}
@@ -474,7 +503,9 @@ def machine_info():
     model = "unknown"
     try:
         with open("/proc/cpuinfo") as cpuinfo:
-            model = next(line.split(":", 1)[1].strip() for line in cpuinfo if line.startswith("model name"))
+            model = next(
+                line.split(":", 1)[1].strip() for line in cpuinfo if line.startswith("model name")
+            )
     except (OSError, StopIteration):
         pass
     try:
@@ -489,10 +520,16 @@ def machine_info():
     load = " ".join(f"{x:.2f}" for x in os.getloadavg())
     lines = [
         f"command: {' '.join([Path(sys.executable).name] + sys.argv)}",
-        (f"machine: nproc {os.cpu_count()} ({usable} usable), {model}, {memory:.1f} GiB RAM, "
-         f"{platform.system()} {platform.release()}, load average {load}"),
-        (f"python {platform.python_version()}, numpy {np.__version__}, numba {_version('numba')}, "
-         f"polars {_version('polars')}, scikit-image {_version('skimage')}, scipy {_version('scipy')}"),
+        (
+            f"machine: nproc {os.cpu_count()} ({usable} usable), {model}, {memory:.1f} GiB RAM, "
+            f"{platform.system()} {platform.release()}, load average {load}"
+        ),
+        (
+            f"python {platform.python_version()}, numpy {np.__version__}, numba "
+            f"{_version('numba')}, "
+            f"polars {_version('polars')}, scikit-image {_version('skimage')}, scipy "
+            f"{_version('scipy')}"
+        ),
         f"segconsist {_version('segconsist')} from {core.parent} (_core built {built})",
     ]
     return "\n".join(lines)
@@ -527,7 +564,9 @@ def run_case(name, title, a, b, per_frame, repeats, out):
 
         try:
             _numba_kernels()
-            entries.append({"label": "read limit", "threads": 1, "run": run_read_limit, "extra": None})
+            entries.append(
+                {"label": "read limit", "threads": 1, "run": run_read_limit, "extra": None}
+            )
         except ImportError as err:
             notes.append(f"read limit: skipped, numba is not installed ({err})")
 
@@ -541,8 +580,14 @@ def run_case(name, title, a, b, per_frame, repeats, out):
                 extra = None
                 why = str(err).splitlines()[-1]
                 notes.append(f"segconsist, {threads} thread(s): memory not measured, {why}")
-            entries.append({"label": "segconsist", "threads": threads,
-                            "run": method_runner("segconsist", threads), "extra": extra})
+            entries.append(
+                {
+                    "label": "segconsist",
+                    "threads": threads,
+                    "run": method_runner("segconsist", threads),
+                    "extra": extra,
+                }
+            )
 
         for label, table_of in PER_IMAGE.items():
             reason = skip_reason(label, a, b)
@@ -552,22 +597,36 @@ def run_case(name, title, a, b, per_frame, repeats, out):
             try:
                 if label.startswith("polars"):
                     print(f"  {label}: in a subprocess", flush=True)
-                    result = in_subprocess(label, tmp, repeats, env={"POLARS_MAX_THREADS": "2"}, check=True)
+                    result = in_subprocess(
+                        label, tmp, repeats, env={"POLARS_MAX_THREADS": "2"}, check=True
+                    )
                     with np.load(Path(tmp) / "check.npz") as check:
                         table = tuple(check[f"arr_{k}"] for k in range(3))
-                    entries.append({"label": label, "threads": result["threads"], "run": None,
-                                    "times": result["times"], "extra": result["extra_bytes"]})
+                    entries.append(
+                        {
+                            "label": label,
+                            "threads": result["threads"],
+                            "run": None,
+                            "times": result["times"],
+                            "extra": result["extra_bytes"],
+                        }
+                    )
                 else:
                     table = canonical(label, table_of(first_a, first_b), a.dtype, b.dtype)
-                    entries.append({"label": label, "threads": 1, "run": per_image(table_of), "extra": None})
+                    entries.append(
+                        {"label": label, "threads": 1, "run": per_image(table_of), "extra": None}
+                    )
             except (ImportError, RuntimeError) as err:
                 notes.append(f"{label}: skipped, {str(err).splitlines()[-1]}")
                 continue
             if not all(np.array_equal(x, y) for x, y in zip(table, reference)):
                 notes.append(f"{label}: its table of the first image DIFFERS from segconsist's")
 
-    print(f"  timing {sum(e['run'] is not None for e in entries)} methods in turn, "
-          f"{repeats} rounds after a warm-up", flush=True)
+    print(
+        f"  timing {sum(e['run'] is not None for e in entries)} methods in turn, "
+        f"{repeats} rounds after a warm-up",
+        flush=True,
+    )
     time_interleaved(entries, a, b, per_frame, repeats)
     rates, rows = {}, []
     for entry in entries:
@@ -583,27 +642,41 @@ def run_case(name, title, a, b, per_frame, repeats, out):
     ours = rates[("segconsist", 1)]
     out.append((name, rates, rows, notes))
     print()
-    print("| method | threads | runs | median (ms) | min–max (ms) | CPU/wall | Mpx/s | Mpx per CPU-s "
-          "| × read limit | segconsist 1 thread is × faster | extra memory (MiB) |")
+    print(
+        "| method | threads | runs | median (ms) | min–max (ms) | CPU/wall | Mpx/s | Mpx per CPU-s "
+        "| × read limit | segconsist 1 thread is × faster | extra memory (MiB) |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for label, threads, times, busy, rate, extra, cpu_rate in rows:
         of_read = f"{rate / read:.2f}" if read else "–"
         memory = f"{extra / MIB:,.0f}" if extra is not None else "–"
         spread = f"{min(times) * 1e3:,.1f}–{max(times) * 1e3:,.1f}"
         median = statistics.median(times) * 1e3
-        print(f"| {label} | {threads} | {len(times)} | {median:,.1f} | {spread} | {busy:.2f} "
-              f"| {rate:,.0f} | {cpu_rate:,.0f} | {of_read} | {ours / rate:.2f} | {memory} |")
-    starved = {f"{label} {threads}t": busy for label, threads, _, busy, *_ in rows
-               if threads == 1 and busy < BUSY_WARNING}
+        print(
+            f"| {label} | {threads} | {len(times)} | {median:,.1f} | {spread} | {busy:.2f} "
+            f"| {rate:,.0f} | {cpu_rate:,.0f} | {of_read} | {ours / rate:.2f} | {memory} |"
+        )
+    starved = {
+        f"{label} {threads}t": busy
+        for label, threads, _, busy, *_ in rows
+        if threads == 1 and busy < BUSY_WARNING
+    }
     if starved:
         worst = ", ".join(f"{key} {value:.2f}" for key, value in starved.items())
-        notes.append(f"BUSY MACHINE: single-thread runs got less than {BUSY_WARNING:.0%} of a CPU ({worst}); "
-                     "rates here are too low and ratios between methods uncertain")
+        notes.append(
+            f"BUSY MACHINE: single-thread runs got less than {BUSY_WARNING:.0%} of a CPU "
+            f"({worst}); "
+            "rates here are too low and ratios between methods uncertain"
+        )
     for note in notes:
         print(f"- {note}")
     if len(rows) > 1 and reference is not None:
-        print(f"- every table that ran equals segconsist's on the first image ({len(reference[2]):,} pairs)"
-              if not any("DIFFERS" in n for n in notes) else "- see above: a peer's table differs")
+        print(
+            "- every table that ran equals segconsist's on the first image "
+            f"({len(reference[2]):,} pairs)"
+            if not any("DIFFERS" in n for n in notes)
+            else "- see above: a peer's table differs"
+        )
     return rates
 
 
@@ -622,33 +695,50 @@ def summary(results):
         met = "yes" if ours >= target else f"no: {ours / target:.0%} of the target"
         cpu = rates[("segconsist", 1, "cpu")]
         by_cpu = "yes" if cpu >= target else f"{cpu / target:.0%}"
-        print(f"| {name}, 1 thread | {ours:,.0f} Mpx/s{share}; {cpu:,.0f} Mpx per CPU-second "
-              f"| ≥ {target:,.0f} Mpx/s | {met} (per CPU-second: {by_cpu}) |")
+        print(
+            f"| {name}, 1 thread | {ours:,.0f} Mpx/s{share}; {cpu:,.0f} Mpx per CPU-second "
+            f"| ≥ {target:,.0f} Mpx/s | {met} (per CPU-second: {by_cpu}) |"
+        )
         if name == "traffic" and read:
             wanted = TARGET_READ_FRACTION * read
             met = "yes" if ours >= wanted else f"no: {ours / wanted:.0%} of it"
-            print(f"| {name}, 1 thread, vs this run's read limit | {ours / read:.2f} × read limit "
-                  f"| ≥ {TARGET_READ_FRACTION} × read limit = {wanted:,.0f} Mpx/s | {met} |")
+            print(
+                f"| {name}, 1 thread, vs this run's read limit | {ours / read:.2f} × read limit "
+                f"| ≥ {TARGET_READ_FRACTION} × read limit = {wanted:,.0f} Mpx/s | {met} |"
+            )
         two = rates[("segconsist", 2)] / ours
         if name == "traffic":
             met = "yes" if two >= TARGET_TWO_THREADS else f"no: {two:.2f} vs {TARGET_TWO_THREADS}"
-            print(f"| {name}, 2 threads / 1 thread | {two:.2f}× | ≥ {TARGET_TWO_THREADS}× | {met} |")
+            print(
+                f"| {name}, 2 threads / 1 thread | {two:.2f}× | ≥ {TARGET_TWO_THREADS}× | {met} |"
+            )
         else:
             print(f"| {name}, 2 threads / 1 thread | {two:.2f}× | (no target) | – |")
         if name == "huge":
             for threads in (1, 2):
                 extra = next(r[5] for r in rows if r[0] == "segconsist" and r[1] == threads)
                 if extra is None:
-                    print(f"| {name}, extra memory, {threads} thread(s) | not measured "
-                          f"| ≤ {TARGET_HUGE_MIB:.0f} MiB | ? |")
+                    print(
+                        f"| {name}, extra memory, {threads} thread(s) | not measured "
+                        f"| ≤ {TARGET_HUGE_MIB:.0f} MiB | ? |"
+                    )
                     continue
                 extra /= MIB
-                met = "yes" if extra <= TARGET_HUGE_MIB else f"no: {extra / TARGET_HUGE_MIB:.1f}× the limit"
-                print(f"| {name}, extra memory, {threads} thread(s) | {extra:,.0f} MiB "
-                      f"| ≤ {TARGET_HUGE_MIB:.0f} MiB | {met} |")
+                met = (
+                    "yes"
+                    if extra <= TARGET_HUGE_MIB
+                    else f"no: {extra / TARGET_HUGE_MIB:.1f}× the limit"
+                )
+                print(
+                    f"| {name}, extra memory, {threads} thread(s) | {extra:,.0f} MiB "
+                    f"| ≤ {TARGET_HUGE_MIB:.0f} MiB | {met} |"
+                )
     if busy_cases:
-        print(f"- measured on a busy machine ({', '.join(busy_cases)}): see the BUSY MACHINE notes; the "
-              "absolute rates are low, run again when the machine is idle")
+        print(
+            f"- measured on a busy machine ({', '.join(busy_cases)}): see the BUSY MACHINE notes; "
+            "the "
+            "absolute rates are low, run again when the machine is idle"
+        )
 
 
 def main(argv=None):
@@ -671,21 +761,39 @@ def main(argv=None):
     quick = " (--quick: smaller inputs than the targets assume)" if args.quick else ""
     print("# segconsist core benchmark" + quick)
     print(machine_info())
-    print("read limit: a numba loop (one thread) summing a ^ b over both arrays, i.e. reading each once.")
-    print("Mpx/s: pixels of one image per second, median of the timed runs after one warm-up run. The peers")
-    print("count pairs only; segconsist also returns every label's area. polars runs in a subprocess")
+    print(
+        "read limit: a numba loop (one thread) summing a ^ b over both arrays, i.e. reading each "
+        "once."
+    )
+    print(
+        "Mpx/s: pixels of one image per second, median of the timed runs after one warm-up run. "
+        "The peers"
+    )
+    print(
+        "count pairs only; segconsist also returns every label's area. polars runs in a subprocess"
+    )
     print("with POLARS_MAX_THREADS=2; extra memory = peak RSS over the RSS with the inputs loaded,")
-    print("during one call in a fresh subprocess. CPU/wall: this process's CPU time over wall time, median;")
-    print("below the thread count, the method waited for a CPU (a busy machine) and its rate is too low;")
-    print("Mpx per CPU-s (pixels over CPU time) is then the better guess at an idle machine's rate.")
+    print(
+        "during one call in a fresh subprocess. CPU/wall: this process's CPU time over wall time, "
+        "median;"
+    )
+    print(
+        "below the thread count, the method waited for a CPU (a busy machine) and its rate is too "
+        "low;"
+    )
+    print(
+        "Mpx per CPU-s (pixels over CPU time) is then the better guess at an idle machine's rate."
+    )
 
     results = []
     if "traffic" in cases:
         frames = 20 if args.quick else 200
         start = time.perf_counter()
         a, b = traffic_frames(n_frames=frames)
-        title = (f"traffic-like frames: {frames} × 576×768 uint16 "
-                 f"(generated in {time.perf_counter() - start:.1f} s)")
+        title = (
+            f"traffic-like frames: {frames} × 576×768 uint16 "
+            f"(generated in {time.perf_counter() - start:.1f} s)"
+        )
         run_case("traffic", title, a, b, True, args.repeats, results)
         del a, b
     if "many" in cases:
@@ -694,8 +802,10 @@ def main(argv=None):
         a, b = many_labels_frames(n_frames=frames, size=size, n_instances=n)
         took = time.perf_counter() - start
         count = np.mean([len(np.unique(x)) - (x.min() == 0) for x in (a[0], b[0])])
-        title = (f"many labels: {frames} × {size}² uint32, ~{count:,.0f} instances per image "
-                 f"(generated in {took:.1f} s)")
+        title = (
+            f"many labels: {frames} × {size}² uint32, ~{count:,.0f} instances per image "
+            f"(generated in {took:.1f} s)"
+        )
         run_case("many", title, a, b, True, args.repeats, results)
         del a, b
     if "huge" in cases:
@@ -704,8 +814,10 @@ def main(argv=None):
         a, b = huge_ids_volume(shape=shape, n_supervoxels=n)
         took = time.perf_counter() - start
         count = len(np.unique(a))
-        title = (f"huge ids: one {'×'.join(map(str, shape))} uint64 volume, {count:,} supervoxels in A, "
-                 f"{len(np.unique(b)):,} in B, ids < 2^40 (generated in {took:.1f} s)")
+        title = (
+            f"huge ids: one {'×'.join(map(str, shape))} uint64 volume, {count:,} supervoxels in A, "
+            f"{len(np.unique(b)):,} in B, ids < 2^40 (generated in {took:.1f} s)"
+        )
         run_case("huge", title, a, b, False, args.repeats, results)
         del a, b
     summary(results)

@@ -48,9 +48,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import dask
 import dask.array as da
+import zarr
+
 import segconsist
 import segconsist.dask
-import zarr
 from synthetic import traffic_frames
 
 try:  # the core benchmark's generator, so that both benchmarks time the same volume
@@ -63,9 +64,13 @@ except ImportError:  # pragma: no cover - bench_core.py is absent or broken
 
         def labels(rng):
             per_axis = max(1, round(n_supervoxels ** (1 / 3)))
-            cells = [np.sort(rng.choice(np.arange(1, n), min(n - 1, per_axis - 1), replace=False))
-                     for n in shape]
-            index = np.ix_(*[np.searchsorted(c, np.arange(n), side="right") for c, n in zip(cells, shape)])
+            cells = [
+                np.sort(rng.choice(np.arange(1, n), min(n - 1, per_axis - 1), replace=False))
+                for n in shape
+            ]
+            index = np.ix_(
+                *[np.searchsorted(c, np.arange(n), side="right") for c, n in zip(cells, shape)]
+            )
             counts = [len(c) + 1 for c in cells]
             flat = (index[0] * counts[1] + index[1]) * counts[2] + index[2]
             return rng.integers(1, 2**40, int(np.prod(counts)), dtype=np.uint64)[flat]
@@ -83,9 +88,11 @@ def store(folder, name, array):
 
 def describe_chunks(array, stored):
     default = segconsist.dask.default_chunks(array.shape, array.dtype, stored.chunks)
-    print(f"  zarr's default chunks {stored.chunks} ({np.prod(da.from_zarr(stored).numblocks)} "
-          f"blocks); segconsist.dask's default chunks for a numpy array or a zarr path "
-          f"{tuple(c[0] for c in default)} ({np.prod([len(c) for c in default])} blocks)")
+    print(
+        f"  zarr's default chunks {stored.chunks} ({np.prod(da.from_zarr(stored).numblocks)} "
+        f"blocks); segconsist.dask's default chunks for a numpy array or a zarr path "
+        f"{tuple(c[0] for c in default)} ({np.prod([len(c) for c in default])} blocks)"
+    )
 
 
 def median_times(methods, repeats):
@@ -112,8 +119,17 @@ def report(title, pixels, medians, baselines):
 
 
 def check_equal(expected, got, name):
-    columns = ("pairs_a", "pairs_b", "intersections", "labels_a", "areas_a", "labels_b", "areas_b",
-               "index_a", "index_b")
+    columns = (
+        "pairs_a",
+        "pairs_b",
+        "intersections",
+        "labels_a",
+        "areas_a",
+        "labels_b",
+        "areas_b",
+        "index_a",
+        "index_b",
+    )
     for column in columns:
         left, right = getattr(expected, column), getattr(got, column)
         if left.dtype != right.dtype or not np.array_equal(left, right):
@@ -124,8 +140,17 @@ def bench_volume(args, folder, client):
     start = time.perf_counter()
     a, b = huge_ids_volume(shape=args.volume_shape)
     print(f"volume: generated {a.shape} {a.dtype} in {time.perf_counter() - start:.1f} s")
-    compare_paths(folder, "volume", a, b, segconsist.overlap, segconsist.dask.overlap, client,
-                  args.repeats, f"volume {a.shape} uint64, 40-bit ids (overlap)")
+    compare_paths(
+        folder,
+        "volume",
+        a,
+        b,
+        segconsist.overlap,
+        segconsist.dask.overlap,
+        client,
+        args.repeats,
+        f"volume {a.shape} uint64, 40-bit ids (overlap)",
+    )
 
 
 def compare_paths(folder, name, a, b, in_memory, on_dask, client, repeats, title):
@@ -142,19 +167,25 @@ def compare_paths(folder, name, a, b, in_memory, on_dask, client, repeats, title
         "dask, zarr path": lambda: on_dask(path_a, path_b),
         "dask, da.from_zarr": lambda: on_dask(da.from_zarr(path_a), da.from_zarr(path_b)),
     }
-    baselines = {"dask, numpy input": "in memory", "dask, zarr path": "in memory, read zarr",
-                 "dask, da.from_zarr": "in memory, read zarr"}
+    baselines = {
+        "dask, numpy input": "in memory",
+        "dask, zarr path": "in memory, read zarr",
+        "dask, da.from_zarr": "in memory, read zarr",
+    }
     if client is not None:
         methods["LocalCluster, zarr path"] = lambda: on_dask(path_a, path_b, client=client)
         methods["LocalCluster, da.from_zarr"] = lambda: on_dask(
-            da.from_zarr(path_a), da.from_zarr(path_b), client=client)
+            da.from_zarr(path_a), da.from_zarr(path_b), client=client
+        )
         baselines["LocalCluster, zarr path"] = "in memory, read zarr"
         baselines["LocalCluster, da.from_zarr"] = "in memory, read zarr"
     medians, results = median_times(methods, repeats)
     for method, result in results.items():
         check_equal(results["in memory"], result, method)
-    print(f"  {len(results['in memory'].intersections)} overlapping pairs; every method gave the "
-          "same table")
+    print(
+        f"  {len(results['in memory'].intersections)} overlapping pairs; every method gave the "
+        "same table"
+    )
     report(title, a.size, medians, baselines)
     return path_a, path_b, store_a, store_b
 
@@ -164,23 +195,35 @@ def bench_frames(args, folder, client):
     a, b = traffic_frames(args.frames, args.height, args.width)
     print(f"\nframes: generated {a.shape} {a.dtype} in {time.perf_counter() - start:.1f} s")
     path_a, path_b, store_a, store_b = compare_paths(
-        folder, "frames", a, b, segconsist.overlap_frames, segconsist.dask.overlap_frames,
-        client, args.repeats, f"frames {a.shape} uint16 (overlap_frames)")
+        folder,
+        "frames",
+        a,
+        b,
+        segconsist.overlap_frames,
+        segconsist.dask.overlap_frames,
+        client,
+        args.repeats,
+        f"frames {a.shape} uint16 (overlap_frames)",
+    )
 
     methods = {
         "in memory": lambda: segconsist.consistency(a, b, threads=2),
         "dask, numpy input": lambda: segconsist.dask.consistency(a, b),
-        "in memory, read zarr": lambda: segconsist.consistency(store_a[...], store_b[...],
-                                                               threads=2),
+        "in memory, read zarr": lambda: segconsist.consistency(
+            store_a[...], store_b[...], threads=2
+        ),
         "dask, zarr path": lambda: segconsist.dask.consistency(path_a, path_b),
     }
     medians, results = median_times(methods, args.repeats)
     for name, result in results.items():
         if not result.table.equals(results["in memory"].table):
             raise SystemExit(f"consistency, {name}: the table differs from the in-memory one")
-    report(f"frames {a.shape} uint16 (consistency, {len(results['in memory'].table)} rows)",
-           a.size, medians, {"dask, numpy input": "in memory",
-                             "dask, zarr path": "in memory, read zarr"})
+    report(
+        f"frames {a.shape} uint16 (consistency, {len(results['in memory'].table)} rows)",
+        a.size,
+        medians,
+        {"dask, numpy input": "in memory", "dask, zarr path": "in memory, read zarr"},
+    )
 
 
 def bench_overhead(args, client):
@@ -194,12 +237,20 @@ def bench_overhead(args, client):
     cases = {
         f"{n} frames of 4x4, one per task": (
             lambda **kw: segconsist.dask.overlap_frames(
-                da.from_array(frames_a, chunks=(1, 4, 4)), da.from_array(frames_b, chunks=(1, 4, 4)), **kw),
-            lambda: segconsist.overlap_frames(frames_a, frames_b, threads=2), n),
+                da.from_array(frames_a, chunks=(1, 4, 4)),
+                da.from_array(frames_b, chunks=(1, 4, 4)),
+                **kw,
+            ),
+            lambda: segconsist.overlap_frames(frames_a, frames_b, threads=2),
+            n,
+        ),
         f"one image in {side * side} blocks of 4x4": (
             lambda **kw: segconsist.dask.overlap(
-                da.from_array(image_a, chunks=4), da.from_array(image_b, chunks=4), **kw),
-            lambda: segconsist.overlap(image_a, image_b, threads=2), side * side),
+                da.from_array(image_a, chunks=4), da.from_array(image_b, chunks=4), **kw
+            ),
+            lambda: segconsist.overlap(image_a, image_b, threads=2),
+            side * side,
+        ),
     }
     print("\nper-task overhead ((dask time - in-memory time) / tasks)")
     for name, (on_dask, in_memory, tasks) in cases.items():
@@ -208,19 +259,24 @@ def bench_overhead(args, client):
             schedulers["LocalCluster"] = {"client": client}
         for label, options in schedulers.items():
             medians, _ = median_times(
-                {"dask": lambda on_dask=on_dask, options=options: on_dask(**options),
-                 "memory": in_memory},
+                {
+                    "dask": lambda on_dask=on_dask, options=options: on_dask(**options),
+                    "memory": in_memory,
+                },
                 args.repeats,
             )
             overhead = (medians["dask"] - medians["memory"]) / tasks
-            print(f"  {name:<38} {label:<13} {medians['dask'] * 1e3:7.0f} ms in all, "
-                  f"{overhead * 1e6:6.0f} us per task")
+            print(
+                f"  {name:<38} {label:<13} {medians['dask'] * 1e3:7.0f} ms in all, "
+                f"{overhead * 1e6:6.0f} us per task"
+            )
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--only", default="volume,frames,overhead",
-                        help="comma-separated: volume, frames, overhead")
+    parser.add_argument(
+        "--only", default="volume,frames,overhead", help="comma-separated: volume, frames, overhead"
+    )
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--frames", type=int, default=2000)
     parser.add_argument("--height", type=int, default=288)
@@ -233,19 +289,24 @@ def main(argv=None):
     if args.quick:
         args.volume_shape, args.frames, args.repeats, args.tiny_tasks = (32, 128, 128), 100, 1, 200
     only = set(args.only.split(","))
-    print(f"segconsist {segconsist.__version__}, dask {dask.__version__}, zarr {zarr.__version__}, "
-          f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; dask's threaded "
-          f"scheduler uses {dask.system.CPU_COUNT} threads")
+    print(
+        f"segconsist {segconsist.__version__}, dask {dask.__version__}, zarr {zarr.__version__}, "
+        f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; dask's threaded "
+        f"scheduler uses {dask.system.CPU_COUNT} threads"
+    )
     client = cluster = None
     if not args.no_cluster:
         import distributed
 
         start = time.perf_counter()
-        cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                           dashboard_address=":0")
+        cluster = distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
+        )
         client = distributed.Client(cluster, set_as_default=False)
-        print(f"LocalCluster of 2 single-threaded worker processes started in "
-              f"{time.perf_counter() - start:.1f} s (not counted below)")
+        print(
+            f"LocalCluster of 2 single-threaded worker processes started in "
+            f"{time.perf_counter() - start:.1f} s (not counted below)"
+        )
     try:
         with tempfile.TemporaryDirectory(prefix="bench_dask_") as folder:
             if "volume" in only:

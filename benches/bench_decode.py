@@ -51,8 +51,9 @@ def write_frames(folder: Path, count: int, threads: int) -> None:
 
     def write(number: int) -> None:
         # compress_level 1: fast to write; reading cost is dominated by inflate either way.
-        Image.fromarray(label_frame(number)).save(folder / f"frame{number:06d}.png",
-                                                  compress_level=1)
+        Image.fromarray(label_frame(number)).save(
+            folder / f"frame{number:06d}.png", compress_level=1
+        )
 
     with concurrent.futures.ThreadPoolExecutor(threads) as pool:
         list(pool.map(write, range(count)))
@@ -71,8 +72,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=2000, help="PNGs to generate (2000)")
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--chunk", type=int, default=100,
-                        help="frames per timed chunk; thread counts alternate chunk by chunk")
+    parser.add_argument(
+        "--chunk",
+        type=int,
+        default=100,
+        help="frames per timed chunk; thread counts alternate chunk by chunk",
+    )
     arguments = parser.parse_args()
 
     with tempfile.TemporaryDirectory(prefix="segconsist-bench-") as directory:
@@ -80,11 +85,14 @@ def main() -> None:
         start = time.perf_counter()
         write_frames(folder, arguments.frames, threads=os.cpu_count() or 1)
         size = sum(path.stat().st_size for path in folder.iterdir()) / 1e6
-        print(f"wrote {arguments.frames} PNGs {WIDTH}x{HEIGHT} uint16 ({size:.0f} MB) "
-              f"in {time.perf_counter() - start:.1f} s")
+        print(
+            f"wrote {arguments.frames} PNGs {WIDTH}x{HEIGHT} uint16 ({size:.0f} MB) "
+            f"in {time.perf_counter() - start:.1f} s"
+        )
         source = open_frames(folder)
-        chunks = [source.numbers[i : i + arguments.chunk]
-                  for i in range(0, len(source), arguments.chunk)]
+        chunks = [
+            source.numbers[i : i + arguments.chunk] for i in range(0, len(source), arguments.chunk)
+        ]
         # Every thread count decodes every chunk, back to back, in alternating order, so a
         # burst of load from elsewhere on the machine hits all of them alike; the median shrugs
         # off short bursts, the best chunk shows the uncontended speed on a busy machine.
@@ -101,13 +109,17 @@ def main() -> None:
         best = {threads: max(rates[threads]) for threads in arguments.threads}
         for threads in arguments.threads:
             overall = 2 * len(source) / seconds[threads]
-            print(f"threads={threads}: {medians[threads]:.0f} frames/s median, "
-                  f"{best[threads]:.0f} best of {len(chunks)} chunks ({overall:.0f} frames/s "
-                  f"over all {2 * len(source)} decodes)")
+            print(
+                f"threads={threads}: {medians[threads]:.0f} frames/s median, "
+                f"{best[threads]:.0f} best of {len(chunks)} chunks ({overall:.0f} frames/s "
+                f"over all {2 * len(source)} decodes)"
+            )
         for threads in arguments.threads[1:]:
-            print(f"ratio threads={threads} / threads={base}: "
-                  f"{medians[threads] / medians[base]:.2f}x medians, "
-                  f"{best[threads] / best[base]:.2f}x best")
+            print(
+                f"ratio threads={threads} / threads={base}: "
+                f"{medians[threads] / medians[base]:.2f}x medians, "
+                f"{best[threads] / best[base]:.2f}x best"
+            )
         print(f"load average after: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
 
 

@@ -86,8 +86,20 @@ def compare(folder: Path, threads: int, *extra: str):
     out = folder / "out"
     start, cpu = time.perf_counter(), _cpu()
     with contextlib.redirect_stdout(io.StringIO()):  # the summary table
-        status = cli.main(["compare", str(folder / "a"), str(folder / "b"), "--out", str(out),
-                           "--threads", str(threads), "--quiet", "--restart", *extra])
+        status = cli.main(
+            [
+                "compare",
+                str(folder / "a"),
+                str(folder / "b"),
+                "--out",
+                str(out),
+                "--threads",
+                str(threads),
+                "--quiet",
+                "--restart",
+                *extra,
+            ]
+        )
     elapsed = time.perf_counter() - start, _cpu() - cpu
     if status != 0:
         raise SystemExit(f"segconsist compare failed with status {status}")
@@ -108,12 +120,16 @@ def main(argv=None) -> None:
         if not (folder / "a").is_dir() or len(list((folder / "a").iterdir())) != args.frames:
             start = time.perf_counter()
             generate(folder, args.frames, args.threads, args.batch)
-            print(f"generated {args.frames} pairs of {WIDTH}x{HEIGHT} uint16 PNGs in "
-                  f"{time.perf_counter() - start:.0f} s")
+            print(
+                f"generated {args.frames} pairs of {WIDTH}x{HEIGHT} uint16 PNGs in "
+                f"{time.perf_counter() - start:.0f} s"
+            )
         size = sum(p.stat().st_size for side in "ab" for p in (folder / side).iterdir())
-        print(f"{2 * args.frames} files, {size / 1e6:.0f} MB; threads={args.threads}; "
-              f"medians of {args.repeat} interleaved runs; load average before: "
-              f"{os.getloadavg()[0]:.1f}")
+        print(
+            f"{2 * args.frames} files, {size / 1e6:.0f} MB; threads={args.threads}; "
+            f"medians of {args.repeat} interleaved runs; load average before: "
+            f"{os.getloadavg()[0]:.1f}"
+        )
 
         runs = {"decode": [], "decode1": [], "compare": [], "compare_nofig": []}
         decode_only(folder, args.threads)  # warm the page cache and the imports
@@ -121,26 +137,35 @@ def main(argv=None) -> None:
             runs["decode"].append(decode_only(folder, args.threads))
             runs["compare"].append(compare(folder, args.threads))
             runs["compare_nofig"].append(
-                compare(folder, args.threads, "--object-figures", "0", "--review-crops", "0"))
+                compare(folder, args.threads, "--object-figures", "0", "--review-crops", "0")
+            )
             runs["decode1"].append(decode_only(folder, 1))
         wall = {name: statistics.median(r[0] for r in values) for name, values in runs.items()}
         cpu = {name: statistics.median(r[1] for r in values) for name, values in runs.items()}
 
         n = args.frames
-        rows = (("decode only, %d threads" % args.threads, "decode"),
-                ("decode only, 1 thread", "decode1"),
-                ("compare, everything", "compare"),
-                ("compare, no figures", "compare_nofig"))
+        rows = (
+            (f"decode only, {args.threads} threads", "decode"),
+            ("decode only, 1 thread", "decode1"),
+            ("compare, everything", "compare"),
+            ("compare, no figures", "compare_nofig"),
+        )
         print(f"{'':26s} {'wall s':>8s} {'pairs/s':>8s} {'CPU s':>8s}")
         for label, name in rows:
             print(f"{label:26s} {wall[name]:8.2f} {n / wall[name]:8.1f} {cpu[name]:8.2f}")
-        print(f"compare / decode-only, wall: {wall['compare'] / wall['decode']:.2f}x "
-              f"(target <= 1.2); CPU: {cpu['compare'] / cpu['decode']:.2f}x")
-        print(f"compare without figures / decode-only, wall: "
-              f"{wall['compare_nofig'] / wall['decode']:.2f}x; CPU: "
-              f"{cpu['compare_nofig'] / cpu['decode']:.2f}x")
-        print(f"decode, {args.threads} threads vs 1, wall: {wall['decode1'] / wall['decode']:.2f}x "
-              "(target >= 1.6)")
+        print(
+            f"compare / decode-only, wall: {wall['compare'] / wall['decode']:.2f}x "
+            f"(target <= 1.2); CPU: {cpu['compare'] / cpu['decode']:.2f}x"
+        )
+        print(
+            f"compare without figures / decode-only, wall: "
+            f"{wall['compare_nofig'] / wall['decode']:.2f}x; CPU: "
+            f"{cpu['compare_nofig'] / cpu['decode']:.2f}x"
+        )
+        print(
+            f"decode, {args.threads} threads vs 1, wall: {wall['decode1'] / wall['decode']:.2f}x "
+            "(target >= 1.6)"
+        )
         print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 

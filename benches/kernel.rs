@@ -27,7 +27,11 @@ fn traffic(h: usize, w: usize, seed: u64) -> (Vec<u16>, Vec<u16>) {
         }
     }
     for k in 0..30 {
-        let (cy, cx, r) = (rng.gen_range(0..h) as i64, rng.gen_range(0..w) as i64, rng.gen_range(15..60));
+        let (cy, cx, r) = (
+            rng.gen_range(0..h) as i64,
+            rng.gen_range(0..w) as i64,
+            rng.gen_range(15..60),
+        );
         for y in 0..h {
             for x in 0..w {
                 if (y as i64 - cy).abs() + (x as i64 - cx).abs() < r {
@@ -56,10 +60,19 @@ fn traffic(h: usize, w: usize, seed: u64) -> (Vec<u16>, Vec<u16>) {
 }
 
 /// Labels of jittered grid cells: `cells` per axis, ids drawn by `id`.
-fn cells<T: Copy>(shape: &[usize], cell: &[f64], offset: &[f64], id: &mut impl FnMut(usize) -> T) -> Vec<T> {
+fn cells<T: Copy>(
+    shape: &[usize],
+    cell: &[f64],
+    offset: &[f64],
+    id: &mut impl FnMut(usize) -> T,
+) -> Vec<T> {
     let n: usize = shape.iter().product();
-    let per_axis: Vec<usize> = shape.iter().zip(cell).map(|(&s, &c)| (s as f64 / c).ceil() as usize + 2).collect();
-    let ids: Vec<T> = (0..per_axis.iter().product()).map(|k| id(k)).collect();
+    let per_axis: Vec<usize> = shape
+        .iter()
+        .zip(cell)
+        .map(|(&s, &c)| (s as f64 / c).ceil() as usize + 2)
+        .collect();
+    let ids: Vec<T> = (0..per_axis.iter().product()).map(id).collect();
     let mut out = Vec::with_capacity(n);
     let mut idx = vec![0usize; shape.len()];
     for _ in 0..n {
@@ -93,8 +106,13 @@ fn bench(c: &mut Criterion) {
             }
         })
     });
-    let pairs: Vec<_> = frames.iter().map(|(a, b)| FramePair { a, b, mask: None }).collect();
-    g.bench_function("two_threads", |bench| bench.iter(|| black_box(contingency_frames(&pairs, &[], &[], 2))));
+    let pairs: Vec<_> = frames
+        .iter()
+        .map(|(a, b)| FramePair { a, b, mask: None })
+        .collect();
+    g.bench_function("two_threads", |bench| {
+        bench.iter(|| black_box(contingency_frames(&pairs, &[], &[], 2)))
+    });
     g.bench_function("read_both", |bench| {
         bench.iter(|| {
             let mut s = 0u64;
@@ -107,21 +125,33 @@ fn bench(c: &mut Criterion) {
     g.finish();
 
     let mut rng = StdRng::seed_from_u64(1);
-    let a = cells(&[1024, 1024], &[18.7, 18.7], &[0.0, 0.0], &mut |_| rng.gen::<u32>());
-    let b = cells(&[1024, 1024], &[18.7, 18.7], &[7.0, 11.0], &mut |_| rng.gen::<u32>());
+    let a = cells(&[1024, 1024], &[18.7, 18.7], &[0.0, 0.0], &mut |_| {
+        rng.gen::<u32>()
+    });
+    let b = cells(&[1024, 1024], &[18.7, 18.7], &[7.0, 11.0], &mut |_| {
+        rng.gen::<u32>()
+    });
     let mut g = c.benchmark_group("many_labels_u32");
     g.throughput(Throughput::Elements(a.len() as u64));
     g.sample_size(20);
-    g.bench_function("one_thread", |bench| bench.iter(|| black_box(contingency(&a, &b, None, &[], &[]))));
+    g.bench_function("one_thread", |bench| {
+        bench.iter(|| black_box(contingency(&a, &b, None, &[], &[])))
+    });
     g.finish();
 
     let shape = [128, 512, 512];
-    let a = cells(&shape, &[8.5, 8.5, 8.5], &[0.0, 0.0, 0.0], &mut |_| rng.gen::<u64>() >> 24);
-    let b = cells(&shape, &[8.5, 8.5, 8.5], &[3.0, 5.0, 2.0], &mut |_| rng.gen::<u64>() >> 24);
+    let a = cells(&shape, &[8.5, 8.5, 8.5], &[0.0, 0.0, 0.0], &mut |_| {
+        rng.gen::<u64>() >> 24
+    });
+    let b = cells(&shape, &[8.5, 8.5, 8.5], &[3.0, 5.0, 2.0], &mut |_| {
+        rng.gen::<u64>() >> 24
+    });
     let mut g = c.benchmark_group("huge_ids_u64");
     g.throughput(Throughput::Elements(a.len() as u64));
     g.sample_size(10);
-    g.bench_function("one_thread", |bench| bench.iter(|| black_box(contingency(&a, &b, None, &[], &[]))));
+    g.bench_function("one_thread", |bench| {
+        bench.iter(|| black_box(contingency(&a, &b, None, &[], &[])))
+    });
     g.finish();
 }
 
@@ -130,7 +160,10 @@ fn bench(c: &mut Criterion) {
 fn quick() {
     // This thread's CPU time, so that waiting for a busy CPU is not counted.
     let cpu = || -> f64 {
-        let mut t = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        let mut t = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
         // SAFETY: a valid clock id and a valid pointer.
         unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
         t.tv_sec as f64 + t.tv_nsec as f64 * 1e-9
@@ -151,24 +184,51 @@ fn quick() {
             black_box(contingency(a, b, None, &[], &[]));
         }
     });
-    let runs: usize = frames.iter().map(|(a, b)| (1..a.len()).filter(|&i| a[i] != a[i - 1] || b[i] != b[i - 1]).count()).sum();
-    println!("traffic_u16  {:8.1} Mpx/s  ({:.1} px per run)", px / t / 1e6, px / runs as f64);
+    let runs: usize = frames
+        .iter()
+        .map(|(a, b)| {
+            (1..a.len())
+                .filter(|&i| a[i] != a[i - 1] || b[i] != b[i - 1])
+                .count()
+        })
+        .sum();
+    println!(
+        "traffic_u16  {:8.1} Mpx/s  ({:.1} px per run)",
+        px / t / 1e6,
+        px / runs as f64
+    );
     let mut rng = StdRng::seed_from_u64(1);
-    let a = cells(&[1024, 1024], &[18.7, 18.7], &[0.0, 0.0], &mut |_| rng.gen::<u32>());
-    let b = cells(&[1024, 1024], &[18.7, 18.7], &[7.0, 11.0], &mut |_| rng.gen::<u32>());
+    let a = cells(&[1024, 1024], &[18.7, 18.7], &[0.0, 0.0], &mut |_| {
+        rng.gen::<u32>()
+    });
+    let b = cells(&[1024, 1024], &[18.7, 18.7], &[7.0, 11.0], &mut |_| {
+        rng.gen::<u32>()
+    });
     let t = best(&mut || {
         black_box(contingency(&a, &b, None, &[], &[]));
     });
     let c = contingency(&a, &b, None, &[], &[]);
-    println!("many_u32     {:8.1} Mpx/s  ({} pairs)", a.len() as f64 / t / 1e6, c.counts.len());
+    println!(
+        "many_u32     {:8.1} Mpx/s  ({} pairs)",
+        a.len() as f64 / t / 1e6,
+        c.counts.len()
+    );
     let shape = [128, 512, 512];
-    let a = cells(&shape, &[8.5, 8.5, 8.5], &[0.0, 0.0, 0.0], &mut |_| rng.gen::<u64>() >> 24);
-    let b = cells(&shape, &[8.5, 8.5, 8.5], &[3.0, 5.0, 2.0], &mut |_| rng.gen::<u64>() >> 24);
+    let a = cells(&shape, &[8.5, 8.5, 8.5], &[0.0, 0.0, 0.0], &mut |_| {
+        rng.gen::<u64>() >> 24
+    });
+    let b = cells(&shape, &[8.5, 8.5, 8.5], &[3.0, 5.0, 2.0], &mut |_| {
+        rng.gen::<u64>() >> 24
+    });
     let t = best(&mut || {
         black_box(contingency(&a, &b, None, &[], &[]));
     });
     let c = contingency(&a, &b, None, &[], &[]);
-    println!("huge_u64     {:8.1} Mpx/s  ({} pairs)", a.len() as f64 / t / 1e6, c.counts.len());
+    println!(
+        "huge_u64     {:8.1} Mpx/s  ({} pairs)",
+        a.len() as f64 / t / 1e6,
+        c.counts.len()
+    );
     let mut table = <u64 as _core::table::Label>::Table::default();
     let mut raw = Vec::new();
     let t = best(&mut || {
@@ -176,7 +236,10 @@ fn quick() {
         raw.clear();
         _core::table::PairTable::drain_into(&mut table, &mut raw);
     });
-    println!("  counting only {:8.1} Mpx/s (the rest is sorting and marginals)", a.len() as f64 / t / 1e6);
+    println!(
+        "  counting only {:8.1} Mpx/s (the rest is sorting and marginals)",
+        a.len() as f64 / t / 1e6
+    );
 }
 
 fn main() {

@@ -24,7 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-CDNET = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "cdnet2014_highway" / "groundtruth"
+CDNET = (
+    Path(__file__).resolve().parent.parent.parent
+    / "shared"
+    / "data"
+    / "cdnet2014_highway"
+    / "groundtruth"
+)
 
 
 def load_cellpose_metrics(full: bool):
@@ -88,7 +94,9 @@ def cases(seed=0):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--full", action="store_true", help="install cellpose with all its dependencies")
+    parser.add_argument(
+        "--full", action="store_true", help="install cellpose with all its dependencies"
+    )
     args = parser.parse_args(argv)
     metrics, cellpose_version = load_cellpose_metrics(args.full)
     from segconsist.compat import cellpose as ours
@@ -101,7 +109,10 @@ def main(argv=None):
             warnings.simplefilter("ignore", RuntimeWarning)
             want = metrics.average_precision(true, pred, threshold=thresholds)
             got = ours.average_precision(true, pred, threshold=thresholds)
-            same_ap = all(w.dtype == g.dtype and np.array_equal(w, g, equal_nan=True) for w, g in zip(want, got))
+            same_ap = all(
+                w.dtype == g.dtype and np.array_equal(w, g, equal_nan=True)
+                for w, g in zip(want, got)
+            )
             want_aji = metrics.aggregated_jaccard_index([true], [pred])
             got_aji = ours.aggregated_jaccard_index([true], [pred])
             same_aji = np.array_equal(want_aji, got_aji, equal_nan=True)
@@ -118,7 +129,10 @@ def main(argv=None):
         checked += 1
         mismatched += not ok
         if not ok:
-            print(f"MISMATCH {name}: average_precision {same_ap}, aji {same_aji}, mask_ious {same_ious}")
+            print(
+                f"MISMATCH {name}: average_precision {same_ap}, aji {same_aji}, mask_ious "
+                f"{same_ious}"
+            )
     print(f"{checked - mismatched} passed, {mismatched} failed")
     return 1 if mismatched else 0
 

@@ -63,8 +63,14 @@ def _ellipse(height, width, centre, axes, heading, grow=0.0, angle=False):
     """Bounding-box slices, inside mask (and angle around the centre) of a rotated ellipse."""
     ra, rb = axes[0] + grow, axes[1] + grow
     reach = ra + 1
-    y0, y1 = int(max(0, np.floor(centre[0] - reach))), int(min(height, np.ceil(centre[0] + reach) + 1))
-    x0, x1 = int(max(0, np.floor(centre[1] - reach))), int(min(width, np.ceil(centre[1] + reach) + 1))
+    y0, y1 = (
+        int(max(0, np.floor(centre[0] - reach))),
+        int(min(height, np.ceil(centre[0] + reach) + 1)),
+    )
+    x0, x1 = (
+        int(max(0, np.floor(centre[1] - reach))),
+        int(min(width, np.ceil(centre[1] + reach) + 1)),
+    )
     if y0 >= y1 or x0 >= x1:
         return None
     # float32 is plenty for pixel geometry and twice as fast
@@ -119,13 +125,15 @@ def traffic_frames(n_frames=200, height=576, width=768, seed=0):
     jitter = rng.normal(0, 1.5, (n_frames, N_OBJECTS, 2))
     margin = rng.uniform(3, 9, (n_frames, N_OBJECTS))
     spurious_centre = np.stack(
-        [rng.uniform(0.1, 0.9, N_SPURIOUS) * height, rng.uniform(0.1, 0.9, N_SPURIOUS) * width], axis=1
+        [rng.uniform(0.1, 0.9, N_SPURIOUS) * height, rng.uniform(0.1, 0.9, N_SPURIOUS) * width],
+        axis=1,
     )
     spurious_radius = rng.uniform(14, 34, N_SPURIOUS)
     spurious_lobes = rng.integers(2, 6, N_SPURIOUS)
-    spurious_phase = rng.uniform(0, 2 * np.pi, (n_frames, N_SPURIOUS)) * 0.2 + np.linspace(
-        0, 6, n_frames
-    )[:, None]
+    spurious_phase = (
+        rng.uniform(0, 2 * np.pi, (n_frames, N_SPURIOUS)) * 0.2
+        + np.linspace(0, 6, n_frames)[:, None]
+    )
     spurious_drift = rng.normal(0, 2.0, (n_frames, N_SPURIOUS, 2))
     permutations = np.argsort(rng.random((n_frames, 64)), axis=1) + 2
     # untextured patches: two coarse random fields, blended over time
@@ -149,8 +157,14 @@ def traffic_frames(n_frames=200, height=576, width=768, seed=0):
 
         labels = iter(permutations[t])
         for k in range(N_SPURIOUS):
-            star = _star(height, width, spurious_centre[k] + spurious_drift[t, k],
-                         spurious_radius[k], spurious_lobes[k], spurious_phase[t, k])
+            star = _star(
+                height,
+                width,
+                spurious_centre[k] + spurious_drift[t, k],
+                spurious_radius[k],
+                spurious_lobes[k],
+                spurious_phase[t, k],
+            )
             if star is not None:
                 window, inside = star
                 frame_b[window][inside] = next(labels)
@@ -162,8 +176,15 @@ def traffic_frames(n_frames=200, height=576, width=768, seed=0):
             frame_a[window][inside] = tracks["ids"][k]
             if speeds[t, k] < 0.3:
                 continue  # no flow, no motion segment: the vehicle melts into the background
-            grown = _ellipse(height, width, centres[t, k] + jitter[t, k], axes[k], headings[k],
-                             grow=margin[t, k], angle=True)
+            grown = _ellipse(
+                height,
+                width,
+                centres[t, k] + jitter[t, k],
+                axes[k],
+                headings[k],
+                grow=margin[t, k],
+                angle=True,
+            )
             window, inside, angle = grown
             # over-segmentation: the segment splits into sectors around the vehicle's centre
             sector = ((angle + piece_phase[t, k]) % (2 * np.pi)) * (pieces[t, k] / (2 * np.pi))

@@ -1,9 +1,10 @@
-"""Make segmentation B of the bundled demo: an optical-flow motion segmentation of CDnet 2014 highway.
+"""Make segmentation B of the bundled demo: optical-flow motion segmentation of CDnet highway.
 
 `segconsist demo` compares two segmentations of the same frames. A is the CDnet ground truth
-(vehicles, gt == 255). B is made here, the way the seed paper's motion segmenter works: dense optical
-flow, cut into segments at flow discontinuities, with one large stationary segment and with pixels
-left unsegmented where the grey values are too uniform to estimate flow and along the image border.
+(vehicles, gt == 255). B is made here, the way the source paper's motion segmenter works: dense
+optical flow, cut into segments at flow discontinuities, with one large stationary segment and
+with pixels left unsegmented where the grey values are too uniform to estimate flow and along
+the image border.
 
 For every frame t in 470..1700 (the frames with ground truth):
 
@@ -22,9 +23,10 @@ For every frame t in 470..1700 (the frames with ground truth):
    4-connected components of the remaining moving pixels, dropping components smaller than
    MIN_SEGMENT pixels (they become label 0).
 
-Farneback's polynomial expansion averages over a window, so a moving segment spills a few pixels past
-the car into homogeneous road, far cars are too slow to leave the stationary segment, and touching
-cars in a queue merge into one segment: the phenomena the consistency test is meant to expose.
+Farneback's polynomial expansion averages over a window, so a moving segment spills a few pixels
+past the car into homogeneous road, far cars are too slow to leave the stationary segment, and
+touching cars in a queue merge into one segment: the phenomena the consistency test is meant to
+expose.
 
 Outputs, under --out (default: data/highway of this repository):
     motion/moNNNNNN.png     16-bit single-channel PNG labels, one per frame 470..1700
@@ -64,7 +66,9 @@ FIRST_FRAME, LAST_FRAME = 470, 1700  # temporalROI.txt of the source: frames wit
 
 # Flow
 FRAME_STEP = 2  # flow between t and t - FRAME_STEP
-FARNEBACK = dict(pyr_scale=0.5, levels=3, winsize=11, iterations=3, poly_n=5, poly_sigma=1.1, flags=0)
+FARNEBACK = dict(
+    pyr_scale=0.5, levels=3, winsize=11, iterations=3, poly_n=5, poly_sigma=1.1, flags=0
+)
 
 # Segmentation thresholds (flow in px per FRAME_STEP frames, grey values 0..255)
 TEXTURE_SIGMA = 3.0  # Gaussian window of the structure tensor, px
@@ -167,7 +171,9 @@ def make(source: Path, out: Path, first: int, last: int) -> None:
                 frames[needed] = read_grey(source / "input" / f"in{needed:06d}.jpg")
         labels = segment_motion(frames[number], frames[number - FRAME_STEP])
         write_png_atomically(motion_dir / f"mo{number:06d}.png", labels)
-        copy_atomically(source / "groundtruth" / f"gt{number:06d}.png", gt_dir / f"gt{number:06d}.png")
+        copy_atomically(
+            source / "groundtruth" / f"gt{number:06d}.png", gt_dir / f"gt{number:06d}.png"
+        )
         frames.pop(number - FRAME_STEP)
         if (number - first) % 100 == 0 or number == last:
             done = number - first + 1
@@ -210,7 +216,10 @@ def check(out: Path, first: int, last: int) -> np.ndarray:
     values = np.asarray(values)
     q25, q50, q75 = np.percentile(values, [25, 50, 75])
     print(f"vehicle-frames (blobs >= {MIN_VEHICLE} px): {values.size}")
-    print(f"best-segment IoU: median {q50:.3f}, quartiles {q25:.3f} / {q75:.3f}, mean {values.mean():.3f}")
+    print(
+        f"best-segment IoU: median {q50:.3f}, quartiles {q25:.3f} / {q75:.3f}, mean "
+        f"{values.mean():.3f}"
+    )
     print(
         f"fraction > 0.33: {(values > 0.33).mean():.3f}; > 0.5: {(values > 0.5).mean():.3f};"
         f" < 0.05: {(values < 0.05).mean():.3f}"
@@ -224,17 +233,25 @@ def check(out: Path, first: int, last: int) -> np.ndarray:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
-        "--source", type=Path, default=DEFAULT_SOURCE, help="CDnet highway folder (input/, groundtruth/)"
+        "--source",
+        type=Path,
+        default=DEFAULT_SOURCE,
+        help="CDnet highway folder (input/, groundtruth/)",
     )
     parser.add_argument(
-        "--out", type=Path, default=DEFAULT_OUT, help="where to write motion/, groundtruth/, temporalROI.txt"
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        help="where to write motion/, groundtruth/, temporalROI.txt",
     )
     parser.add_argument("--first", type=int, default=FIRST_FRAME)
     parser.add_argument("--last", type=int, default=LAST_FRAME)
     parser.add_argument(
         "--check", action="store_true", help="afterwards, print best-segment IoU of the vehicles"
     )
-    parser.add_argument("--check-only", action="store_true", help="only run the check on existing output")
+    parser.add_argument(
+        "--check-only", action="store_true", help="only run the check on existing output"
+    )
     args = parser.parse_args(argv)
     if not (args.source / "input").is_dir():
         parser.error(f"no input/ folder in {args.source}; pass --source")

@@ -20,4 +20,8 @@ for t in range(2):
 
 print(segconsist.overlap_frames(a, b).to_pandas().to_string(index=False))
 print()
-print(segconsist.consistency(a, b).table[["frame", "object", "best_segment", "max_consistency", "consistency_best_union"]].to_string(index=False))
+print(
+    segconsist.consistency(a, b)
+    .table[["frame", "object", "best_segment", "max_consistency", "consistency_best_union"]]
+    .to_string(index=False)
+)

@@ -23,6 +23,9 @@ pub struct FramePair<'a, T> {
     pub mask: Option<&'a [bool]>,
 }
 
+/// The (label in A, label in B, count) triples of one frame or block, unsorted.
+type RawTable<T> = Vec<(T, T, u64)>;
+
 /// Below this many pixels a block is not worth its own task.
 const MIN_BLOCK: usize = 1 << 16;
 
@@ -62,7 +65,12 @@ pub fn contingency_frames<T: Label>(
     let count_unit = |table: &mut Pooled<T::Table>, (f, r): &(usize, Range<usize>)| {
         let table = table.get();
         let fr = &frames[*f];
-        count_pairs(&fr.a[r.clone()], &fr.b[r.clone()], fr.mask.map(|m| &m[r.clone()]), table);
+        count_pairs(
+            &fr.a[r.clone()],
+            &fr.b[r.clone()],
+            fr.mask.map(|m| &m[r.clone()]),
+            table,
+        );
         let mut raw = Vec::new();
         table.drain_into(&mut raw);
         (*f, raw)
@@ -74,10 +82,13 @@ pub fn contingency_frames<T: Label>(
             let (f, raw) = count_unit(&mut table, u);
             out[f].extend(raw);
         }
-        return out.into_iter().map(|raw| finish(raw, ignore_a, ignore_b)).collect();
+        return out
+            .into_iter()
+            .map(|raw| finish(raw, ignore_a, ignore_b))
+            .collect();
     }
     pool(threads).install(|| {
-        let raws: Vec<(usize, Vec<(T, T, u64)>)> =
+        let raws: Vec<(usize, RawTable<T>)> =
             work.par_iter().map_init(Pooled::take, count_unit).collect();
         // Units are in frame order: gather each frame's partial tables.
         let mut per_frame: Vec<Vec<(T, T, u64)>> = (0..frames.len()).map(|_| Vec::new()).collect();
@@ -88,7 +99,10 @@ pub fn contingency_frames<T: Label>(
                 per_frame[f].extend(raw);
             }
         }
-        per_frame.into_par_iter().map(|raw| finish(raw, ignore_a, ignore_b)).collect()
+        per_frame
+            .into_par_iter()
+            .map(|raw| finish(raw, ignore_a, ignore_b))
+            .collect()
     })
 }
 
@@ -119,7 +133,9 @@ impl<P: PairTableAny> Pooled<P> {
     fn take() -> Self {
         let mut kept = TABLES.lock().unwrap_or_else(|e| e.into_inner());
         let found = kept.iter().position(|t| t.is::<P>());
-        let table = found.and_then(|k| kept.swap_remove(k).downcast::<P>().ok()).map_or_else(P::default, |t| *t);
+        let table = found
+            .and_then(|k| kept.swap_remove(k).downcast::<P>().ok())
+            .map_or_else(P::default, |t| *t);
         Pooled(Some(table))
     }
 
@@ -176,30 +192,53 @@ mod tests {
         let a: Vec<u32> = (0..n).map(|i| ((i / 97) % 13) as u32 * 1_000_003).collect();
         let b: Vec<u32> = (0..n).map(|i| ((i / 61) % 7) as u32).collect();
         let m: Vec<bool> = (0..n).map(|i| i % 1001 != 0).collect();
-        let one = [FramePair { a: &a, b: &b, mask: Some(&m) }];
+        let one = [FramePair {
+            a: &a,
+            b: &b,
+            mask: Some(&m),
+        }];
         let want = contingency(&a, &b, Some(&m), &[0], &[]);
         for threads in [1, 2, 3, 8] {
             let got = contingency_frames(&one, &[0], &[], threads);
             assert_eq!(got, vec![want.clone()], "threads={threads}");
         }
-        let many: Vec<_> = (0..9).map(|k| FramePair { a: &a[k..], b: &b[k..], mask: None }).collect();
+        let many: Vec<_> = (0..9)
+            .map(|k| FramePair {
+                a: &a[k..],
+                b: &b[k..],
+                mask: None,
+            })
+            .collect();
         let serial = contingency_frames(&many, &[], &[], 1);
         assert_eq!(contingency_frames(&many, &[], &[], 2), serial);
         assert_eq!(serial[3], contingency(&a[3..], &b[3..], None, &[], &[]));
         // Unmasked, split into blocks.
-        let rows = [FramePair { a: &a[..n / 100 * 100], b: &b[..n / 100 * 100], mask: None }];
+        let rows = [FramePair {
+            a: &a[..n / 100 * 100],
+            b: &b[..n / 100 * 100],
+            mask: None,
+        }];
         let want = contingency(rows[0].a, rows[0].b, None, &[], &[]);
         for threads in [1, 2, 3] {
-            assert_eq!(contingency_frames(&rows, &[], &[], threads), vec![want.clone()]);
+            assert_eq!(
+                contingency_frames(&rows, &[], &[], threads),
+                vec![want.clone()]
+            );
         }
     }
 
     #[test]
     fn empty_frames_give_empty_tables() {
         let e: [u16; 0] = [];
-        let frames = [FramePair { a: &e[..], b: &e[..], mask: None }; 3];
+        let frames = [FramePair {
+            a: &e[..],
+            b: &e[..],
+            mask: None,
+        }; 3];
         let got = contingency_frames(&frames, &[], &[], 2);
         assert_eq!(got.len(), 3);
-        assert!(got.iter().all(|c| c.counts.is_empty() && c.labels_a.is_empty()));
+        assert!(got
+            .iter()
+            .all(|c| c.counts.is_empty() && c.labels_a.is_empty()));
     }
 }

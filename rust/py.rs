@@ -28,7 +28,8 @@ impl From<Error> for PyErr {
 }
 
 fn slice<'a, T: Element>(arr: &'a PyReadonlyArrayDyn<'_, T>, what: &str) -> Result<&'a [T], Error> {
-    arr.as_slice().map_err(|_| Error::Value(format!("{what} must be C-contiguous")))
+    arr.as_slice()
+        .map_err(|_| Error::Value(format!("{what} must be C-contiguous")))
 }
 
 /// Cut the listed arrays into frames of `frame_len` pixels; item `i` holds
@@ -40,7 +41,11 @@ fn cut<'a, T: Element>(
     what: &str,
 ) -> Result<Vec<&'a [T]>, Error> {
     if items.len() != frames_per_item.len() {
-        return Err(Error::Value(format!("{what}: {} arrays for {} frame counts", items.len(), frames_per_item.len())));
+        return Err(Error::Value(format!(
+            "{what}: {} arrays for {} frame counts",
+            items.len(),
+            frames_per_item.len()
+        )));
     }
     let mut out = Vec::new();
     for (k, (item, &nf)) in items.iter().zip(frames_per_item).enumerate() {
@@ -72,28 +77,41 @@ fn run<'py, T: Label + Element + for<'a> FromPyObject<'a, 'py>>(
 ) -> PyResult<Bound<'py, PyTuple>> {
     let a: Vec<PyReadonlyArrayDyn<'py, T>> = a.extract()?;
     let b: Vec<PyReadonlyArrayDyn<'py, T>> = b.extract()?;
-    let masks: Option<Vec<PyReadonlyArrayDyn<'py, bool>>> = masks.map(|m| m.extract()).transpose()?;
+    let masks: Option<Vec<PyReadonlyArrayDyn<'py, bool>>> =
+        masks.map(|m| m.extract()).transpose()?;
     let a_frames = cut(&a, &frames_per_item, frame_len, "a")?;
     let b_frames = cut(&b, &frames_per_item, frame_len, "b")?;
     let n = a_frames.len();
     // A mask is either one frame shared by all frames or laid out like the labels.
     let mask_frames: Vec<Option<&[bool]>> = match &masks {
         None => vec![None; n],
-        Some(m) if m.len() == 1 && slice(&m[0], "mask")?.len() == frame_len => vec![Some(slice(&m[0], "mask")?); n],
-        Some(m) => cut(m, &frames_per_item, frame_len, "mask")?.into_iter().map(Some).collect(),
+        Some(m) if m.len() == 1 && slice(&m[0], "mask")?.len() == frame_len => {
+            vec![Some(slice(&m[0], "mask")?); n]
+        }
+        Some(m) => cut(m, &frames_per_item, frame_len, "mask")?
+            .into_iter()
+            .map(Some)
+            .collect(),
     };
     let pairs: Vec<FramePair<'_, T>> = (0..n)
-        .map(|f| FramePair { a: a_frames[f], b: b_frames[f], mask: mask_frames[f] })
+        .map(|f| FramePair {
+            a: a_frames[f],
+            b: b_frames[f],
+            mask: mask_frames[f],
+        })
         .collect();
     let (mut ignore_a, mut ignore_b) = (ignore_a, ignore_b);
     ignore_a.sort_unstable();
     ignore_b.sort_unstable();
     let tables = py.detach(|| contingency_frames(&pairs, &ignore_a, &ignore_b, threads));
-    Ok(to_python(py, tables)?)
+    to_python(py, tables)
 }
 
 /// Concatenate per-frame tables into flat arrays with offsets, indices global.
-fn to_python<'py, T: Label + Element>(py: Python<'py>, tables: Vec<Contingency<T>>) -> PyResult<Bound<'py, PyTuple>> {
+fn to_python<'py, T: Label + Element>(
+    py: Python<'py>,
+    tables: Vec<Contingency<T>>,
+) -> PyResult<Bound<'py, PyTuple>> {
     let n_pairs: usize = tables.iter().map(|t| t.counts.len()).sum();
     let n_a: usize = tables.iter().map(|t| t.labels_a.len()).sum();
     let n_b: usize = tables.iter().map(|t| t.labels_b.len()).sum();

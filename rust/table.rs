@@ -17,7 +17,9 @@
 use std::hash::Hash;
 
 /// A label type the kernel can count: the eight integer widths, signed or not.
-pub trait Label: Copy + Ord + Eq + Hash + Send + Sync + Default + std::fmt::Debug + 'static {
+pub trait Label:
+    Copy + Ord + Eq + Hash + Send + Sync + Default + std::fmt::Debug + 'static
+{
     /// The table that suits this type.
     type Table: PairTable<Self> + Footprint + 'static;
     /// The bit pattern, zero-extended; only used for hashing.
@@ -33,7 +35,13 @@ pub const STARTS_SLACK: usize = 40;
 
 /// Portable run-start detection: branch-free, one pixel at a time.
 #[inline(always)]
-fn find_starts_scalar<T: PartialEq + Copy>(a: &[T], b: &[T], starts: &mut [u32], from: usize, mut k: usize) -> usize {
+fn find_starts_scalar<T: PartialEq + Copy>(
+    a: &[T],
+    b: &[T],
+    starts: &mut [u32],
+    from: usize,
+    mut k: usize,
+) -> usize {
     let n = a.len();
     if n == 0 {
         return 0;
@@ -155,7 +163,10 @@ pub struct DenseTable {
 
 impl Default for DenseTable {
     fn default() -> Self {
-        DenseTable { counts: vec![0; 1 << 16], used: Vec::new() }
+        DenseTable {
+            counts: vec![0; 1 << 16],
+            used: Vec::new(),
+        }
     }
 }
 
@@ -225,7 +236,11 @@ const MIN_BITS: u32 = 8;
 
 impl<T: Label> Default for HashTable<T> {
     fn default() -> Self {
-        HashTable { slots: vec![Slot::default(); 1 << MIN_BITS], used: Vec::new(), shift: 64 - MIN_BITS }
+        HashTable {
+            slots: vec![Slot::default(); 1 << MIN_BITS],
+            used: Vec::new(),
+            shift: 64 - MIN_BITS,
+        }
     }
 }
 
@@ -233,7 +248,8 @@ impl<T: Label> HashTable<T> {
     #[inline(always)]
     fn home(&self, a: T, b: T) -> usize {
         // Multiplicative hashing of both halves; the top bits index the table.
-        let h = (a.bits().wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ b.bits()).wrapping_mul(0xD6E8_FEB8_6659_FD93);
+        let h = (a.bits().wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ b.bits())
+            .wrapping_mul(0xD6E8_FEB8_6659_FD93);
         (h >> self.shift) as usize
     }
 
@@ -294,12 +310,13 @@ impl<T: Label> PairTable<T> for HashTable<T> {
         {
             let p = self.slots.as_ptr().wrapping_add(self.home(a, b));
             // SAFETY: prefetching is a hint and never faults, whatever the address.
-            unsafe { std::arch::x86_64::_mm_prefetch(p as *const i8, std::arch::x86_64::_MM_HINT_T0) };
+            unsafe {
+                std::arch::x86_64::_mm_prefetch(p as *const i8, std::arch::x86_64::_MM_HINT_T0)
+            };
         }
         #[cfg(not(target_arch = "x86_64"))]
         let _ = (a, b);
     }
-
 
     fn drain_into(&mut self, out: &mut Vec<(T, T, u64)>) {
         out.reserve(self.used.len());
@@ -428,7 +445,11 @@ fn mask_run_end(m: &[bool], start: usize, end: usize) -> usize {
         // SAFETY: bool is one byte holding 0 or 1.
         unsafe { std::slice::from_raw_parts(m.as_ptr() as *const u8, end) }
     };
-    let p = if m[start] { 0x0101_0101_0101_0101u64 } else { 0 };
+    let p = if m[start] {
+        0x0101_0101_0101_0101u64
+    } else {
+        0
+    };
     let mut at = start + 1;
     while at + 8 <= end {
         let x = word(bytes, at) ^ p;
@@ -525,7 +546,12 @@ fn count_blocks<T: Label, P: PairTable<T>>(a: &[T], b: &[T], table: &mut P) {
 ///
 /// # Panics
 /// If the lengths differ: the bindings check shapes before calling.
-pub fn count_pairs<T: Label, P: PairTable<T>>(a: &[T], b: &[T], mask: Option<&[bool]>, table: &mut P) {
+pub fn count_pairs<T: Label, P: PairTable<T>>(
+    a: &[T],
+    b: &[T],
+    mask: Option<&[bool]>,
+    table: &mut P,
+) {
     assert_eq!(a.len(), b.len(), "label slices of different lengths");
     match mask {
         None => count_blocks(a, b, table),
@@ -553,11 +579,17 @@ pub struct Contingency<T> {
 
 /// Sort raw (a, b, n) triples, sum duplicates (from merged partial tables), drop
 /// ignored labels and derive both marginals. `ignore_a` / `ignore_b` must be sorted.
-pub fn finish<T: Label>(mut raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -> Contingency<T> {
+pub fn finish<T: Label>(
+    mut raw: Vec<(T, T, u64)>,
+    ignore_a: &[T],
+    ignore_b: &[T],
+) -> Contingency<T> {
     if !ignore_a.is_empty() || !ignore_b.is_empty() {
-        raw.retain(|&(a, b, _)| ignore_a.binary_search(&a).is_err() && ignore_b.binary_search(&b).is_err());
+        raw.retain(|&(a, b, _)| {
+            ignore_a.binary_search(&a).is_err() && ignore_b.binary_search(&b).is_err()
+        });
     }
-    raw.sort_unstable_by(|x, y| (x.0, x.1).cmp(&(y.0, y.1)));
+    raw.sort_unstable_by_key(|x| (x.0, x.1));
     let mut out = Contingency::default();
     out.pairs_a.reserve(raw.len());
     out.pairs_b.reserve(raw.len());
@@ -606,8 +638,15 @@ struct LabelIndex<'a, T> {
 
 impl<'a, T: Label> LabelIndex<'a, T> {
     fn new(labels: &'a [T]) -> Self {
-        let bits = (labels.len() * 2).next_power_of_two().trailing_zeros().max(4);
-        let mut index = LabelIndex { labels, slots: vec![u32::MAX; 1 << bits], shift: 64 - bits };
+        let bits = (labels.len() * 2)
+            .next_power_of_two()
+            .trailing_zeros()
+            .max(4);
+        let mut index = LabelIndex {
+            labels,
+            slots: vec![u32::MAX; 1 << bits],
+            shift: 64 - bits,
+        };
         let mask = index.slots.len() - 1;
         for (k, &x) in labels.iter().enumerate() {
             let mut i = index.home(x);
@@ -640,7 +679,13 @@ impl<'a, T: Label> LabelIndex<'a, T> {
 }
 
 /// The whole table of one image pair, single-threaded.
-pub fn contingency<T: Label>(a: &[T], b: &[T], mask: Option<&[bool]>, ignore_a: &[T], ignore_b: &[T]) -> Contingency<T> {
+pub fn contingency<T: Label>(
+    a: &[T],
+    b: &[T],
+    mask: Option<&[bool]>,
+    ignore_a: &[T],
+    ignore_b: &[T],
+) -> Contingency<T> {
     let mut table = T::Table::default();
     count_pairs(a, b, mask, &mut table);
     let mut raw = Vec::new();
@@ -676,11 +721,19 @@ mod tests {
             .collect();
         assert_eq!(got_map, want);
         let keys: Vec<_> = want.keys().copied().collect();
-        let got_keys: Vec<_> = got.pairs_a.iter().copied().zip(got.pairs_b.iter().copied()).collect();
+        let got_keys: Vec<_> = got
+            .pairs_a
+            .iter()
+            .copied()
+            .zip(got.pairs_b.iter().copied())
+            .collect();
         assert_eq!(got_keys, keys, "pairs must come sorted");
         let total: u64 = got.areas_a.iter().sum();
         assert_eq!(total, got.areas_b.iter().sum::<u64>());
-        assert_eq!(total as usize, m.map_or(a.len(), |m| m.iter().filter(|&&x| x).count()));
+        assert_eq!(
+            total as usize,
+            m.map_or(a.len(), |m| m.iter().filter(|&&x| x).count())
+        );
         for (k, &ia) in got.index_a.iter().enumerate() {
             assert_eq!(got.labels_a[ia as usize], got.pairs_a[k]);
             assert_eq!(got.labels_b[got.index_b[k] as usize], got.pairs_b[k]);

@@ -68,7 +68,9 @@ def reference_iou(ref):
     area_a = dict(zip(ref["labels_a"].tolist(), ref["areas_a"].tolist()))
     area_b = dict(zip(ref["labels_b"].tolist(), ref["areas_b"].tolist()))
     out = []
-    for la, lb, n in zip(ref["pairs_a"].tolist(), ref["pairs_b"].tolist(), ref["intersections"].tolist()):
+    for la, lb, n in zip(
+        ref["pairs_a"].tolist(), ref["pairs_b"].tolist(), ref["intersections"].tolist()
+    ):
         out.append(n / (area_a[la] + area_b[lb] - n))
     return np.array(out, dtype=np.float64)
 
@@ -88,8 +90,15 @@ def reference_frame_overlaps(a, b, ignore_a=(), ignore_b=(), mask=None):
             mask = np.asarray(mask, dtype=bool)
             m = mask[t] if mask.ndim == np.ndim(fa) + 1 else mask
         # one common dtype: reference_overlap's np.unique(axis=0) cannot stack mixed dtypes
-        frames.append(reference_overlap(np.asarray(fa).astype(np.int64), np.asarray(fb).astype(np.int64),
-                                        ignore_a, ignore_b, m))
+        frames.append(
+            reference_overlap(
+                np.asarray(fa).astype(np.int64),
+                np.asarray(fb).astype(np.int64),
+                ignore_a,
+                ignore_b,
+                m,
+            )
+        )
     dtype_a = np.asarray(a[0]).dtype if len(frames) else np.dtype(np.int64)
     dtype_b = np.asarray(b[0]).dtype if len(frames) else np.dtype(np.int64)
 
@@ -113,8 +122,12 @@ def reference_frame_overlaps(a, b, ignore_a=(), ignore_b=(), mask=None):
         pair_offsets=offsets("pairs_a"),
     )
     out.frames = np.repeat(np.arange(len(frames)), np.diff(out.pair_offsets)).astype(np.int64)
-    out.label_frames_a = np.repeat(np.arange(len(frames)), np.diff(out.label_offsets_a)).astype(np.int64)
-    out.label_frames_b = np.repeat(np.arange(len(frames)), np.diff(out.label_offsets_b)).astype(np.int64)
+    out.label_frames_a = np.repeat(np.arange(len(frames)), np.diff(out.label_offsets_a)).astype(
+        np.int64
+    )
+    out.label_frames_b = np.repeat(np.arange(len(frames)), np.diff(out.label_offsets_b)).astype(
+        np.int64
+    )
     index_a, index_b = [], []
     for t, f in enumerate(frames):
         index_a.append(out.label_offsets_a[t] + np.searchsorted(f["labels_a"], f["pairs_a"]))
@@ -152,8 +165,9 @@ def reference_best_union_bruteforce(area_a, segments):
     return best, size
 
 
-def reference_consistency(a, b, background_a=0, background_b=0, ignore_a=(), ignore_b=(), mask=None,
-                          brute_force=False):
+def reference_consistency(
+    a, b, background_a=0, background_b=0, ignore_a=(), ignore_b=(), mask=None, brute_force=False
+):
     """The per-(frame, object) table by explicit loops over pixels and exact fractions.
 
     Returns a list of dicts keyed like ``Consistency.table`` (values as Python numbers, fractions
@@ -184,11 +198,20 @@ def reference_consistency(a, b, background_a=0, background_b=0, ignore_a=(), ign
             if obj == background_a:
                 continue
             segs = sorted((lb, n) for (la, lb), n in inter.items() if la == obj)
-            ranked = sorted(segs, key=lambda s: (-Fraction(s[1], area[obj] + size[s[0]] - s[1]), s[0]))
+            ranked = sorted(
+                segs, key=lambda s: (-Fraction(s[1], area[obj] + size[s[0]] - s[1]), s[0])
+            )
             row = {"frame": t, "object": obj, "area": area[obj], "n_overlapping": len(segs)}
             if not ranked:
-                row.update(best_segment=None, max_consistency=0.0, consistency_k2=0.0, best_prefix_k=0,
-                           consistency_best_prefix=0.0, best_union_size=0, consistency_best_union=0.0)
+                row.update(
+                    best_segment=None,
+                    max_consistency=0.0,
+                    consistency_k2=0.0,
+                    best_prefix_k=0,
+                    consistency_best_prefix=0.0,
+                    best_union_size=0,
+                    consistency_best_union=0.0,
+                )
                 rows.append(row)
                 continue
             chosen = [(n, size[lb]) for lb, n in ranked]
@@ -206,7 +229,9 @@ def reference_consistency(a, b, background_a=0, background_b=0, ignore_a=(), ign
             else:
                 # the threshold rule, applied with exact fractions
                 by_fraction = sorted(chosen, key=lambda s: -Fraction(s[0], s[1]))
-                values = [_union_ratio(area[obj], by_fraction[:k]) for k in range(1, len(chosen) + 1)]
+                values = [
+                    _union_ratio(area[obj], by_fraction[:k]) for k in range(1, len(chosen) + 1)
+                ]
                 best = max(values)
                 k = values.index(best) + 1
             row.update(best_union_size=k, consistency_best_union=float(best))

@@ -98,7 +98,9 @@ def test_nearest_seed_labels_is_voronoi():
         ids = np.arange(1, int(np.prod(grid)) + 1, dtype=np.uint32)
         labels = bench_core.nearest_seed_labels(shape, spacing, seeds, ids, block_pixels=300)
         centres = np.stack(np.meshgrid(*[np.arange(s) + 0.5 for s in shape], indexing="ij"), -1)
-        distance = ((centres.reshape(-1, 1, len(shape)) - seeds.reshape(1, -1, len(shape))) ** 2).sum(-1)
+        distance = (
+            (centres.reshape(-1, 1, len(shape)) - seeds.reshape(1, -1, len(shape))) ** 2
+        ).sum(-1)
         brute = ids[distance.argmin(axis=1)].reshape(shape)
         # near-ties may go either way (the search keeps a few low bits for the candidate's number)
         assert np.mean(labels == brute) > 0.999
@@ -106,7 +108,10 @@ def test_nearest_seed_labels_is_voronoi():
 
 def test_segconsist_equals_numpy_on_generated_inputs(many, huge):
     a, b = many
-    small_a, small_b = np.ascontiguousarray(a[0, :256, :256]), np.ascontiguousarray(b[0, :256, :256])
+    small_a, small_b = (
+        np.ascontiguousarray(a[0, :256, :256]),
+        np.ascontiguousarray(b[0, :256, :256]),
+    )
     assert_same_table(segconsist.overlap(small_a, small_b), small_a, small_b)
     a, b = huge
     assert_same_table(segconsist.overlap(a[:4], b[:4]), a[:4], b[:4])
@@ -119,7 +124,11 @@ def test_segconsist_equals_numpy_on_generated_inputs(many, huge):
 def test_peers_agree_with_segconsist_on_a_small_input():
     a, b = traffic_frames(n_frames=1, height=64, width=96)
     expected = bench_core.canonical("segconsist", segconsist.overlap(a[0], b[0]), a.dtype, b.dtype)
-    for label in ("np.bincount(a*nb+b)", "np.unique packed 64-bit key", "np.unique packed key, ids relabelled first"):
+    for label in (
+        "np.bincount(a*nb+b)",
+        "np.unique packed 64-bit key",
+        "np.unique packed key, ids relabelled first",
+    ):
         table = bench_core.PER_IMAGE[label](a[0], b[0])
         got = bench_core.canonical(label, table, a.dtype, b.dtype)
         for x, y in zip(got, expected):

@@ -51,13 +51,13 @@ def traffic(n_frames=12, shape=SHAPE, seed=0):
     for t in range(n_frames):
         for k, (top, size, speed) in enumerate(((3, 6, 1), (12, 5, 2), (17, 4, 0))):
             left = (2 + speed * t + 7 * k) % (width - size - 2)
-            a[t, top:top + size, left:left + size] = k + 1
+            a[t, top : top + size, left : left + size] = k + 1
             grow = int(rng.integers(0, 3))
             label = 10 + 3 * k + int(rng.integers(0, 2))
             columns = slice(max(0, left - grow), left + size + grow)
-            b[t, max(0, top - grow):top + size + grow, columns] = label
+            b[t, max(0, top - grow) : top + size + grow, columns] = label
             if rng.random() < 0.4:  # over-segmentation: the lower half is another segment
-                b[t, top + size // 2:top + size + grow, columns] = label + 1
+                b[t, top + size // 2 : top + size + grow, columns] = label + 1
         b[t, 2:4, 2:6] = 0  # a patch without texture
     return a, b
 
@@ -96,8 +96,13 @@ def write_source(path: Path, stack: np.ndarray, kind: str) -> str:
         return str(path) + ".npz"
     if kind == "zarr":
         zarr = pytest.importorskip("zarr")
-        array = zarr.open(str(path) + ".zarr", mode="w", shape=stack.shape,
-                          chunks=(1,) + stack.shape[1:], dtype=stack.dtype)
+        array = zarr.open(
+            str(path) + ".zarr",
+            mode="w",
+            shape=stack.shape,
+            chunks=(1,) + stack.shape[1:],
+            dtype=stack.dtype,
+        )
         array[:] = stack
         return str(path) + ".zarr"
     raise ValueError(kind)
@@ -115,7 +120,10 @@ def run_process(*args, env=None, expect=None, timeout=300):
     environment.update(env or {})
     done = subprocess.run(
         [sys.executable, "-m", "segconsist", *map(str, args)],
-        capture_output=True, text=True, env=environment, timeout=timeout,
+        capture_output=True,
+        text=True,
+        env=environment,
+        timeout=timeout,
     )
     assert "Traceback" not in done.stderr, done.stderr
     if expect is not None:
@@ -146,8 +154,13 @@ def assert_matches_reference(table: pd.DataFrame, reference: pd.DataFrame) -> No
             got = got.astype("Int64").fillna(-1).astype(np.int64)
             want = want.astype("Int64").fillna(-1).astype(np.int64)
         if want.dtype.kind == "f":
-            np.testing.assert_allclose(got.to_numpy(np.float64), want.to_numpy(np.float64),
-                                       rtol=0, atol=1e-12, err_msg=column)
+            np.testing.assert_allclose(
+                got.to_numpy(np.float64),
+                want.to_numpy(np.float64),
+                rtol=0,
+                atol=1e-12,
+                err_msg=column,
+            )
         else:
             got, want = got.to_numpy().astype(np.int64), want.to_numpy().astype(np.int64)
             assert got.tolist() == want.tolist(), column
@@ -158,16 +171,18 @@ def outputs_equal(first: Path, second: Path) -> None:
     pd.testing.assert_frame_equal(read_table(first), read_table(second))
     for name in ("table.csv", "summary.csv", "review.csv"):
         assert (first / name).read_bytes() == (second / name).read_bytes(), name
-    assert sorted(p.name for p in (first / "figures").iterdir()) == \
-        sorted(p.name for p in (second / "figures").iterdir())
+    assert sorted(p.name for p in (first / "figures").iterdir()) == sorted(
+        p.name for p in (second / "figures").iterdir()
+    )
 
 
 # ----------------------------------------------------------------------------------------------
 # Formats and the per-frame table
 
 
-@pytest.mark.parametrize("kind", ["png8", "png16", "palette", "tiff", "multitiff", "npy", "npz",
-                                  "zarr"])
+@pytest.mark.parametrize(
+    "kind", ["png8", "png16", "palette", "tiff", "multitiff", "npy", "npz", "zarr"]
+)
 def test_formats_give_the_table_of_consistency(tmp_path, kind):
     a, b = traffic()
     path_a = write_source(tmp_path / "a", a, kind)
@@ -198,8 +213,20 @@ def test_outputs_are_well_formed(tmp_path):
     write_folder(tmp_path / "a", a, "png16", first=100)
     write_folder(tmp_path / "b", b, "png16", first=100)
     out = tmp_path / "out"
-    run("compare", tmp_path / "a", tmp_path / "b", "--out", out, "--quiet", "--threads", "2",
-        "--review-crops", "3", "--crops-per-stretch", "2")
+    run(
+        "compare",
+        tmp_path / "a",
+        tmp_path / "b",
+        "--out",
+        out,
+        "--quiet",
+        "--threads",
+        "2",
+        "--review-crops",
+        "3",
+        "--crops-per-stretch",
+        "2",
+    )
 
     table = read_table(out)
     assert table["frame"].min() == 100 and table["frame"].max() == 119
@@ -217,7 +244,7 @@ def test_outputs_are_well_formed(tmp_path):
     page = (out / "report.html").read_text()
     sources = [part.split('"', 1)[0] for part in page.split(' src="')[1:]]
     assert sources and all(src.startswith("data:image/png;base64,") for src in sources)
-    assert "href=\"http" not in page and "<link" not in page
+    assert 'href="http' not in page and "<link" not in page
     written = set(manifest(out)["outputs"])
     assert {"table.parquet", "table.csv", "summary.csv", "review.csv", "report.html"} <= written
     assert all((out / name).is_file() for name in written)
@@ -228,8 +255,19 @@ def test_threads_do_not_change_the_results(tmp_path):
     write_folder(tmp_path / "a", a, "png16")
     write_folder(tmp_path / "b", b, "png16")
     for threads in ("1", "2"):
-        run("compare", tmp_path / "a", tmp_path / "b", "--out", tmp_path / threads, "--quiet",
-            "--threads", threads, "--chunk-frames", "4", *FAST)
+        run(
+            "compare",
+            tmp_path / "a",
+            tmp_path / "b",
+            "--out",
+            tmp_path / threads,
+            "--quiet",
+            "--threads",
+            threads,
+            "--chunk-frames",
+            "4",
+            *FAST,
+        )
     outputs_equal(tmp_path / "1", tmp_path / "2")
 
 
@@ -241,8 +279,23 @@ def test_components_and_linking_of_a_foreground_mask(tmp_path):
     write_folder(tmp_path / "a", mask, "png8")
     write_folder(tmp_path / "b", b, "png16")
     out = tmp_path / "out"
-    run("compare", tmp_path / "a", tmp_path / "b", "--out", out, "--components", "--link",
-        "--foreground-a", "255", "--ignore-a", "170", "--chunk-frames", "4", "--quiet", *FAST)
+    run(
+        "compare",
+        tmp_path / "a",
+        tmp_path / "b",
+        "--out",
+        out,
+        "--components",
+        "--link",
+        "--foreground-a",
+        "255",
+        "--ignore-a",
+        "170",
+        "--chunk-frames",
+        "4",
+        "--quiet",
+        *FAST,
+    )
 
     linker = ComponentLinker()
     ignored = np.uint32(2**32 - 1)
@@ -258,13 +311,28 @@ def test_mask_and_speeds(tmp_path):
     roi = np.ones(SHAPE, bool)
     roi[:, 25:] = False
     Image.fromarray(roi.astype(np.uint8) * 255).save(tmp_path / "roi.png")
-    speeds = pd.DataFrame({"frame": np.repeat(np.arange(12), 3),
-                           "object": np.tile([1, 2, 3], 12),
-                           "speed": np.tile([1.0, 2.0, 0.0], 12)})
+    speeds = pd.DataFrame(
+        {
+            "frame": np.repeat(np.arange(12), 3),
+            "object": np.tile([1, 2, 3], 12),
+            "speed": np.tile([1.0, 2.0, 0.0], 12),
+        }
+    )
     speeds.to_csv(tmp_path / "speeds.csv", index=False)
     out = tmp_path / "out"
-    run("compare", tmp_path / "a", tmp_path / "b", "--out", out, "--mask", tmp_path / "roi.png",
-        "--speeds", tmp_path / "speeds.csv", "--quiet", *FAST)
+    run(
+        "compare",
+        tmp_path / "a",
+        tmp_path / "b",
+        "--out",
+        out,
+        "--mask",
+        tmp_path / "roi.png",
+        "--speeds",
+        tmp_path / "speeds.csv",
+        "--quiet",
+        *FAST,
+    )
 
     reference = segconsist.consistency(a, b, mask=roi).table
     assert_matches_reference(read_table(out), reference)
@@ -277,12 +345,24 @@ def test_mask_and_speeds(tmp_path):
 def test_mot_boxes_as_a(tmp_path):
     _, b = traffic(n_frames=6)
     write_folder(tmp_path / "b", b, "png16", first=1)
-    lines = [f"{t},{k},{3 + 2 * t + 8 * k},{4 + 6 * k},6,5,1,-1,-1,-1"
-             for t in range(1, 7) for k in (1, 2)]
+    lines = [
+        f"{t},{k},{3 + 2 * t + 8 * k},{4 + 6 * k},6,5,1,-1,-1,-1"
+        for t in range(1, 7)
+        for k in (1, 2)
+    ]
     (tmp_path / "tracks.txt").write_text("\n".join(lines) + "\n")
     out = tmp_path / "out"
-    run("compare", tmp_path / "tracks.txt", tmp_path / "b", "--out", out, "--mot-origin", "1",
-        "--quiet", *FAST)
+    run(
+        "compare",
+        tmp_path / "tracks.txt",
+        tmp_path / "b",
+        "--out",
+        out,
+        "--mot-origin",
+        "1",
+        "--quiet",
+        *FAST,
+    )
 
     a = open_frames(tmp_path / "tracks.txt", shape=SHAPE, origin=1)
     reference = segconsist.consistency(np.stack(list(a)), b, frame_numbers=a.numbers).table
@@ -292,8 +372,11 @@ def test_mot_boxes_as_a(tmp_path):
 def test_polygons_as_a(tmp_path):
     _, b = traffic(n_frames=4)
     write_folder(tmp_path / "b", b, "png16", first=10)
-    document = {"frames": {str(10 + t): {"5": [[2 + t, 3], [9 + t, 3], [9 + t, 8], [2 + t, 8]]}
-                           for t in range(4)}}
+    document = {
+        "frames": {
+            str(10 + t): {"5": [[2 + t, 3], [9 + t, 3], [9 + t, 8], [2 + t, 8]]} for t in range(4)
+        }
+    }
     (tmp_path / "outline.json").write_text(json.dumps(document))
     out = tmp_path / "out"
     run("compare", tmp_path / "outline.json", tmp_path / "b", "--out", out, "--quiet", *FAST)
@@ -308,8 +391,17 @@ def test_frames_option_selects_numbers(tmp_path):
     write_folder(tmp_path / "a", a, "png16", first=100)
     write_folder(tmp_path / "b", b, "png16", first=100)
     out = tmp_path / "out"
-    run("compare", tmp_path / "a", tmp_path / "b", "--out", out, "--frames", "103:107",
-        "--quiet", *FAST)
+    run(
+        "compare",
+        tmp_path / "a",
+        tmp_path / "b",
+        "--out",
+        out,
+        "--frames",
+        "103:107",
+        "--quiet",
+        *FAST,
+    )
     assert sorted(read_table(out)["frame"].unique()) == [103, 104, 105, 106]
 
 
@@ -334,8 +426,9 @@ def test_frames_on_one_side_are_reported_and_skipped(tmp_path):
     assert "Frames only in A, skipped: 3, 7" in (out / "report.html").read_text()
 
     strict = tmp_path / "strict"
-    done = run_process("compare", tmp_path / "a", tmp_path / "b", "--out", strict, "--strict",
-                       expect=1)
+    done = run_process(
+        "compare", tmp_path / "a", tmp_path / "b", "--out", strict, "--strict", expect=1
+    )
     assert "frames 3, 7 are only in" in done.stderr and "frames 9 are only in" in done.stderr
     assert not strict.exists()
 
@@ -387,13 +480,28 @@ def _bad_input_cases(tmp_path, a_folder, b_folder):
         ("empty folder", empty, b_folder, [], "the folder is empty"),
         ("no common frames", a_folder, shifted, [], "no frame numbers in common"),
         ("missing path", tmp_path / "nowhere", b_folder, [], "no such file or folder"),
-        ("mask shape", a_folder, b_folder, ["--mask", tmp_path / "small_mask.png"],
-         "has shape (5, 5), but the frames have shape (24, 32)"),
-        ("speeds columns", a_folder, b_folder, ["--speeds", tmp_path / "speeds.csv"],
-         "needs columns frame, object, speed"),
+        (
+            "mask shape",
+            a_folder,
+            b_folder,
+            ["--mask", tmp_path / "small_mask.png"],
+            "has shape (5, 5), but the frames have shape (24, 32)",
+        ),
+        (
+            "speeds columns",
+            a_folder,
+            b_folder,
+            ["--speeds", tmp_path / "speeds.csv"],
+            "needs columns frame, object, speed",
+        ),
         ("frames outside", a_folder, b_folder, ["--frames", "500:600"], "none of its frames"),
-        ("foreground without components", a_folder, b_folder, ["--foreground-a", "3"],
-         "--foreground-a needs --components"),
+        (
+            "foreground without components",
+            a_folder,
+            b_folder,
+            ["--foreground-a", "3"],
+            "--foreground-a needs --components",
+        ),
     ]
 
 
@@ -428,8 +536,19 @@ def test_bad_command_line_exits_2(tmp_path, folders):
         assert "usage: segconsist compare" in done.stderr
     assert run_process("--help", expect=0).stdout.startswith("usage: segconsist")
     compare_help = run_process("compare", "--help", expect=0).stdout
-    for option in ("--ignore-a", "--mask", "--frames", "--threads", "--components", "--link",
-                   "--restart", "--force", "--strict", "--speeds", "--quiet"):
+    for option in (
+        "--ignore-a",
+        "--mask",
+        "--frames",
+        "--threads",
+        "--components",
+        "--link",
+        "--restart",
+        "--force",
+        "--strict",
+        "--speeds",
+        "--quiet",
+    ):
         assert option in compare_help
     assert "--out DIR" in run_process("demo", "--help", expect=0).stdout
 
@@ -473,8 +592,9 @@ def test_a_failed_run_never_loses_an_earlier_result(tmp_path, folders):
     (a_folder / "f000006.png").write_bytes(b"garbage")
     done = run_process("compare", a_folder, b_folder, "--out", out, *FAST, expect=1)
     assert "f000006.png (frame 6): cannot read the PNG file" in done.stderr
-    done = run_process("compare", a_folder, b_folder, "--out", out, "--ignore-a", "2", *FAST,
-                       expect=1)
+    done = run_process(
+        "compare", a_folder, b_folder, "--out", out, "--ignore-a", "2", *FAST, expect=1
+    )
     assert "another comparison" in done.stderr
     assert results() == before
 
@@ -505,11 +625,13 @@ def test_a_different_comparison_is_refused_unless_restarted(tmp_path, folders):
     a_folder, b_folder = folders
     out = tmp_path / "out"
     run_process("compare", a_folder, b_folder, "--out", out, *FAST, expect=0)
-    done = run_process("compare", a_folder, b_folder, "--out", out, "--ignore-b", "1", *FAST,
-                       expect=1)
+    done = run_process(
+        "compare", a_folder, b_folder, "--out", out, "--ignore-b", "1", *FAST, expect=1
+    )
     assert "holds the results of another comparison" in done.stderr
-    run_process("compare", a_folder, b_folder, "--out", out, "--ignore-b", "1", "--restart",
-                *FAST, expect=0)
+    run_process(
+        "compare", a_folder, b_folder, "--out", out, "--ignore-b", "1", "--restart", *FAST, expect=0
+    )
     assert manifest(out)["inputs"]["ignore_b"] == [1]
 
 
@@ -518,8 +640,10 @@ def test_a_different_comparison_is_refused_unless_restarted(tmp_path, folders):
 
 
 def _chunk_record(out: Path) -> dict:
-    return {int(k): (v["attempt"], v["written"], (out / v["file"]).stat().st_mtime_ns)
-            for k, v in manifest(out)["chunks"].items()}
+    return {
+        int(k): (v["attempt"], v["written"], (out / v["file"]).stat().st_mtime_ns)
+        for k, v in manifest(out)["chunks"].items()
+    }
 
 
 def _assert_consistent_partial(out: Path, n_chunks: int) -> dict:
@@ -592,11 +716,29 @@ def test_ctrl_c_in_a_real_process(tmp_path, signum):
     write_folder(tmp_path / "a", a, "png16")
     write_folder(tmp_path / "b", b, "png16")
     out = tmp_path / "out"
-    args = [sys.executable, "-m", "segconsist", "compare", tmp_path / "a", tmp_path / "b",
-            "--out", out, "--chunk-frames", "3", "--threads", "2", *FAST]
+    args = [
+        sys.executable,
+        "-m",
+        "segconsist",
+        "compare",
+        tmp_path / "a",
+        tmp_path / "b",
+        "--out",
+        out,
+        "--chunk-frames",
+        "3",
+        "--threads",
+        "2",
+        *FAST,
+    ]
     environment = dict(os.environ, **{cli._CHUNK_DELAY: "0.3"})
-    process = subprocess.Popen([str(arg) for arg in args], stderr=subprocess.PIPE,
-                               stdout=subprocess.PIPE, text=True, env=environment)
+    process = subprocess.Popen(
+        [str(arg) for arg in args],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=environment,
+    )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         try:
@@ -617,21 +759,46 @@ def test_ctrl_c_in_a_real_process(tmp_path, signum):
     after = _chunk_record(out)
     assert {k: after[k] for k in kept} == kept
     whole = tmp_path / "whole"
-    run("compare", tmp_path / "a", tmp_path / "b", "--out", whole, "--chunk-frames", "3",
-        "--quiet", *FAST)
+    run(
+        "compare",
+        tmp_path / "a",
+        tmp_path / "b",
+        "--out",
+        whole,
+        "--chunk-frames",
+        "3",
+        "--quiet",
+        *FAST,
+    )
     outputs_equal(out, whole)
 
 
 def test_ctrl_c_while_drawing_the_report(tmp_path, folders):
     a_folder, b_folder = folders
     out = tmp_path / "out"
-    args = [sys.executable, "-m", "segconsist", "compare", a_folder, b_folder, "--out", out,
-            "--threads", "2", *FAST]
+    args = [
+        sys.executable,
+        "-m",
+        "segconsist",
+        "compare",
+        a_folder,
+        b_folder,
+        "--out",
+        out,
+        "--threads",
+        "2",
+        *FAST,
+    ]
     environment = dict(os.environ, SEGCONSIST_TEST_CURVE_DELAY="1")
     # a session of its own: Ctrl-C in a terminal signals the whole process group
-    process = subprocess.Popen([str(arg) for arg in args], stderr=subprocess.PIPE,
-                               stdout=subprocess.PIPE, text=True, env=environment,
-                               start_new_session=True)
+    process = subprocess.Popen(
+        [str(arg) for arg in args],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=environment,
+        start_new_session=True,
+    )
     for line in process.stderr:
         if "writing tables, figures and the report" in line:
             break
@@ -665,8 +832,9 @@ def test_one_run_at_a_time_per_folder(tmp_path, folders):
 def test_a_without_objects(tmp_path):
     write_folder(tmp_path / "a", np.zeros((3,) + SHAPE, np.uint16), "png16")
     write_folder(tmp_path / "b", traffic(n_frames=3)[1], "png16")
-    done = run_process("compare", tmp_path / "a", tmp_path / "b", "--out", tmp_path / "out",
-                       expect=0)
+    done = run_process(
+        "compare", tmp_path / "a", tmp_path / "b", "--out", tmp_path / "out", expect=0
+    )
     assert "0 objects" in done.stdout and "A has no objects" in done.stdout
     assert len(read_table(tmp_path / "out")) == 0
 
@@ -697,21 +865,30 @@ def test_rerun_of_a_finished_comparison(tmp_path, folders):
 
 def test_progress_bar_and_quiet(tmp_path, folders):
     a_folder, b_folder = folders
-    done = run_process("compare", a_folder, b_folder, "--out", tmp_path / "quiet", "--quiet",
-                       *FAST, expect=0)
+    done = run_process(
+        "compare", a_folder, b_folder, "--out", tmp_path / "quiet", "--quiet", *FAST, expect=0
+    )
     assert done.stderr == ""
     assert "Table 1" in done.stdout and "report:" in done.stdout
     # not a terminal: tqdm stays silent, the messages remain
-    done = run_process("compare", a_folder, b_folder, "--out", tmp_path / "loud", *FAST,
-                       expect=0)
+    done = run_process("compare", a_folder, b_folder, "--out", tmp_path / "loud", *FAST, expect=0)
     assert "frame/s" not in done.stderr and "frames to compare" in done.stderr
 
 
 def test_progress_bar_on_a_terminal(tmp_path, folders):
     pty = pytest.importorskip("pty")
     a_folder, b_folder = folders
-    args = [sys.executable, "-m", "segconsist", "compare", str(a_folder), str(b_folder),
-            "--out", str(tmp_path / "tty"), *FAST]
+    args = [
+        sys.executable,
+        "-m",
+        "segconsist",
+        "compare",
+        str(a_folder),
+        str(b_folder),
+        "--out",
+        str(tmp_path / "tty"),
+        *FAST,
+    ]
     output = []
 
     def read(fd):
@@ -750,8 +927,9 @@ def test_demo_on_a_slice_of_the_bundled_data(tmp_path):
     linker = ComponentLinker(min_size=30)
     ignored = np.uint32(2**32 - 1)
     a = np.stack([np.where(np.isin(r, (85, 170)), ignored, linker(r == 255)) for r in raw])
-    reference = segconsist.consistency(a, np.stack(list(motion)), ignore_a=[int(ignored)],
-                                       frame_numbers=gt.numbers).table
+    reference = segconsist.consistency(
+        a, np.stack(list(motion)), ignore_a=[int(ignored)], frame_numbers=gt.numbers
+    ).table
     assert_matches_reference(table, reference)
     page = (out / "report.html").read_text()
     assert "CDnet 2014" in page and "Review list" in page
@@ -779,8 +957,17 @@ def test_dask_gives_the_results_of_a_local_run(tmp_path, objects):
     write_folder(tmp_path / "a", a, "png16")
     write_folder(tmp_path / "b", b, "png16")
     run("compare", tmp_path / "a", tmp_path / "b", "--out", tmp_path / "local", *extra)
-    run("compare", tmp_path / "a", tmp_path / "b", "--out", tmp_path / "dask", "--dask",
-        "--threads", "2", *extra)
+    run(
+        "compare",
+        tmp_path / "a",
+        tmp_path / "b",
+        "--out",
+        tmp_path / "dask",
+        "--dask",
+        "--threads",
+        "2",
+        *extra,
+    )
     outputs_equal(tmp_path / "local", tmp_path / "dask")
     assert manifest(tmp_path / "dask")["n_chunks"] == 3
     assert read_table(tmp_path / "dask")["touches_border"].any()
@@ -789,16 +976,35 @@ def test_dask_gives_the_results_of_a_local_run(tmp_path, objects):
 def test_dask_refuses_link_and_clashing_options(tmp_path, folders, capsys):
     a_folder, b_folder = folders
     out = tmp_path / "out"
-    done = run_process("compare", a_folder, b_folder, "--out", out, "--components", "--link",
-                       "--dask", expect=1)
+    done = run_process(
+        "compare", a_folder, b_folder, "--out", out, "--components", "--link", "--dask", expect=1
+    )
     assert "--link cannot run with --dask" in done.stderr
     assert "sequential" in done.stderr
     assert not out.exists()
-    run("compare", a_folder, b_folder, "--out", out, "--link", "--scheduler",
-        "tcp://127.0.0.1:1", expect=1)
+    run(
+        "compare",
+        a_folder,
+        b_folder,
+        "--out",
+        out,
+        "--link",
+        "--scheduler",
+        "tcp://127.0.0.1:1",
+        expect=1,
+    )
     assert "--link cannot run with --scheduler" in capsys.readouterr().err
-    run("compare", a_folder, b_folder, "--out", out, "--dask", "--scheduler",
-        "tcp://127.0.0.1:1", expect=2)
+    run(
+        "compare",
+        a_folder,
+        b_folder,
+        "--out",
+        out,
+        "--dask",
+        "--scheduler",
+        "tcp://127.0.0.1:1",
+        expect=2,
+    )
     assert "not allowed with argument" in capsys.readouterr().err
     run("compare", a_folder, b_folder, "--out", out, "--scheduler", "localhost", expect=1)
     assert "not a dask.distributed address" in capsys.readouterr().err
@@ -811,7 +1017,8 @@ def test_dask_missing_gives_one_clear_message(tmp_path, folders, capsys, monkeyp
     out = tmp_path / "out"
     run("compare", a_folder, b_folder, "--out", out, "--dask", expect=1)
     err = capsys.readouterr().err
-    message = ("segconsist: error: --dask needs dask and dask.distributed: "
-               "pip install 'segconsist[dask]'")
+    message = (
+        "segconsist: error: --dask needs dask and dask.distributed: pip install 'segconsist[dask]'"
+    )
     assert err.strip().splitlines() == [message]
     assert not out.exists()

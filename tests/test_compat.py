@@ -18,13 +18,18 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from segconsist.compat import cellpose as cp
-from segconsist.compat import coco
-from segconsist.compat import davis
+from segconsist.compat import coco, davis
 from segconsist.compat import skimage as sk
 from segconsist.compat import sklearn as skl
 from segconsist.compat import stardist as sd
 
-GROUNDTRUTH = Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "cdnet2014_highway" / "groundtruth"
+GROUNDTRUTH = (
+    Path(__file__).resolve().parent.parent.parent
+    / "shared"
+    / "data"
+    / "cdnet2014_highway"
+    / "groundtruth"
+)
 
 LABEL_DTYPES = [np.uint8, np.int16, np.uint16, np.int32, np.uint32, np.int64, np.uint64]
 
@@ -63,7 +68,9 @@ def image_pairs(seed, count, shapes=((17, 23), (40, 40), (64, 31))):
         dtype = LABEL_DTYPES[i % len(LABEL_DTYPES)]
         true = blobs(rng, shape, int(rng.integers(0, 25)), dtype=dtype)
         if i % 3 == 0:
-            pred = blobs(rng, shape, int(rng.integers(0, 25)), dtype=dtype, first=int(rng.integers(1, 50)))
+            pred = blobs(
+                rng, shape, int(rng.integers(0, 25)), dtype=dtype, first=int(rng.integers(1, 50))
+            )
         else:
             pred = perturbed(rng, true)
         yield true, pred
@@ -136,10 +143,18 @@ def test_skimage_contingency_table_bit_for_bit(seed):
                     with warnings.catch_warnings():
                         warnings.simplefilter("ignore", RuntimeWarning)
                         want = metrics.contingency_table(
-                            true, pred, ignore_labels=ignore, normalize=normalize, sparse_type=sparse_type
+                            true,
+                            pred,
+                            ignore_labels=ignore,
+                            normalize=normalize,
+                            sparse_type=sparse_type,
                         )
                         got = sk.contingency_table(
-                            true, pred, ignore_labels=ignore, normalize=normalize, sparse_type=sparse_type
+                            true,
+                            pred,
+                            ignore_labels=ignore,
+                            normalize=normalize,
+                            sparse_type=sparse_type,
                         )
                     assert_same_sparse(want, got)
 
@@ -165,7 +180,14 @@ def test_skimage_contingency_coo_for_huge_ids():
     table = sk.contingency_table(true, pred, sparse_type="coo")
     assert table.shape == (2**40 + 1, 2**45 + 1)
     got = {(int(r), int(c)): v for r, c, v in zip(table.row, table.col, table.data)}
-    assert got == {(0, 0): 1.0, (0, 3): 1.0, (5, 3): 1.0, (2**40, 3): 1.0, (2**40, 2**45): 1.0, (5, 0): 1.0}
+    assert got == {
+        (0, 0): 1.0,
+        (0, 3): 1.0,
+        (5, 3): 1.0,
+        (2**40, 3): 1.0,
+        (2**40, 2**45): 1.0,
+        (5, 0): 1.0,
+    }
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -182,7 +204,9 @@ def test_skimage_vi_and_are(seed):
                     want = metrics.adapted_rand_error(true, pred, ignore_labels=ignore, alpha=alpha)
                     got = sk.adapted_rand_error(true, pred, ignore_labels=ignore, alpha=alpha)
                     # integer pair counts below 2**53: exact in both, so equal to the bit
-                    assert [np.float64(x).tobytes() for x in got] == [np.float64(x).tobytes() for x in want]
+                    assert [np.float64(x).tobytes() for x in got] == [
+                        np.float64(x).tobytes() for x in want
+                    ]
                     assert all(type(g) is type(w) for g, w in zip(got, want))
 
 
@@ -193,11 +217,15 @@ def test_skimage_tables_as_input():
             continue
         table = metrics.contingency_table(true, pred, normalize=True, sparse_type="array")
         want = metrics.variation_of_information(true, pred, table=table)
-        np.testing.assert_allclose(sk.variation_of_information(true, pred, table=table), want, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            sk.variation_of_information(true, pred, table=table), want, rtol=1e-12, atol=1e-12
+        )
         # scikit-image 0.26 cannot do this without the images; we can
         with pytest.raises(AttributeError):
             metrics.variation_of_information(table=table)
-        np.testing.assert_allclose(sk.variation_of_information(table=table), want, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            sk.variation_of_information(table=table), want, rtol=1e-12, atol=1e-12
+        )
 
         counts = metrics.contingency_table(true, pred, sparse_type="array")
         want = metrics.adapted_rand_error(true, pred, table=counts)
@@ -232,7 +260,9 @@ def test_skimage_edge_cases():
     mask = a > 1
     with pytest.raises(TypeError):
         metrics.contingency_table(mask, b)
-    assert_same_sparse(metrics.contingency_table(mask.astype(np.uint8), b), sk.contingency_table(mask, b))
+    assert_same_sparse(
+        metrics.contingency_table(mask.astype(np.uint8), b), sk.contingency_table(mask, b)
+    )
     with pytest.raises(ValueError):
         sk.adapted_rand_error(a, b, alpha=1.5)
     with pytest.raises(ValueError):
@@ -246,7 +276,9 @@ def test_skimage_are_precision_recall_swap():
     test = np.array([[1, 1], [1, 1]])
     are, prec, rec = metrics.adapted_rand_error(true, test, ignore_labels=())
     assert sk.adapted_rand_error(true, test, ignore_labels=()) == (are, prec, rec)
-    are2, prec2, rec2 = sk.adapted_rand_error(true, test, ignore_labels=(), swap_precision_recall=True)
+    are2, prec2, rec2 = sk.adapted_rand_error(
+        true, test, ignore_labels=(), swap_precision_recall=True
+    )
     assert (prec2, rec2) == (rec, prec) and are2 == are
     assert rec2 == 1.0  # all true pairs are kept together: full recall, as documented
 
@@ -256,14 +288,18 @@ def test_skimage_huge_sparse_ids():
     true, pred = true.astype(np.uint64), pred.astype(np.uint64)
     big_true = np.where(true > 0, true * np.uint64(2**37) + np.uint64(2**60), 0).astype(np.uint64)
     big_pred = np.where(pred > 0, pred * np.uint64(2**35) + np.uint64(7), 0).astype(np.uint64)
-    np.testing.assert_array_equal(sk.variation_of_information(big_true, big_pred), sk.variation_of_information(true, pred))
+    np.testing.assert_array_equal(
+        sk.variation_of_information(big_true, big_pred), sk.variation_of_information(true, pred)
+    )
     assert sk.adapted_rand_error(big_true, big_pred) == sk.adapted_rand_error(true, pred)
 
 
 # ---------------------------------------------------------------------------- sklearn
 
 
-@pytest.mark.parametrize("dtype", [np.int64, np.int32, np.int8, np.uint8, np.float32, np.float64, bool])
+@pytest.mark.parametrize(
+    "dtype", [np.int64, np.int32, np.int8, np.uint8, np.float32, np.float64, bool]
+)
 def test_sklearn_contingency_matrix(dtype):
     cluster = pytest.importorskip("sklearn.metrics.cluster")
     rng = np.random.default_rng(2)
@@ -288,7 +324,9 @@ def test_sklearn_accumulation_in_dtype():
     cluster = pytest.importorskip("sklearn.metrics.cluster")
     x = np.zeros(300, int)
     for dtype in (np.int8, np.uint8, bool):  # 300 wraps to 44 in 8 bits
-        assert np.array_equal(cluster.contingency_matrix(x, x, dtype=dtype), skl.contingency_matrix(x, x, dtype=dtype))
+        assert np.array_equal(
+            cluster.contingency_matrix(x, x, dtype=dtype), skl.contingency_matrix(x, x, dtype=dtype)
+        )
     # float32 stops at 2**24, float64 at 2**53 (checked on the counts, not 2**24 samples)
     counts = np.array([2**24 - 1, 2**24, 2**24 + 1, 2**24 + 5])
     assert skl._accumulate(counts, np.float32).tolist() == [2**24 - 1, 2**24, 2**24, 2**24]
@@ -305,11 +343,16 @@ def test_sklearn_non_integer_labels_and_empty():
     cluster = pytest.importorskip("sklearn.metrics.cluster")
     true = ["a", "b", "a", "c", "b"]
     pred = [0.5, 0.5, 1.5, 2.5, 0.5]
-    assert np.array_equal(cluster.contingency_matrix(true, pred), skl.contingency_matrix(true, pred))
+    assert np.array_equal(
+        cluster.contingency_matrix(true, pred), skl.contingency_matrix(true, pred)
+    )
     want = cluster.contingency_matrix([], [])
     got = skl.contingency_matrix([], [])
     assert want.shape == got.shape == (0, 0)
-    assert cluster.contingency_matrix([], [], sparse=True).shape == skl.contingency_matrix([], [], sparse=True).shape
+    assert (
+        cluster.contingency_matrix([], [], sparse=True).shape
+        == skl.contingency_matrix([], [], sparse=True).shape
+    )
 
 
 def test_sklearn_label_images_and_huge_ids():
@@ -329,12 +372,17 @@ def test_hypothesis_contingency_and_scores(pairs, dtype):
     metrics = pytest.importorskip("skimage.metrics")
     true = np.array([p[0] for p in pairs], dtype)
     pred = np.array([p[1] for p in pairs], dtype)
-    assert np.array_equal(cluster.contingency_matrix(true, pred), skl.contingency_matrix(true, pred))
+    assert np.array_equal(
+        cluster.contingency_matrix(true, pred), skl.contingency_matrix(true, pred)
+    )
     assert_same_sparse(metrics.contingency_table(true, pred), sk.contingency_table(true, pred))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         np.testing.assert_allclose(
-            sk.variation_of_information(true, pred), metrics.variation_of_information(true, pred), rtol=1e-12, atol=1e-12
+            sk.variation_of_information(true, pred),
+            metrics.variation_of_information(true, pred),
+            rtol=1e-12,
+            atol=1e-12,
         )
         want = metrics.adapted_rand_error(true, pred)
         got = sk.adapted_rand_error(true, pred)
@@ -445,8 +493,12 @@ def test_stardist_edge_cases():
     for true, pred in cases:
         for thresh in (0.0, 0.5, None, [0.2, 0.6]):
             for criterion in ("iou", "iot", "iop"):
-                want = sdm.matching(true, pred, thresh=thresh, criterion=criterion, report_matches=True)
-                got = sd.matching(true, pred, thresh=thresh, criterion=criterion, report_matches=True)
+                want = sdm.matching(
+                    true, pred, thresh=thresh, criterion=criterion, report_matches=True
+                )
+                got = sd.matching(
+                    true, pred, thresh=thresh, criterion=criterion, report_matches=True
+                )
                 for w, g in zip(*(((x,) if hasattr(x, "_fields") else x) for x in (want, got))):
                     assert_same_matching(w, g)
                     assert w.matched_pairs == g.matched_pairs
@@ -462,18 +514,28 @@ def test_stardist_edge_cases():
 @pytest.mark.parametrize("by_image", [False, True])
 def test_stardist_matching_dataset(by_image):
     sdm = pytest.importorskip("stardist.matching")
-    synthetic = [(t, p) for t, p in image_pairs(77, 30, shapes=((40, 40),)) if not has_score_ties(t, p)]
+    synthetic = [
+        (t, p) for t, p in image_pairs(77, 30, shapes=((40, 40),)) if not has_score_ties(t, p)
+    ]
     real = [(t, p) for t, p in cdnet_pairs(6) if not has_score_ties(t, p)]
     for pairs in (synthetic, real):  # each set is equally shaped: one overlap_frames call
         true = [t.astype(np.int32) for t, _ in pairs]
         pred = [p.astype(np.int32) for _, p in pairs]
         for thresh in (0.5, (0.1, 0.5, 0.9)):
-            want = sdm.matching_dataset(true, pred, thresh=thresh, by_image=by_image, show_progress=False)
-            got = sd.matching_dataset(true, pred, thresh=thresh, by_image=by_image, show_progress=False)
+            want = sdm.matching_dataset(
+                true, pred, thresh=thresh, by_image=by_image, show_progress=False
+            )
+            got = sd.matching_dataset(
+                true, pred, thresh=thresh, by_image=by_image, show_progress=False
+            )
             for w, g in zip(*(((x,) if hasattr(x, "_fields") else x) for x in (want, got))):
                 assert w._fields == g._fields
                 for field in w._fields:
-                    assert same_value(getattr(w, field), getattr(g, field)), (field, getattr(w, field), getattr(g, field))
+                    assert same_value(getattr(w, field), getattr(g, field)), (
+                        field,
+                        getattr(w, field),
+                        getattr(g, field),
+                    )
     # images of different shapes go one by one
     mixed_t = [true[0], true[0][:20]]
     mixed_p = [pred[0], pred[0][:20]]
@@ -488,8 +550,12 @@ def test_stardist_on_cdnet():
     sdm = pytest.importorskip("stardist.matching")
     for true, pred in cdnet_pairs(10):
         for criterion in ("iou", "iot", "iop"):
-            want = sdm.matching(true, pred, thresh=(0.3, 0.5, 0.7), criterion=criterion, report_matches=True)
-            got = sd.matching(true, pred, thresh=(0.3, 0.5, 0.7), criterion=criterion, report_matches=True)
+            want = sdm.matching(
+                true, pred, thresh=(0.3, 0.5, 0.7), criterion=criterion, report_matches=True
+            )
+            got = sd.matching(
+                true, pred, thresh=(0.3, 0.5, 0.7), criterion=criterion, report_matches=True
+            )
             for w, g in zip(want, got):
                 assert_same_matching(w, g, compare_pairs=not has_score_ties(true, pred))
 
@@ -501,7 +567,10 @@ def test_stardist_huge_ids_and_many_objects():
     shift_t, shift_p = np.uint64(2**40), np.uint64(2**33 + 1)
     big_t = np.where(true > 0, true * np.uint64(1000) + shift_t, 0).astype(np.uint64)
     big_p = np.where(pred > 0, pred * np.uint64(999) + shift_p, 0).astype(np.uint64)
-    small, big = sd.matching(true, pred, report_matches=True), sd.matching(big_t, big_p, report_matches=True)
+    small, big = (
+        sd.matching(true, pred, report_matches=True),
+        sd.matching(big_t, big_p, report_matches=True),
+    )
     for field in small._fields:
         if field != "matched_pairs":
             assert getattr(small, field) == getattr(big, field)
@@ -724,7 +793,9 @@ def test_davis_sequence_semi_supervised(tmp_path):
     np.testing.assert_allclose(out.J, [[2 / 5, 0.5, 0.5], [0.5, 0.0, 0.5]])
     np.testing.assert_allclose(out.M, [(2 / 5 + 1) / 3, 1 / 3])
     assert set(out.M_per_object) == {"seq_1", "seq_2"}
-    fixed = davis.evaluate_sequence(tmp_path / "gt" / "seq", tmp_path / "res" / "seq", ignore_void=True)
+    fixed = davis.evaluate_sequence(
+        tmp_path / "gt" / "seq", tmp_path / "res" / "seq", ignore_void=True
+    )
     np.testing.assert_allclose(fixed.J[0], [0.5, 0.5, 0.5])
     # a result without object 2 at all: DAVIS exits; here object 2 is an empty mask
     res2 = res.copy()
@@ -752,7 +823,9 @@ def test_davis_sequence_unsupervised(tmp_path):
     res[:, 0, 5] = 2  # proposal 2 is noise
     write_palette_pngs(tmp_path / "gt", gt)
     write_palette_pngs(tmp_path / "res", res)
-    out = davis.evaluate_sequence(tmp_path / "gt", tmp_path / "res", task="unsupervised", sequence="s")
+    out = davis.evaluate_sequence(
+        tmp_path / "gt", tmp_path / "res", task="unsupervised", sequence="s"
+    )
     assert len(out.frame_ids) == 4  # every frame scored
     # rows come in proposal order: proposal 1 (object 2) first, then proposal 3 (object 1)
     np.testing.assert_allclose(out.J, [[1.0] * 4, [6 / 9] * 4])
@@ -769,7 +842,10 @@ def test_davis_on_cdnet_sequence(tmp_path):
     write_palette_pngs(tmp_path / "res", res)
     out = davis.evaluate_sequence(tmp_path / "gt", tmp_path / "res")
     want = [davis.db_eval_iou(g, r) for g, r in zip(gt[1:-1], res[1:-1])]
-    direct = [np.count_nonzero(g & r) / np.count_nonzero(g | r) if (g | r).any() else 1.0 for g, r in zip(gt[1:-1], res[1:-1])]
+    direct = [
+        np.count_nonzero(g & r) / np.count_nonzero(g | r) if (g | r).any() else 1.0
+        for g, r in zip(gt[1:-1], res[1:-1])
+    ]
     np.testing.assert_allclose(out.J[0], want, rtol=0, atol=0)
     np.testing.assert_allclose(out.J[0], direct, rtol=0, atol=0)
 
@@ -808,7 +884,9 @@ def test_coco_edge_cases():
     empty = np.zeros((4, 4), np.int32)
     one = empty.copy()
     one[1:3, 1:3] = 7
-    assert coco.iou(empty, one) == [] and coco.iou(one, empty) == [] and coco.iou(empty, empty) == []
+    assert (
+        coco.iou(empty, one) == [] and coco.iou(one, empty) == [] and coco.iou(empty, empty) == []
+    )
     with pytest.raises(ValueError):
         coco.iou(one, one, [0, 1])
     with pytest.raises(ValueError):
@@ -831,7 +909,9 @@ def test_memory_layouts(layout):
     else:
         t, p = true.copy(), pred.copy()
         t.flags.writeable = p.flags.writeable = False
-    assert_same_matching(sdm.matching(true, pred, report_matches=True), sd.matching(t, p, report_matches=True))
+    assert_same_matching(
+        sdm.matching(true, pred, report_matches=True), sd.matching(t, p, report_matches=True)
+    )
     assert_same_sparse(metrics.contingency_table(true, pred), sk.contingency_table(t, p))
     assert sk.adapted_rand_error(t, p) == metrics.adapted_rand_error(true, pred)
     assert np.array_equal(cp.average_precision(t, p)[1], cp.average_precision(true, pred)[1])
@@ -847,7 +927,14 @@ def test_no_original_is_imported():
     code = Path(sd.__file__).parent
     for f in code.glob("*.py"):
         text = f.read_text()
-        for origin in ("import stardist", "import cellpose", "import skimage", "from skimage", "import sklearn", "from sklearn"):
+        for origin in (
+            "import stardist",
+            "import cellpose",
+            "import skimage",
+            "from skimage",
+            "import sklearn",
+            "from sklearn",
+        ):
             assert origin not in text, (f.name, origin)
     assert "segconsist.compat.stardist" in sys.modules
     assert os.path.basename(code) == "compat"

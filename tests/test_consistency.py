@@ -13,21 +13,29 @@ from hypothesis import strategies as st  # noqa: E402
 from hypothesis.extra import numpy as hnp  # noqa: E402
 
 import segconsist  # noqa: E402
+from reference import (  # noqa: E402
+    reference_best_union_bruteforce,
+    reference_consistency,
+    reference_frame_overlaps,
+)
 from segconsist.consistency import (  # noqa: E402
     CATEGORIES,
     border_labels,
     consistency,
     consistency_from_overlaps,
 )
-from reference import (  # noqa: E402
-    reference_best_union_bruteforce,
-    reference_consistency,
-    reference_frame_overlaps,
-)
 
 COLUMNS = [
-    "frame", "object", "area", "best_segment", "max_consistency", "n_overlapping",
-    "consistency_k2", "best_prefix_k", "consistency_best_prefix", "best_union_size",
+    "frame",
+    "object",
+    "area",
+    "best_segment",
+    "max_consistency",
+    "n_overlapping",
+    "consistency_k2",
+    "best_prefix_k",
+    "consistency_best_prefix",
+    "best_union_size",
     "consistency_best_union",
 ]
 
@@ -91,10 +99,15 @@ def assert_table_equal(table, expected):
     assert len(table) == len(expected)
     for column in expected.columns:
         got, want = table[column].to_numpy(), expected[column].to_numpy()
-        if column in ("max_consistency", "consistency_k2", "consistency_best_prefix",
-                      "consistency_best_union"):
-            np.testing.assert_allclose(got.astype(float), want.astype(float), rtol=0, atol=1e-12,
-                                       err_msg=column)
+        if column in (
+            "max_consistency",
+            "consistency_k2",
+            "consistency_best_prefix",
+            "consistency_best_union",
+        ):
+            np.testing.assert_allclose(
+                got.astype(float), want.astype(float), rtol=0, atol=1e-12, err_msg=column
+            )
         elif column == "best_segment":
             assert optional_ints(table[column]) == optional_ints(expected[column]), column
         else:
@@ -115,8 +128,12 @@ def test_hand_worked_example():
 def test_hand_worked_example_from_overlaps_and_reference():
     a, b = hand_worked()
     border = [border_labels(frame) for frame in a]
-    c = consistency_from_overlaps(reference_frame_overlaps(a, b), border_touch=border,
-                                  frame_numbers=[10, 11, 12, 13], frame_shape=(5, 10))
+    c = consistency_from_overlaps(
+        reference_frame_overlaps(a, b),
+        border_touch=border,
+        frame_numbers=[10, 11, 12, 13],
+        frame_shape=(5, 10),
+    )
     expected = hand_worked_expected()
     expected["frame"] += 10
     assert_table_equal(c.table, expected)
@@ -141,9 +158,19 @@ def test_pairs_and_symmetric_view():
     a, b = hand_worked()
     c = consistency(a, b)
     pairs = c.pairs
-    assert list(pairs.columns) == ["frame", "object", "segment", "intersection", "area",
-                                   "segment_area", "iou"]
-    assert pairs[pairs.frame == 0][["segment", "intersection"]].to_numpy().tolist() == [[3, 2], [5, 4]]
+    assert list(pairs.columns) == [
+        "frame",
+        "object",
+        "segment",
+        "intersection",
+        "area",
+        "segment_area",
+        "iou",
+    ]
+    assert pairs[pairs.frame == 0][["segment", "intersection"]].to_numpy().tolist() == [
+        [3, 2],
+        [5, 4],
+    ]
     view = c.symmetric()
     # frame 3: segment 2 overlaps object 1 only: 4/29
     row = view[(view.frame == 3) & (view.segment == 2)].iloc[0]
@@ -260,19 +287,18 @@ def stacks(draw):
 def test_agrees_with_reference_and_brute_force(ab, background_a, background_b, use_ignore):
     a, b = ab
     ignore_b = (5,) if use_ignore else ()
-    rows = reference_consistency(a, b, background_a, background_b, ignore_b=ignore_b,
-                                 brute_force=True)
+    rows = reference_consistency(
+        a, b, background_a, background_b, ignore_b=ignore_b, brute_force=True
+    )
     c = consistency(a, b, background_a=background_a, background_b=background_b, ignore_b=ignore_b)
     compare_with_reference(c, rows)
     touches = reference_touches(a)
-    assert c.table["touches_border"].tolist() == [
-        touches[(r["frame"], r["object"])] for r in rows
-    ]
+    assert c.table["touches_border"].tolist() == [touches[(r["frame"], r["object"])] for r in rows]
 
 
 def test_agrees_with_reference_on_seeded_random_stacks():
     rng = np.random.default_rng(12345)
-    for trial in range(12):
+    for _trial in range(12):
         shape = (int(rng.integers(1, 7)), int(rng.integers(8, 30)), int(rng.integers(8, 30)))
         # blocky labels: runs and regions, like real segmentations, with many overlaps
         a = rng.integers(0, 6, (shape[0], shape[1] // 4 + 1, shape[2] // 4 + 1))
@@ -407,13 +433,15 @@ def test_good_stretches_and_review_list():
     # 13-15 and 17-18 are runs of 3 and 2: too short
     review = c.review_list(0.33, min_frames=5)
     assert review[["first_frame", "last_frame", "n_frames"]].to_numpy().tolist() == [
-        [0, 4, 5], [12, 15, 4], [17, 18, 2]
+        [0, 4, 5],
+        [12, 15, 4],
+        [17, 18, 2],
     ]
     assert c.good_stretches(0.33, min_frames=3)["n_frames"].tolist() == [3, 7, 3]
     # strictly above the threshold: 0.5 is not > 0.5
-    assert c.good_stretches(0.5, min_frames=1)[["first_frame", "last_frame"]].to_numpy().tolist() == [
-        [5, 7]
-    ]
+    assert c.good_stretches(0.5, min_frames=1)[
+        ["first_frame", "last_frame"]
+    ].to_numpy().tolist() == [[5, 7]]
 
 
 def test_stretches_on_a_weak_column():
@@ -476,11 +504,13 @@ def test_classify_categories():
 def test_speed_forms_agree():
     c, speeds = table_one_sequence()
     frames = np.arange(20)
-    long = pd.DataFrame({
-        "frame": np.r_[frames, frames],
-        "object": np.r_[np.ones(20, int), np.full(20, 2)],
-        "speed": np.r_[speeds[1], np.ones(20)],
-    })
+    long = pd.DataFrame(
+        {
+            "frame": np.r_[frames, frames],
+            "object": np.r_[np.ones(20, int), np.full(20, 2)],
+            "speed": np.r_[speeds[1], np.ones(20)],
+        }
+    )
     expected = c.classify(speeds, window=3)["category"]
     for form in (
         long,
@@ -504,14 +534,17 @@ def test_speed_forms_agree():
 def test_summary_table_one_layout():
     c, speeds = table_one_sequence()
     summary = c.summary(speeds, standing_speed=0.5, change=0.25, window=3, area_drop=0.3)
-    assert list(summary.columns) == ["first_frame", "last_frame", "ended", "n_frames",
-                                     *CATEGORIES]
+    assert list(summary.columns) == ["first_frame", "last_frame", "ended", "n_frames", *CATEGORIES]
     assert summary.index.tolist() == [1, 2, 3, 4, "total", "percent", "percent without standing"]
     body = summary.loc[[1, 2, 3, 4]]
     assert body["first_frame"].tolist() == [0, 0, 5, 2]
     assert body["last_frame"].tolist() == [19, 19, 9, 4]
-    assert body["ended"].tolist() == ["end of sequence", "end of sequence",
-                                      "left field of view", "lost"]
+    assert body["ended"].tolist() == [
+        "end of sequence",
+        "end of sequence",
+        "left field of view",
+        "lost",
+    ]
     assert body["n_frames"].tolist() == [20, 20, 5, 3]
     counts = body[list(CATEGORIES)].to_numpy().tolist()
     assert counts == [[10, 9, 1, 0, 0], [0, 0, 0, 17, 3], [0, 0, 0, 0, 5], [0, 0, 0, 3, 0]]
@@ -532,8 +565,9 @@ def test_summary_table_one_layout():
 def test_summary_reports_end_relative_to_frame_numbers():
     # frame numbers change what is reported, not what counts as consecutive or as the end
     a, b, _ = table_one_stacks()
-    shifted = consistency_from_overlaps(segconsist.overlap_frames(a, b),
-                                        frame_numbers=np.arange(100, 120))
+    shifted = consistency_from_overlaps(
+        segconsist.overlap_frames(a, b), frame_numbers=np.arange(100, 120)
+    )
     summary = shifted.summary()
     assert summary.loc[1, "first_frame"] == 100 and summary.loc[1, "last_frame"] == 119
     assert summary.loc[1, "ended"] == "end of sequence"

@@ -16,12 +16,29 @@ import segconsist
 import segconsist.dask as sd
 
 FRAME_COLUMNS = (
-    "pairs_a", "pairs_b", "intersections", "index_a", "index_b", "pair_offsets",
-    "labels_a", "areas_a", "label_offsets_a", "labels_b", "areas_b", "label_offsets_b",
+    "pairs_a",
+    "pairs_b",
+    "intersections",
+    "index_a",
+    "index_b",
+    "pair_offsets",
+    "labels_a",
+    "areas_a",
+    "label_offsets_a",
+    "labels_b",
+    "areas_b",
+    "label_offsets_b",
 )
 IMAGE_COLUMNS = (
-    "pairs_a", "pairs_b", "intersections", "index_a", "index_b",
-    "labels_a", "areas_a", "labels_b", "areas_b",
+    "pairs_a",
+    "pairs_b",
+    "intersections",
+    "index_a",
+    "index_b",
+    "labels_a",
+    "areas_a",
+    "labels_b",
+    "areas_b",
 )
 
 
@@ -91,7 +108,8 @@ def test_masks(stacks, per_frame):
     mask = rng.random(a.shape if per_frame else a.shape[1:]) < 0.7
     mask_chunks = (2, 11, 5) if per_frame else (4, 13)
     got = sd.overlap_frames(
-        da.from_array(a, chunks=(3, 7, 10)), da.from_array(b, chunks=(2, 23, 6)),
+        da.from_array(a, chunks=(3, 7, 10)),
+        da.from_array(b, chunks=(2, 23, 6)),
         mask=da.from_array(mask, chunks=mask_chunks),
     )
     assert_same(got, segconsist.overlap_frames(a, b, mask=mask), FRAME_COLUMNS)
@@ -117,7 +135,9 @@ def test_40_bit_ids_stay_sparse():
     ids_b = np.append(rng.integers(1, 1 << 40, 59, dtype=np.uint64), np.uint64(2**63 - 1))
     a = ids_a[blocky(rng, (5, 24, 40), 40, cell=(1, 5, 6), dtype=np.intp)]
     b = ids_b[blocky(rng, (5, 24, 40), 60, cell=(1, 4, 7), dtype=np.intp)]
-    got = sd.overlap_frames(da.from_array(a, chunks=(2, 7, 9)), da.from_array(b, chunks=(5, 24, 13)))
+    got = sd.overlap_frames(
+        da.from_array(a, chunks=(2, 7, 9)), da.from_array(b, chunks=(5, 24, 13))
+    )
     assert_same(got, segconsist.overlap_frames(a, b), FRAME_COLUMNS)
     assert got.pairs_a.dtype == np.uint64
 
@@ -140,31 +160,39 @@ def test_label_dtypes(dtype_a, dtype_b):
         a = a - 2
     a, b = a.astype(dtype_a), b.astype(dtype_b)
     chunked_a, chunked_b = da.from_array(a, chunks=(3, 5, 6)), da.from_array(b, chunks=(2, 12, 4))
-    assert_same(sd.overlap_frames(chunked_a, chunked_b), segconsist.overlap_frames(a, b),
-                FRAME_COLUMNS)
-    assert_same(sd.overlap(chunked_a[1], chunked_b[1]), segconsist.overlap(a[1], b[1]),
-                IMAGE_COLUMNS)
+    assert_same(
+        sd.overlap_frames(chunked_a, chunked_b), segconsist.overlap_frames(a, b), FRAME_COLUMNS
+    )
+    assert_same(
+        sd.overlap(chunked_a[1], chunked_b[1]), segconsist.overlap(a[1], b[1]), IMAGE_COLUMNS
+    )
 
 
 def test_numpy_and_zarr_inputs_are_wrapped(stacks, tmp_path):
     zarr = pytest.importorskip("zarr")
     a, b = stacks
-    store_a = zarr.create_array(str(tmp_path / "a.zarr"), shape=a.shape, dtype=a.dtype, chunks=(2, 8, 8))
+    store_a = zarr.create_array(
+        str(tmp_path / "a.zarr"), shape=a.shape, dtype=a.dtype, chunks=(2, 8, 8)
+    )
     store_a[...] = a
-    store_b = zarr.create_array(str(tmp_path / "b.zarr"), shape=b.shape, dtype=b.dtype, chunks=(3, 23, 5))
+    store_b = zarr.create_array(
+        str(tmp_path / "b.zarr"), shape=b.shape, dtype=b.dtype, chunks=(3, 23, 5)
+    )
     store_b[...] = b
     expected = segconsist.overlap_frames(a, b)
     assert_same(sd.overlap_frames(a, b), expected, FRAME_COLUMNS)
     assert_same(sd.overlap_frames(store_a, store_b), expected, FRAME_COLUMNS)
-    assert_same(sd.overlap_frames(str(tmp_path / "a.zarr"), da.from_zarr(store_b)), expected,
-                FRAME_COLUMNS)
+    assert_same(
+        sd.overlap_frames(str(tmp_path / "a.zarr"), da.from_zarr(store_b)), expected, FRAME_COLUMNS
+    )
 
 
 def test_empty_stacks():
     for shape in [(0, 4, 5), (3, 0, 5)]:
         a = np.zeros(shape, np.uint8)
-        assert_same(sd.overlap_frames(da.from_array(a), a), segconsist.overlap_frames(a, a),
-                    FRAME_COLUMNS)
+        assert_same(
+            sd.overlap_frames(da.from_array(a), a), segconsist.overlap_frames(a, a), FRAME_COLUMNS
+        )
 
 
 # ------------------------------------------------------------------------------ one image
@@ -180,20 +208,31 @@ def test_volume_chunked_in_every_axis(chunks):
     chunked = da.from_array(a, chunks=chunks)
     assert_same(sd.overlap(chunked, b), segconsist.overlap(a, b), IMAGE_COLUMNS)
     expected = segconsist.overlap(a, b, mask=mask, ignore_a=int(ids[0]), ignore_b=int(ids[1]))
-    got = sd.overlap(chunked, da.from_array(b, chunks=(9, 4, 23)), mask=mask,
-                     ignore_a=int(ids[0]), ignore_b=int(ids[1]))
+    got = sd.overlap(
+        chunked,
+        da.from_array(b, chunks=(9, 4, 23)),
+        mask=mask,
+        ignore_a=int(ids[0]),
+        ignore_b=int(ids[1]),
+    )
     assert_same(got, expected, IMAGE_COLUMNS)
 
 
 def test_one_dimensional_and_four_dimensional_images():
     rng = np.random.default_rng(6)
     line_a, line_b = rng.integers(0, 4, 50), rng.integers(0, 3, 50)
-    assert_same(sd.overlap(da.from_array(line_a, chunks=7), line_b),
-                segconsist.overlap(line_a, line_b), IMAGE_COLUMNS)
+    assert_same(
+        sd.overlap(da.from_array(line_a, chunks=7), line_b),
+        segconsist.overlap(line_a, line_b),
+        IMAGE_COLUMNS,
+    )
     a = blocky(rng, (3, 6, 7, 8), 5, cell=(1, 2, 3, 2))
     b = blocky(rng, (3, 6, 7, 8), 5, cell=(1, 3, 2, 4))
-    assert_same(sd.overlap_frames(da.from_array(a, chunks=(2, 3, 4, 5)), b),
-                segconsist.overlap_frames(a, b), FRAME_COLUMNS)
+    assert_same(
+        sd.overlap_frames(da.from_array(a, chunks=(2, 3, 4, 5)), b),
+        segconsist.overlap_frames(a, b),
+        FRAME_COLUMNS,
+    )
 
 
 def test_schedulers_by_name(stacks):
@@ -230,7 +269,10 @@ def test_bad_input_raises_clearly(stacks):
 
 
 def test_import_error_names_the_extra():
-    code = "import sys; sys.modules['dask'] = None\ntry:\n import segconsist.dask\nexcept ImportError as e:\n print(e)"
+    code = (
+        "import sys; sys.modules['dask'] = None\n"
+        "try:\n import segconsist.dask\nexcept ImportError as e:\n print(e)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert "segconsist[dask]" in out.stdout
 
@@ -271,8 +313,9 @@ def test_consistency_table_equals_in_memory(mask_kind, chunks):
             mask[t, : 2 + t, 10:] = False
     options = {"background_b": 0, "ignore_b": (), "frame_numbers": np.arange(300, 306)}
     expected = segconsist.consistency(a, b, mask=mask, **options)
-    got = sd.consistency(da.from_array(a, chunks=chunks), da.from_array(b, chunks=(3, 30, 7)),
-                         mask=mask, **options)
+    got = sd.consistency(
+        da.from_array(a, chunks=chunks), da.from_array(b, chunks=(3, 30, 7)), mask=mask, **options
+    )
     pd.testing.assert_frame_equal(got.table, expected.table)
     assert got.frame_shape == expected.frame_shape
     assert expected.table["touches_border"].any() and not expected.table["touches_border"].all()
@@ -299,16 +342,27 @@ def test_overlaps_from_sources_on_threads(tmp_path):
     mask = np.ones(a.shape[1:], bool)
     mask[:5, :5] = False
     numbers = [2, 3, 4, 5, 6, 7, 8]  # frames 0 and 1 left out, as pair_frames may do
-    result = sd.overlaps_from_sources(str(tmp_path / "a.npy"), str(tmp_path / "b.npy"), numbers,
-                                      ignore_b=0, mask=mask, frames_per_task=3)
-    assert_same(result.frame_overlaps,
-                segconsist.overlap_frames(a[2:], b[2:], ignore_b=0, mask=mask), FRAME_COLUMNS)
+    result = sd.overlaps_from_sources(
+        str(tmp_path / "a.npy"),
+        str(tmp_path / "b.npy"),
+        numbers,
+        ignore_b=0,
+        mask=mask,
+        frames_per_task=3,
+    )
+    assert_same(
+        result.frame_overlaps,
+        segconsist.overlap_frames(a[2:], b[2:], ignore_b=0, mask=mask),
+        FRAME_COLUMNS,
+    )
     assert result.frame_shape == a.shape[1:]
     assert len(result.border_labels) == len(numbers)
     for labels, frame in zip(result.border_labels, a[2:]):
         np.testing.assert_array_equal(labels, segconsist.border_labels(frame, mask=mask))
     got = segconsist.consistency_from_overlaps(
-        result.frame_overlaps, frame_numbers=numbers, frame_shape=result.frame_shape,
+        result.frame_overlaps,
+        frame_numbers=numbers,
+        frame_shape=result.frame_shape,
         border_touch=result.border_labels,
     )
     expected = segconsist.consistency(a[2:], b[2:], ignore_b=0, mask=mask, frame_numbers=numbers)
@@ -325,8 +379,9 @@ def test_overlaps_from_sources_on_threads(tmp_path):
 @pytest.fixture(scope="module")
 def client():
     distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0")
+    cluster = distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
+    )
     # not the default client: the other tests keep the threaded scheduler
     client = distributed.Client(cluster, set_as_default=False)
     yield client
@@ -343,8 +398,12 @@ def zarr_stores(tmp_path_factory):
     volume_a = ids[blocky(rng, (24, 40, 36), 400, cell=(3, 5, 4), dtype=np.intp)]
     volume_b = ids[blocky(rng, (24, 40, 36), 400, cell=(4, 4, 6), dtype=np.intp)]
     frames_a, frames_b = objects_and_segments(rng, n_frames=12)
-    arrays = {"volume_a": (volume_a, (8, 16, 12)), "volume_b": (volume_b, (12, 40, 9)),
-              "frames_a": (frames_a, (3, 15, 40)), "frames_b": (frames_b, (4, 30, 20))}
+    arrays = {
+        "volume_a": (volume_a, (8, 16, 12)),
+        "volume_b": (volume_b, (12, 40, 9)),
+        "frames_a": (frames_a, (3, 15, 40)),
+        "frames_b": (frames_b, (4, 30, 20)),
+    }
     paths = {}
     for name, (array, chunks) in arrays.items():
         paths[name] = str(folder / f"{name}.zarr")
@@ -376,10 +435,14 @@ def test_local_cluster_frames_and_consistency_from_zarr(client, zarr_stores):
 def test_local_cluster_opens_sources_on_the_workers(client, zarr_stores):
     paths, arrays = zarr_stores
     numbers = list(range(12))
-    result = sd.overlaps_from_sources(paths["frames_a"], paths["frames_b"], numbers,
-                                      scheduler=client, frames_per_task=5)
-    assert_same(result.frame_overlaps,
-                segconsist.overlap_frames(arrays["frames_a"], arrays["frames_b"]), FRAME_COLUMNS)
+    result = sd.overlaps_from_sources(
+        paths["frames_a"], paths["frames_b"], numbers, scheduler=client, frames_per_task=5
+    )
+    assert_same(
+        result.frame_overlaps,
+        segconsist.overlap_frames(arrays["frames_a"], arrays["frames_b"]),
+        FRAME_COLUMNS,
+    )
     source = segconsist.io.open_frames(paths["frames_a"])
     with pytest.raises(TypeError, match="cannot be sent to worker processes"):
         sd.overlaps_from_sources(source, paths["frames_b"], numbers, scheduler=client)
@@ -396,14 +459,25 @@ def test_local_cluster_reads_png_folders_by_frame_number(client, tmp_path):
     mask = np.ones(a.shape[1:], bool)
     mask[-3:] = False
     numbers = [101, 102, 104]
-    result = sd.overlaps_from_sources(str(tmp_path / "a"), str(tmp_path / "b"), numbers,
-                                      open_a={"pattern": "frame*.png"}, mask=mask,
-                                      scheduler=client, frames_per_task=2)
+    result = sd.overlaps_from_sources(
+        str(tmp_path / "a"),
+        str(tmp_path / "b"),
+        numbers,
+        open_a={"pattern": "frame*.png"},
+        mask=mask,
+        scheduler=client,
+        frames_per_task=2,
+    )
     chosen = [1, 2, 4]
-    assert_same(result.frame_overlaps, segconsist.overlap_frames(a[chosen], b[chosen], mask=mask),
-                FRAME_COLUMNS)
+    assert_same(
+        result.frame_overlaps,
+        segconsist.overlap_frames(a[chosen], b[chosen], mask=mask),
+        FRAME_COLUMNS,
+    )
     got = segconsist.consistency_from_overlaps(
-        result.frame_overlaps, frame_numbers=numbers, frame_shape=result.frame_shape,
+        result.frame_overlaps,
+        frame_numbers=numbers,
+        frame_shape=result.frame_shape,
         border_touch=result.border_labels,
     )
     expected = segconsist.consistency(a[chosen], b[chosen], mask=mask, frame_numbers=numbers)
@@ -418,10 +492,16 @@ def test_batches_on_a_cluster_of_its_own_in_order(tmp_path):
     np.save(tmp_path / "b.npy", b)
     objects = functools.partial(np.bitwise_and, 3)  # any per-frame function that pickles
     batches = [[0, 1, 2], [3], [4, 5, 6]]
-    parts = list(sd.iter_overlaps_from_sources(
-        str(tmp_path / "a.npy"), str(tmp_path / "b.npy"), batches, objects_a=objects,
-        local=True, workers=1,
-    ))
+    parts = list(
+        sd.iter_overlaps_from_sources(
+            str(tmp_path / "a.npy"),
+            str(tmp_path / "b.npy"),
+            batches,
+            objects_a=objects,
+            local=True,
+            workers=1,
+        )
+    )
     assert [part.numbers for part in parts] == batches
     for part, batch in zip(parts, batches):
         expected = segconsist.overlap_frames(a[batch] & 3, b[batch])

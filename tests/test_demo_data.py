@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import re
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +50,7 @@ def groundtruth(number: int) -> np.ndarray:
     return read(DATA / "groundtruth" / f"gt{number:06d}.png")
 
 
-@lru_cache(maxsize=None)
+@cache
 def motion_facts() -> dict[int, tuple]:
     """One pass over B: (shape, dtype, labels present, border all zero) per frame."""
     facts = {}
@@ -58,12 +58,18 @@ def motion_facts() -> dict[int, tuple]:
         labels = motion(number)
         border = (labels[:BORDER], labels[-BORDER:], labels[:, :BORDER], labels[:, -BORDER:])
         present = frozenset(np.flatnonzero(np.bincount(labels.ravel())).tolist())
-        facts[number] = (labels.shape, labels.dtype, present, not any(side.any() for side in border))
+        facts[number] = (
+            labels.shape,
+            labels.dtype,
+            present,
+            not any(side.any() for side in border),
+        )
     return facts
 
 
 def components(mask: np.ndarray) -> np.ndarray:
-    """4-connected components of a boolean image (numpy only); labels are each component's smallest index."""
+    """4-connected components of a boolean image (numpy only); labels are each component's "
+    "smallest index."""
     big = np.iinfo(np.int64).max
     index = np.where(mask, np.arange(1, mask.size + 1).reshape(mask.shape), big)
     while True:
@@ -86,7 +92,14 @@ def test_both_sides_hold_exactly_the_frames_with_ground_truth():
 
 def test_source_keeps_the_attribution():
     text = (DATA / "SOURCE.txt").read_text()
-    needed = ("changedetection.net", "Goyette", "CDnet 2014", "make_demo_motion.py", "UNCHANGED", "DERIVED")
+    needed = (
+        "changedetection.net",
+        "Goyette",
+        "CDnet 2014",
+        "make_demo_motion.py",
+        "UNCHANGED",
+        "DERIVED",
+    )
     for phrase in needed:
         assert phrase in text, phrase
 
@@ -132,7 +145,10 @@ def test_groundtruth_bytes_match_the_shared_sha256sums():
     for number in FRAMES:
         name = f"groundtruth/gt{number:06d}.png"
         assert hashlib.sha256((DATA / name).read_bytes()).hexdigest() == listed[name], name
-    assert hashlib.sha256((DATA / "temporalROI.txt").read_bytes()).hexdigest() == listed["temporalROI.txt"]
+    assert (
+        hashlib.sha256((DATA / "temporalROI.txt").read_bytes()).hexdigest()
+        == listed["temporalROI.txt"]
+    )
 
 
 @pytest.mark.parametrize("number", SAMPLE_FRAMES)

@@ -14,6 +14,7 @@ import pytest
 PIL = pytest.importorskip("PIL")
 tifffile = pytest.importorskip("tifffile")
 from PIL import Image
+
 from segconsist import io as frame_io
 from segconsist.io import (
     ComponentLinker,
@@ -59,12 +60,20 @@ def png_bytes(pixels: np.ndarray, *, colour: bool = False, bit_depth: int = 16) 
     raw = b"".join(b"\x00" + row for row in rows)  # filter type 0 per row
 
     def chunk(tag: bytes, data: bytes) -> bytes:
-        return (struct.pack(">I", len(data)) + tag + data
-                + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF))
+        return (
+            struct.pack(">I", len(data))
+            + tag
+            + data
+            + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+        )
 
     header = struct.pack(">IIBBBBB", width, height, bit_depth, 2 if colour else 0, 0, 0, 0)
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw))
-            + chunk(b"IEND", b""))
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", header)
+        + chunk(b"IDAT", zlib.compress(raw))
+        + chunk(b"IEND", b"")
+    )
 
 
 def write_folder(folder: Path, frames: dict, *, name="frame{:04d}.png", mode=None) -> Path:
@@ -183,7 +192,7 @@ def test_multipage_tiff_round_trips_with_offset(tmp_path):
         assert source.path(102) == path
         # Threads read pages on their own handles.
         pairs = list(read_pairs(source, open_frames(data, offset=100), source.numbers, threads=2))
-        for number, frame_a, frame_b in pairs:
+        for _number, frame_a, frame_b in pairs:
             np.testing.assert_array_equal(frame_a, frame_b)
 
 
@@ -226,8 +235,13 @@ def test_npz_single_and_named(tmp_path):
 def test_zarr_array_and_group(tmp_path):
     zarr = pytest.importorskip("zarr")
     data = stack(4, dtype=np.uint16)
-    array = zarr.open(str(tmp_path / "a.zarr"), mode="w", shape=data.shape,
-                      chunks=(1,) + data.shape[1:], dtype=data.dtype)
+    array = zarr.open(
+        str(tmp_path / "a.zarr"),
+        mode="w",
+        shape=data.shape,
+        chunks=(1,) + data.shape[1:],
+        dtype=data.dtype,
+    )
     array[:] = data
     assert_source_equals(open_frames(tmp_path / "a.zarr"), dict(enumerate(data)))
 
@@ -253,8 +267,13 @@ def test_zarr_array_and_group(tmp_path):
 def test_zarr_reads_only_the_requested_frame(tmp_path):
     zarr = pytest.importorskip("zarr")
     data = stack(3, dtype=np.uint8)
-    array = zarr.open(str(tmp_path / "a.zarr"), mode="w", shape=data.shape,
-                      chunks=(1,) + data.shape[1:], dtype=data.dtype)
+    array = zarr.open(
+        str(tmp_path / "a.zarr"),
+        mode="w",
+        shape=data.shape,
+        chunks=(1,) + data.shape[1:],
+        dtype=data.dtype,
+    )
     array[:] = data
     source = open_frames(tmp_path / "a.zarr")
     # Delete the other frames' chunks: reading frame 1 must not touch them.
@@ -344,8 +363,9 @@ def test_file_without_number_is_refused(tmp_path):
 def test_pair_frames_by_number_with_gaps_on_both_sides(tmp_path):
     frame = labels(dtype=np.uint8)
     a = open_frames(write_folder(tmp_path / "a", {n: frame for n in (1, 2, 3, 5, 8)}))
-    b = open_frames(write_folder(tmp_path / "b", {n: frame for n in (2, 3, 4, 5, 9)},
-                                 name="x_{}.png"))
+    b = open_frames(
+        write_folder(tmp_path / "b", {n: frame for n in (2, 3, 4, 5, 9)}, name="x_{}.png")
+    )
     common, only_a, only_b = pair_frames(a, b)
     assert common.tolist() == [2, 3, 5]
     assert only_a.tolist() == [1, 8]
@@ -395,8 +415,9 @@ def test_read_pairs_look_ahead_is_bounded():
     counting = CountingStack(stack(200, shape=(2, 2), dtype=np.uint8))
     a = open_frames(counting)
     window = 4
-    for consumed, _ in enumerate(read_pairs(a, stack(200, (2, 2), np.uint8), a.numbers,
-                                            threads=2, window=window), start=1):
+    for consumed, _ in enumerate(
+        read_pairs(a, stack(200, (2, 2), np.uint8), a.numbers, threads=2, window=window), start=1
+    ):
         assert counting.reads <= consumed + window
     assert counting.reads == 200
 
@@ -679,7 +700,7 @@ def test_polygon_overlap_order(tmp_path):
         ('{"frames": {"1": {"0": [[0, 0], [1, 1], [1, 0]]}}}', r"frame 1: object id 0"),
         ('{"frames": {"x": {}}}', r"frame key 'x' is not an integer"),
         ('{"frames": {"1": {"2": [[0,0],[1,1],[1,0]], "2": [[0,0],[1,0],[0,1]]}}}', "twice"),
-        ('[1, 2]', "expected"),
+        ("[1, 2]", "expected"),
     ],
 )
 def test_bad_polygon_files(tmp_path, text, message):
@@ -772,7 +793,17 @@ def test_link_components_thresholds_and_ties():
     # Two equal objects each overlapping the same new component equally: the lower id wins.
     linker = ComponentLinker()
     assert linker(frame_with(shape, (0, 0, 2, 2), (0, 4, 2, 2)))[0].tolist() == [
-        1, 1, 0, 0, 2, 2, 0, 0, 0, 0]
+        1,
+        1,
+        0,
+        0,
+        2,
+        2,
+        0,
+        0,
+        0,
+        0,
+    ]
     assert linker(frame_with(shape, (0, 1, 2, 4)))[0].tolist() == [0, 1, 1, 1, 1, 0, 0, 0, 0, 0]
     # A tiny overlap is no match under min_iou, but is under containment.
     small, grown = frame_with(shape, (0, 0, 1, 1)), frame_with(shape, (0, 0, 2, 10))
@@ -837,7 +868,7 @@ def test_cdnet_highway_ground_truth_reads_as_uint8_labels():
     assert source.shape == (240, 320) and source.dtype == np.uint8
     seen = set()
     chosen = source.numbers[::7]
-    for number, frame, _ in read_pairs(source, source, chosen, threads=2):
+    for _number, frame, _ in read_pairs(source, source, chosen, threads=2):
         assert frame.dtype == np.uint8 and frame.shape == (240, 320)
         seen.update(np.unique(frame).tolist())
     assert seen <= {0, 50, 85, 170, 255}

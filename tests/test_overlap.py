@@ -17,6 +17,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
+
 from reference import reference_iou, reference_overlap
 from segconsist import FrameOverlaps, Overlap, overlap, overlap_frames
 
@@ -44,7 +45,15 @@ FRAME_COLUMNS = [
     "areas_b",
     "label_offsets_b",
 ]
-OVERLAP_COLUMNS = ["labels_a", "areas_a", "labels_b", "areas_b", "pairs_a", "pairs_b", "intersections"]
+OVERLAP_COLUMNS = [
+    "labels_a",
+    "areas_a",
+    "labels_b",
+    "areas_b",
+    "pairs_a",
+    "pairs_b",
+    "intersections",
+]
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -72,17 +81,23 @@ def assert_matches_reference(ov, a, b, ignore_a=(), ignore_b=(), mask=None, same
     assert ov.index_a.dtype == np.intp and ov.index_b.dtype == np.intp
     assert ov.n_pixels == int(ref["areas_a"].sum()) == int(ref["areas_b"].sum())
     assert len(ov) == len(ref["intersections"])
-    np.testing.assert_array_equal(ov.pair_areas_a(), ref["areas_a"][np.searchsorted(ref["labels_a"], ref["pairs_a"])])
+    np.testing.assert_array_equal(
+        ov.pair_areas_a(), ref["areas_a"][np.searchsorted(ref["labels_a"], ref["pairs_a"])]
+    )
     if len(ov) <= 2000:  # the reference IoU loops in Python
         np.testing.assert_array_equal(ov.iou(), reference_iou(ref))
     else:
         area_a = ref["areas_a"][np.searchsorted(ref["labels_a"], ref["pairs_a"])]
         area_b = ref["areas_b"][np.searchsorted(ref["labels_b"], ref["pairs_b"])]
-        np.testing.assert_array_equal(ov.iou(), ref["intersections"] / (area_a + area_b - ref["intersections"]))
+        np.testing.assert_array_equal(
+            ov.iou(), ref["intersections"] / (area_a + area_b - ref["intersections"])
+        )
     assert ov.iou().dtype == np.float64 and ov.unions().dtype == np.int64
 
 
-def assert_frames_match_reference(fo, frames_a, frames_b, ignore_a=(), ignore_b=(), masks=None, same_dtypes=True):
+def assert_frames_match_reference(
+    fo, frames_a, frames_b, ignore_a=(), ignore_b=(), masks=None, same_dtypes=True
+):
     """Every frame of ``fo`` is the reference table, and the flat columns agree with the frames."""
     assert isinstance(fo, FrameOverlaps)
     frames_a, frames_b = list(frames_a), list(frames_b)
@@ -103,8 +118,12 @@ def assert_flat_columns_consistent(fo):
     assert fo.label_offsets_a[-1] == len(fo.labels_a) == len(fo.areas_a)
     assert fo.label_offsets_b[-1] == len(fo.labels_b) == len(fo.areas_b)
     np.testing.assert_array_equal(fo.frames, np.repeat(np.arange(n), np.diff(fo.pair_offsets)))
-    np.testing.assert_array_equal(fo.label_frames_a, np.repeat(np.arange(n), np.diff(fo.label_offsets_a)))
-    np.testing.assert_array_equal(fo.label_frames_b, np.repeat(np.arange(n), np.diff(fo.label_offsets_b)))
+    np.testing.assert_array_equal(
+        fo.label_frames_a, np.repeat(np.arange(n), np.diff(fo.label_offsets_a))
+    )
+    np.testing.assert_array_equal(
+        fo.label_frames_b, np.repeat(np.arange(n), np.diff(fo.label_offsets_b))
+    )
     for arr in (fo.frames, fo.label_frames_a, fo.label_frames_b):
         assert arr.dtype == np.int64
     # Global indices point at the same frame's labels.
@@ -115,11 +134,21 @@ def assert_flat_columns_consistent(fo):
     # The flat columns are the frames' columns, concatenated.
     parts = list(fo)
     assert len(parts) == n
-    for key in ("pairs_a", "pairs_b", "intersections", "labels_a", "areas_a", "labels_b", "areas_b"):
+    for key in (
+        "pairs_a",
+        "pairs_b",
+        "intersections",
+        "labels_a",
+        "areas_a",
+        "labels_b",
+        "areas_b",
+    ):
         whole = getattr(fo, key)
         cat = np.concatenate([getattr(p, key) for p in parts]) if parts else whole[:0]
         np.testing.assert_array_equal(cat, whole, err_msg=key)
-    np.testing.assert_array_equal(fo.unions(), fo.pair_areas_a() + fo.pair_areas_b() - fo.intersections)
+    np.testing.assert_array_equal(
+        fo.unions(), fo.pair_areas_a() + fo.pair_areas_b() - fo.intersections
+    )
     np.testing.assert_array_equal(fo.iou(), fo.intersections / fo.unions())
 
 
@@ -248,8 +277,14 @@ def test_overlap_matches_reference_same_dtype(data, pair, threads):
     ov = overlap(a, b, ignore_a=ignore_a, ignore_b=ignore_b, mask=mask, threads=threads)
     assert_matches_reference(ov, a, b, ignore_a, ignore_b, mask)
     # the same pair as a one-frame stack (the stack path validates on its own)
-    fo = overlap_frames(a[None], b[None], ignore_a=ignore_a, ignore_b=ignore_b,
-                        mask=None if mask is None else mask[None], threads=threads)
+    fo = overlap_frames(
+        a[None],
+        b[None],
+        ignore_a=ignore_a,
+        ignore_b=ignore_b,
+        mask=None if mask is None else mask[None],
+        threads=threads,
+    )
     assert len(fo) == 1
     assert_same_overlap(fo[0], ov)
 
@@ -274,11 +309,18 @@ def test_overlap_matches_reference_mixed_dtypes(data, pair, threads):
 
 
 @FAST
-@given(data=st.data(), dtype=st.sampled_from(ALL_DTYPES), n_frames=st.integers(0, 5),
-       frame_shape=hnp.array_shapes(min_dims=1, max_dims=3, min_side=0, max_side=5), stretch=stretches,
-       mask_kind=st.sampled_from([None, "shared", "stack", "list", "generator"]),
-       threads=st.sampled_from([1, 2, 3]))
-def test_overlap_frames_matches_reference(data, dtype, n_frames, frame_shape, stretch, mask_kind, threads):
+@given(
+    data=st.data(),
+    dtype=st.sampled_from(ALL_DTYPES),
+    n_frames=st.integers(0, 5),
+    frame_shape=hnp.array_shapes(min_dims=1, max_dims=3, min_side=0, max_side=5),
+    stretch=stretches,
+    mask_kind=st.sampled_from([None, "shared", "stack", "list", "generator"]),
+    threads=st.sampled_from([1, 2, 3]),
+)
+def test_overlap_frames_matches_reference(
+    data, dtype, n_frames, frame_shape, stretch, mask_kind, threads
+):
     coarse = (n_frames,) + frame_shape
     a = data.draw(label_image(dtype, coarse, stretch), label="a")
     b = data.draw(label_image(dtype, coarse, stretch), label="b")
@@ -314,7 +356,9 @@ def test_every_dtype_at_its_extremes(dtype, threads):
     assert set(ov.labels_a.tolist()) == set(np.unique(a).tolist())
     mask = rng.random(a.shape) < 0.7
     ignore = [values[0], values[-1]]
-    assert_matches_reference(overlap(a, b, ignore_a=ignore, mask=mask, threads=threads), a, b, ignore, (), mask)
+    assert_matches_reference(
+        overlap(a, b, ignore_a=ignore, mask=mask, threads=threads), a, b, ignore, (), mask
+    )
     fo = overlap_frames(a, b, ignore_b=values[-1], threads=threads)
     assert_frames_match_reference(fo, a, b, (), values[-1])
     assert fo.labels_a.dtype == dtype
@@ -349,7 +393,11 @@ def test_uint64_against_signed_types():
     assert_matches_reference(overlap(nonneg8, big), nonneg8, big)
     # small uint64 ids against negative signed labels: exact, in int64
     assert_matches_reference(overlap(small, signed), small, signed)
-    assert_matches_reference(overlap(signed.astype(np.int16) % 100 - 50, small), signed.astype(np.int16) % 100 - 50, small)
+    assert_matches_reference(
+        overlap(signed.astype(np.int16) % 100 - 50, small),
+        signed.astype(np.int16) % 100 - 50,
+        small,
+    )
     # both at once: no integer type holds them
     for a, b in [(big, signed), (signed, big), (big, signed.astype(np.int8))]:
         with pytest.raises(ValueError, match="no integer type holds both") as info:
@@ -514,7 +562,12 @@ def test_big_endian_uint16():
     assert_matches_reference(ov, a[0], b[0], 65535)
     assert_same_overlap(ov, overlap(native_a[0], native_b[0], ignore_a=65535))
     assert ov.labels_a.tolist() == np.unique(native_a[0][native_a[0] != 65535]).tolist()
-    for a_, b_ in [(a, b), (a, native_b), (list(a), list(b)), (np.asfortranarray(a), b[:, ::-1][:, ::-1])]:
+    for a_, b_ in [
+        (a, b),
+        (a, native_b),
+        (list(a), list(b)),
+        (np.asfortranarray(a), b[:, ::-1][:, ::-1]),
+    ]:
         fo = overlap_frames(a_, b_, threads=2)
         assert_frames_match_reference(fo, native_a, native_b)
 
@@ -536,7 +589,9 @@ def test_mixed_layouts(layout_a, layout_b, tmp_path):
 # -------------------------------------------------------------------- dimensions and threads
 
 
-@pytest.mark.parametrize("shape", [(1000,), (30, 41), (5, 6, 7), (3, 4, 5, 6)], ids=lambda s: f"{len(s)}d")
+@pytest.mark.parametrize(
+    "shape", [(1000,), (30, 41), (5, 6, 7), (3, 4, 5, 6)], ids=lambda s: f"{len(s)}d"
+)
 @pytest.mark.parametrize("dtype", [np.uint8, np.int32])
 def test_one_to_four_dimensions(shape, dtype):
     rng = np.random.default_rng(6)
@@ -555,7 +610,10 @@ def test_one_to_four_dimensions(shape, dtype):
         (np.uint8, np.arange(0, 256, 3)),  # dense table
         (np.int8, np.arange(-128, 128, 5)),  # dense table, signed
         (np.uint16, np.arange(0, 60000, 997)),  # hashed
-        (np.uint64, np.random.default_rng(7).integers(0, 2**40, 400, dtype=np.uint64)),  # hashed, 40-bit
+        (
+            np.uint64,
+            np.random.default_rng(7).integers(0, 2**40, 400, dtype=np.uint64),
+        ),  # hashed, 40-bit
     ],
     ids=["u8-dense", "i8-dense", "u16-hash", "u64-hash-40bit"],
 )
@@ -630,10 +688,18 @@ def test_every_kind_of_source_gives_the_same_frames(source_a, source_b, mask_kin
         "list": lambda: list(masks),
         "generator": lambda: (m for m in masks),
     }
-    per_frame = None if mask_kind is None else ([masks[0]] * len(a) if mask_kind == "shared" else list(masks))
-    want = overlap_frames(a, b, mask=None if per_frame is None else np.stack(per_frame), ignore_b=[5])
+    per_frame = (
+        None
+        if mask_kind is None
+        else ([masks[0]] * len(a) if mask_kind == "shared" else list(masks))
+    )
+    want = overlap_frames(
+        a, b, mask=None if per_frame is None else np.stack(per_frame), ignore_b=[5]
+    )
     assert_frames_match_reference(want, a, b, (), [5], per_frame)
-    got = overlap_frames(SOURCES[source_a](a), SOURCES[source_b](b), mask=mask_args[mask_kind](), ignore_b=[5])
+    got = overlap_frames(
+        SOURCES[source_a](a), SOURCES[source_b](b), mask=mask_args[mask_kind](), ignore_b=[5]
+    )
     assert_same_frames(got, want)
 
 
@@ -674,15 +740,29 @@ def test_generators_are_consumed_a_window_at_a_time(monkeypatch):
     fo = overlap_frames(frames(a, "a"), frames(b, "b"))
     assert_frames_match_reference(fo, a, b)
     assert seen == [
-        ("a", 0), ("b", 0), ("a", 1), ("b", 1), ("count", 2),
-        ("a", 2), ("b", 2), ("a", 3), ("b", 3), ("count", 2),
-        ("a", 4), ("b", 4), ("count", 1),
+        ("a", 0),
+        ("b", 0),
+        ("a", 1),
+        ("b", 1),
+        ("count", 2),
+        ("a", 2),
+        ("b", 2),
+        ("a", 3),
+        ("b", 3),
+        ("count", 2),
+        ("a", 4),
+        ("b", 4),
+        ("count", 1),
     ]
 
 
 def test_ignore_iterators_hold_for_every_kernel_call(monkeypatch):
     """An iterator of ignore values is read once and applied to every window and shape."""
-    fa = [np.array([1, 2, 3], np.uint16), np.array([[1, 2]], np.uint16), np.array([1] * 5, np.uint16)]
+    fa = [
+        np.array([1, 2, 3], np.uint16),
+        np.array([[1, 2]], np.uint16),
+        np.array([1] * 5, np.uint16),
+    ]
     fb = [np.ones_like(f) for f in fa]
     fo = overlap_frames(fa, fb, ignore_a=iter([1, 2]))
     assert_frames_match_reference(fo, fa, fb, [1, 2])
@@ -711,7 +791,11 @@ def test_frames_of_different_shapes_in_one_stream(monkeypatch):
 
 def test_frames_of_different_dtypes_in_one_stream():
     """Each frame keeps its labels exactly; the columns take a dtype that holds them all."""
-    fa = [np.array([1, 2, 2], np.uint8), np.array([300, -2, 2], np.int16), np.array([True, False, True])]
+    fa = [
+        np.array([1, 2, 2], np.uint8),
+        np.array([300, -2, 2], np.int16),
+        np.array([True, False, True]),
+    ]
     fb = [np.array([1, 2, 9], np.int16)] * 3
     fo = overlap_frames(fa, fb)
     assert_frames_match_reference(fo, fa, fb, same_dtypes=False)
@@ -793,7 +877,9 @@ def test_frame_overlaps_accessors():
     np.testing.assert_array_equal(fo.label_frames_a[fo.index_a], fo.frames)
     np.testing.assert_array_equal(fo.unions(), np.concatenate([f.unions() for f in frames]))
     np.testing.assert_array_equal(fo.iou(), np.concatenate([f.iou() for f in frames]))
-    np.testing.assert_array_equal(fo.pair_areas_b(), np.concatenate([f.pair_areas_b() for f in frames]))
+    np.testing.assert_array_equal(
+        fo.pair_areas_b(), np.concatenate([f.pair_areas_b() for f in frames])
+    )
     assert_flat_columns_consistent(fo)
 
 
@@ -803,7 +889,16 @@ def test_to_pandas():
     fo = overlap_frames(a, b)
     df = fo.to_pandas()
     assert isinstance(df, pd.DataFrame)
-    assert list(df.columns) == ["frame", "label_a", "label_b", "intersection", "area_a", "area_b", "union", "iou"]
+    assert list(df.columns) == [
+        "frame",
+        "label_a",
+        "label_b",
+        "intersection",
+        "area_a",
+        "area_b",
+        "union",
+        "iou",
+    ]
     assert len(df) == len(fo.intersections)
     np.testing.assert_array_equal(df["frame"], fo.frames)
     np.testing.assert_array_equal(df["label_a"], fo.pairs_a)
@@ -818,7 +913,15 @@ def test_to_pandas():
         rows = df[df["frame"] == t].drop(columns="frame").reset_index(drop=True)
         pd.testing.assert_frame_equal(rows, fo[t].to_pandas())
     one = overlap(a[0], b[0]).to_pandas()
-    assert list(one.columns) == ["label_a", "label_b", "intersection", "area_a", "area_b", "union", "iou"]
+    assert list(one.columns) == [
+        "label_a",
+        "label_b",
+        "intersection",
+        "area_a",
+        "area_b",
+        "union",
+        "iou",
+    ]
     assert one.to_dict("list") == {
         "label_a": [0, 1, 1],
         "label_b": [0, 0, 2],
@@ -895,11 +998,20 @@ def test_everything_ignored_or_masked_out(dtype):
     ):
         for threads in (1, 2):
             ov = overlap(a, b, threads=threads, **kwargs)
-            assert len(ov) == 0 and ov.n_pixels == 0 and len(ov.labels_a) == 0 and len(ov.labels_b) == 0
+            assert (
+                len(ov) == 0
+                and ov.n_pixels == 0
+                and len(ov.labels_a) == 0
+                and len(ov.labels_b) == 0
+            )
             assert ov.labels_a.dtype == dtype
-        fo = overlap_frames(np.stack([a, b]), np.stack([b, a]), **{
-            k: (np.zeros((2,) + a.shape, bool) if k == "mask" else v) for k, v in kwargs.items()
-        })
+        fo = overlap_frames(
+            np.stack([a, b]),
+            np.stack([b, a]),
+            **{
+                k: (np.zeros((2,) + a.shape, bool) if k == "mask" else v) for k, v in kwargs.items()
+            },
+        )
         assert len(fo) == 2 and len(fo.intersections) == 0 and len(fo.labels_a) == 0
 
 
@@ -919,7 +1031,11 @@ def test_one_pixel_images(shape, dtype):
     lo = extremes(dtype)[0]
     a, b = np.full(shape, hi, dtype), np.full(shape, lo, dtype)
     ov = overlap(a, b)
-    assert ov.pairs_a.tolist() == [hi] and ov.pairs_b.tolist() == [lo] and ov.intersections.tolist() == [1]
+    assert (
+        ov.pairs_a.tolist() == [hi]
+        and ov.pairs_b.tolist() == [lo]
+        and ov.intersections.tolist() == [1]
+    )
     assert_matches_reference(ov, a, b)
     assert len(overlap(a, b, mask=np.zeros(shape, bool))) == 0
     assert len(overlap(a, b, ignore_b=lo)) == 0
@@ -938,8 +1054,12 @@ def test_same_array_on_both_sides():
 
 def test_python_lists_are_label_images():
     ov = overlap([[0, 1], [1, 2]], [[5, 5], [6, 6]], mask=[[True, True], [False, True]])
-    assert_matches_reference(ov, np.array([[0, 1], [1, 2]]), np.array([[5, 5], [6, 6]]),
-                             mask=[[True, True], [False, True]])
+    assert_matches_reference(
+        ov,
+        np.array([[0, 1], [1, 2]]),
+        np.array([[5, 5], [6, 6]]),
+        mask=[[True, True], [False, True]],
+    )
     fo = overlap_frames([[[0, 1]], [[1, 1]]], [[[3, 3]], [[3, 4]]])
     assert fo.intersections.tolist() == [1, 1, 1, 1]
 
@@ -992,7 +1112,12 @@ def test_non_integer_dtypes_are_type_errors(dtype):
 
 
 def test_zero_dimensional_input():
-    for x, y in [(np.int64(3), np.int64(3)), (np.array(3), np.array(3)), (np.array(3), np.array([3])), (5, 5)]:
+    for x, y in [
+        (np.int64(3), np.int64(3)),
+        (np.array(3), np.array(3)),
+        (np.array(3), np.array([3])),
+        (5, 5),
+    ]:
         with pytest.raises(ValueError, match="0-d|at least one dimension"):
             overlap(x, y)
     with pytest.raises(ValueError, match="at least one dimension"):
@@ -1030,7 +1155,9 @@ def test_bad_masks():
     with pytest.raises(ValueError, match="mask"):
         overlap_frames(stack, stack, mask=np.ones((3,), bool))
     with pytest.raises(ValueError, match=r"frame 2.*mask"):
-        overlap_frames(list(stack), list(stack), mask=[np.ones((2, 3), bool)] * 2 + [np.ones((3, 2), bool)] * 2)
+        overlap_frames(
+            list(stack), list(stack), mask=[np.ones((2, 3), bool)] * 2 + [np.ones((3, 2), bool)] * 2
+        )
     with pytest.raises(ValueError, match="mask"):
         overlap_frames(list(stack), list(stack), mask=np.ones((2,), bool))
     with pytest.raises(TypeError, match="mask"):
@@ -1116,8 +1243,15 @@ def _core_call(**overrides):
 
     a = np.zeros(6, np.uint16)
     kwargs = {
-        "dtype": "u16", "a": [a], "b": [a], "frames_per_item": [1], "frame_len": 6,
-        "masks": None, "ignore_a": [], "ignore_b": [], "threads": 1,
+        "dtype": "u16",
+        "a": [a],
+        "b": [a],
+        "frames_per_item": [1],
+        "frame_len": 6,
+        "masks": None,
+        "ignore_a": [],
+        "ignore_b": [],
+        "threads": 1,
     }
     kwargs.update(overrides)
     return _core.contingency_frames(**kwargs)
@@ -1183,7 +1317,9 @@ def test_many_pairs_on_coherent_rows(width, dtype, shear):
     often another pair). Every thread count, and frames cut into blocks, give the reference."""
     rng = np.random.default_rng(width)
     info = np.iinfo(dtype)
-    ids = np.unique(rng.integers(int(info.min), int(info.max), size=20000, dtype=dtype, endpoint=True))
+    ids = np.unique(
+        rng.integers(int(info.min), int(info.max), size=20000, dtype=dtype, endpoint=True)
+    )
     shape = (max(8, 150_000 // width), width)  # > 2 * 2**16 px: cut into blocks over threads
     a = tiles(shape, (6, 10), rng.permutation(ids), shear=shear)
     b = tiles(shape, (8, 6), rng.permutation(ids), offset=(1, 2), shear=-shear)

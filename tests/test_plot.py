@@ -99,8 +99,9 @@ def test_plot_overlay_colours_and_size(scene, tmp_path):
 def test_plot_overlay_all_segments(scene, tmp_path):
     image, a, b, _ = scene
     path = tmp_path / "all.png"
-    fig = plot_overlay(image[..., None].repeat(3, axis=2), a[5], b[5], 5, all_segments=True,
-                       margin=4, path=path)
+    fig = plot_overlay(
+        image[..., None].repeat(3, axis=2), a[5], b[5], 5, all_segments=True, margin=4, path=path
+    )
     assert read_png(path).shape[:2] == (440, 400)
     assert "2 overlapping segments" in fig.axes[0].get_title()  # 2 and 3 split it
     assert fig.axes[0].get_images()[0].get_array().shape[:2] == (18, 20)

@@ -26,8 +26,9 @@ from PIL import Image  # noqa: E402
 
 from segconsist import cli, report  # noqa: E402
 
-BROWSER = next((shutil.which(name) for name in ("chromium", "chromium-browser")
-                if shutil.which(name)), None)
+BROWSER = next(
+    (shutil.which(name) for name in ("chromium", "chromium-browser") if shutil.which(name)), None
+)
 pytestmark = pytest.mark.skipif(
     BROWSER is None, reason="chromium is not on PATH (apt-get install chromium; .ci/run does)"
 )
@@ -36,9 +37,18 @@ pytestmark = pytest.mark.skipif(
 def chromium(tmp_path: Path, page: Path, *arguments: str) -> subprocess.CompletedProcess:
     profile = tmp_path / f"profile-{len(list(tmp_path.glob('profile-*')))}"
     command = [
-        BROWSER, "--headless=new", "--disable-gpu", "--no-sandbox", "--no-first-run",
-        "--disable-extensions", f"--user-data-dir={profile}", "--enable-logging=stderr",
-        "--v=0", "--virtual-time-budget=10000", *arguments, page.resolve().as_uri(),
+        BROWSER,
+        "--headless=new",
+        "--disable-gpu",
+        "--no-sandbox",
+        "--no-first-run",
+        "--disable-extensions",
+        f"--user-data-dir={profile}",
+        "--enable-logging=stderr",
+        "--v=0",
+        "--virtual-time-budget=10000",
+        *arguments,
+        page.resolve().as_uri(),
     ]
     return subprocess.run(command, capture_output=True, text=True, timeout=180)
 
@@ -61,17 +71,27 @@ def report_page(tmp_path_factory) -> Path:
     (folder / "b").mkdir()
     for k in range(14):
         a = np.zeros((40, 56), np.uint16)
-        a[8:20, 4 + 2 * k:16 + 2 * k] = 1
+        a[8:20, 4 + 2 * k : 16 + 2 * k] = 1
         a[24:34, 30:42] = 2
         b = np.ones((40, 56), np.uint16)
-        b[6:22, 2 + 2 * k:18 + 2 * k] = 7 + int(rng.integers(0, 2))
+        b[6:22, 2 + 2 * k : 18 + 2 * k] = 7 + int(rng.integers(0, 2))
         if k % 3:
-            b[14:22, 2 + 2 * k:18 + 2 * k] = 9  # over-segmented
+            b[14:22, 2 + 2 * k : 18 + 2 * k] = 9  # over-segmented
         Image.fromarray(a).save(folder / "a" / f"f{k:04d}.png")
         Image.fromarray(b).save(folder / "b" / f"f{k:04d}.png")
     out = folder / "out"
-    status = cli.main(["compare", str(folder / "a"), str(folder / "b"), "--out", str(out),
-                       "--quiet", "--review-crops", "3"])
+    status = cli.main(
+        [
+            "compare",
+            str(folder / "a"),
+            str(folder / "b"),
+            "--out",
+            str(out),
+            "--quiet",
+            "--review-crops",
+            "3",
+        ]
+    )
     assert status == 0
     return out / "report.html"
 
@@ -88,8 +108,13 @@ def test_report_renders_every_figure_without_console_messages(tmp_path, report_p
 
 def test_report_screenshot_is_not_blank(tmp_path, report_page):
     shot = tmp_path / "report.png"
-    done = chromium(tmp_path, report_page, f"--screenshot={shot}", "--window-size=1280,2400",
-                    "--hide-scrollbars")
+    done = chromium(
+        tmp_path,
+        report_page,
+        f"--screenshot={shot}",
+        "--window-size=1280,2400",
+        "--hide-scrollbars",
+    )
     assert done.returncode == 0 and shot.is_file(), done.stderr[-2000:]
     pixels = np.asarray(Image.open(shot).convert("RGB")).astype(np.float64)
     assert pixels.shape[:2] == (2400, 1280)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 import segconsist
 from segconsist import _core
 
@@ -83,7 +84,9 @@ def test_stub_kinds_match_the_module():
         elif isinstance(node, ast.AnnAssign):
             # plain builtin annotations (str, int, ...) are checked by value
             annotation = ast.unparse(node.annotation)
-            builtin = {"str": str, "int": int, "float": float, "bool": bool, "bytes": bytes}.get(annotation)
+            builtin = {"str": str, "int": int, "float": float, "bool": bool, "bytes": bytes}.get(
+                annotation
+            )
             if builtin is not None:
                 assert isinstance(obj, builtin), f"{name}: {obj!r} is not {annotation}"
 
@@ -97,17 +100,26 @@ def test_function_signatures_match_the_text_signature():
         assert text, f"{node.name} has no __text_signature__"
         signature = inspect.signature(compiled)
         # `$module` / `$self` are how the text signature names the bound first argument
-        got = [(p.name, p.kind.name) for p in signature.parameters.values() if not p.name.startswith("$")]
+        got = [
+            (p.name, p.kind.name)
+            for p in signature.parameters.values()
+            if not p.name.startswith("$")
+        ]
         want = _stub_parameters(node)
         assert [n for n, _ in want] == [n for n, _ in got], f"{node.name}: parameter names differ"
         assert len(want) == len(got), f"{node.name}: parameter count differs"
         # A stub may declare a parameter positional-only where the function also accepts keywords,
         # never the other way round.
         for (name, kind_stub), (_, kind_mod) in zip(want, got):
-            assert kind_stub == kind_mod or (kind_stub, kind_mod) == ("POSITIONAL_ONLY", "POSITIONAL_OR_KEYWORD"), name
+            assert kind_stub == kind_mod or (kind_stub, kind_mod) == (
+                "POSITIONAL_ONLY",
+                "POSITIONAL_OR_KEYWORD",
+            ), name
         # defaults in the stub (written `= ...`) exactly where the module has them
         stub_defaults = len(node.args.defaults) + sum(d is not None for d in node.args.kw_defaults)
-        module_defaults = sum(p.default is not inspect.Parameter.empty for p in signature.parameters.values())
+        module_defaults = sum(
+            p.default is not inspect.Parameter.empty for p in signature.parameters.values()
+        )
         assert stub_defaults == module_defaults, f"{node.name}: defaults differ"
 
 
@@ -118,8 +130,17 @@ def test_contingency_frames_returns_what_the_stub_says():
     elements = returns.slice.elts if isinstance(returns.slice, ast.Tuple) else [returns.slice]
     a = np.array([1, 1, 2, 2, 3, 0], np.uint16)
     # called by keyword with the stub's own parameter names (an unknown one would raise)
-    kwargs = {"dtype": "u16", "a": [a], "b": [a], "frames_per_item": [1], "frame_len": 6,
-              "masks": None, "ignore_a": [], "ignore_b": [], "threads": 1}
+    kwargs = {
+        "dtype": "u16",
+        "a": [a],
+        "b": [a],
+        "frames_per_item": [1],
+        "frame_len": 6,
+        "masks": None,
+        "ignore_a": [],
+        "ignore_b": [],
+        "threads": 1,
+    }
     stub_params = [p for p, _ in _stub_parameters(node)]
     out = _core.contingency_frames(**{p: kwargs[p] for p in stub_params})
     assert isinstance(out, tuple) and len(out) == len(elements)
@@ -140,7 +161,11 @@ def _public_objects():
 
 def _sections(doc: str) -> list[str]:
     """numpydoc section titles: a line of text underlined by dashes of the same length."""
-    return [title for title, rule in re.findall(r"^([A-Z][A-Za-z ]*)\n(-+)$", doc, re.MULTILINE) if len(rule) == len(title)]
+    return [
+        title
+        for title, rule in re.findall(r"^([A-Z][A-Za-z ]*)\n(-+)$", doc, re.MULTILINE)
+        if len(rule) == len(title)
+    ]
 
 
 def test_all_names_exist():
@@ -151,20 +176,30 @@ def test_all_names_exist():
         assert name in segconsist.__all__
 
 
-@pytest.mark.parametrize("name, obj", list(_public_objects()), ids=[n for n, _ in _public_objects()])
+@pytest.mark.parametrize(
+    "name, obj", list(_public_objects()), ids=[n for n, _ in _public_objects()]
+)
 def test_public_api_has_numpydoc_docstrings(name, obj):
     doc = inspect.getdoc(obj)
     assert doc, f"{name} has no docstring"
     summary = doc.splitlines()[0]
     assert summary.strip() and not summary.startswith(" "), f"{name}: no one-line summary"
     sections = _sections(doc)
-    assert {"Parameters", "Attributes"} & set(sections), f"{name}: no Parameters or Attributes section ({sections})"
+    assert {"Parameters", "Attributes"} & set(sections), (
+        f"{name}: no Parameters or Attributes section ({sections})"
+    )
     if inspect.isfunction(obj):
         assert "Returns" in sections, f"{name}: no Returns section"
         # every parameter of the signature is described
         params_block = doc.split("Parameters\n----------\n", 1)[1]
-        params_block = re.split(r"^[A-Z][A-Za-z ]*\n-+$", params_block, maxsplit=1, flags=re.MULTILINE)[0]
-        described = {n.strip() for line in re.findall(r"^(\w[\w, *]*) :", params_block, re.MULTILINE) for n in line.split(",")}
+        params_block = re.split(
+            r"^[A-Z][A-Za-z ]*\n-+$", params_block, maxsplit=1, flags=re.MULTILINE
+        )[0]
+        described = {
+            n.strip()
+            for line in re.findall(r"^(\w[\w, *]*) :", params_block, re.MULTILINE)
+            for n in line.split(",")
+        }
         described |= set(re.findall(r"^(\w+)\s*$", params_block, re.MULTILINE))
         params = [p for p in inspect.signature(obj).parameters if not p.startswith("_")]
         undocumented = [p for p in params if p.lstrip("*") not in described]
@@ -173,6 +208,8 @@ def test_public_api_has_numpydoc_docstrings(name, obj):
 
 def test_overlap_module_examples_pass():
     module = importlib.import_module("segconsist.overlap")
-    result = doctest.testmod(module, verbose=False, report=True, optionflags=doctest.NORMALIZE_WHITESPACE)
+    result = doctest.testmod(
+        module, verbose=False, report=True, optionflags=doctest.NORMALIZE_WHITESPACE
+    )
     assert result.attempted > 0, "segconsist.overlap has no docstring examples"
     assert result.failed == 0

@@ -5,7 +5,13 @@ frame readers in :mod:`segconsist.io`, drop-in scorers in :mod:`segconsist.compa
 """
 
 from ._core import __version__
-from .consistency import CATEGORIES, Consistency, border_labels, consistency, consistency_from_overlaps
+from .consistency import (
+    CATEGORIES,
+    Consistency,
+    border_labels,
+    consistency,
+    consistency_from_overlaps,
+)
 from .overlap import FrameOverlaps, Overlap, overlap, overlap_frames
 
 __all__ = [

@@ -27,9 +27,7 @@ Box = tuple[int, float, float, float, float]  # id, left, top, width, height
 Rings = list[np.ndarray]  # each (k, 2): x, y
 
 
-def read_mot(
-    path: Path, *, min_conf: float | None = None, origin: int = 0
-) -> dict[int, list[Box]]:
+def read_mot(path: Path, *, min_conf: float | None = None, origin: int = 0) -> dict[int, list[Box]]:
     """Boxes per frame number from a MOT-challenge text file, in file order.
 
     Parameters

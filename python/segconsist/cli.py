@@ -31,9 +31,10 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any
 
 import numpy as np
 
@@ -87,47 +88,47 @@ class Settings:
     a: str
     b: str
     out: Path
-    format_a: Optional[str] = None
-    format_b: Optional[str] = None
-    pattern_a: Optional[str] = None
-    pattern_b: Optional[str] = None
+    format_a: str | None = None
+    format_b: str | None = None
+    pattern_a: str | None = None
+    pattern_b: str | None = None
     offset_a: int = 0
     offset_b: int = 0
     mot_origin: int = 0
-    mot_min_conf: Optional[float] = None
+    mot_min_conf: float | None = None
     draw_order: str = "file"
-    ignore_a: Tuple[int, ...] = ()
-    ignore_b: Tuple[int, ...] = ()
+    ignore_a: tuple[int, ...] = ()
+    ignore_b: tuple[int, ...] = ()
     background_a: int = 0
     background_b: int = 0
-    foreground_a: Tuple[int, ...] = ()
+    foreground_a: tuple[int, ...] = ()
     components: bool = False
     link: bool = False
     min_size: int = 0
     connectivity: int = 2
     link_min_iou: float = 0.1
     link_min_overlap: float = 0.0
-    mask: Optional[str] = None
-    frames: Optional[Tuple[Optional[int], Optional[int], Optional[int]]] = None
+    mask: str | None = None
+    frames: tuple[int | None, int | None, int | None] | None = None
     strict: bool = False
     chunk_frames: int = CHUNK_FRAMES
     # analysis of the whole sequence (does not touch the per-frame tables)
     threshold: float = 0.33
     min_frames: int = 5
-    speeds: Optional[str] = None
+    speeds: str | None = None
     review_crops: int = 40
     crops_per_stretch: int = 2
     object_figures: int = 200
     # how to run
-    threads: Optional[int] = None
-    scheduler: Optional[str] = None  # a dask.distributed scheduler address
+    threads: int | None = None
+    scheduler: str | None = None  # a dask.distributed scheduler address
     dask: bool = False  # a local dask.distributed cluster of --threads worker processes
     quiet: bool = False
     restart: bool = False
     force: bool = False
     command: str = ""
-    title: Optional[str] = None
-    notes: List[str] = field(default_factory=list)
+    title: str | None = None
+    notes: list[str] = field(default_factory=list)
 
     @property
     def mode(self) -> str:
@@ -240,17 +241,28 @@ _FORMATS = ("folder", "tiff", "npy", "npz", "zarr", "mot", "polygons")
 
 def _add_run_options(parser: argparse.ArgumentParser) -> None:
     run = parser.add_argument_group("running")
-    run.add_argument("--threads", type=_positive_int, metavar="N",
-                     help="threads for decoding frames (default: every core)")
-    run.add_argument("--quiet", action="store_true",
-                     help="no progress bar and no progress messages (the summary is still "
-                          "printed to standard output)")
-    run.add_argument("--restart", action="store_true",
-                     help="start over instead of resuming, replacing the results segconsist "
-                          "wrote in DIR before")
-    run.add_argument("--force", action="store_true",
-                     help="write into DIR even if it holds files segconsist did not write "
-                          "(they are left alone)")
+    run.add_argument(
+        "--threads",
+        type=_positive_int,
+        metavar="N",
+        help="threads for decoding frames (default: every core)",
+    )
+    run.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress bar and no progress messages (the summary is still "
+        "printed to standard output)",
+    )
+    run.add_argument(
+        "--restart",
+        action="store_true",
+        help="start over instead of resuming, replacing the results segconsist wrote in DIR before",
+    )
+    run.add_argument(
+        "--force",
+        action="store_true",
+        help="write into DIR even if it holds files segconsist did not write (they are left alone)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -270,123 +282,252 @@ def build_parser() -> argparse.ArgumentParser:
         "compare",
         help="compare two segmentations on disk and write the report",
         description="Compare segmentation A (objects with persistent ids) with segmentation B\n"
-                    "(segments; their labels need not persist), frame by frame.",
+        "(segments; their labels need not persist), frame by frame.",
         epilog=_COMPARE_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     compare.add_argument("a", metavar="A", help="segmentation A: the objects")
     compare.add_argument("b", metavar="B", help="segmentation B: the segments")
-    compare.add_argument("--out", required=True, type=Path, metavar="DIR",
-                         help="output folder (created; resumed if it holds this comparison)")
+    compare.add_argument(
+        "--out",
+        required=True,
+        type=Path,
+        metavar="DIR",
+        help="output folder (created; resumed if it holds this comparison)",
+    )
 
     labels = compare.add_argument_group("labels")
-    labels.add_argument("--ignore-a", type=int, nargs="+", default=[], metavar="V",
-                        help="values of A whose pixels take part in no count")
-    labels.add_argument("--ignore-b", type=int, nargs="+", default=[], metavar="V",
-                        help="values of B whose pixels take part in no count")
-    labels.add_argument("--background-a", type=int, default=0, metavar="V",
-                        help="the value of A that is no object (default 0)")
-    labels.add_argument("--background-b", type=int, default=0, metavar="V",
-                        help="the value of B that is no segment, e.g. unsegmented pixels: they "
-                             "count in an object's area but match no segment (default 0)")
-    labels.add_argument("--mask", metavar="FILE",
-                        help="region of interest: an image or .npy of the frames' size, non-zero "
-                             "inside; pixels outside take part in no count, and its edge counts "
-                             "as the border of the view")
-    labels.add_argument("--frames", type=_frames_argument, metavar="START:STOP",
-                        help="only frame numbers START <= n < STOP (either may be left out)")
-    labels.add_argument("--strict", action="store_true",
-                        help="fail when a frame is in A or B only, instead of skipping it")
+    labels.add_argument(
+        "--ignore-a",
+        type=int,
+        nargs="+",
+        default=[],
+        metavar="V",
+        help="values of A whose pixels take part in no count",
+    )
+    labels.add_argument(
+        "--ignore-b",
+        type=int,
+        nargs="+",
+        default=[],
+        metavar="V",
+        help="values of B whose pixels take part in no count",
+    )
+    labels.add_argument(
+        "--background-a",
+        type=int,
+        default=0,
+        metavar="V",
+        help="the value of A that is no object (default 0)",
+    )
+    labels.add_argument(
+        "--background-b",
+        type=int,
+        default=0,
+        metavar="V",
+        help="the value of B that is no segment, e.g. unsegmented pixels: they "
+        "count in an object's area but match no segment (default 0)",
+    )
+    labels.add_argument(
+        "--mask",
+        metavar="FILE",
+        help="region of interest: an image or .npy of the frames' size, non-zero "
+        "inside; pixels outside take part in no count, and its edge counts "
+        "as the border of the view",
+    )
+    labels.add_argument(
+        "--frames",
+        type=_frames_argument,
+        metavar="START:STOP",
+        help="only frame numbers START <= n < STOP (either may be left out)",
+    )
+    labels.add_argument(
+        "--strict",
+        action="store_true",
+        help="fail when a frame is in A or B only, instead of skipping it",
+    )
 
     objects = compare.add_argument_group("objects from foreground masks")
-    objects.add_argument("--components", action="store_true",
-                         help="A is a foreground mask: its connected components are the objects")
-    objects.add_argument("--link", action="store_true",
-                         help="give A's objects persistent ids by best overlap with the previous "
-                              "frame (with --components: the components; else A's per-frame "
-                              "labels)")
-    objects.add_argument("--foreground-a", type=int, nargs="+", default=[], metavar="V",
-                         help="with --components: the values of A that are foreground (default: "
-                              "every value but the background and the ignored ones)")
-    objects.add_argument("--min-size", type=_count_int, default=0, metavar="PX",
-                         help="with --components/--link: drop components smaller than this")
-    objects.add_argument("--connectivity", type=int, choices=(1, 2), default=2,
-                         help="components: 1 for 4-neighbours, 2 for 8-neighbours (default)")
-    objects.add_argument("--link-min-iou", type=_fraction, default=0.1, metavar="X",
-                         help="linking: least IoU of a component with the previous object "
-                              "(default 0.1)")
-    objects.add_argument("--link-min-overlap", type=_fraction, default=0.0, metavar="X",
-                         help="linking: least share of the smaller of the two that overlaps "
-                              "(default 0)")
+    objects.add_argument(
+        "--components",
+        action="store_true",
+        help="A is a foreground mask: its connected components are the objects",
+    )
+    objects.add_argument(
+        "--link",
+        action="store_true",
+        help="give A's objects persistent ids by best overlap with the previous "
+        "frame (with --components: the components; else A's per-frame "
+        "labels)",
+    )
+    objects.add_argument(
+        "--foreground-a",
+        type=int,
+        nargs="+",
+        default=[],
+        metavar="V",
+        help="with --components: the values of A that are foreground (default: "
+        "every value but the background and the ignored ones)",
+    )
+    objects.add_argument(
+        "--min-size",
+        type=_count_int,
+        default=0,
+        metavar="PX",
+        help="with --components/--link: drop components smaller than this",
+    )
+    objects.add_argument(
+        "--connectivity",
+        type=int,
+        choices=(1, 2),
+        default=2,
+        help="components: 1 for 4-neighbours, 2 for 8-neighbours (default)",
+    )
+    objects.add_argument(
+        "--link-min-iou",
+        type=_fraction,
+        default=0.1,
+        metavar="X",
+        help="linking: least IoU of a component with the previous object (default 0.1)",
+    )
+    objects.add_argument(
+        "--link-min-overlap",
+        type=_fraction,
+        default=0.0,
+        metavar="X",
+        help="linking: least share of the smaller of the two that overlaps (default 0)",
+    )
 
     formats = compare.add_argument_group("reading")
-    formats.add_argument("--format-a", choices=_FORMATS,
-                         help="format of A (default: told from the path)")
-    formats.add_argument("--format-b", choices=_FORMATS,
-                         help="format of B (default: told from the path)")
+    formats.add_argument(
+        "--format-a", choices=_FORMATS, help="format of A (default: told from the path)"
+    )
+    formats.add_argument(
+        "--format-b", choices=_FORMATS, help="format of B (default: told from the path)"
+    )
     formats.add_argument("--pattern-a", metavar="GLOB", help="folders: which files of A are frames")
     formats.add_argument("--pattern-b", metavar="GLOB", help="folders: which files of B are frames")
-    formats.add_argument("--offset-a", type=int, default=0, metavar="N",
-                         help="add N to every frame number of A")
-    formats.add_argument("--offset-b", type=int, default=0, metavar="N",
-                         help="add N to every frame number of B")
-    formats.add_argument("--mot-origin", type=int, choices=(0, 1), default=0,
-                         help="MOT boxes: pixel coordinate of the first row and column (the MOT "
-                              "devkit counts from 1; default 0)")
-    formats.add_argument("--mot-min-conf", type=float, metavar="X",
-                         help="MOT boxes: skip rows whose conf is below X")
-    formats.add_argument("--draw-order", choices=("file", "smaller", "bottom"), default="file",
-                         help="MOT boxes and polygons: which object is drawn on top where they "
-                              "overlap (default: the later in the file)")
+    formats.add_argument(
+        "--offset-a", type=int, default=0, metavar="N", help="add N to every frame number of A"
+    )
+    formats.add_argument(
+        "--offset-b", type=int, default=0, metavar="N", help="add N to every frame number of B"
+    )
+    formats.add_argument(
+        "--mot-origin",
+        type=int,
+        choices=(0, 1),
+        default=0,
+        help="MOT boxes: pixel coordinate of the first row and column (the MOT "
+        "devkit counts from 1; default 0)",
+    )
+    formats.add_argument(
+        "--mot-min-conf", type=float, metavar="X", help="MOT boxes: skip rows whose conf is below X"
+    )
+    formats.add_argument(
+        "--draw-order",
+        choices=("file", "smaller", "bottom"),
+        default="file",
+        help="MOT boxes and polygons: which object is drawn on top where they "
+        "overlap (default: the later in the file)",
+    )
 
     analysis = compare.add_argument_group("analysis")
-    analysis.add_argument("--threshold", type=_fraction, default=0.33, metavar="X",
-                          help="consistency a frame must exceed to be good (default 0.33)")
-    analysis.add_argument("--min-frames", type=_positive_int, default=5, metavar="N",
-                          help="shortest run of good frames that counts as a good stretch "
-                               "(default 5)")
-    analysis.add_argument("--speeds", metavar="FILE",
-                          help="CSV with columns frame, object, speed (pixels per frame), for "
-                               "the standing and stopping/starting categories")
-    analysis.add_argument("--review-crops", type=_count_int, default=40, metavar="N",
-                          help="draw crops for the N longest critical stretches (default 40)")
-    analysis.add_argument("--crops-per-stretch", type=_count_int, default=2, metavar="N",
-                          help="worst frames drawn per critical stretch (default 2)")
-    analysis.add_argument("--object-figures", type=_count_int, default=200, metavar="N",
-                          help="draw the curves of at most N objects, those present in most "
-                               "frames first (default 200)")
-    compare.add_argument("--chunk-frames", type=_positive_int, default=CHUNK_FRAMES,
-                         help=argparse.SUPPRESS)
+    analysis.add_argument(
+        "--threshold",
+        type=_fraction,
+        default=0.33,
+        metavar="X",
+        help="consistency a frame must exceed to be good (default 0.33)",
+    )
+    analysis.add_argument(
+        "--min-frames",
+        type=_positive_int,
+        default=5,
+        metavar="N",
+        help="shortest run of good frames that counts as a good stretch (default 5)",
+    )
+    analysis.add_argument(
+        "--speeds",
+        metavar="FILE",
+        help="CSV with columns frame, object, speed (pixels per frame), for "
+        "the standing and stopping/starting categories",
+    )
+    analysis.add_argument(
+        "--review-crops",
+        type=_count_int,
+        default=40,
+        metavar="N",
+        help="draw crops for the N longest critical stretches (default 40)",
+    )
+    analysis.add_argument(
+        "--crops-per-stretch",
+        type=_count_int,
+        default=2,
+        metavar="N",
+        help="worst frames drawn per critical stretch (default 2)",
+    )
+    analysis.add_argument(
+        "--object-figures",
+        type=_count_int,
+        default=200,
+        metavar="N",
+        help="draw the curves of at most N objects, those present in most "
+        "frames first (default 200)",
+    )
+    compare.add_argument(
+        "--chunk-frames", type=_positive_int, default=CHUNK_FRAMES, help=argparse.SUPPRESS
+    )
     _add_run_options(compare)
     scale = compare.add_argument_group(
         "scaling out (needs pip install 'segconsist[dask]')",
         "Read and count the frames as dask.distributed tasks, one per chunk of frames; the "
-        "results are the same as without. Not with --link (linking over frames is sequential).")
+        "results are the same as without. Not with --link (linking over frames is sequential).",
+    )
     where = scale.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", metavar="ADDRESS",
-                       help="run on the dask.distributed scheduler at ADDRESS (e.g. "
-                            "tcp://host:8786); its workers must be able to read A, B at the "
-                            "same paths")
-    where.add_argument("--dask", action="store_true",
-                       help="start a local dask.distributed cluster for the run, with --threads "
-                            "single-threaded worker processes (default: one per core)")
+    where.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on the dask.distributed scheduler at ADDRESS (e.g. "
+        "tcp://host:8786); its workers must be able to read A, B at the "
+        "same paths",
+    )
+    where.add_argument(
+        "--dask",
+        action="store_true",
+        help="start a local dask.distributed cluster for the run, with --threads "
+        "single-threaded worker processes (default: one per core)",
+    )
 
     demo = commands.add_parser(
         "demo",
         help="run the comparison on the bundled CDnet highway sequence",
         description="Compare the bundled CDnet 2014 highway ground truth with a motion\n"
-                    "segmentation of the same frames and write the report.",
+        "segmentation of the same frames and write the report.",
         epilog=_DEMO_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    demo.add_argument("--out", type=Path, default=Path("segconsist-demo"), metavar="DIR",
-                      help="output folder (default ./segconsist-demo)")
-    demo.add_argument("--data", type=Path, metavar="DIR",
-                      help="the demo data folder with groundtruth/ and motion/ (default: "
-                           "$SEGCONSIST_DEMO_DATA, else data/highway of the source tree or of "
-                           "the current folder)")
-    demo.add_argument("--frames", type=_frames_argument, metavar="START:STOP",
-                      help="only frame numbers START <= n < STOP")
+    demo.add_argument(
+        "--out",
+        type=Path,
+        default=Path("segconsist-demo"),
+        metavar="DIR",
+        help="output folder (default ./segconsist-demo)",
+    )
+    demo.add_argument(
+        "--data",
+        type=Path,
+        metavar="DIR",
+        help="the demo data folder with groundtruth/ and motion/ (default: "
+        "$SEGCONSIST_DEMO_DATA, else data/highway of the source tree or of "
+        "the current folder)",
+    )
+    demo.add_argument(
+        "--frames",
+        type=_frames_argument,
+        metavar="START:STOP",
+        help="only frame numbers START <= n < STOP",
+    )
     _add_run_options(demo)
     return parser
 
@@ -403,29 +544,53 @@ def _settings_from_compare(args: argparse.Namespace, argv: Sequence[str]) -> Set
             raise CommandError(
                 f"--link cannot run with {flag}: linking objects over frames is sequential "
                 "(each frame needs the one before) and cannot be split into tasks; leave out "
-                f"{flag} or --link")
+                f"{flag} or --link"
+            )
         if scheduler is not None and ":" not in scheduler:
-            raise CommandError(f"--scheduler {scheduler}: not a dask.distributed address "
-                               "(e.g. tcp://host:8786)")
+            raise CommandError(
+                f"--scheduler {scheduler}: not a dask.distributed address (e.g. tcp://host:8786)"
+            )
         _import_dask(flag)
     return Settings(
-        a=args.a, b=args.b, out=args.out,
-        format_a=args.format_a, format_b=args.format_b,
-        pattern_a=args.pattern_a, pattern_b=args.pattern_b,
-        offset_a=args.offset_a, offset_b=args.offset_b,
-        mot_origin=args.mot_origin, mot_min_conf=args.mot_min_conf, draw_order=args.draw_order,
-        ignore_a=tuple(args.ignore_a), ignore_b=tuple(args.ignore_b),
-        background_a=args.background_a, background_b=args.background_b,
+        a=args.a,
+        b=args.b,
+        out=args.out,
+        format_a=args.format_a,
+        format_b=args.format_b,
+        pattern_a=args.pattern_a,
+        pattern_b=args.pattern_b,
+        offset_a=args.offset_a,
+        offset_b=args.offset_b,
+        mot_origin=args.mot_origin,
+        mot_min_conf=args.mot_min_conf,
+        draw_order=args.draw_order,
+        ignore_a=tuple(args.ignore_a),
+        ignore_b=tuple(args.ignore_b),
+        background_a=args.background_a,
+        background_b=args.background_b,
         foreground_a=tuple(args.foreground_a),
-        components=args.components, link=args.link, min_size=args.min_size,
+        components=args.components,
+        link=args.link,
+        min_size=args.min_size,
         connectivity=args.connectivity,
-        link_min_iou=args.link_min_iou, link_min_overlap=args.link_min_overlap,
-        mask=args.mask, frames=args.frames, strict=args.strict, chunk_frames=args.chunk_frames,
-        threshold=args.threshold, min_frames=args.min_frames, speeds=args.speeds,
-        review_crops=args.review_crops, crops_per_stretch=args.crops_per_stretch,
+        link_min_iou=args.link_min_iou,
+        link_min_overlap=args.link_min_overlap,
+        mask=args.mask,
+        frames=args.frames,
+        strict=args.strict,
+        chunk_frames=args.chunk_frames,
+        threshold=args.threshold,
+        min_frames=args.min_frames,
+        speeds=args.speeds,
+        review_crops=args.review_crops,
+        crops_per_stretch=args.crops_per_stretch,
         object_figures=args.object_figures,
-        threads=args.threads, quiet=args.quiet, restart=args.restart, force=args.force,
-        scheduler=scheduler, dask=local,
+        threads=args.threads,
+        quiet=args.quiet,
+        restart=args.restart,
+        force=args.force,
+        scheduler=scheduler,
+        dask=local,
         command=shlex.join(["segconsist", *argv]),
     )
 
@@ -434,7 +599,7 @@ def _settings_from_compare(args: argparse.Namespace, argv: Sequence[str]) -> Set
 # The demo
 
 
-def _demo_data(explicit: Optional[Path]) -> Path:
+def _demo_data(explicit: Path | None) -> Path:
     candidates = []
     if explicit is not None:
         candidates.append(explicit)
@@ -457,9 +622,20 @@ def _demo_data(explicit: Optional[Path]) -> Path:
 def _demo_settings(args: argparse.Namespace) -> Settings:
     data = _demo_data(args.data)
     argv = [
-        "compare", str(data / "groundtruth"), str(data / "motion"), "--out", str(args.out),
-        "--components", "--link", "--foreground-a", "255", "--ignore-a", "85", "170",
-        "--min-size", "30",
+        "compare",
+        str(data / "groundtruth"),
+        str(data / "motion"),
+        "--out",
+        str(args.out),
+        "--components",
+        "--link",
+        "--foreground-a",
+        "255",
+        "--ignore-a",
+        "85",
+        "170",
+        "--min-size",
+        "30",
     ]
     if args.frames is not None:
         start, stop, step = args.frames
@@ -499,15 +675,16 @@ class Inputs:
     numbers: np.ndarray  # the paired frame numbers, in order
     only_a: np.ndarray
     only_b: np.ndarray
-    shape: Tuple[int, int]
-    mask: Optional[np.ndarray]
+    shape: tuple[int, int]
+    mask: np.ndarray | None
     speeds: Any  # pandas.DataFrame or None
 
 
-def _open_options(path: str, *, format, pattern, offset, settings: Settings,
-                  shape=None) -> Dict[str, Any]:
+def _open_options(
+    path: str, *, format, pattern, offset, settings: Settings, shape=None
+) -> dict[str, Any]:
     """The keywords of open_frames for one side (the dask workers open it with them too)."""
-    options: Dict[str, Any] = dict(format=format, offset=offset)
+    options: dict[str, Any] = dict(format=format, offset=offset)
     if pattern is not None:
         options["pattern"] = pattern
     guessed = format
@@ -524,15 +701,16 @@ def _open_options(path: str, *, format, pattern, offset, settings: Settings,
 def _open_source(path: str, *, format, pattern, offset, frames, settings: Settings, shape=None):
     from .io import open_frames
 
-    options = _open_options(path, format=format, pattern=pattern, offset=offset,
-                            settings=settings, shape=shape)
+    options = _open_options(
+        path, format=format, pattern=pattern, offset=offset, settings=settings, shape=shape
+    )
     source = open_frames(path, **options)
     if frames is not None:
         source = source.select(slice(*frames))
     return source
 
 
-def _read_mask(path: str, shape: Tuple[int, int]) -> np.ndarray:
+def _read_mask(path: str, shape: tuple[int, int]) -> np.ndarray:
     file = Path(path)
     if not file.is_file():
         raise CommandError(f"--mask {path}: no such file")
@@ -588,11 +766,23 @@ def _open_inputs(settings: Settings) -> Inputs:
 def _open_inputs_checked(settings: Settings) -> Inputs:
     from .io import pair_frames, read_pairs
 
-    source_b = _open_source(settings.b, format=settings.format_b, pattern=settings.pattern_b,
-                            offset=settings.offset_b, frames=settings.frames, settings=settings)
-    source_a = _open_source(settings.a, format=settings.format_a, pattern=settings.pattern_a,
-                            offset=settings.offset_a, frames=settings.frames, settings=settings,
-                            shape=tuple(source_b.shape))
+    source_b = _open_source(
+        settings.b,
+        format=settings.format_b,
+        pattern=settings.pattern_b,
+        offset=settings.offset_b,
+        frames=settings.frames,
+        settings=settings,
+    )
+    source_a = _open_source(
+        settings.a,
+        format=settings.format_a,
+        pattern=settings.pattern_a,
+        offset=settings.offset_a,
+        frames=settings.frames,
+        settings=settings,
+        shape=tuple(source_b.shape),
+    )
     numbers, only_a, only_b = pair_frames(source_a, source_b, strict=settings.strict)
     # Read one pair now: a wrong dtype or shape fails before anything is written.
     first = int(numbers[0])
@@ -615,13 +805,13 @@ def _file_identity(path: Path) -> str:
     return "\n".join(lines)
 
 
-def _chunk_identities(inputs: Inputs, chunks: Sequence[np.ndarray]) -> List[str]:
+def _chunk_identities(inputs: Inputs, chunks: Sequence[np.ndarray]) -> list[str]:
     """Per chunk, a digest of the files its frames come from.
 
     A stored chunk is used again only while this digest is unchanged, so that fixing or
     replacing an input file recomputes exactly the chunks that read it.
     """
-    shared: Dict[Path, str] = {}
+    shared: dict[Path, str] = {}
 
     def identity(source, number: int) -> str:
         path = source.path(number)
@@ -644,7 +834,7 @@ def _chunk_identities(inputs: Inputs, chunks: Sequence[np.ndarray]) -> List[str]
     return digests
 
 
-def _table_key(settings: Settings, inputs: Inputs) -> Tuple[str, Dict[str, Any]]:
+def _table_key(settings: Settings, inputs: Inputs) -> tuple[str, dict[str, Any]]:
     """The hash of everything the per-frame tables depend on, and what went into it."""
     from . import __version__
 
@@ -654,13 +844,33 @@ def _table_key(settings: Settings, inputs: Inputs) -> Tuple[str, Dict[str, Any]]
         "a": str(Path(settings.a).resolve()),
         "b": str(Path(settings.b).resolve()),
         "frames": hashlib.sha256(inputs.numbers.astype("<i8").tobytes()).hexdigest(),
-        "mask": None if inputs.mask is None
+        "mask": None
+        if inputs.mask is None
         else hashlib.sha256(np.packbits(inputs.mask).tobytes()).hexdigest(),
     }
-    for name in ("format_a", "format_b", "pattern_a", "pattern_b", "offset_a", "offset_b",
-                 "mot_origin", "mot_min_conf", "draw_order", "ignore_a", "ignore_b",
-                 "background_a", "background_b", "foreground_a", "components", "link",
-                 "min_size", "connectivity", "link_min_iou", "link_min_overlap", "chunk_frames"):
+    for name in (
+        "format_a",
+        "format_b",
+        "pattern_a",
+        "pattern_b",
+        "offset_a",
+        "offset_b",
+        "mot_origin",
+        "mot_min_conf",
+        "draw_order",
+        "ignore_a",
+        "ignore_b",
+        "background_a",
+        "background_b",
+        "foreground_a",
+        "components",
+        "link",
+        "min_size",
+        "connectivity",
+        "link_min_iou",
+        "link_min_overlap",
+        "chunk_frames",
+    ):
         value = getattr(settings, name)
         described[name] = list(value) if isinstance(value, tuple) else value
     text = json.dumps(described, sort_keys=True)
@@ -671,11 +881,16 @@ def _final_key(settings: Settings) -> str:
     speeds = None
     if settings.speeds is not None:
         speeds = hashlib.sha256(Path(settings.speeds).read_bytes()).hexdigest()
-    described = dict(threshold=settings.threshold, min_frames=settings.min_frames, speeds=speeds,
-                     review_crops=settings.review_crops,
-                     crops_per_stretch=settings.crops_per_stretch,
-                     object_figures=settings.object_figures, title=settings.title,
-                     notes=settings.notes)
+    described = dict(
+        threshold=settings.threshold,
+        min_frames=settings.min_frames,
+        speeds=speeds,
+        review_crops=settings.review_crops,
+        crops_per_stretch=settings.crops_per_stretch,
+        object_figures=settings.object_figures,
+        title=settings.title,
+        notes=settings.notes,
+    )
     return hashlib.sha256(json.dumps(described, sort_keys=True).encode()).hexdigest()
 
 
@@ -705,8 +920,10 @@ class ObjectsOfA:
         self.linker = None
         if settings.link:
             self.linker = ComponentLinker(
-                min_iou=settings.link_min_iou, min_overlap=settings.link_min_overlap,
-                labelled=not settings.components, min_size=settings.min_size,
+                min_iou=settings.link_min_iou,
+                min_overlap=settings.link_min_overlap,
+                labelled=not settings.components,
+                min_size=settings.min_size,
                 connectivity=settings.connectivity,
             )
 
@@ -715,13 +932,13 @@ class ObjectsOfA:
         return self.background if self.mode == "labels" else 0
 
     @property
-    def ignore_labels(self) -> List[int]:
+    def ignore_labels(self) -> list[int]:
         return [int(v) for v in self.ignore] if self.mode == "labels" else [int(_IGNORED)]
 
-    def _ignored(self, raw: np.ndarray) -> Optional[np.ndarray]:
+    def _ignored(self, raw: np.ndarray) -> np.ndarray | None:
         return np.isin(raw, self.ignore) if self.ignore.size else None
 
-    def _foreground(self, raw: np.ndarray, ignored: Optional[np.ndarray]) -> np.ndarray:
+    def _foreground(self, raw: np.ndarray, ignored: np.ndarray | None) -> np.ndarray:
         if self.foreground.size:
             return np.isin(raw, self.foreground)
         foreground = raw != self.background
@@ -729,7 +946,7 @@ class ObjectsOfA:
             foreground &= ~ignored
         return foreground
 
-    def _instances(self, raw: np.ndarray, ignored: Optional[np.ndarray]) -> np.ndarray:
+    def _instances(self, raw: np.ndarray, ignored: np.ndarray | None) -> np.ndarray:
         # per-frame labels for the linker: 0 is background (the linker's convention)
         keep = raw != self.background
         if ignored is not None:
@@ -742,7 +959,7 @@ class ObjectsOfA:
         return label_components(foreground, min_size=self.min_size, connectivity=self.connectivity)
 
     @staticmethod
-    def _mark_ignored(objects: np.ndarray, ignored: Optional[np.ndarray]) -> np.ndarray:
+    def _mark_ignored(objects: np.ndarray, ignored: np.ndarray | None) -> np.ndarray:
         if ignored is not None and ignored.any():
             objects = objects.astype(np.uint32, copy=True)
             objects[ignored] = _IGNORED
@@ -772,7 +989,7 @@ class ObjectsOfA:
         keep = keys != 0
         return self._mark_ignored(linked, ignored), (keys[keep].astype(np.int64), ids[keep])
 
-    def replay(self, raw: np.ndarray, keys: Optional[np.ndarray], ids: Optional[np.ndarray]):
+    def replay(self, raw: np.ndarray, keys: np.ndarray | None, ids: np.ndarray | None):
         """A frame's objects from its raw labels and the mapping stored when it was linked."""
         if self.mode in ("labels", "components"):
             return self(raw)[0]
@@ -790,13 +1007,15 @@ class ObjectsOfA:
 
     # The linker keeps its previous frame privately; these two are the adapter that stores and
     # restores it between runs (segconsist.io.ComponentLinker has no public state API yet).
-    def state(self) -> Dict[str, np.ndarray]:
+    def state(self) -> dict[str, np.ndarray]:
         if self.linker is None or self.linker._previous is None:
             return {}
-        return {"linker_previous": self.linker._previous,
-                "linker_next_id": np.array(self.linker.next_id, dtype=np.int64)}
+        return {
+            "linker_previous": self.linker._previous,
+            "linker_next_id": np.array(self.linker.next_id, dtype=np.int64),
+        }
 
-    def restore(self, state: Dict[str, np.ndarray]) -> None:
+    def restore(self, state: dict[str, np.ndarray]) -> None:
         if self.linker is None:
             return
         if "linker_previous" in state:
@@ -810,8 +1029,20 @@ class ObjectsOfA:
 # Per-frame tables, gathered into chunks
 
 
-_TABLE_FIELDS = ("labels_a", "areas_a", "touching", "labels_b", "areas_b", "pairs_a", "pairs_b",
-                 "intersections", "index_a", "index_b", "map_keys", "map_ids")
+_TABLE_FIELDS = (
+    "labels_a",
+    "areas_a",
+    "touching",
+    "labels_b",
+    "areas_b",
+    "pairs_a",
+    "pairs_b",
+    "intersections",
+    "index_a",
+    "index_b",
+    "map_keys",
+    "map_ids",
+)
 
 
 class FrameTables:
@@ -822,9 +1053,9 @@ class FrameTables:
     """
 
     def __init__(self):
-        self.numbers: List[int] = []
-        self.columns: Dict[str, List[np.ndarray]] = {name: [] for name in _TABLE_FIELDS}
-        self.counts: Dict[str, List[int]] = {"a": [], "b": [], "pairs": [], "map": []}
+        self.numbers: list[int] = []
+        self.columns: dict[str, list[np.ndarray]] = {name: [] for name in _TABLE_FIELDS}
+        self.counts: dict[str, list[int]] = {"a": [], "b": [], "pairs": [], "map": []}
         self._base_a = 0
         self._base_b = 0
 
@@ -856,7 +1087,7 @@ class FrameTables:
         self._base_a += len(table.labels_a)
         self._base_b += len(table.labels_b)
 
-    def arrays(self) -> Dict[str, np.ndarray]:
+    def arrays(self) -> dict[str, np.ndarray]:
         out = {"numbers": np.array(self.numbers, dtype=np.int64)}
         for name, parts in self.columns.items():
             empty = np.zeros(0, bool if name == "touching" else np.int64)
@@ -866,9 +1097,9 @@ class FrameTables:
         return out
 
 
-def _concatenate_parts(parts: Sequence[Dict[str, np.ndarray]]) -> Dict[str, np.ndarray]:
+def _concatenate_parts(parts: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     """Join the arrays of consecutive chunks, shifting indices and offsets."""
-    out: Dict[str, List[np.ndarray]] = {}
+    out: dict[str, list[np.ndarray]] = {}
     base = {"a": 0, "b": 0, "pairs": 0, "map": 0}
     for k, part in enumerate(parts):
         for name in ("numbers",) + _TABLE_FIELDS:
@@ -887,14 +1118,22 @@ def _concatenate_parts(parts: Sequence[Dict[str, np.ndarray]]) -> Dict[str, np.n
     return {name: np.concatenate(values) for name, values in out.items()}
 
 
-def _frame_overlaps(tables: Dict[str, np.ndarray]):
+def _frame_overlaps(tables: dict[str, np.ndarray]):
     from .overlap import FrameOverlaps
 
     return FrameOverlaps(
-        tables["pairs_a"], tables["pairs_b"], tables["intersections"],
-        tables["index_a"].astype(np.intp), tables["index_b"].astype(np.intp),
-        tables["offsets_pairs"], tables["labels_a"], tables["areas_a"], tables["offsets_a"],
-        tables["labels_b"], tables["areas_b"], tables["offsets_b"],
+        tables["pairs_a"],
+        tables["pairs_b"],
+        tables["intersections"],
+        tables["index_a"].astype(np.intp),
+        tables["index_b"].astype(np.intp),
+        tables["offsets_pairs"],
+        tables["labels_a"],
+        tables["areas_a"],
+        tables["offsets_a"],
+        tables["labels_b"],
+        tables["areas_b"],
+        tables["offsets_b"],
     )
 
 
@@ -914,8 +1153,14 @@ class Scorer:
         from .overlap import overlap
 
         objects, mapping = self.objects(raw_a)
-        table = overlap(objects, frame_b, ignore_a=self.objects.ignore_labels,
-                        ignore_b=self.ignore_b, mask=self.mask, threads=1)
+        table = overlap(
+            objects,
+            frame_b,
+            ignore_a=self.objects.ignore_labels,
+            ignore_b=self.ignore_b,
+            mask=self.mask,
+            threads=1,
+        )
         on_edge = np.unique(objects[self.edge])
         touching = np.isin(np.asarray(table.labels_a), on_edge)
         tables.add(number, table, touching, mapping)
@@ -934,7 +1179,7 @@ class OutputFolder:
         self.path = path
         self.manifest_path = path / MANIFEST
         self.parts = path / PARTS
-        self.manifest: Dict[str, Any] = {}
+        self.manifest: dict[str, Any] = {}
         self._lock = None
 
     # -- claiming --------------------------------------------------------------------------
@@ -1028,13 +1273,21 @@ class OutputFolder:
 
     # -- the journal -----------------------------------------------------------------------
 
-    def start(self, key: str, described: Dict[str, Any], settings: Settings, inputs: Inputs,
-              n_chunks: int) -> int:
+    def start(
+        self, key: str, described: dict[str, Any], settings: Settings, inputs: Inputs, n_chunks: int
+    ) -> int:
         """Write (or update) the manifest at the start of a run; returns the attempt number."""
         manifest = self.manifest
         if not manifest:
-            manifest.update(tool=TOOL, key=key, created=_now(), chunks={}, complete=False,
-                            outputs=[], attempts=[])
+            manifest.update(
+                tool=TOOL,
+                key=key,
+                created=_now(),
+                chunks={},
+                complete=False,
+                outputs=[],
+                attempts=[],
+            )
         manifest["inputs"] = described
         manifest["command"] = settings.command
         manifest["n_frames"] = int(len(inputs.numbers))
@@ -1049,7 +1302,7 @@ class OutputFolder:
     def save(self) -> None:
         _write_json(self.manifest_path, self.manifest)
 
-    def done_chunks(self, identities: Sequence[str], *, prefix: bool) -> Dict[int, Dict[str, Any]]:
+    def done_chunks(self, identities: Sequence[str], *, prefix: bool) -> dict[int, dict[str, Any]]:
         """Finished chunks whose part file is whole and whose input files are unchanged.
 
         With ``prefix`` (linking carries state from chunk to chunk) only the chunks before the
@@ -1060,16 +1313,21 @@ class OutputFolder:
         for index, identity in enumerate(identities):
             entry = chunks.get(str(index))
             part = None if entry is None else self.path / entry["file"]
-            valid = (entry is not None and entry.get("inputs") == identity and part.is_file()
-                     and part.stat().st_size == entry["bytes"])
+            valid = (
+                entry is not None
+                and entry.get("inputs") == identity
+                and part.is_file()
+                and part.stat().st_size == entry["bytes"]
+            )
             if valid:
                 done[index] = entry
             elif prefix:
                 break
         return done
 
-    def write_chunk(self, index: int, arrays: Dict[str, np.ndarray], attempt: int,
-                    identity: str) -> None:
+    def write_chunk(
+        self, index: int, arrays: dict[str, np.ndarray], attempt: int, identity: str
+    ) -> None:
         self.parts.mkdir(exist_ok=True)
         name = f"{PARTS}/part-{index:06d}.npz"
         path = self.path / name
@@ -1080,13 +1338,18 @@ class OutputFolder:
                 os.kill(os.getpid(), signal.SIGKILL)
         numbers = arrays["numbers"]
         self.manifest["chunks"][str(index)] = {
-            "file": name, "first": int(numbers[0]), "last": int(numbers[-1]),
-            "frames": int(len(numbers)), "bytes": path.stat().st_size, "attempt": attempt,
-            "written": _now(), "inputs": identity,
+            "file": name,
+            "first": int(numbers[0]),
+            "last": int(numbers[-1]),
+            "frames": int(len(numbers)),
+            "bytes": path.stat().st_size,
+            "attempt": attempt,
+            "written": _now(),
+            "inputs": identity,
         }
         self.save()
 
-    def read_chunk(self, index: int) -> Dict[str, np.ndarray]:
+    def read_chunk(self, index: int) -> dict[str, np.ndarray]:
         entry = self.manifest["chunks"][str(index)]
         path = self.path / entry["file"]
         try:
@@ -1102,11 +1365,11 @@ def _now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
 
 
-def _few_numbers(numbers: np.ndarray, limit: int = 1000) -> Dict[str, Any]:
+def _few_numbers(numbers: np.ndarray, limit: int = 1000) -> dict[str, Any]:
     return {"count": int(len(numbers)), "numbers": [int(n) for n in numbers[:limit]]}
 
 
-def _hook(name: str) -> Optional[int]:
+def _hook(name: str) -> int | None:
     value = os.environ.get(name)
     return int(value) if value else None
 
@@ -1118,11 +1381,11 @@ _chunks_written = 0
 # Running a comparison
 
 
-def _chunks(numbers: np.ndarray, size: int) -> List[np.ndarray]:
-    return [numbers[start:start + size] for start in range(0, len(numbers), size)]
+def _chunks(numbers: np.ndarray, size: int) -> list[np.ndarray]:
+    return [numbers[start : start + size] for start in range(0, len(numbers), size)]
 
 
-def _bar_width() -> Dict[str, Any]:
+def _bar_width() -> dict[str, Any]:
     """tqdm's width options: follow the terminal, or 100 columns where it reports none."""
     try:
         columns = os.get_terminal_size(sys.stderr.fileno()).columns
@@ -1135,12 +1398,26 @@ def _progress(total: int, initial: int, quiet: bool):
     from tqdm import tqdm
 
     # disable=None: tqdm shows the bar only on a terminal
-    return tqdm(total=total, initial=initial, unit="frame", desc="comparing",
-                disable=True if quiet else None, file=sys.stderr, smoothing=0.1, **_bar_width())
+    return tqdm(
+        total=total,
+        initial=initial,
+        unit="frame",
+        desc="comparing",
+        disable=True if quiet else None,
+        file=sys.stderr,
+        smoothing=0.1,
+        **_bar_width(),
+    )
 
 
-def _compute(settings: Settings, inputs: Inputs, folder: OutputFolder, attempt: int,
-             chunks: Sequence[np.ndarray], identities: Sequence[str]) -> None:
+def _compute(
+    settings: Settings,
+    inputs: Inputs,
+    folder: OutputFolder,
+    attempt: int,
+    chunks: Sequence[np.ndarray],
+    identities: Sequence[str],
+) -> None:
     """Score every frame of the chunks not yet in the journal, writing each chunk as it ends."""
     from .io import read_pairs
 
@@ -1151,8 +1428,10 @@ def _compute(settings: Settings, inputs: Inputs, folder: OutputFolder, attempt: 
     scorer = Scorer(settings, inputs)
     frames_done = sum(len(chunks[index]) for index in done)
     if done:
-        _say(f"resuming: {len(done)} of {len(chunks)} chunks ({frames_done} frames) are done",
-             quiet=settings.quiet)
+        _say(
+            f"resuming: {len(done)} of {len(chunks)} chunks ({frames_done} frames) are done",
+            quiet=settings.quiet,
+        )
     wanted = np.concatenate([chunks[index] for index in todo])
     stop_after = _hook(_STOP_AFTER)
 
@@ -1167,16 +1446,18 @@ def _compute(settings: Settings, inputs: Inputs, folder: OutputFolder, attempt: 
     bar = _progress(len(inputs.numbers), frames_done, settings.quiet)
     if settings.dask or settings.scheduler is not None:
         try:
-            _compute_on_dask(settings, inputs, folder, attempt, chunks, identities, todo, scorer,
-                             bar, written)
+            _compute_on_dask(
+                settings, inputs, folder, attempt, chunks, identities, todo, scorer, bar, written
+            )
         finally:
             bar.close()
         return
     try:
         threads = _workers(settings.threads)
         # a deep read-ahead, so that decoding goes on while a chunk is written
-        pairs = read_pairs(inputs.source_a, inputs.source_b, wanted, threads=threads,
-                           window=16 * threads)
+        pairs = read_pairs(
+            inputs.source_a, inputs.source_b, wanted, threads=threads, window=16 * threads
+        )
         with contextlib.closing(pairs):
             computed = None  # the chunk this process scored last: the linker continues from it
             for index in todo:
@@ -1200,7 +1481,7 @@ def _compute(settings: Settings, inputs: Inputs, folder: OutputFolder, attempt: 
 
 #: The dask tasks leave this label out of A's edge labels: no frame holds it (it lies outside
 #: every integer dtype), so the edge labels, and what touches the edge, are the local path's.
-_NO_LABEL = 2 ** 64
+_NO_LABEL = 2**64
 
 
 def _import_dask(flag: str):
@@ -1210,8 +1491,9 @@ def _import_dask(flag: str):
 
         from .dask import iter_overlaps_from_sources
     except ImportError:
-        raise CommandError(f"{flag} needs dask and dask.distributed: "
-                           "pip install 'segconsist[dask]'") from None
+        raise CommandError(
+            f"{flag} needs dask and dask.distributed: pip install 'segconsist[dask]'"
+        ) from None
     return iter_overlaps_from_sources
 
 
@@ -1220,30 +1502,61 @@ def _objects_only(objects: ObjectsOfA, raw: np.ndarray) -> np.ndarray:
     return objects(raw)[0]
 
 
-def _compute_on_dask(settings: Settings, inputs: Inputs, folder: OutputFolder, attempt: int,
-                     chunks: Sequence[np.ndarray], identities: Sequence[str],
-                     todo: Sequence[int], scorer: Scorer, bar, written) -> None:
+def _compute_on_dask(
+    settings: Settings,
+    inputs: Inputs,
+    folder: OutputFolder,
+    attempt: int,
+    chunks: Sequence[np.ndarray],
+    identities: Sequence[str],
+    todo: Sequence[int],
+    scorer: Scorer,
+    bar,
+    written,
+) -> None:
     """The chunks in todo as dask.distributed tasks (one per chunk), written as they arrive."""
     flag = "--dask" if settings.dask else "--scheduler"
     if scorer.objects.linker is not None:
-        raise CommandError(f"--link cannot run with {flag}: linking objects over frames is "
-                           "sequential and cannot be split into tasks")
+        raise CommandError(
+            f"--link cannot run with {flag}: linking objects over frames is "
+            "sequential and cannot be split into tasks"
+        )
     iter_overlaps_from_sources = _import_dask(flag)
     # The workers open the sources themselves, from absolute paths and the same keywords;
     # --frames needs no selection there, the chunks name the frames.
-    open_b = _open_options(settings.b, format=settings.format_b, pattern=settings.pattern_b,
-                           offset=settings.offset_b, settings=settings)
-    open_a = _open_options(settings.a, format=settings.format_a, pattern=settings.pattern_a,
-                           offset=settings.offset_a, settings=settings,
-                           shape=tuple(inputs.source_b.shape))
-    objects_a = None if settings.mode == "labels" else functools.partial(_objects_only,
-                                                                         scorer.objects)
+    open_b = _open_options(
+        settings.b,
+        format=settings.format_b,
+        pattern=settings.pattern_b,
+        offset=settings.offset_b,
+        settings=settings,
+    )
+    open_a = _open_options(
+        settings.a,
+        format=settings.format_a,
+        pattern=settings.pattern_a,
+        offset=settings.offset_a,
+        settings=settings,
+        shape=tuple(inputs.source_b.shape),
+    )
+    objects_a = (
+        None if settings.mode == "labels" else functools.partial(_objects_only, scorer.objects)
+    )
     parts = iter_overlaps_from_sources(
-        str(Path(settings.a).resolve()), str(Path(settings.b).resolve()),
-        [chunks[index] for index in todo], open_a=open_a, open_b=open_b,
-        ignore_a=scorer.objects.ignore_labels, ignore_b=list(settings.ignore_b),
-        mask=inputs.mask, background_a=_NO_LABEL, objects_a=objects_a,
-        scheduler=settings.scheduler, local=settings.dask, workers=settings.threads)
+        str(Path(settings.a).resolve()),
+        str(Path(settings.b).resolve()),
+        [chunks[index] for index in todo],
+        open_a=open_a,
+        open_b=open_b,
+        ignore_a=scorer.objects.ignore_labels,
+        ignore_b=list(settings.ignore_b),
+        mask=inputs.mask,
+        background_a=_NO_LABEL,
+        objects_a=objects_a,
+        scheduler=settings.scheduler,
+        local=settings.dask,
+        workers=settings.threads,
+    )
     with contextlib.closing(parts):
         for index, part in zip(todo, parts):
             expected = [int(number) for number in chunks[index]]
@@ -1259,7 +1572,7 @@ def _compute_on_dask(settings: Settings, inputs: Inputs, folder: OutputFolder, a
             written()
 
 
-def _load_all(folder: OutputFolder, n_chunks: int) -> Dict[str, np.ndarray]:
+def _load_all(folder: OutputFolder, n_chunks: int) -> dict[str, np.ndarray]:
     return _concatenate_parts([folder.read_chunk(index) for index in range(n_chunks)])
 
 
@@ -1308,7 +1621,7 @@ def _analysis(settings: Settings, inputs: Inputs, result) -> Analysis:
 class FrameReader:
     """Reads frames again (for the crops): A's objects as compared, and B."""
 
-    def __init__(self, settings: Settings, inputs: Inputs, tables: Dict[str, np.ndarray]):
+    def __init__(self, settings: Settings, inputs: Inputs, tables: dict[str, np.ndarray]):
         self.inputs = inputs
         self.threads = settings.threads
         self.objects = ObjectsOfA(settings)
@@ -1321,8 +1634,9 @@ class FrameReader:
         """Yield (number, A's objects, B) as the table saw them: uncounted pixels blanked."""
         from .io import read_pairs
 
-        pairs = read_pairs(self.inputs.source_a, self.inputs.source_b, numbers,
-                           threads=self.threads)
+        pairs = read_pairs(
+            self.inputs.source_a, self.inputs.source_b, numbers, threads=self.threads
+        )
         with contextlib.closing(pairs):
             for number, raw_a, frame_b in pairs:
                 yield (number,) + self._as_compared(number, raw_a, frame_b)
@@ -1330,8 +1644,8 @@ class FrameReader:
     def _as_compared(self, number: int, raw_a: np.ndarray, frame_b: np.ndarray):
         k = self.position[number]
         offsets = self.tables["offsets_map"]
-        keys = self.tables["map_keys"][offsets[k]:offsets[k + 1]]
-        ids = self.tables["map_ids"][offsets[k]:offsets[k + 1]]
+        keys = self.tables["map_keys"][offsets[k] : offsets[k + 1]]
+        ids = self.tables["map_ids"][offsets[k] : offsets[k + 1]]
         objects = self.objects.replay(raw_a, keys, ids)
         counted = np.ones(objects.shape, dtype=bool)
         if self.inputs.mask is not None:
@@ -1347,8 +1661,9 @@ class FrameReader:
         return objects, frame_b
 
 
-def _finish(settings: Settings, inputs: Inputs, folder: OutputFolder, n_chunks: int,
-            final_key: str) -> Analysis:
+def _finish(
+    settings: Settings, inputs: Inputs, folder: OutputFolder, n_chunks: int, final_key: str
+) -> Analysis:
     from . import report
 
     result, tables = _analyse(settings, inputs, folder, n_chunks)
@@ -1384,7 +1699,7 @@ def _finish(settings: Settings, inputs: Inputs, folder: OutputFolder, n_chunks: 
     return analysis
 
 
-def _workers(threads: Optional[int]) -> int:
+def _workers(threads: int | None) -> int:
     if threads is not None:
         return threads
     try:
@@ -1393,7 +1708,7 @@ def _workers(threads: Optional[int]) -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _run_info(settings: Settings, inputs: Inputs, folder: OutputFolder) -> Dict[str, Any]:
+def _run_info(settings: Settings, inputs: Inputs, folder: OutputFolder) -> dict[str, Any]:
     from . import __version__
 
     numbers = inputs.numbers
@@ -1417,9 +1732,12 @@ def _run_info(settings: Settings, inputs: Inputs, folder: OutputFolder) -> Dict[
         "finished": _now(),
         "options": {
             "objects of A": settings.mode,
-            "ignore A": list(settings.ignore_a), "ignore B": list(settings.ignore_b),
-            "background A": settings.background_a, "background B": settings.background_b,
-            "foreground A": list(settings.foreground_a), "min size": settings.min_size,
+            "ignore A": list(settings.ignore_a),
+            "ignore B": list(settings.ignore_b),
+            "background A": settings.background_a,
+            "background B": settings.background_b,
+            "foreground A": list(settings.foreground_a),
+            "min size": settings.min_size,
             "mask": settings.mask,
         },
     }
@@ -1432,14 +1750,20 @@ def compare(settings: Settings) -> int:
     final_key = _final_key(settings)
     folder = OutputFolder(settings.out)
     action = folder.check(settings, key)
-    _say(f"{len(inputs.numbers)} frames to compare ({inputs.numbers[0]}–{inputs.numbers[-1]}), "
-         f"{inputs.shape[1]}x{inputs.shape[0]} pixels", quiet=settings.quiet)
+    _say(
+        f"{len(inputs.numbers)} frames to compare ({inputs.numbers[0]}–{inputs.numbers[-1]}), "
+        f"{inputs.shape[1]}x{inputs.shape[0]} pixels",
+        quiet=settings.quiet,
+    )
     for side, numbers in (("A", inputs.only_a), ("B", inputs.only_b)):
         if len(numbers):
             shown = ", ".join(str(int(n)) for n in numbers[:10])
             more = f", ... ({len(numbers)} in all)" if len(numbers) > 10 else ""
-            print(f"segconsist: warning: {len(numbers)} frames are only in {side} and are "
-                  f"skipped: {shown}{more}", file=sys.stderr)
+            print(
+                f"segconsist: warning: {len(numbers)} frames are only in {side} and are "
+                f"skipped: {shown}{more}",
+                file=sys.stderr,
+            )
     folder.lock()
     try:
         if action == "restart":
@@ -1449,11 +1773,18 @@ def compare(settings: Settings) -> int:
         identities = _chunk_identities(inputs, chunks)
         manifest = folder.manifest
         all_done = len(folder.done_chunks(identities, prefix=settings.link)) == len(chunks)
-        if (action == "resume" and all_done and manifest.get("complete")
-                and manifest.get("final_key") == final_key
-                and all((folder.path / name).exists() for name in manifest.get("outputs", []))):
-            _say(f"{settings.out} already holds this comparison (pass --restart to compute it "
-                 "again)", quiet=settings.quiet)
+        if (
+            action == "resume"
+            and all_done
+            and manifest.get("complete")
+            and manifest.get("final_key") == final_key
+            and all((folder.path / name).exists() for name in manifest.get("outputs", []))
+        ):
+            _say(
+                f"{settings.out} already holds this comparison (pass --restart to compute it "
+                "again)",
+                quiet=settings.quiet,
+            )
             result, _ = _analyse(settings, inputs, folder, len(chunks))
             analysis = _analysis(settings, inputs, result)
         else:
@@ -1478,8 +1809,10 @@ def compare(settings: Settings) -> int:
                 frames = kept()
                 note = ""
                 if frames:
-                    note = (f" ({frames} frames computed so far are kept in {settings.out}; fix "
-                            "the input and run the same command again to resume)")
+                    note = (
+                        f" ({frames} frames computed so far are kept in {settings.out}; fix "
+                        "the input and run the same command again to resume)"
+                    )
                 raise CommandError(f"{error}{note}") from None
             try:
                 analysis = _finish(settings, inputs, folder, len(chunks), final_key)
@@ -1546,9 +1879,14 @@ def _cell(value: Any) -> Any:
 
 
 _SHORT = {
-    "first_frame": "first", "last_frame": "last", "n_frames": "frames",
-    "good": "A good", "standing": "B standing", "stopping_starting": "C stop/start",
-    "segmentation_problem": "D segm.", "other": "E other",
+    "first_frame": "first",
+    "last_frame": "last",
+    "n_frames": "frames",
+    "good": "A good",
+    "standing": "B standing",
+    "stopping_starting": "C stop/start",
+    "segmentation_problem": "D segm.",
+    "other": "E other",
 }
 
 
@@ -1560,7 +1898,7 @@ def _on_sigterm(signum, frame):  # pragma: no cover - exercised by a subprocess 
     raise KeyboardInterrupt
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``segconsist`` command; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
@@ -1603,8 +1941,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         elif isinstance(error, MemoryError):
             print("segconsist: error: out of memory", file=sys.stderr)
         else:
-            print(f"segconsist: error: internal error, {type(error).__name__}: {error} (a bug "
-                  f"in segconsist; set {_TRACEBACK}=1 to see where)", file=sys.stderr)
+            print(
+                f"segconsist: error: internal error, {type(error).__name__}: {error} (a bug "
+                f"in segconsist; set {_TRACEBACK}=1 to see where)",
+                file=sys.stderr,
+            )
         return EXIT_ERROR
     finally:
         if previous_handler is not None:

@@ -139,7 +139,9 @@ def _edge_coordinates(frame_shape, mask):
     else:
         valid = np.asarray(mask, dtype=bool)
         if valid.shape != tuple(frame_shape):
-            raise ValueError(f"mask has shape {valid.shape}, frames have shape {tuple(frame_shape)}")
+            raise ValueError(
+                f"mask has shape {valid.shape}, frames have shape {tuple(frame_shape)}"
+            )
     return np.nonzero(valid & ~_interior(valid, lead=0))
 
 
@@ -311,12 +313,13 @@ def _touching_rows(labels_a, label_frames_a, frames, labels):
     if len(labels) == 0 or len(labels_a) == 0:
         return touching
     # rank labels jointly so that (frame, rank) becomes one sortable int64 key for any label dtype
-    ranks_of = np.unique(np.concatenate([labels_a, np.asarray(labels, dtype=labels_a.dtype)]),
-                         return_inverse=True)
+    ranks_of = np.unique(
+        np.concatenate([labels_a, np.asarray(labels, dtype=labels_a.dtype)]), return_inverse=True
+    )
     n_values = np.int64(len(ranks_of[0]))
     inverse = ranks_of[1].ravel().astype(np.int64)
     keys_a = np.asarray(label_frames_a, dtype=np.int64) * n_values + inverse[: len(labels_a)]
-    keys = np.asarray(frames, dtype=np.int64) * n_values + inverse[len(labels_a):]
+    keys = np.asarray(frames, dtype=np.int64) * n_values + inverse[len(labels_a) :]
     # labels_a is sorted by frame, then label, so keys_a is sorted
     position = np.searchsorted(keys_a, keys)
     found = position < len(keys_a)
@@ -345,7 +348,8 @@ def _border_touch_argument(border_touch, fo, n_frames):
         ) from None
     if len(per_frame) != n_frames:
         raise ValueError(
-            f"border_touch has {len(per_frame)} per-frame entries, frame_overlaps has {n_frames} frames"
+            f"border_touch has {len(per_frame)} per-frame entries, frame_overlaps has {n_frames} "
+            "frames"
         )
     labels = [np.asarray(entry).ravel() for entry in per_frame]
     frames = [np.full(len(entry), t, dtype=np.int64) for t, entry in enumerate(labels)]
@@ -418,9 +422,7 @@ def _match_columns(group, n_groups, label, inter, area_own, area_other, *, weak)
     if not weak:
         return out
 
-    best, k, prefix = _best_prefix(
-        inter[order], area_other[order], area_own[order], starts, counts
-    )
+    best, k, prefix = _best_prefix(inter[order], area_other[order], area_own[order], starts, counts)
     k2 = np.zeros(n_groups)
     # M_2 = S_1 u S_2; with a single overlapping segment M_2 = M_1
     k2[rows] = prefix[starts + np.minimum(counts, 2) - 1]
@@ -714,8 +716,9 @@ def consistency(
         # the kernel validates shapes, dtypes and the mask first; then one gather reads the
         # edge pixels of every frame
         fo = overlap_frames(a, b, mask=mask, **options)
-        frames, labels = _stack_edge_labels(a, None if mask is None else np.asarray(mask),
-                                            background_a)
+        frames, labels = _stack_edge_labels(
+            a, None if mask is None else np.asarray(mask), background_a
+        )
         frame_shape = a.shape[1:]
     else:
         # streams, and stacks that are not in memory: the frames pass the recorder on their way
@@ -734,7 +737,9 @@ def consistency(
         frames, labels = recorder.result(np.asarray(fo.labels_a).dtype)
         frame_shape = recorder.frame_shape
     n_frames = _frame_count(fo)
-    touching = _touching_rows(np.asarray(fo.labels_a), np.asarray(fo.label_frames_a), frames, labels)
+    touching = _touching_rows(
+        np.asarray(fo.labels_a), np.asarray(fo.label_frames_a), frames, labels
+    )
     frame_numbers = _frame_numbers_argument(frame_numbers, n_frames)
     return _result(fo, background_a, background_b, frame_numbers, touching, frame_shape)
 
@@ -809,8 +814,9 @@ class Consistency:
         The background labels the table was computed with.
     """
 
-    def __init__(self, table, *, frame_index, pairs, frame_numbers, frame_shape,
-                 background_a, background_b):
+    def __init__(
+        self, table, *, frame_index, pairs, frame_numbers, frame_shape, background_a, background_b
+    ):
         self.table = table
         self.frame_numbers = frame_numbers
         self.n_frames = len(frame_numbers)
@@ -884,7 +890,9 @@ class Consistency:
         """
         rows = self.table["object"].to_numpy() == object
         if not rows.any():
-            raise KeyError(f"object {object!r} appears in no frame; objects are {self.objects.tolist()}")
+            raise KeyError(
+                f"object {object!r} appears in no frame; objects are {self.objects.tolist()}"
+            )
         return self.table[rows].set_index("frame", drop=False).rename_axis(None)
 
     # ---------------------------------------------------------------------------- stretches
@@ -1332,7 +1340,9 @@ class Consistency:
             ],
         }
         columns = list(rows)
-        body = {name: rows[name] + [extra[key][k] for key in extra] for k, name in enumerate(columns)}
+        body = {
+            name: rows[name] + [extra[key][k] for key in extra] for k, name in enumerate(columns)
+        }
         result = pd.DataFrame(
             {name: pd.Series(values, dtype=object) for name, values in body.items()}
         )
@@ -1373,7 +1383,12 @@ class Consistency:
         group = group.ravel()
         n_groups = keys.size
         out = _match_columns(
-            group, n_groups, p["object"], p["intersection"], p["segment_area"], p["area"],
+            group,
+            n_groups,
+            p["object"],
+            p["intersection"],
+            p["segment_area"],
+            p["area"],
             weak=False,
         )
         return pd.DataFrame(

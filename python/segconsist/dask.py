@@ -86,8 +86,9 @@ class _Tables:
 
     __slots__ = ("counts", "edge_frames", "edge_labels", "frames", "ordered", "pairs_a", "pairs_b")
 
-    def __init__(self, frames, pairs_a, pairs_b, counts, ordered=True, edge_frames=None,
-                 edge_labels=None):
+    def __init__(
+        self, frames, pairs_a, pairs_b, counts, ordered=True, edge_frames=None, edge_labels=None
+    ):
         self.frames = frames
         self.pairs_a = pairs_a
         self.pairs_b = pairs_b
@@ -106,8 +107,15 @@ class _Tables:
     def shifted(self, offset: int) -> _Tables:
         """The same rows with frames counted from ``offset`` frames earlier."""
         edge_frames = None if self.edge_frames is None else self.edge_frames + offset
-        return _Tables(self.frames + offset, self.pairs_a, self.pairs_b, self.counts,
-                       self.ordered, edge_frames, self.edge_labels)
+        return _Tables(
+            self.frames + offset,
+            self.pairs_a,
+            self.pairs_b,
+            self.counts,
+            self.ordered,
+            edge_frames,
+            self.edge_labels,
+        )
 
 
 def _ordered_uint64(values: np.ndarray) -> np.ndarray:
@@ -214,7 +222,9 @@ def _summed_by_hash(frames, pairs_a, pairs_b, counts):
     One argsort of one uint64 key instead of ranking a 40-bit column and sorting on the packed
     key. Exact: rows that share a hash but differ are detected, and then sorted properly.
     """
-    key = _mixed(_ordered_uint64(pairs_a) ^ _mixed(_ordered_uint64(pairs_b) + frames.astype(np.uint64)))
+    key = _mixed(
+        _ordered_uint64(pairs_a) ^ _mixed(_ordered_uint64(pairs_b) + frames.astype(np.uint64))
+    )
     order = np.argsort(key)
     key = key[order]
     new = np.empty(len(key), dtype=bool)
@@ -223,7 +233,9 @@ def _summed_by_hash(frames, pairs_a, pairs_b, counts):
     starts = np.flatnonzero(new)
     frames, pairs_a, pairs_b, counts = frames[order], pairs_a[order], pairs_b[order], counts[order]
     first = starts[np.cumsum(new) - 1]
-    if ((frames[first] != frames) | (pairs_a[first] != pairs_a) | (pairs_b[first] != pairs_b)).any():
+    if (
+        (frames[first] != frames) | (pairs_a[first] != pairs_a) | (pairs_b[first] != pairs_b)
+    ).any():
         return _summed_in_order(frames, pairs_a, pairs_b, counts) + (True,)
     if len(starts) < len(counts):
         counts = np.add.reduceat(counts, starts)
@@ -288,8 +300,10 @@ def _border_edge_labels(block, block_id, block_counts):
     """(frame, label) of the block's pixels on the image border: its faces that lie on it."""
     faces = []
     for axis in range(1, block.ndim):
-        for end, on_border in ((0, block_id[axis] == 0),
-                               (-1, block_id[axis] == block_counts[axis] - 1)):
+        for end, on_border in (
+            (0, block_id[axis] == 0),
+            (-1, block_id[axis] == block_counts[axis] - 1),
+        ):
             if on_border and block.shape[axis]:
                 index = [slice(None)] * block.ndim
                 index[axis] = end
@@ -311,8 +325,20 @@ def _mask_edge_labels(block, edge):
     return frames.ravel(), values.ravel()
 
 
-def _block_tables(block_a, block_b, *extra, has_mask, has_edge, edges, ignore_a, ignore_b,
-                  background_a, single_image, block_counts=None, block_id=None):
+def _block_tables(
+    block_a,
+    block_b,
+    *extra,
+    has_mask,
+    has_edge,
+    edges,
+    ignore_a,
+    ignore_b,
+    background_a,
+    single_image,
+    block_counts=None,
+    block_id=None,
+):
     """One task: the kernel on one block pair (one thread), as a 1-element object array."""
     mask = extra[0] if has_mask else None
     # blocks that arrive over the network may sit unaligned in a message buffer; the kernel
@@ -320,12 +346,19 @@ def _block_tables(block_a, block_b, *extra, has_mask, has_edge, edges, ignore_a,
     block_a, block_b = np.require(block_a, requirements="A"), np.require(block_b, requirements="A")
     if single_image:
         # the in-memory overlap() path, so that the label dtypes come out exactly as it gives them
-        table = _overlap_in_memory(block_a[0], block_b[0], ignore_a=ignore_a, ignore_b=ignore_b,
-                                   mask=None if mask is None else mask[0], threads=1)
+        table = _overlap_in_memory(
+            block_a[0],
+            block_b[0],
+            ignore_a=ignore_a,
+            ignore_b=ignore_b,
+            mask=None if mask is None else mask[0],
+            threads=1,
+        )
         frames = np.zeros(len(table.intersections), np.int64)
     else:
-        table = _overlap_frames_in_memory(block_a, block_b, ignore_a=ignore_a, ignore_b=ignore_b,
-                                          mask=mask, threads=1)
+        table = _overlap_frames_in_memory(
+            block_a, block_b, ignore_a=ignore_a, ignore_b=ignore_b, mask=mask, threads=1
+        )
         frames = table.frames
     tables = _Tables(frames, table.pairs_a, table.pairs_b, table.intersections)
     if edges:
@@ -387,8 +420,9 @@ def default_chunks(shape, dtype, storage_chunks=None):
     slice_bytes = math.prod(shape[1:]) * np.dtype(dtype).itemsize
     if slice_bytes > limit:
         spec = (1,) + ("auto",) * (len(shape) - 1)
-        return da.core.normalize_chunks(spec, shape, dtype=dtype, limit=limit,
-                                        previous_chunks=storage_chunks)
+        return da.core.normalize_chunks(
+            spec, shape, dtype=dtype, limit=limit, previous_chunks=storage_chunks
+        )
     n_slabs = max(4 * _cores(), math.ceil(shape[0] * slice_bytes / limit))
     step = min(max(1, math.ceil(shape[0] / n_slabs)), max(1, limit // slice_bytes))
     if storage_chunks is not None:
@@ -408,8 +442,11 @@ def _as_dask(x, chunks=None):
     if not (hasattr(x, "shape") and hasattr(x, "dtype")):
         x = np.asarray(x)
     storage = getattr(x, "chunks", None)
-    if not (isinstance(storage, tuple) and len(storage) == len(x.shape)
-            and all(isinstance(n, numbers.Integral) and n > 0 for n in storage)):
+    if not (
+        isinstance(storage, tuple)
+        and len(storage) == len(x.shape)
+        and all(isinstance(n, numbers.Integral) and n > 0 for n in storage)
+    ):
         storage = None
     if chunks is None:
         chunks = default_chunks(x.shape, x.dtype, storage)
@@ -449,7 +486,9 @@ def _check_ignore(values, name: str) -> tuple:
     try:
         values = tuple(values)
     except TypeError:
-        raise TypeError(f"{name} must be an integer or an iterable of integers, got {values!r}") from None
+        raise TypeError(
+            f"{name} must be an integer or an iterable of integers, got {values!r}"
+        ) from None
     for value in values:
         if not isinstance(value, (numbers.Integral, np.integer, bool, np.bool_)):
             raise TypeError(f"{name} must hold integer labels, got {value!r}")
@@ -493,14 +532,22 @@ def _prepare(a, b, mask, *, frames: bool):
         raise ValueError(f"shapes differ: a has shape {a.shape}, b has shape {b.shape}")
     if mask is not None:
         mask_shape = np.shape(mask)
-        chunks = a.chunks if mask_shape == a.shape else a.chunks[1:] if mask_shape == a.shape[1:] else None
+        chunks = (
+            a.chunks
+            if mask_shape == a.shape
+            else a.chunks[1:]
+            if mask_shape == a.shape[1:]
+            else None
+        )
         mask = _as_dask(mask, chunks)
         if mask.dtype != np.bool_:
             raise TypeError(f"mask must be a bool array, got dtype {mask.dtype}")
         if frames and mask.shape == a.shape[1:]:
             pass
         elif mask.shape != a.shape:
-            expected = f"one frame {a.shape[1:]} or one per frame {a.shape}" if frames else f"{a.shape}"
+            expected = (
+                f"one frame {a.shape[1:]} or one per frame {a.shape}" if frames else f"{a.shape}"
+            )
             raise ValueError(f"mask has shape {mask.shape}; expected {expected}")
     if not frames:
         a, b = _one_frame(a), _one_frame(b)
@@ -520,8 +567,14 @@ def _leading_axis(block):
 
 def _one_frame(x):
     """``x[None]`` as a blockwise layer, which dask fuses with the reads and the kernel."""
-    return da.map_blocks(_leading_axis, x, new_axis=0, chunks=((1,), *x.chunks), dtype=x.dtype,
-                         meta=np.empty((0,) * (x.ndim + 1), dtype=x.dtype))
+    return da.map_blocks(
+        _leading_axis,
+        x,
+        new_axis=0,
+        chunks=((1,), *x.chunks),
+        dtype=x.dtype,
+        meta=np.empty((0,) * (x.ndim + 1), dtype=x.dtype),
+    )
 
 
 #: Partial tables summed in one task of the tree, by default: few levels (each level re-reads
@@ -546,8 +599,19 @@ def _split_every(split_every, numblocks, axes):
     return {axis: per_axis for axis in axes}
 
 
-def _frame_tables(a, b, mask, *, ignore_a, ignore_b, edges, background_a, split_every,
-                  single_image, compute_options):
+def _frame_tables(
+    a,
+    b,
+    mask,
+    *,
+    ignore_a,
+    ignore_b,
+    edges,
+    background_a,
+    split_every,
+    single_image,
+    compute_options,
+):
     """The merged partial tables of every frame block, frames counted from the first frame."""
     ignore_a = _check_ignore(ignore_a, "ignore_a")
     ignore_b = _check_ignore(ignore_b, "ignore_b")
@@ -559,8 +623,15 @@ def _frame_tables(a, b, mask, *, ignore_a, ignore_b, edges, background_a, split_
         lead = mask.ndim - (a.ndim - 1)
         depth = {axis: (1 if axis >= lead else 0) for axis in range(mask.ndim)}
         inputs.append(
-            da.map_overlap(_mask_edge_block, mask, depth=depth, boundary=False, dtype=bool,
-                           lead=lead, meta=np.empty((0,) * mask.ndim, bool))
+            da.map_overlap(
+                _mask_edge_block,
+                mask,
+                depth=depth,
+                boundary=False,
+                dtype=bool,
+                lead=lead,
+                meta=np.empty((0,) * mask.ndim, bool),
+            )
         )
     ndim = a.ndim
     on_border = edges and not has_edge
@@ -619,14 +690,18 @@ def _frame_overlaps(tables, n_frames: int, dtypes=None) -> FrameOverlaps:
     merged = _merged(tables)
     frames, pairs_a, pairs_b, counts = merged.frames, merged.pairs_a, merged.pairs_b, merged.counts
     if dtypes is not None:
-        pairs_a, pairs_b = pairs_a.astype(dtypes[0], copy=False), pairs_b.astype(dtypes[1], copy=False)
+        pairs_a, pairs_b = (
+            pairs_a.astype(dtypes[0], copy=False),
+            pairs_b.astype(dtypes[1], copy=False),
+        )
     every_frame = np.arange(n_frames + 1)
     pair_offsets = np.searchsorted(frames, every_frame).astype(np.int64)
 
     def labels_of(sorted_frames, sorted_labels, sorted_counts):
         starts = _starts(sorted_frames, sorted_labels)
-        areas = (np.add.reduceat(sorted_counts, starts) if len(starts)
-                 else np.zeros(0, np.int64)).astype(np.int64, copy=False)
+        areas = (
+            np.add.reduceat(sorted_counts, starts) if len(starts) else np.zeros(0, np.int64)
+        ).astype(np.int64, copy=False)
         offsets = np.searchsorted(sorted_frames[starts], every_frame).astype(np.int64)
         group = np.zeros(len(sorted_labels), dtype=np.intp)
         group[starts[1:]] = 1
@@ -634,21 +709,34 @@ def _frame_overlaps(tables, n_frames: int, dtypes=None) -> FrameOverlaps:
 
     labels_a, areas_a, label_offsets_a, index_a = labels_of(frames, pairs_a, counts)
     order = _sort_order(frames, pairs_b, kind="quicksort")
-    labels_b, areas_b, label_offsets_b, group_b = labels_of(frames[order], pairs_b[order],
-                                                            counts[order])
+    labels_b, areas_b, label_offsets_b, group_b = labels_of(
+        frames[order], pairs_b[order], counts[order]
+    )
     index_b = np.empty(len(counts), dtype=np.intp)
     index_b[order] = group_b
-    return FrameOverlaps(pairs_a, pairs_b, counts.astype(np.int64, copy=False), index_a, index_b,
-                         pair_offsets, labels_a, areas_a, label_offsets_a, labels_b, areas_b,
-                         label_offsets_b)
+    return FrameOverlaps(
+        pairs_a,
+        pairs_b,
+        counts.astype(np.int64, copy=False),
+        index_a,
+        index_b,
+        pair_offsets,
+        labels_a,
+        areas_a,
+        label_offsets_a,
+        labels_b,
+        areas_b,
+        label_offsets_b,
+    )
 
 
 # ------------------------------------------------------------------------------- public API
 
 
-def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, split_every=None, scheduler=None,
-            client=None) -> Overlap:
-    """The contingency table of two chunked label images (or volumes), as :func:`segconsist.overlap`.
+def overlap(
+    a, b, *, ignore_a=(), ignore_b=(), mask=None, split_every=None, scheduler=None, client=None
+) -> Overlap:
+    """The contingency table of two chunked label images or volumes, as :func:`segconsist.overlap`.
 
     Each block pair is counted by the kernel in its own task; the block tables are summed by a
     tree reduction. Only the sparse tables travel, never pixels between workers (except to bring
@@ -700,16 +788,28 @@ def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, split_every=None, sche
     (array([0, 1, 1]), array([0, 0, 2]), array([2, 1, 3]))
     """
     stack_a, stack_b, stack_mask = _prepare(a, b, mask, frames=False)
-    tables = _frame_tables(stack_a, stack_b, stack_mask, ignore_a=ignore_a, ignore_b=ignore_b,
-                           edges=False, background_a=0, split_every=split_every,
-                           single_image=True, compute_options=_compute_options(scheduler, client))
+    tables = _frame_tables(
+        stack_a,
+        stack_b,
+        stack_mask,
+        ignore_a=ignore_a,
+        ignore_b=ignore_b,
+        edges=False,
+        background_a=0,
+        split_every=split_every,
+        single_image=True,
+        compute_options=_compute_options(scheduler, client),
+    )
     dtypes = _label_dtypes(stack_a.dtype, stack_b.dtype, single_image=True)
     return _frame_overlaps(tables, 1, dtypes)[0]
 
 
-def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, split_every=None,
-                   scheduler=None, client=None) -> FrameOverlaps:
-    """Contingency tables of every frame pair of two chunked stacks, as :func:`segconsist.overlap_frames`.
+def overlap_frames(
+    a, b, *, ignore_a=(), ignore_b=(), mask=None, split_every=None, scheduler=None, client=None
+) -> FrameOverlaps:
+    """Contingency tables of every frame pair of two chunked stacks.
+
+    The result is that of :func:`segconsist.overlap_frames`.
 
     Frames map to tasks directly: a block of whole frames gives its frames' tables at once; a
     frame cut into several spatial blocks has its block tables summed by a tree reduction.
@@ -748,15 +848,36 @@ def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, split_every=Non
     (3, array([0, 0, 7], dtype=uint16), array([0, 2, 2], dtype=uint16))
     """
     stack_a, stack_b, stack_mask = _prepare(a, b, mask, frames=True)
-    tables = _frame_tables(stack_a, stack_b, stack_mask, ignore_a=ignore_a, ignore_b=ignore_b,
-                           edges=False, background_a=0, split_every=split_every,
-                           single_image=False, compute_options=_compute_options(scheduler, client))
+    tables = _frame_tables(
+        stack_a,
+        stack_b,
+        stack_mask,
+        ignore_a=ignore_a,
+        ignore_b=ignore_b,
+        edges=False,
+        background_a=0,
+        split_every=split_every,
+        single_image=False,
+        compute_options=_compute_options(scheduler, client),
+    )
     dtypes = _label_dtypes(stack_a.dtype, stack_b.dtype, single_image=False)
     return _frame_overlaps(tables, stack_a.shape[0], dtypes)
 
 
-def consistency(a, b, *, background_a=0, background_b=0, ignore_a=(), ignore_b=(), mask=None,
-                frame_numbers=None, split_every=None, scheduler=None, client=None):
+def consistency(
+    a,
+    b,
+    *,
+    background_a=0,
+    background_b=0,
+    ignore_a=(),
+    ignore_b=(),
+    mask=None,
+    frame_numbers=None,
+    split_every=None,
+    scheduler=None,
+    client=None,
+):
     """The consistency test of two chunked stacks, as :func:`segconsist.consistency`.
 
     The tables are computed as in :func:`overlap_frames`. Which objects touch the image border
@@ -803,9 +924,18 @@ def consistency(a, b, *, background_a=0, background_b=0, ignore_a=(), ignore_b=(
     background_a = _check_background(background_a, "background_a")
     background_b = _check_background(background_b, "background_b")
     stack_a, stack_b, stack_mask = _prepare(a, b, mask, frames=True)
-    tables = _frame_tables(stack_a, stack_b, stack_mask, ignore_a=ignore_a, ignore_b=ignore_b,
-                           edges=True, background_a=background_a, split_every=split_every,
-                           single_image=False, compute_options=_compute_options(scheduler, client))
+    tables = _frame_tables(
+        stack_a,
+        stack_b,
+        stack_mask,
+        ignore_a=ignore_a,
+        ignore_b=ignore_b,
+        edges=True,
+        background_a=background_a,
+        split_every=split_every,
+        single_image=False,
+        compute_options=_compute_options(scheduler, client),
+    )
     n_frames = stack_a.shape[0]
     dtypes = _label_dtypes(stack_a.dtype, stack_b.dtype, single_image=False)
     frame_overlaps = _frame_overlaps(tables, n_frames, dtypes)
@@ -877,18 +1007,31 @@ def _edge_coordinates(frame_shape, mask):
     return np.nonzero(edge)
 
 
-def _source_batch(source_a, options_a, source_b, options_b, batch, mask, ignore_a, ignore_b,
-                  background_a, border, objects_a):
+def _source_batch(
+    source_a,
+    options_a,
+    source_b,
+    options_b,
+    batch,
+    mask,
+    ignore_a,
+    ignore_b,
+    background_a,
+    border,
+    objects_a,
+):
     """One task: read a batch of frame pairs, count them (one thread), note the edge labels."""
     from .io import read_pairs
 
     frames_a, frames_b = [], []
-    for _, frame_a, frame_b in read_pairs(_opened(source_a, options_a),
-                                          _opened(source_b, options_b), batch, threads=1):
+    for _, frame_a, frame_b in read_pairs(
+        _opened(source_a, options_a), _opened(source_b, options_b), batch, threads=1
+    ):
         frames_a.append(frame_a if objects_a is None else objects_a(frame_a))
         frames_b.append(frame_b)
-    tables = _overlap_frames_in_memory(frames_a, frames_b, ignore_a=ignore_a, ignore_b=ignore_b,
-                                       mask=mask, threads=1)
+    tables = _overlap_frames_in_memory(
+        frames_a, frames_b, ignore_a=ignore_a, ignore_b=ignore_b, mask=mask, threads=1
+    )
     edges = None
     if border:
         edges = []
@@ -904,8 +1047,20 @@ def _concatenated(parts) -> FrameOverlaps:
     """Frame tables of consecutive batches laid end to end (dtypes as one stream would give)."""
     dtype_a = np.result_type(*[p.pairs_a.dtype for p in parts])
     dtype_b = np.result_type(*[p.pairs_b.dtype for p in parts])
-    names = ("pairs_a", "pairs_b", "intersections", "index_a", "index_b", "pair_offsets",
-             "labels_a", "areas_a", "label_offsets_a", "labels_b", "areas_b", "label_offsets_b")
+    names = (
+        "pairs_a",
+        "pairs_b",
+        "intersections",
+        "index_a",
+        "index_b",
+        "pair_offsets",
+        "labels_a",
+        "areas_a",
+        "label_offsets_a",
+        "labels_b",
+        "areas_b",
+        "label_offsets_b",
+    )
     columns = {name: [] for name in names}
     base = {"pairs": 0, "a": 0, "b": 0}
     for k, part in enumerate(parts):
@@ -942,8 +1097,12 @@ def _connect(scheduler, local, workers):
     if isinstance(scheduler, distributed.Client):
         return scheduler, lambda: None
     if local:
-        cluster = distributed.LocalCluster(n_workers=workers or _cores(), threads_per_worker=1,
-                                           processes=True, dashboard_address=":0")
+        cluster = distributed.LocalCluster(
+            n_workers=workers or _cores(),
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",
+        )
         client = distributed.Client(cluster, set_as_default=False)
 
         def close():
@@ -960,10 +1119,23 @@ def _connect(scheduler, local, workers):
     return client, client.close
 
 
-def iter_overlaps_from_sources(source_a, source_b, batches, *, open_a=None, open_b=None,
-                               ignore_a=(), ignore_b=(), mask=None, background_a=0,
-                               objects_a=None, border=True, scheduler=None, local=False,
-                               workers=None):
+def iter_overlaps_from_sources(
+    source_a,
+    source_b,
+    batches,
+    *,
+    open_a=None,
+    open_b=None,
+    ignore_a=(),
+    ignore_b=(),
+    mask=None,
+    background_a=0,
+    objects_a=None,
+    border=True,
+    scheduler=None,
+    local=False,
+    workers=None,
+):
     """Tables of batches of frames read from two sources, on dask workers, yielded in order.
 
     Made for the command line (``segconsist compare --scheduler ADDRESS`` or ``--dask``), which
@@ -1046,12 +1218,40 @@ def iter_overlaps_from_sources(source_a, source_b, batches, *, open_a=None, open
             "an open FrameSource cannot be sent to worker processes; pass the path and the "
             "open_frames keywords (open_a=, open_b=) so that each worker opens it"
         )
-    return _iterate_batches(source_a, source_b, batches, open_a, open_b, ignore_a, ignore_b,
-                            mask, background_a, objects_a, border, scheduler, local, workers)
+    return _iterate_batches(
+        source_a,
+        source_b,
+        batches,
+        open_a,
+        open_b,
+        ignore_a,
+        ignore_b,
+        mask,
+        background_a,
+        objects_a,
+        border,
+        scheduler,
+        local,
+        workers,
+    )
 
 
-def _iterate_batches(source_a, source_b, batches, open_a, open_b, ignore_a, ignore_b, mask,
-                     background_a, objects_a, border, scheduler, local, workers):
+def _iterate_batches(
+    source_a,
+    source_b,
+    batches,
+    open_a,
+    open_b,
+    ignore_a,
+    ignore_b,
+    mask,
+    background_a,
+    objects_a,
+    border,
+    scheduler,
+    local,
+    workers,
+):
     from .io import FrameSource, open_frames
 
     client, close = _connect(scheduler, local, workers)
@@ -1072,8 +1272,9 @@ def _iterate_batches(source_a, source_b, batches, open_a, open_b, ignore_a, igno
         if client is not None:
             shared_mask = client.scatter(mask, broadcast=True) if mask is not None else None
             futures = [
-                client.submit(_source_batch, *arguments, batch, shared_mask, *options[1:],
-                              pure=False)
+                client.submit(
+                    _source_batch, *arguments, batch, shared_mask, *options[1:], pure=False
+                )
                 for batch in batches
             ]
             try:
@@ -1104,8 +1305,9 @@ def _iterate_batches(source_a, source_b, batches, open_a, open_b, ignore_a, igno
             source.close()
 
 
-def overlaps_from_sources(source_a, source_b, numbers, *, frames_per_task=None,
-                          **options) -> SourceOverlaps:
+def overlaps_from_sources(
+    source_a, source_b, numbers, *, frames_per_task=None, **options
+) -> SourceOverlaps:
     """The tables of all ``numbers`` of two frame sources at once, on dask workers.
 
     :func:`iter_overlaps_from_sources` over batches of ``frames_per_task`` frames, laid end to
@@ -1151,5 +1353,9 @@ def overlaps_from_sources(source_a, source_b, numbers, *, frames_per_task=None,
         tables = _frame_overlaps([_Tables(empty, empty, empty, empty)], 0)
         return SourceOverlaps([], tables, [] if border else None, None)
     border_labels = [labels for part in parts for labels in part.border_labels] if border else None
-    return SourceOverlaps(numbers, _concatenated([part.frame_overlaps for part in parts]),
-                          border_labels, parts[0].frame_shape)
+    return SourceOverlaps(
+        numbers,
+        _concatenated([part.frame_overlaps for part in parts]),
+        border_labels,
+        parts[0].frame_shape,
+    )

@@ -249,9 +249,7 @@ def _as_labels(frame: np.ndarray, where: str) -> np.ndarray:
             f"{where}: float image ({frame.dtype}) where integer labels are expected"
         )
     if kind not in "iu":
-        raise FrameReadError(
-            f"{where}: {frame.dtype} values where integer labels are expected"
-        )
+        raise FrameReadError(f"{where}: {frame.dtype} values where integer labels are expected")
     if not frame.dtype.isnative:
         # The kernel and numpy's fast paths want native order; labels survive the swap exactly.
         frame = frame.astype(frame.dtype.newbyteorder("="))
@@ -276,9 +274,7 @@ def _select_numbers(numbers: np.ndarray, frames: Any, name: str) -> np.ndarray:
         wanted = np.unique(np.asarray(list(frames), dtype=np.int64))
         missing = np.setdiff1d(wanted, numbers)
         if len(missing):
-            raise FrameReadError(
-                f"{name}: has no frame {_few(missing)} (asked for by frames=)"
-            )
+            raise FrameReadError(f"{name}: has no frame {_few(missing)} (asked for by frames=)")
         chosen = wanted
     if len(chosen) == 0:
         raise FrameReadError(
@@ -948,8 +944,16 @@ def open_frames(
         opened = _ArraySource(source, name="array", format="array", offset=offset)
     else:
         opened = _open_path(
-            source, format=format, offset=offset, options=options, defaults=defaults,
-            shape=shape, order=order, min_conf=min_conf, origin=origin, span=span,
+            source,
+            format=format,
+            offset=offset,
+            options=options,
+            defaults=defaults,
+            shape=shape,
+            order=order,
+            min_conf=min_conf,
+            origin=origin,
+            span=span,
             pattern=pattern,
         )
     opened = opened.select(frames)
@@ -970,8 +974,9 @@ def _refuse(options: dict, defaults: dict, *, keep: tuple[str, ...], what: str) 
             raise TypeError(f"{key}= does not apply to {what}")
 
 
-def _open_path(source, *, format, offset, options, defaults, shape, order, min_conf, origin,
-               span, pattern) -> FrameSource:
+def _open_path(
+    source, *, format, offset, options, defaults, shape, order, min_conf, origin, span, pattern
+) -> FrameSource:
     text = os.fspath(source)
     path, member = Path(text), None
     match = _NAMED_MEMBER.match(text)
@@ -988,8 +993,16 @@ def _open_path(source, *, format, offset, options, defaults, shape, order, min_c
         _refuse(options, defaults, keep=("min_conf", "order", "origin", "span"), what=format)
         if format == "polygons":
             _refuse(options, defaults, keep=("order", "span"), what=format)
-        return _open_raster(path, format, shape=shape, offset=offset, order=order,
-                            min_conf=min_conf, origin=origin, span=span)
+        return _open_raster(
+            path,
+            format,
+            shape=shape,
+            offset=offset,
+            order=order,
+            min_conf=min_conf,
+            origin=origin,
+            span=span,
+        )
     if format == "folder":
         _refuse(options, defaults, keep=("pattern",), what="a folder")
         if not path.is_dir():
@@ -1016,16 +1029,20 @@ def _guess_format(path: Path) -> str:
         return "folder"
     suffix = path.suffix.lower()
     guesses = {
-        ".npy": "npy", ".npz": "npz", ".tif": "tiff", ".tiff": "tiff",
-        ".txt": "mot", ".csv": "mot", ".json": "polygons",
+        ".npy": "npy",
+        ".npz": "npz",
+        ".tif": "tiff",
+        ".tiff": "tiff",
+        ".txt": "mot",
+        ".csv": "mot",
+        ".json": "polygons",
     }
     if suffix in guesses:
         return guesses[suffix]
     if suffix == ".png":
         raise FrameReadError(f"{path}: is one image; open the folder that holds the frames")
     raise FrameReadError(
-        f"{path}: cannot tell the format from the name; pass format= (one of "
-        f"{', '.join(_FORMATS)})"
+        f"{path}: cannot tell the format from the name; pass format= (one of {', '.join(_FORMATS)})"
     )
 
 
@@ -1172,9 +1189,7 @@ def _read_pairs_threaded(source_a, source_b, numbers, *, threads, window):
 # Foreground masks to objects
 
 
-def label_components(
-    mask: np.ndarray, *, min_size: int = 0, connectivity: int = 2
-) -> np.ndarray:
+def label_components(mask: np.ndarray, *, min_size: int = 0, connectivity: int = 2) -> np.ndarray:
     """Label the connected components of a foreground mask.
 
     Parameters
@@ -1357,9 +1372,7 @@ class ComponentLinker:
     def _components(self, frame: np.ndarray) -> np.ndarray:
         frame = np.asarray(frame)
         if not self.labelled:
-            return label_components(
-                frame, min_size=self.min_size, connectivity=self.connectivity
-            )
+            return label_components(frame, min_size=self.min_size, connectivity=self.connectivity)
         if frame.dtype.kind not in "biu":
             raise TypeError(f"labelled frames must be integer, not {frame.dtype}")
         values, compact = np.unique(frame, return_inverse=True)

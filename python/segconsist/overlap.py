@@ -87,7 +87,18 @@ class Overlap:
         "index_b",
     )
 
-    def __init__(self, labels_a, areas_a, labels_b, areas_b, pairs_a, pairs_b, intersections, index_a, index_b):
+    def __init__(
+        self,
+        labels_a,
+        areas_a,
+        labels_b,
+        areas_b,
+        pairs_a,
+        pairs_b,
+        intersections,
+        index_a,
+        index_b,
+    ):
         self.labels_a = labels_a
         self.areas_a = areas_a
         self.labels_b = labels_b
@@ -392,7 +403,9 @@ class _Assembler:
             empty_a, empty_b = np.zeros(0, dtype_a), np.zeros(0, dtype_b)
             i64 = np.zeros(0, np.int64)
             zero = np.zeros(1, np.int64)
-            return FrameOverlaps(empty_a, empty_b, i64, i64, i64, zero, empty_a, i64, zero, empty_b, i64, zero)
+            return FrameOverlaps(
+                empty_a, empty_b, i64, i64, i64, zero, empty_a, i64, zero, empty_b, i64, zero
+            )
         if len(self.parts) == 1:
             return FrameOverlaps(*self.parts[0])
         cols = {k: [] for k in range(12)}
@@ -458,7 +471,12 @@ def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1) -> Overlap:
     array([0.66666667, 0.16666667, 0.75      ])
     """
     frames = overlap_frames(
-        [a], [b], ignore_a=ignore_a, ignore_b=ignore_b, mask=None if mask is None else [mask], threads=threads
+        [a],
+        [b],
+        ignore_a=ignore_a,
+        ignore_b=ignore_b,
+        mask=None if mask is None else [mask],
+        threads=threads,
     )
     return frames[0]
 
@@ -471,7 +489,12 @@ def _check_pair(a: np.ndarray, b: np.ndarray, where: str) -> None:
 
 
 def _is_stack(x) -> bool:
-    return not isinstance(x, (list, tuple)) and hasattr(x, "shape") and hasattr(x, "dtype") and hasattr(x, "__getitem__")
+    return (
+        not isinstance(x, (list, tuple))
+        and hasattr(x, "shape")
+        and hasattr(x, "dtype")
+        and hasattr(x, "__getitem__")
+    )
 
 
 def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None) -> FrameOverlaps:
@@ -558,7 +581,8 @@ def _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
             pass
         else:
             raise ValueError(
-                f"mask has shape {mask_shape}; expected one frame {a_shape[1:]} or one per frame {a_shape}"
+                f"mask has shape {mask_shape}; expected one frame {a_shape[1:]} or one per frame "
+                f"{a_shape}"
             )
         if shared_mask is None and np.dtype(mask.dtype) != np.bool_:
             raise TypeError(f"mask must be a bool array, got dtype {mask.dtype}")
@@ -628,7 +652,10 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
     mask_is_array = mask is not None and _is_stack(mask)
     if mask is not None and not mask_is_array:
         if not isinstance(mask, Iterable):
-            raise TypeError(f"mask must be a bool array or an iterable of bool arrays, got {type(mask).__name__}")
+            raise TypeError(
+                "mask must be a bool array or an iterable of bool arrays, got "
+                f"{type(mask).__name__}"
+            )
         masks_iter = iter(mask)
     pairs = itertools.zip_longest(a, b, fillvalue=_END)
     assembler = _Assembler()
@@ -640,7 +667,9 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
         nonlocal window, window_bytes
         # One kernel call per run of frames with the same size, kernel dtype and own
         # dtypes (the table is cast back to the latter, which must hold it exactly).
-        for _, group in itertools.groupby(window, key=lambda w: (w[0].size, w[0].dtype, w[3], w[4])):
+        for _, group in itertools.groupby(
+            window, key=lambda w: (w[0].size, w[0].dtype, w[3], w[4])
+        ):
             group = list(group)
             dtype = group[0][0].dtype
             frame_len = int(group[0][0].size)
@@ -664,7 +693,9 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
     for t, (fa, fb) in enumerate(pairs):
         if fa is _END or fb is _END:
             short = "a" if fa is _END else "b"
-            raise ValueError(f"a and b differ in length: {short} ran out at frame {t} while the other went on")
+            raise ValueError(
+                f"a and b differ in length: {short} ran out at frame {t} while the other went on"
+            )
         fa_arr, fb_arr = _labels(fa, f"a[{t}]"), _labels(fb, f"b[{t}]")
         _check_pair(fa_arr, fb_arr, f"frame {t}")
         da = np.dtype(np.uint8) if np.asarray(fa).dtype == np.bool_ else fa_arr.dtype
@@ -680,7 +711,8 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
                 masks_iter = iter(mask)
             else:
                 raise ValueError(
-                    f"mask has shape {np.shape(mask)}; expected one frame {fa_arr.shape} or a stack of frames"
+                    f"mask has shape {np.shape(mask)}; expected one frame {fa_arr.shape} or a "
+                    "stack of frames"
                 )
         m = None
         if shared_mask is not None:
@@ -688,11 +720,16 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
         elif masks_iter is not None:
             m = next(masks_iter, _END)
             if m is _END:
-                raise ValueError(f"mask ran out at frame {t}: give one mask per frame or a single frame-shaped mask")
+                raise ValueError(
+                    f"mask ran out at frame {t}: give one mask per frame or a single frame-shaped "
+                    "mask"
+                )
             m = _mask(m, f"mask[{t}]")
         if m is not None:
             if m.shape != fa_arr.shape:
-                raise ValueError(f"frame {t}: mask has shape {m.shape}, frames have shape {fa_arr.shape}")
+                raise ValueError(
+                    f"frame {t}: mask has shape {m.shape}, frames have shape {fa_arr.shape}"
+                )
             arrays.append(m)
         arrays = _contiguous(arrays)
         window.append((arrays[0], arrays[1], arrays[2] if m is not None else None, da, db))

@@ -40,8 +40,9 @@ def _save(fig, path):
         fig.savefig(path, format="png", dpi=fig.dpi)
 
 
-def plot_series(consistency, object, *, threshold=0.33, min_frames=5, weak=False, ax=None,
-                path=None):
+def plot_series(
+    consistency, object, *, threshold=0.33, min_frames=5, weak=False, ax=None, path=None
+):
     """Plot max_consistency against frame number for one object (the paper's figures 3 and 10).
 
     The threshold is drawn as a horizontal line and the good stretches (see
@@ -108,17 +109,46 @@ def plot_series(consistency, object, *, threshold=0.33, min_frames=5, weak=False
     x = with_gaps(frames)
     for first, last in zip(stretches["first_frame"], stretches["last_frame"]):
         ax.axvspan(first - 0.5, last + 0.5, color="tab:green", alpha=0.15, linewidth=0)
-    ax.axhline(threshold, color="0.4", linestyle=(0, (4, 3)), linewidth=0.8,
-               label=f"threshold {threshold:g}")
-    ax.plot(x, with_gaps(rows["max_consistency"]), color="k", linestyle="-", linewidth=1.2,
-            label="best segment")
+    ax.axhline(
+        threshold,
+        color="0.4",
+        linestyle=(0, (4, 3)),
+        linewidth=0.8,
+        label=f"threshold {threshold:g}",
+    )
+    ax.plot(
+        x,
+        with_gaps(rows["max_consistency"]),
+        color="k",
+        linestyle="-",
+        linewidth=1.2,
+        label="best segment",
+    )
     if weak:
-        ax.plot(x, with_gaps(rows["consistency_k2"]), color="tab:blue", linestyle="--",
-                linewidth=1.0, label="best two")
-        ax.plot(x, with_gaps(rows["consistency_best_prefix"]), color="tab:red", linestyle=":",
-                linewidth=1.4, label="best union of the k best")
-        ax.plot(x, with_gaps(rows["consistency_best_union"]), color="tab:purple",
-                linestyle="-.", linewidth=0.9, label="best union (exact)")
+        ax.plot(
+            x,
+            with_gaps(rows["consistency_k2"]),
+            color="tab:blue",
+            linestyle="--",
+            linewidth=1.0,
+            label="best two",
+        )
+        ax.plot(
+            x,
+            with_gaps(rows["consistency_best_prefix"]),
+            color="tab:red",
+            linestyle=":",
+            linewidth=1.4,
+            label="best union of the k best",
+        )
+        ax.plot(
+            x,
+            with_gaps(rows["consistency_best_union"]),
+            color="tab:purple",
+            linestyle="-.",
+            linewidth=0.9,
+            label="best union (exact)",
+        )
     ax.set_ylim(0.0, 1.02)
     if frames.size:
         ax.set_xlim(frames.min() - 0.5, frames.max() + 0.5)
@@ -137,8 +167,10 @@ def _as_rgb(image, shape):
     if image is None:
         return np.full(shape + (3,), 0.5)
     image = np.asarray(image)
-    if image.shape[:2] != shape or image.ndim not in (2, 3) or (
-        image.ndim == 3 and image.shape[2] not in (3, 4)
+    if (
+        image.shape[:2] != shape
+        or image.ndim not in (2, 3)
+        or (image.ndim == 3 and image.shape[2] not in (3, 4))
     ):
         raise ValueError(
             f"image has shape {image.shape}; expected {shape} (grey) or {shape + (3,)} (RGB) "
@@ -152,8 +184,9 @@ def _as_rgb(image, shape):
     return np.repeat(image[..., None], 3, axis=2) if image.ndim == 2 else image
 
 
-def plot_overlay(image, a, b, object, *, frame=None, all_segments=False, background_b=0,
-                 margin=16, path=None):
+def plot_overlay(
+    image, a, b, object, *, frame=None, all_segments=False, background_b=0, margin=16, path=None
+):
     """A crop around one object with the two segmentations overlaid (figures 2, 4 and 9).
 
     By default A_i is green, the best-matching segment B_j red, and their intersection blue, over
@@ -210,17 +243,23 @@ def plot_overlay(image, a, b, object, *, frame=None, all_segments=False, backgro
     --------
     >>> plot_overlay(video, a, b, 7, frame=120, path="object7_frame120.png")  # doctest: +SKIP
     """
-    if isinstance(margin, (bool, np.bool_)) or not isinstance(margin, (numbers.Integral, np.integer)):
+    if isinstance(margin, (bool, np.bool_)) or not isinstance(
+        margin, (numbers.Integral, np.integer)
+    ):
         raise TypeError(f"margin must be an integer number of pixels, got {margin!r}")
     if margin < 0:
         raise ValueError(f"margin must be non-negative, got {margin}")
     a = np.asarray(a)
     b = np.asarray(b)
     if frame is not None:
-        if isinstance(frame, (bool, np.bool_)) or not isinstance(frame, (numbers.Integral, np.integer)):
+        if isinstance(frame, (bool, np.bool_)) or not isinstance(
+            frame, (numbers.Integral, np.integer)
+        ):
             raise TypeError(f"frame must be an integer position, got {frame!r}")
         if a.ndim != 3 or b.ndim != 3:
-            raise ValueError(f"frame= needs stacks shaped (T, H, W); got a {a.shape} and b {b.shape}")
+            raise ValueError(
+                f"frame= needs stacks shaped (T, H, W); got a {a.shape} and b {b.shape}"
+            )
         stack_shape = a.shape
         a, b = a[frame], b[frame]
         if image is not None:
@@ -274,8 +313,11 @@ def plot_overlay(image, a, b, object, *, frame=None, all_segments=False, backgro
         title = f"object {object}: {segments.size} overlapping segments"
     else:
         segment = (seg_crop == best) if best is not None else np.zeros_like(obj)
-        for where, colour in ((obj & ~segment, _GREEN), (segment & ~obj, _RED),
-                              (obj & segment, _BLUE)):
+        for where, colour in (
+            (obj & ~segment, _GREEN),
+            (segment & ~obj, _RED),
+            (obj & segment, _BLUE),
+        ):
             picture[where] = (1 - alpha) * picture[where] + alpha * colour
         ax.imshow(picture, interpolation="nearest")
         match = "no segment" if best is None else f"segment {best}, IoU {best_iou:.2f}"

@@ -18,13 +18,20 @@ import contextlib
 import functools
 import html
 import os
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any, Callable, Dict, Iterator, List, Sequence, Tuple
+from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["atomic_path", "write_bytes_atomically", "write_outputs", "worst_frames", "overlay_crop",
-           "render_html"]
+__all__ = [
+    "atomic_path",
+    "write_bytes_atomically",
+    "write_outputs",
+    "worst_frames",
+    "overlay_crop",
+    "render_html",
+]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -64,7 +71,7 @@ def write_bytes_atomically(path: Path, data: bytes) -> None:
 # Choosing what to draw
 
 
-def worst_frames(frames: np.ndarray, values: np.ndarray, count: int) -> List[int]:
+def worst_frames(frames: np.ndarray, values: np.ndarray, count: int) -> list[int]:
     """The ``count`` frames of a stretch with the lowest consistency, spread over the stretch.
 
     Lowest value first; among equal values the frame nearest the middle of the stretch. Frames
@@ -83,7 +90,7 @@ def worst_frames(frames: np.ndarray, values: np.ndarray, count: int) -> List[int
     centre = (frames.min() + frames.max()) / 2.0
     order = np.lexsort((frames, np.abs(frames - centre), values))
     spacing = max(1, frames.size // (count + 1))
-    chosen: List[int] = []
+    chosen: list[int] = []
     for gap in (spacing, 1):
         for index in order:
             frame = int(frames[index])
@@ -103,14 +110,21 @@ def _progress(total: int, what: str, quiet: bool):
 
     from tqdm import tqdm
 
-    width: Dict[str, Any] = {"ncols": 100, "nrows": 24}  # where the terminal reports no size
+    width: dict[str, Any] = {"ncols": 100, "nrows": 24}  # where the terminal reports no size
     try:
         if os.get_terminal_size(sys.stderr.fileno()).columns:
             width = {"dynamic_ncols": True}
     except (OSError, ValueError, AttributeError):
         pass
-    return tqdm(total=total, unit="figure", desc=what, disable=True if quiet else None,
-                leave=False, file=sys.stderr, **width)
+    return tqdm(
+        total=total,
+        unit="figure",
+        desc=what,
+        disable=True if quiet else None,
+        leave=False,
+        file=sys.stderr,
+        **width,
+    )
 
 
 def _object_name(object_id: Any) -> str:
@@ -121,17 +135,17 @@ def write_outputs(
     folder: Path,
     *,
     analysis: Any,
-    read_frames: Callable[[Sequence[int]], Iterator[Tuple[int, np.ndarray, np.ndarray]]],
+    read_frames: Callable[[Sequence[int]], Iterator[tuple[int, np.ndarray, np.ndarray]]],
     threshold: float,
     min_frames: int,
     review_crops: int,
     crops_per_stretch: int,
     object_figures: int,
     background_b: int,
-    info: Dict[str, Any],
+    info: dict[str, Any],
     workers: int = 1,
     quiet: bool = False,
-) -> List[str]:
+) -> list[str]:
     """Write the tables, figures, crops and report of one comparison into ``folder``.
 
     Parameters
@@ -167,7 +181,7 @@ def write_outputs(
         The files written, relative to ``folder``.
     """
     folder = Path(folder)
-    written: List[str] = []
+    written: list[str] = []
     consistency = analysis.consistency
 
     def save_table(name: str, writer: Callable[[Path], None]) -> None:
@@ -180,10 +194,10 @@ def write_outputs(
     # Which objects get a figure: all of them, or the longest-lived when there are very many.
     counts = table["object"].value_counts()
     by_presence = sorted(counts.index, key=lambda obj: (-int(counts[obj]), int(obj)))
-    drawn_objects = sorted(int(obj) for obj in by_presence[:max(0, object_figures)])
+    drawn_objects = sorted(int(obj) for obj in by_presence[: max(0, object_figures)])
 
     review = analysis.review
-    crop_plan: List[Tuple[int, List[int]]] = []
+    crop_plan: list[tuple[int, list[int]]] = []
     rows_by_object = {int(obj): rows for obj, rows in table.groupby("object", sort=False)}
     for k in range(min(review_crops, len(review))):
         stretch = _row(review, k)
@@ -192,12 +206,20 @@ def write_outputs(
         frames = rows["frame"]
         within = (frames >= stretch["first_frame"]) & (frames <= stretch["last_frame"])
         inside = rows[within]
-        crop_plan.append((k, worst_frames(inside["frame"].to_numpy(),
-                                          inside["max_consistency"].to_numpy(), crops_per_stretch)))
+        crop_plan.append(
+            (
+                k,
+                worst_frames(
+                    inside["frame"].to_numpy(),
+                    inside["max_consistency"].to_numpy(),
+                    crops_per_stretch,
+                ),
+            )
+        )
 
     curve_jobs = [(obj, f"figures/{_object_name(obj)}.png") for obj in drawn_objects]
-    crops: Dict[int, List[Dict[str, Any]]] = {}
-    by_frame: Dict[int, List[Tuple[int, bool, str, Dict[str, Any]]]] = {}
+    crops: dict[int, list[dict[str, Any]]] = {}
+    by_frame: dict[int, list[tuple[int, bool, str, dict[str, Any]]]] = {}
     for k, frames in crop_plan:
         obj = int(review["object"].iloc[k])
         entries = crops.setdefault(k, [])
@@ -221,16 +243,18 @@ def write_outputs(
             # While the workers draw: the tables, then the crops.
             save_table("table.parquet", lambda tmp: table.to_parquet(tmp, index=False))
             save_table("table.csv", lambda tmp: table.to_csv(tmp, index=False))
-            save_table("summary.csv",
-                       lambda tmp: analysis.summary.to_csv(tmp, index_label="object"))
+            save_table(
+                "summary.csv", lambda tmp: analysis.summary.to_csv(tmp, index_label="object")
+            )
             # Crops are quick to draw here while the curves are drawn in worker processes; the
             # frames they need are decoded again, on the reader's threads.
-            drawn: Dict[str, Dict[str, Any]] = {}
+            drawn: dict[str, dict[str, Any]] = {}
             for number, a, b in read_frames(sorted(by_frame)):
                 for obj, all_segments, name, entry in by_frame[number]:
                     if name not in drawn:
-                        picture, about = overlay_crop(a, b, obj, background_b=background_b,
-                                                      all_segments=all_segments)
+                        picture, about = overlay_crop(
+                            a, b, obj, background_b=background_b, all_segments=all_segments
+                        )
                         _save_png(folder / name, picture)
                         drawn[name] = about
                     entry.update(drawn[name])
@@ -248,8 +272,15 @@ def write_outputs(
     ]
     save_table("review.csv", lambda tmp: review_out.to_csv(tmp, index_label="rank"))
 
-    page = render_html(analysis=analysis, info=info, figures=figures, crops=crops, folder=folder,
-                       threshold=threshold, min_frames=min_frames)
+    page = render_html(
+        analysis=analysis,
+        info=info,
+        figures=figures,
+        crops=crops,
+        folder=folder,
+        threshold=threshold,
+        min_frames=min_frames,
+    )
     write_bytes_atomically(folder / "report.html", page.encode("utf-8"))
     written.append("report.html")
     return written
@@ -273,7 +304,7 @@ def _start_worker(consistency: Any, in_process: bool = False) -> None:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def _draw_curve(job: Tuple[str, int, float, int]) -> None:
+def _draw_curve(job: tuple[str, int, float, int]) -> None:
     from .plot import plot_series
 
     path, obj, threshold, min_frames = job
@@ -282,8 +313,14 @@ def _draw_curve(job: Tuple[str, int, float, int]) -> None:
 
         time.sleep(float(os.environ["SEGCONSIST_TEST_CURVE_DELAY"]))
     with atomic_path(Path(path), durable=False) as tmp:
-        plot_series(_worker_consistency, obj, threshold=threshold, min_frames=min_frames,
-                    weak=True, path=tmp)
+        plot_series(
+            _worker_consistency,
+            obj,
+            threshold=threshold,
+            min_frames=min_frames,
+            weak=True,
+            path=tmp,
+        )
 
 
 def _warm_up_matplotlib() -> None:
@@ -305,20 +342,22 @@ class _CurvePainter:
 
         self.consistency = consistency
         self.pool = None
-        self.pending: Dict[Any, Any] = {}
+        self.pending: dict[Any, Any] = {}
         if workers > 1 and "fork" in multiprocessing.get_all_start_methods():
             import concurrent.futures
 
             _warm_up_matplotlib()
             # fork: the workers start at once, with the modules already imported
             self.pool = concurrent.futures.ProcessPoolExecutor(
-                max_workers=workers, mp_context=multiprocessing.get_context("fork"),
-                initializer=_start_worker, initargs=(consistency,),
+                max_workers=workers,
+                mp_context=multiprocessing.get_context("fork"),
+                initializer=_start_worker,
+                initargs=(consistency,),
             )
         else:
             _start_worker(consistency, in_process=True)
 
-    def submit(self, job: Tuple[str, int, float, int], bar: Any) -> None:
+    def submit(self, job: tuple[str, int, float, int], bar: Any) -> None:
         if self.pool is None:
             _draw_curve(job)
             bar.update(1)
@@ -330,7 +369,7 @@ class _CurvePainter:
             future.result()
             self.pending.pop(future).update(1)
 
-    def __enter__(self) -> "_CurvePainter":
+    def __enter__(self) -> _CurvePainter:
         return self
 
     def __exit__(self, *exc_info: Any) -> None:
@@ -370,9 +409,16 @@ def _segment_colours(count: int) -> np.ndarray:
     return palette[np.arange(count) % len(palette)]
 
 
-def overlay_crop(a: np.ndarray, b: np.ndarray, obj: int, *, background_b: int = 0,
-                 all_segments: bool = False, margin: int = 16,
-                 width: int = 260) -> Tuple[np.ndarray, Dict[str, Any]]:
+def overlay_crop(
+    a: np.ndarray,
+    b: np.ndarray,
+    obj: int,
+    *,
+    background_b: int = 0,
+    all_segments: bool = False,
+    margin: int = 16,
+    width: int = 260,
+) -> tuple[np.ndarray, dict[str, Any]]:
     """A crop around one object of A with B's segments, as an RGB image for the report.
 
     The picture of :func:`segconsist.plot.plot_overlay` (which see) drawn without matplotlib:
@@ -414,8 +460,11 @@ def overlay_crop(a: np.ndarray, b: np.ndarray, obj: int, *, background_b: int = 
             picture[where] = (1 - _ALPHA) * picture[where] + _ALPHA * colour
     else:
         segment = seg_crop == best if best is not None else np.zeros_like(obj_crop)
-        for where, colour in ((obj_crop & ~segment, _GREEN), (segment & ~obj_crop, _RED),
-                              (obj_crop & segment, _BLUE)):
+        for where, colour in (
+            (obj_crop & ~segment, _GREEN),
+            (segment & ~obj_crop, _RED),
+            (obj_crop & segment, _BLUE),
+        ):
             picture[where] = (1 - _ALPHA) * picture[where] + _ALPHA * colour
     scale = int(min(8, max(1, round(width / max(obj_crop.shape[1], 1)))))
     picture = (picture * 255 + 0.5).astype(np.uint8)
@@ -444,10 +493,17 @@ _CATEGORY_TEXT = {
     "good": ("A", "good", "consistency above the threshold for enough consecutive frames"),
     "standing": ("B", "standing", "too slow to expect motion segments (needs speeds)"),
     "stopping_starting": ("C", "stopping/starting", "slow and changing speed (needs speeds)"),
-    "segmentation_problem": ("D", "segmentation problem",
-                             "moving and fully visible, yet no good segment"),
-    "other": ("E", "other", "touches the border or the mask's edge, or lost a large part of "
-                            "its area (occlusion, leaving the view)"),
+    "segmentation_problem": (
+        "D",
+        "segmentation problem",
+        "moving and fully visible, yet no good segment",
+    ),
+    "other": (
+        "E",
+        "other",
+        "touches the border or the mask's edge, or lost a large part of "
+        "its area (occlusion, leaving the view)",
+    ),
 }
 
 _STYLE = """
@@ -493,7 +549,7 @@ window.addEventListener("load", function () {
 """
 
 
-def _row(frame: Any, k: int) -> Dict[str, Any]:
+def _row(frame: Any, k: int) -> dict[str, Any]:
     """Row ``k`` with each column's own type (``iloc`` would make the ints floats)."""
     return {name: frame[name].iloc[k] for name in frame.columns}
 
@@ -524,23 +580,35 @@ def _category_table(summary: Any) -> str:
         rows.append(
             f'<tr><td class="l">{letter}</td><td class="l">{_e(label)}</td>'
             f"<td>{_number(total[name])}</td><td>{_number(percent[name])}</td>"
-            f"<td>{_number(without[name])}</td><td class=\"l note\">{_e(meaning)}</td></tr>"
+            f'<td>{_number(without[name])}</td><td class="l note">{_e(meaning)}</td></tr>'
         )
     return (
-        "<table><tr><th></th><th class=\"l\">category</th><th>steps</th><th>%</th>"
-        "<th>% without standing</th><th class=\"l\">meaning</th></tr>"
+        '<table><tr><th></th><th class="l">category</th><th>steps</th><th>%</th>'
+        '<th>% without standing</th><th class="l">meaning</th></tr>'
         + "".join(rows)
-        + f"<tr><td></td><td class=\"l\"><b>all</b></td><td><b>{_number(total['n_frames'])}</b>"
+        + f'<tr><td></td><td class="l"><b>all</b></td><td><b>{_number(total["n_frames"])}</b>'
         f"</td><td>100.0</td><td>{_number(without['n_frames'])}</td><td></td></tr></table>"
     )
 
 
-def _object_table(summary: Any, anchors: Dict[int, str]) -> str:
-    columns = ["first_frame", "last_frame", "ended", "n_frames", "good", "standing",
-               "stopping_starting", "segmentation_problem", "other"]
+def _object_table(summary: Any, anchors: dict[int, str]) -> str:
+    columns = [
+        "first_frame",
+        "last_frame",
+        "ended",
+        "n_frames",
+        "good",
+        "standing",
+        "stopping_starting",
+        "segmentation_problem",
+        "other",
+    ]
     heads = ["object", "first", "last", "ended", "steps", "A", "B", "C", "D", "E"]
-    out = ["<table><tr>" + "".join(
-        f'<th class="{"l" if h in ("object", "ended") else ""}">{h}</th>' for h in heads) + "</tr>"]
+    out = [
+        "<table><tr>"
+        + "".join(f'<th class="{"l" if h in ("object", "ended") else ""}">{h}</th>' for h in heads)
+        + "</tr>"
+    ]
     for obj in summary.index:
         if isinstance(obj, str):
             continue
@@ -556,8 +624,10 @@ def _object_table(summary: Any, anchors: Dict[int, str]) -> str:
 
 
 def _stretch_table(review: Any, start: int, limit: int) -> str:
-    out = ["<table><tr><th>rank</th><th>object</th><th>first</th><th>last</th><th>frames</th>"
-           "<th>mean</th><th>min</th></tr>"]
+    out = [
+        "<table><tr><th>rank</th><th>object</th><th>first</th><th>last</th><th>frames</th>"
+        "<th>mean</th><th>min</th></tr>"
+    ]
     for k in range(start, min(len(review), limit)):
         s = _row(review, k)
         out.append(
@@ -573,8 +643,11 @@ def _stretch_story(table: Any, obj: int, first: int, last: int) -> str:
     """One sentence on what the categories of a stretch are."""
     rows = table[(table["object"] == obj) & (table["frame"] >= first) & (table["frame"] <= last)]
     counts = rows["category"].value_counts()
-    parts = [f"{int(counts[name])} {_CATEGORY_TEXT[name][1]}" for name in _CATEGORY_TEXT
-             if name in counts and counts[name]]
+    parts = [
+        f"{int(counts[name])} {_CATEGORY_TEXT[name][1]}"
+        for name in _CATEGORY_TEXT
+        if name in counts and counts[name]
+    ]
     zero = int((rows["max_consistency"] == 0).sum())
     union = rows["consistency_best_union"].mean() if len(rows) else float("nan")
     text = "; ".join(parts)
@@ -585,9 +658,16 @@ def _stretch_story(table: Any, obj: int, first: int, last: int) -> str:
     return text
 
 
-def render_html(*, analysis: Any, info: Dict[str, Any], figures: Dict[int, str],
-                crops: Dict[int, List[Dict[str, Any]]], folder: Path, threshold: float,
-                min_frames: int) -> str:
+def render_html(
+    *,
+    analysis: Any,
+    info: dict[str, Any],
+    figures: dict[int, str],
+    crops: dict[int, list[dict[str, Any]]],
+    folder: Path,
+    threshold: float,
+    min_frames: int,
+) -> str:
     """The report as one HTML document (figures read from ``folder`` and embedded)."""
     summary, review, table = analysis.summary, analysis.review, analysis.table
     objects = [obj for obj in summary.index if not isinstance(obj, str)]
@@ -597,7 +677,7 @@ def render_html(*, analysis: Any, info: Dict[str, Any], figures: Dict[int, str],
     only_a, only_b = info.get("only_a", []), info.get("only_b", [])
 
     # Each object's curve is embedded once: with its longest reviewed stretch, else at the end.
-    curve_at: Dict[int, int] = {}
+    curve_at: dict[int, int] = {}
     for k in sorted(crops):
         curve_at.setdefault(int(review["object"].iloc[k]), k)
     anchors = {obj: f"stretch-{k + 1}" for obj, k in curve_at.items()}
@@ -613,8 +693,8 @@ def render_html(*, analysis: Any, info: Dict[str, Any], figures: Dict[int, str],
         '<body data-images="pending">',
         f"<h1>{_e(info.get('title', 'segconsist report'))}</h1>",
         f'<p class="sub">A: <code>{_e(info.get("a"))}</code> &nbsp;·&nbsp; B: '
-        f'<code>{_e(info.get("b"))}</code> &nbsp;·&nbsp; frames {_e(info.get("first_frame"))}–'
-        f'{_e(info.get("last_frame"))} &nbsp;·&nbsp; segconsist {_e(info.get("version"))}</p>',
+        f"<code>{_e(info.get('b'))}</code> &nbsp;·&nbsp; frames {_e(info.get('first_frame'))}–"
+        f"{_e(info.get('last_frame'))} &nbsp;·&nbsp; segconsist {_e(info.get('version'))}</p>",
         '<h2 id="summary">Summary</h2>',
         '<ul class="keys">',
         f"<li><b>{_e(info.get('n_frames'))}</b>frames compared</li>",
@@ -638,9 +718,9 @@ def render_html(*, analysis: Any, info: Dict[str, Any], figures: Dict[int, str],
     parts.append(
         "<p>The critical stretches: runs of consecutive frames in which an object is present but "
         "not in a good stretch, longest first. Crops of the worst frames: left, A's object in "
-        "<span style=\"color:#0a0\">green</span>, its best segment of B in "
-        "<span style=\"color:#d00\">red</span>, their intersection in "
-        "<span style=\"color:#04f\">blue</span>; right, every segment that overlaps the object, "
+        '<span style="color:#0a0">green</span>, its best segment of B in '
+        '<span style="color:#d00">red</span>, their intersection in '
+        '<span style="color:#04f">blue</span>; right, every segment that overlaps the object, '
         "with the object outlined in green. Curves: best segment (solid black), best two "
         "(dashed), best union of the k best (dotted), exact best union (dash-dot); green "
         "shading marks good stretches.</p>"
@@ -662,18 +742,24 @@ def render_html(*, analysis: Any, info: Dict[str, Any], figures: Dict[int, str],
             f"{_e(_stretch_story(table, obj, first, last))}.</p>"
         )
         if curve_at.get(obj) == k and obj in figures:
-            parts.append(f'<figure class="curve">{_image(folder, figures[obj], f"object {obj}")}'
-                         "</figure>")
+            parts.append(
+                f'<figure class="curve">{_image(folder, figures[obj], f"object {obj}")}</figure>'
+            )
         elif obj in curve_at:
-            parts.append(f'<p class="note">Curve: see <a href="#stretch-{curve_at[obj] + 1}">'
-                         f"stretch {curve_at[obj] + 1}</a>.</p>")
+            parts.append(
+                f'<p class="note">Curve: see <a href="#stretch-{curve_at[obj] + 1}">'
+                f"stretch {curve_at[obj] + 1}</a>.</p>"
+            )
         parts.append('<div class="crops">')
         for entry in crops[k]:
             if entry["kind"] == "best":
                 iou = entry.get("iou", 0.0)
                 shown = f"{iou:.3f}" if 0 < iou < 0.01 else f"{iou:.2f}"
-                what = ("no segment" if entry.get("best_segment") is None else
-                        f"best segment {entry['best_segment']}, IoU {shown}")
+                what = (
+                    "no segment"
+                    if entry.get("best_segment") is None
+                    else f"best segment {entry['best_segment']}, IoU {shown}"
+                )
             else:
                 what = f"{entry.get('n_segments', 0)} overlapping segments"
             alt = "object {}, frame {}: {}".format(obj, entry["frame"], what)
@@ -695,16 +781,22 @@ def render_html(*, analysis: Any, info: Dict[str, Any], figures: Dict[int, str],
         parts.append("</details>")
 
     parts.append('<h2 id="objects">Objects</h2>')
-    parts.append("<p>The paper's Table 1 per object: first and last frame, why its track "
-                 "ended, its potential tracking steps and their categories.</p>")
-    parts.append(f"<details open><summary>Table 1, {len(objects)} objects</summary>"
-                 f"{_object_table(summary, anchors)}</details>")
+    parts.append(
+        "<p>The paper's Table 1 per object: first and last frame, why its track "
+        "ended, its potential tracking steps and their categories.</p>"
+    )
+    parts.append(
+        f"<details open><summary>Table 1, {len(objects)} objects</summary>"
+        f"{_object_table(summary, anchors)}</details>"
+    )
     rest = [obj for obj in sorted(figures) if obj not in curve_at]
     if rest:
         parts.append(f"<details><summary>Curves of the {len(rest)} other objects</summary>")
         for obj in rest:
-            parts.append(f'<figure class="curve" id="object-{obj}">'
-                         f'{_image(folder, figures[obj], f"object {obj}")}</figure>')
+            parts.append(
+                f'<figure class="curve" id="object-{obj}">'
+                f"{_image(folder, figures[obj], f'object {obj}')}</figure>"
+            )
         parts.append("</details>")
 
     parts.append('<h2 id="reading">Reading the curves</h2>')
@@ -727,12 +819,19 @@ def render_html(*, analysis: Any, info: Dict[str, Any], figures: Dict[int, str],
     parts.append(f"<p>Command: <code>{_e(info.get('command', ''))}</code></p>")
     options = info.get("options", {})
     if options:
-        parts.append("<table>" + "".join(
-            f'<tr><td class="l">{_e(k)}</td><td class="l"><code>{_e(v)}</code></td></tr>'
-            for k, v in options.items()) + "</table>")
+        parts.append(
+            "<table>"
+            + "".join(
+                f'<tr><td class="l">{_e(k)}</td><td class="l"><code>{_e(v)}</code></td></tr>'
+                for k, v in options.items()
+            )
+            + "</table>"
+        )
     height, width = info.get("frame_shape", (0, 0))
-    parts.append(f"<p>Frames of {width}×{height} pixels. Started {_e(info.get('created'))}, "
-                 f"finished {_e(info.get('finished'))}.</p>")
+    parts.append(
+        f"<p>Frames of {width}×{height} pixels. Started {_e(info.get('created'))}, "
+        f"finished {_e(info.get('finished'))}.</p>"
+    )
     for side, numbers in (("A", only_a), ("B", only_b)):
         if numbers:
             shown = ", ".join(str(n) for n in numbers[:200])

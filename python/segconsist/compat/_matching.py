@@ -45,7 +45,10 @@ class SparseAssignment:
         _, local_cols = np.unique(cols, return_inverse=True)
         local_rows, local_cols = local_rows.reshape(-1), local_cols.reshape(-1)
         n_r, n_c = int(local_rows.max()) + 1, int(local_cols.max()) + 1
-        graph = coo_array((np.ones(n_edges, np.int8), (local_rows, n_r + local_cols)), shape=(n_r + n_c, n_r + n_c))
+        graph = coo_array(
+            (np.ones(n_edges, np.int8), (local_rows, n_r + local_cols)),
+            shape=(n_r + n_c, n_r + n_c),
+        )
         _, node_component = connected_components(graph, directed=False)
         edge_component = node_component[local_rows]
         single = np.bincount(edge_component)[edge_component] == 1

@@ -49,7 +49,16 @@ __all__ = ["average_precision", "mask_ious", "aggregated_jaccard_index"]
 class _Pairs:
     """Overlapping (true, pred) object pairs of one image pair, with float64 IoU."""
 
-    __slots__ = ("table", "true_ids", "pred_ids", "iou", "inter", "max_true", "max_pred", "_assignment")
+    __slots__ = (
+        "table",
+        "true_ids",
+        "pred_ids",
+        "iou",
+        "inter",
+        "max_true",
+        "max_pred",
+        "_assignment",
+    )
 
     def __init__(self, masks_true, masks_pred):
         masks_true = np.asarray(masks_true)
@@ -63,7 +72,12 @@ class _Pairs:
         self.table = table
         self.max_true = int(table.labels_a[-1]) if len(table.labels_a) else 0
         self.max_pred = int(table.labels_b[-1]) if len(table.labels_b) else 0
-        if len(table.labels_a) and table.labels_a[0] < 0 or len(table.labels_b) and table.labels_b[0] < 0:
+        if (
+            len(table.labels_a)
+            and table.labels_a[0] < 0
+            or len(table.labels_b)
+            and table.labels_b[0] < 0
+        ):
             raise ValueError("cellpose masks must not hold negative labels")
         keep = (table.pairs_a != 0) & (table.pairs_b != 0)
         self.true_ids = table.pairs_a[keep].astype(np.int64)

@@ -91,7 +91,9 @@ def iou(dt, gt, iscrowd=None, *, dt_labels=None, gt_labels=None, background=0):
     dt = np.asarray(dt)
     gt = np.asarray(gt)
     if dt.shape != gt.shape:
-        raise ValueError(f"dt has shape {dt.shape} and gt {gt.shape}; instance masks must be the same size")
+        raise ValueError(
+            f"dt has shape {dt.shape} and gt {gt.shape}; instance masks must be the same size"
+        )
     table = _overlap(dt, gt)
     if dt_labels is None:
         dt_labels = table.labels_a[table.labels_a != background]

@@ -102,13 +102,19 @@ def db_eval_iou(annotation, segmentation, void_pixels=None):
     annotation = np.asarray(annotation)
     segmentation = np.asarray(segmentation)
     if annotation.shape != segmentation.shape:
-        raise ValueError(f"Annotation({annotation.shape}) and segmentation:{segmentation.shape} dimensions do not match.")
+        raise ValueError(
+            f"Annotation({annotation.shape}) and segmentation:{segmentation.shape} dimensions do "
+            "not match."
+        )
     if annotation.ndim < 2:
         raise ValueError(f"masks must have at least 2 dimensions, got shape {annotation.shape}")
     if void_pixels is not None:
         void_pixels = np.asarray(void_pixels)
         if void_pixels.shape != annotation.shape:
-            raise ValueError(f"Annotation({annotation.shape}) and void pixels:{void_pixels.shape} dimensions do not match.")
+            raise ValueError(
+                f"Annotation({annotation.shape}) and void pixels:{void_pixels.shape} dimensions "
+                "do not match."
+            )
     lead = annotation.shape[:-2]
     frame = annotation.shape[-2:]
     a = annotation.astype(bool, copy=False).reshape((-1, *frame))
@@ -135,7 +141,9 @@ def _inter_union(a, s, mask):
     neither = (fo.pairs_a == 0) & (fo.pairs_b == 0)
     counted = np.bincount(frames, weights=fo.intersections, minlength=n).astype(np.int64)
     inters = np.bincount(frames[both], weights=fo.intersections[both], minlength=n).astype(np.int64)
-    background = np.bincount(frames[neither], weights=fo.intersections[neither], minlength=n).astype(np.int64)
+    background = np.bincount(
+        frames[neither], weights=fo.intersections[neither], minlength=n
+    ).astype(np.int64)
     return inters, counted - background
 
 
@@ -201,8 +209,15 @@ def _per_pair_j(gt_frames, res_frames, n_gt, n_res, void):
         area_gt[table.labels_b[keep_g].astype(np.int64)] = table.areas_b[keep_g]
         union = area_res[1:, None] + area_gt[None, 1:]
         inter = np.zeros((n_res, n_gt), np.int64)
-        both = (table.pairs_a >= 1) & (table.pairs_a <= n_res) & (table.pairs_b >= 1) & (table.pairs_b <= n_gt)
-        inter[table.pairs_a[both].astype(np.int64) - 1, table.pairs_b[both].astype(np.int64) - 1] = table.intersections[both]
+        both = (
+            (table.pairs_a >= 1)
+            & (table.pairs_a <= n_res)
+            & (table.pairs_b >= 1)
+            & (table.pairs_b <= n_gt)
+        )
+        inter[
+            table.pairs_a[both].astype(np.int64) - 1, table.pairs_b[both].astype(np.int64) - 1
+        ] = table.intersections[both]
         union = union - inter
         with np.errstate(invalid="ignore", divide="ignore"):
             frame_j = inter / union
@@ -276,7 +291,9 @@ def evaluate_sequence(
     for fid, g in zip(frame_ids, gt):
         path = os.path.join(res_dir, f"{fid}.png")
         if not os.path.isfile(path):
-            raise FileNotFoundError(f"{sequence or os.path.basename(gt_dir)} frame {fid} not found: {path}")
+            raise FileNotFoundError(
+                f"{sequence or os.path.basename(gt_dir)} frame {fid} not found: {path}"
+            )
         r = _read_png(path)
         if r.shape != g.shape:
             raise ValueError(f"result frame {path} is {r.shape}, ground truth {g.shape}")
@@ -286,13 +303,16 @@ def evaluate_sequence(
     if task == "semi-supervised":
         if n_res > n_objects:
             raise ValueError(
-                f"a result PNG of {res_dir} holds id {n_res}, higher than the number of objects ({n_objects})"
+                f"a result PNG of {res_dir} holds id {n_res}, higher than the number of objects "
+                f"({n_objects})"
             )
         full = _per_pair_j(gt, res, n_objects, n_objects, void)
         j = full[np.arange(n_objects), np.arange(n_objects)]
     else:
         if n_res > MAX_PROPOSALS:
-            raise ValueError(f"a result PNG of {res_dir} holds id {n_res}, more than {MAX_PROPOSALS} proposals")
+            raise ValueError(
+                f"a result PNG of {res_dir} holds id {n_res}, more than {MAX_PROPOSALS} proposals"
+            )
         n_prop = max(n_res, n_objects)  # DAVIS pads missing proposals with empty masks
         full = _per_pair_j(gt, res, n_objects, n_prop, void)
         from scipy.optimize import linear_sum_assignment

@@ -33,9 +33,9 @@ Where scikit-image fails, these do not:
 Quirk kept, with its correction: scikit-image's ``adapted_rand_error`` divides by the
 sum over the *true* image's segments for what it calls precision and by the *test*
 image's for recall, the reverse of its own docstring ("pairs ... divided by the number
-in the test image") and of the SNEMI3D definition (scikit-image issue #6485, open). ``swap_precision_recall=False``
-(the default) keeps scikit-image's numbers; ``True`` returns them the documented way
-round. ``are`` is the same either way when ``alpha=0.5``.
+in the test image") and of the SNEMI3D definition (scikit-image issue #6485, open).
+``swap_precision_recall=False`` (the default) keeps scikit-image's numbers; ``True`` returns
+them the documented way round. ``are`` is the same either way when ``alpha=0.5``.
 """
 
 from __future__ import annotations
@@ -94,7 +94,9 @@ def _repeated_sums(step, counts):
     return out
 
 
-def contingency_table(im_true, im_test, *, ignore_labels=None, normalize=False, sparse_type="matrix"):
+def contingency_table(
+    im_true, im_test, *, ignore_labels=None, normalize=False, sparse_type="matrix"
+):
     """The contingency table of two label images, as a scipy sparse matrix.
 
     A drop-in for ``skimage.metrics.contingency_table`` (scikit-image 0.26).
@@ -324,7 +326,9 @@ def adapted_rand_error(
     if image_true is not None and image_test is not None:
         _check_shape_equality(np.asarray(image_true), np.asarray(image_test))
     if table is None:
-        t = _overlap(np.asarray(image_true), np.asarray(image_test), ignore_a=_ignored(ignore_labels))
+        t = _overlap(
+            np.asarray(image_true), np.asarray(image_test), ignore_a=_ignored(ignore_labels)
+        )
         if t.n_pixels == 0 and np.asarray(image_true).size == 0:
             raise ValueError("cannot infer dimensions from zero sized index arrays")
         n = np.int64(t.n_pixels)

@@ -107,10 +107,14 @@ def contingency_matrix(labels_true, labels_pred, *, eps=None, sparse=False, dtyp
     """
     if eps is not None and (isinstance(eps, bool) or not np.isreal(eps) or eps < 0):
         raise ValueError(
-            f"The 'eps' parameter of contingency_matrix must be a float in the range [0.0, inf) or None. Got {eps!r} instead."
+            "The 'eps' parameter of contingency_matrix must be a float in the range [0.0, inf) "
+            f"or None. Got {eps!r} instead."
         )
     if not isinstance(sparse, (bool, np.bool_)):
-        raise ValueError(f"The 'sparse' parameter of contingency_matrix must be an instance of 'bool'. Got {sparse!r} instead.")
+        raise ValueError(
+            "The 'sparse' parameter of contingency_matrix must be an instance of 'bool'. Got "
+            f"{sparse!r} instead."
+        )
     if eps is not None and sparse:
         raise ValueError("Cannot set 'eps' when sparse=True")
     import scipy.sparse as sp
@@ -129,9 +133,13 @@ def contingency_matrix(labels_true, labels_pred, *, eps=None, sparse=False, dtyp
         # Pairs come sorted by (row, col): the canonical CSR layout already.
         # scipy picks the index dtype from the shape; ask it on an empty probe.
         matrix = _sparse_interface() == "spmatrix"
-        probe = sp.coo_array((np.ones(0), (np.zeros(0, np.intp), np.zeros(0, np.intp))), shape=shape)
+        probe = sp.coo_array(
+            (np.ones(0), (np.zeros(0, np.intp), np.zeros(0, np.intp))), shape=shape
+        )
         index_dtype = (sp.coo_matrix(probe) if matrix else probe).tocsr().indices.dtype
-        indptr = np.searchsorted(table.index_a, np.arange(shape[0] + 1), side="left").astype(index_dtype)
+        indptr = np.searchsorted(table.index_a, np.arange(shape[0] + 1), side="left").astype(
+            index_dtype
+        )
         out = sp.csr_array((values, table.index_b.astype(index_dtype), indptr), shape=shape)
         out.has_canonical_format = True
         return sp.csr_matrix(out) if matrix else out

@@ -85,7 +85,15 @@ def _ratio(tp, denominator):
 class _Scores:
     """The scores of one image pair: every overlapping (true, pred) object pair."""
 
-    __slots__ = ("true_labels", "pred_labels", "rows", "cols", "scores32", "scores64", "_assignment")
+    __slots__ = (
+        "true_labels",
+        "pred_labels",
+        "rows",
+        "cols",
+        "scores32",
+        "scores64",
+        "_assignment",
+    )
 
     def __init__(self, table, criterion):
         labels_t, labels_p = table.labels_a, table.labels_b
@@ -206,7 +214,9 @@ def _table(y_true, y_pred):
     _check_labels(y_true, "y_true")
     _check_labels(y_pred, "y_pred")
     if y_true.shape != y_pred.shape:
-        raise ValueError(f"y_true ({y_true.shape}) and y_pred ({y_pred.shape}) have different shapes")
+        raise ValueError(
+            f"y_true ({y_true.shape}) and y_pred ({y_pred.shape}) have different shapes"
+        )
     return _overlap(y_true, y_pred)
 
 
@@ -317,7 +327,9 @@ def _tables(y_true, y_pred, parallel):
             raise ValueError(f"y_true ({t.shape}) and y_pred ({p.shape}) have different shapes")
     kinds = {(t.shape, t.dtype, p.dtype) for t, p in pairs}
     if len(pairs) > 1 and len(kinds) == 1:
-        frames = overlap_frames([t for t, _ in pairs], [p for _, p in pairs], threads=None if parallel else 1)
+        frames = overlap_frames(
+            [t for t, _ in pairs], [p for _, p in pairs], threads=None if parallel else 1
+        )
         return list(frames)
     return [_overlap(t, p) for t, p in pairs]
 
@@ -406,7 +418,15 @@ def matching_dataset(
         acc["thresh"] = thr
         acc["by_image"] = bool(by_image)
         if by_image:
-            for key in ("precision", "recall", "accuracy", "f1", "mean_true_score", "mean_matched_score", "panoptic_quality"):
+            for key in (
+                "precision",
+                "recall",
+                "accuracy",
+                "f1",
+                "mean_true_score",
+                "mean_matched_score",
+                "panoptic_quality",
+            ):
                 acc[key] /= n_images
         else:
             tp, fp, fn, n_true = acc["tp"], acc["fp"], acc["fn"], acc["n_true"]
