@@ -1,10 +1,12 @@
 """segconsist: how well two pixel-wise segmentations of the same frames agree, and where not.
 
 The public names; see each one's docstring. Plotting lives in :mod:`segconsist.plot`,
-frame readers in :mod:`segconsist.io`, drop-in scorers in :mod:`segconsist.compat`.
+frame readers in :mod:`segconsist.io`, the calibration against ground truth in
+:mod:`segconsist.calibrate`, drop-in scorers in :mod:`segconsist.compat`.
 """
 
 from ._core import __version__
+from .calibrate import Calibration, OperatingPoint, calibrate
 from .consistency import (
     CATEGORIES,
     Consistency,
@@ -25,4 +27,7 @@ __all__ = [
     "consistency_from_overlaps",
     "border_labels",
     "CATEGORIES",
+    "calibrate",
+    "Calibration",
+    "OperatingPoint",
 ]
