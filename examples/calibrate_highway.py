@@ -3,8 +3,9 @@
 A is the background-subtraction tracks of ``data/highway/mog2`` (made by make_demo_mog2.py), B the
 optical-flow motion segmentation of ``data/highway/motion`` (make_demo_motion.py); neither saw the
 ground truth. The truth is ``data/highway/groundtruth``: its vehicles (255) cut into 8-connected
-components of at least 50 px, 85 and 170 ignored, as CDnet scores them. A step (frame, track of A)
-fails when A's track or B's best segment for it covers its truth vehicle with IoU below 0.5.
+components, one truth object each; 85 and 170 are ignored, as CDnet scores them. A step (frame,
+track of A) fails when A's track or B's best segment for it covers its truth vehicle with IoU
+below 0.5.
 
 Prints the average precision per consistency column, the paper's 0.33 over 5 frames and the best
 operating point by F1, and saves the precision-recall figure (default docs/calibration-pr.png)::
@@ -42,7 +43,6 @@ def run(data: Path):
         truth_b=truth,
         truth_foreground=255,
         ignore_truth=(85, 170),
-        truth_min_size=50,
     )
 
 

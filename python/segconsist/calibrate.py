@@ -1014,7 +1014,8 @@ def plot_precision_recall(calibration: Calibration, path=None, *, min_frames=Non
         )
     failures = calibration.n_failures
     if calibration.n_scored:
-        ax.axhline(failures / calibration.n_scored, color="grey", lw=0.8, ls=":")
+        base = failures / calibration.n_scored
+        ax.axhline(base, color="grey", lw=0.8, ls=":", label=f"flags at random ({base:.2f})")
     ax.set_xlim(0, 1.02)
     ax.set_ylim(0, 1.02)
     ax.set_xlabel("recall (failures flagged)")
@@ -1069,7 +1070,7 @@ def render_section(
         per_column.append(
             [
                 _STYLES[column][0],
-                float(rows["average_precision"].max()),
+                float(top["average_precision"]),
                 float(top["best_threshold"]),
                 int(top["min_frames"]),
                 float(top["best_precision"]),
@@ -1113,7 +1114,7 @@ def render_section(
         _html_table(
             [
                 "column",
-                "best AP",
+                "AP (at its best min frames)",
                 "best threshold",
                 "min frames",
                 "precision",
