@@ -44,9 +44,11 @@ __all__ = [
     "COLUMNS",
     "Calibration",
     "OperatingPoint",
+    "average_precision",
     "calibrate",
     "plot_precision_recall",
     "render_section",
+    "stretch_consistency",
 ]
 
 #: The consistency columns the flag can test, in the order they are reported.
@@ -223,7 +225,8 @@ def _frames_of(source, numbers, name):
             shown = ", ".join(str(n) for n in missing[:8])
             raise ValueError(
                 f"{name} ({source.name}) has no frame {shown}"
-                f"{' ...' if missing.size > 8 else ''}: it must hold every frame of the consistency"
+                f"{' ...' if missing.size > 8 else ''}: it must hold every frame of the "
+                "consistency (were the consistency's frame_numbers= given, e.g. a.numbers?)"
             )
         return source.select(list(numbers))
     return source
@@ -295,10 +298,7 @@ def _pair_table(fo, background_a, background_truth, ignored):
     keep = (pairs_a != background_a) & (pairs_b != background_truth)
     if ignored:
         keep &= ~np.isin(pairs_b, list(ignored))
-    inter = np.asarray(fo.intersections, dtype=np.float64)
-    area_a = np.asarray(fo.areas_a, dtype=np.float64)[np.asarray(fo.index_a)]
-    area_b = np.asarray(fo.areas_b, dtype=np.float64)[np.asarray(fo.index_b)]
-    iou = inter / (area_a + area_b - inter)
+    iou = np.asarray(fo.iou(), dtype=np.float64)  # the kernel's tables, not a second count
     label, truth = _common_keys(pairs_a[keep], pairs_b[keep])
     return pd.DataFrame(
         {
@@ -623,6 +623,102 @@ def _operating_point(consistency, positions, scored, failure, column, threshold,
     return OperatingPoint.from_counts(column, threshold, min_frames, tp, fp, fn, tn)
 
 
+def _truth_steps(
+    consistency, positions, fo_a, fo_b, *, match, background_truth, ignored, failure_below
+):
+    """The steps table of :class:`Calibration`: truth object, truth IoUs, failure, scored."""
+    pd = _pandas()
+    numbers_ = np.asarray(consistency.frame_numbers)
+    table = consistency.table
+    (objects,) = _common_keys(table["object"].to_numpy())
+    keys = pd.DataFrame({"position": positions, "label": objects})
+    pairs = _pair_table(fo_a, consistency.background_a, background_truth, ignored)
+    if match == "id":
+        chosen = pairs[pairs["label"] == pairs["truth"]]
+    else:
+        chosen = _best_by_key(pairs, ["position", "label"])
+    present = _present_labels(fo_a, consistency.background_a)
+    extra = _row_of(present, keys, ["position", "label"])
+    if np.any(extra < 0):
+        first = present.iloc[int(np.flatnonzero(extra < 0)[0])]
+        raise ValueError(
+            f"a does not hold the objects the consistency was computed on: in frame "
+            f"{numbers_[int(first['position'])]} a has object {first['label']}, which the "
+            "consistency table does not have"
+        )
+    counted = _row_of(keys, present, ["position", "label"]) >= 0
+    pair = _row_of(keys, chosen, ["position", "label"])
+    has_truth = (pair >= 0) & counted
+    truth_iou = np.where(has_truth, _take(chosen["iou"].to_numpy(), pair, 0.0), 0.0)
+    truth_iou[~counted] = np.nan
+    truth_labels = _take(chosen["truth"].to_numpy(), pair, 0)
+
+    result = {
+        "frame": table["frame"].to_numpy(),
+        "object": table["object"].to_numpy(),
+        "truth_object": _nullable_labels(truth_labels, has_truth),
+        "truth_iou": truth_iou,
+    }
+    failure = truth_iou < failure_below
+    if fo_b is not None:
+        pairs_b = _pair_table(fo_b, consistency.background_b, background_truth, ignored)
+        best_segment = table["best_segment"]
+        has_segment = best_segment.notna().to_numpy()
+        segments = np.zeros(len(table), dtype=np.asarray(fo_b.pairs_a).dtype)
+        segments[has_segment] = best_segment[has_segment].to_numpy()
+        segments, wanted_truth = _common_keys(segments, np.where(has_truth, truth_labels, 0))
+        wanted = pd.DataFrame({"position": positions, "label": segments, "truth": wanted_truth})
+        pair_b = _row_of(wanted, pairs_b, ["position", "label", "truth"])
+        iou_b = _take(pairs_b["iou"].to_numpy(), pair_b, 0.0)
+        iou_b = np.where(has_truth, np.where(has_segment, iou_b, 0.0), np.nan)
+        result["best_segment"] = best_segment.to_numpy()
+        result["truth_iou_b"] = iou_b
+        failure = failure | (iou_b < failure_below)
+    scored = ~np.isnan(truth_iou)
+    result["failure"] = failure & scored
+    result["scored"] = scored
+    return pd.DataFrame(result)
+
+
+def _curves(table, positions, scored, failure, *, columns, run_lengths, grid):
+    """The curves and the summary of :class:`Calibration`, on the scored steps."""
+    pd = _pandas()
+    (objects,) = _common_keys(table["object"].to_numpy())
+    # the stretch consistency needs the rows sorted by (object, position)
+    order = np.lexsort((positions, objects))
+    curve_parts, summary_rows = [], []
+    for column in columns:
+        values = table[column].to_numpy(dtype=np.float64)[order]
+        for m in run_lengths:
+            score = np.empty(len(table))
+            score[order] = stretch_consistency(values, objects[order], positions[order], m)
+            score, fail = score[scored], failure[scored]
+            curve = _curve(score, fail, grid)
+            part = pd.DataFrame({"column": column, "min_frames": m, **curve})
+            curve_parts.append(part)
+            best = _best_row(part) if fail.any() else None
+            paper = _counts_at(score, fail, PAPER_THRESHOLD)
+            summary_rows.append(
+                {
+                    "column": column,
+                    "min_frames": m,
+                    "n_scored": int(score.size),
+                    "n_failures": int(fail.sum()),
+                    "average_precision": average_precision(score, fail),
+                    "best_threshold": np.nan if best is None else float(best["threshold"]),
+                    "best_precision": np.nan if best is None else float(best["precision"]),
+                    "best_recall": np.nan if best is None else float(best["recall"]),
+                    "best_f1": np.nan if best is None else float(best["f1"]),
+                    "paper_precision": paper.precision,
+                    "paper_recall": paper.recall,
+                    "paper_f1": paper.f1,
+                }
+            )
+    return pd.concat(curve_parts, ignore_index=True)[list(_CURVE_COLUMNS)], pd.DataFrame(
+        summary_rows
+    )
+
+
 # --------------------------------------------------------------------------------------------
 # calibrate()
 # --------------------------------------------------------------------------------------------
@@ -657,7 +753,8 @@ def calibrate(
         or masks cut into objects with ``truth_foreground``). Paths and FrameSources are opened
         with :func:`segconsist.io.open_frames` and read at the consistency's frame numbers;
         arrays and iterables frame by frame. A FrameOverlaps is taken as the tables of A against
-        the truth, already computed (then ``a`` is not needed).
+        the truth, already computed (then ``a`` is not needed; leave ignored truth values out
+        with the kernel's ``ignore_b``, so that they count in no area).
     a : same kinds as ``truth``
         The frames of A that the consistency was computed on (the same object ids); needed
         unless ``truth`` is a FrameOverlaps.
@@ -722,7 +819,7 @@ def calibrate(
     >>> cal = segconsist.calibrate(c, "gt/", a="tracks/", match="best")  # doctest: +SKIP
     >>> cal.best.describe()  # doctest: +SKIP
     """
-    pd = _pandas()
+    _pandas()  # fail early, with the install hint, before reading any frame
     if not isinstance(consistency, Consistency):
         raise TypeError(f"consistency must be a Consistency, got {type(consistency).__name__}")
     failure_below = _check_fraction(failure_below, "failure_below")
@@ -751,90 +848,30 @@ def calibrate(
     ignored = (int(_IGNORED),) if foreground is not None and ignore else ignore
     fo_a = _truth_overlaps(truth, a, numbers_, who="A", options=options)
 
-    table = consistency.table
-    (objects,) = _common_keys(table["object"].to_numpy())
-    keys = pd.DataFrame({"position": positions, "label": objects})
-    pairs = _pair_table(fo_a, consistency.background_a, background_truth, ignored)
-    if match == "id":
-        chosen = pairs[pairs["label"] == pairs["truth"]]
-    else:
-        chosen = _best_by_key(pairs, ["position", "label"])
-    present = _present_labels(fo_a, consistency.background_a)
-    extra = _row_of(present, keys, ["position", "label"])
-    if np.any(extra < 0):
-        first = present.iloc[int(np.flatnonzero(extra < 0)[0])]
-        raise ValueError(
-            f"a does not hold the objects the consistency was computed on: in frame "
-            f"{numbers_[int(first['position'])]} a has object {first['label']}, which the "
-            "consistency table does not have"
-        )
-    counted = _row_of(keys, present, ["position", "label"]) >= 0
-    pair = _row_of(keys, chosen, ["position", "label"])
-    has_truth = (pair >= 0) & counted
-    truth_iou = np.where(has_truth, _take(chosen["iou"].to_numpy(), pair, 0.0), 0.0)
-    truth_iou[~counted] = np.nan
-    truth_labels = _take(chosen["truth"].to_numpy(), pair, 0)
-
-    result = {
-        "frame": table["frame"].to_numpy(),
-        "object": table["object"].to_numpy(),
-        "truth_object": _nullable_labels(truth_labels, has_truth),
-        "truth_iou": truth_iou,
-    }
-    failure = truth_iou < failure_below
+    fo_b = None
     if truth_b is not None:
         fo_b = _truth_overlaps(truth_b, b, numbers_, who="B", options=options)
-        pairs_b = _pair_table(fo_b, consistency.background_b, background_truth, ignored)
-        best_segment = table["best_segment"]
-        has_segment = best_segment.notna().to_numpy()
-        segments = np.zeros(len(table), dtype=np.asarray(fo_b.pairs_a).dtype)
-        segments[has_segment] = best_segment[has_segment].to_numpy()
-        segments, wanted_truth = _common_keys(segments, np.where(has_truth, truth_labels, 0))
-        wanted = pd.DataFrame({"position": positions, "label": segments, "truth": wanted_truth})
-        pair_b = _row_of(wanted, pairs_b, ["position", "label", "truth"])
-        iou_b = _take(pairs_b["iou"].to_numpy(), pair_b, 0.0)
-        iou_b = np.where(has_truth, np.where(has_segment, iou_b, 0.0), np.nan)
-        result["best_segment"] = best_segment.to_numpy()
-        result["truth_iou_b"] = iou_b
-        failure = failure | (iou_b < failure_below)
-    scored = ~np.isnan(truth_iou)
-    failure &= scored
-    result["failure"] = failure
-    result["scored"] = scored
-    steps_table = pd.DataFrame(result)
-
-    # the curves, on rows sorted by (object, position)
-    order = np.lexsort((positions, objects))
-    curve_parts, summary_rows = [], []
-    for column in columns:
-        values = table[column].to_numpy(dtype=np.float64)[order]
-        for m in run_lengths:
-            score = np.empty(len(table))
-            score[order] = stretch_consistency(values, objects[order], positions[order], m)
-            score, fail = score[scored], failure[scored]
-            curve = _curve(score, fail, grid)
-            part = pd.DataFrame({"column": column, "min_frames": m, **curve})
-            curve_parts.append(part)
-            best = _best_row(part) if fail.any() else None
-            paper = _counts_at(score, fail, PAPER_THRESHOLD)
-            summary_rows.append(
-                {
-                    "column": column,
-                    "min_frames": m,
-                    "n_scored": int(score.size),
-                    "n_failures": int(fail.sum()),
-                    "average_precision": average_precision(score, fail),
-                    "best_threshold": np.nan if best is None else float(best["threshold"]),
-                    "best_precision": np.nan if best is None else float(best["precision"]),
-                    "best_recall": np.nan if best is None else float(best["recall"]),
-                    "best_f1": np.nan if best is None else float(best["f1"]),
-                    "paper_precision": paper.precision,
-                    "paper_recall": paper.recall,
-                    "paper_f1": paper.f1,
-                }
-            )
-    curves = pd.concat(curve_parts, ignore_index=True)[list(_CURVE_COLUMNS)]
-    summary = pd.DataFrame(summary_rows)
+    steps = _truth_steps(
+        consistency,
+        positions,
+        fo_a,
+        fo_b,
+        match=match,
+        background_truth=background_truth,
+        ignored=ignored,
+        failure_below=failure_below,
+    )
+    scored = steps["scored"].to_numpy()
+    failure = steps["failure"].to_numpy()
+    curves, summary = _curves(
+        consistency.table,
+        positions,
+        scored,
+        failure,
+        columns=columns,
+        run_lengths=run_lengths,
+        grid=grid,
+    )
 
     best_row = _best_row(curves) if failure.any() else None
     best = None
@@ -872,7 +909,7 @@ def calibrate(
     )
     return Calibration(
         consistency=consistency,
-        steps=steps_table,
+        steps=steps,
         curves=curves,
         summary=summary,
         best=best,
