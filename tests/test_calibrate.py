@@ -390,7 +390,11 @@ def test_tables_csv_figure_and_report_section(tmp_path):
     assert fragment.startswith('<section class="calibration">')
     assert 'src="calibration-pr.png"' in fragment and fragment.count("<table>") == 3
     assert "paper 0.33 / 5" in fragment and f"{cal.n_failures} are failures" in fragment
-    assert "consistency <" not in fragment
+    review = cal.review_list()
+    shown = fragment.split("<h3>Review list")[1]
+    assert shown.count("<tr>") == 1 + min(20, len(review))  # the header and the stretches
+    failures, scored = review["n_failures"].iloc[0], review["n_scored"].iloc[0]
+    assert f"<td>{failures} / {scored}</td>" in shown
 
 
 @pytest.mark.skipif(not (HIGHWAY / "mog2").is_dir(), reason="no bundled highway data")

@@ -96,10 +96,20 @@ def _pandas():
 class OperatingPoint:
     """One (column, threshold, min_frames) and how its flag fares against the failures.
 
-    ``tp``: flagged failures; ``fp``: flagged steps that did not fail (false alarms); ``fn``:
-    failures not flagged; ``tn``: steps neither flagged nor failed. Precision ``tp / (tp + fp)``
-    is NaN when nothing is flagged, recall ``tp / (tp + fn)`` is NaN without failures, and
-    ``f1 = 2 tp / (2 tp + fp + fn)`` is NaN only when there is neither a failure nor a flag.
+    Attributes
+    ----------
+    column : str
+        The consistency column tested (one of :data:`COLUMNS`).
+    threshold : float
+        A step is good when the column exceeds it ...
+    min_frames : int
+        ... in at least this many consecutive frames of its object; else it is flagged.
+    tp, fp, fn, tn : int
+        Flagged failures; flagged steps that did not fail (false alarms); failures not flagged;
+        steps neither flagged nor failed. Only scored steps count.
+    precision, recall, f1 : float
+        ``tp / (tp + fp)``, NaN when nothing is flagged; ``tp / (tp + fn)``, NaN without
+        failures; ``2 tp / (2 tp + fp + fn)``, NaN only with neither a failure nor a flag.
     """
 
     column: str
