@@ -228,7 +228,7 @@ def random_consistency(seed, n_frames=40):
 
 def flags_from_review_list(c, threshold, min_frames, column):
     """Per table row: in Consistency.review_list (plain loop over its stretches)."""
-    review = c.review_list(threshold, min_frames, column=column)
+    review = c.review_list(threshold=threshold, min_frames=min_frames, column=column)
     frame = c.table["frame"].to_numpy()
     obj = c.table["object"].to_numpy()
     flagged = np.zeros(len(c.table), bool)

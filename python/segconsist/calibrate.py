@@ -533,7 +533,7 @@ class Calibration:
         if point is None:
             raise ValueError("no operating point: give one (the calibration found none)")
         stretches = self.consistency.review_list(
-            point.threshold, point.min_frames, column=point.column
+            threshold=point.threshold, min_frames=point.min_frames, column=point.column
         )
         positions = _positions(self.consistency)
         row_order, begin, end = _stretch_blocks(self.consistency, positions, stretches)
@@ -612,7 +612,7 @@ def _stretch_blocks(consistency, positions, stretches):
 
 def _flag_from_review(consistency, positions, column, threshold, min_frames):
     """Bool per table row: in :meth:`Consistency.review_list` under this operating point."""
-    stretches = consistency.review_list(threshold, min_frames, column=column)
+    stretches = consistency.review_list(threshold=threshold, min_frames=min_frames, column=column)
     row_order, begin, end = _stretch_blocks(consistency, positions, stretches)
     n = len(consistency.table)
     marks = np.zeros(n + 1, dtype=np.int64)
