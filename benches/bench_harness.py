@@ -5,11 +5,10 @@ batches, written with Pillow on the same number of threads), then times, interle
 repeated (medians):
 
 - decode only: ``read_pairs`` over both folders, the reader the command uses, same threads;
-- ``segconsist compare`` (in this process, its ``main``) with the same threads, everything
-  included: pairing, scoring, the chunked part files and journal, the analysis, the tables, the
-  figures and the report;
-- the same without figures (``--object-figures 0 --review-crops 0``), to show what the fixed
-  cost of drawing adds;
+- ``segconsist.compare(A, B, out)`` (the job the command runs) with the same threads,
+  everything included: pairing, scoring, the chunked part files and journal, the analysis, the
+  tables, the figures and the report;
+- the same without figures (``figures=False``), to show what the fixed cost of drawing adds;
 - decode only with one thread, for the decoder's own scaling.
 
 Targets (the issue's): compare <= 1.2 x decode-only, and decoding on two threads >= 1.6 x one.
@@ -21,8 +20,6 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
-import contextlib
-import io
 import os
 import resource
 import statistics
@@ -38,7 +35,7 @@ try:
 except ImportError:  # a checkout without the package installed
     sys.path.insert(0, str(HERE.parent / "python"))
 
-from segconsist import cli  # noqa: E402
+import segconsist  # noqa: E402
 from segconsist.io import open_frames, pair_frames, read_pairs  # noqa: E402
 from synthetic import traffic_frames  # noqa: E402
 
@@ -82,28 +79,18 @@ def decode_only(folder: Path, threads: int):
     return time.perf_counter() - start, _cpu() - cpu
 
 
-def compare(folder: Path, threads: int, *extra: str):
-    out = folder / "out"
+def compare(folder: Path, threads: int, **options):
     start, cpu = time.perf_counter(), _cpu()
-    with contextlib.redirect_stdout(io.StringIO()):  # the summary table
-        status = cli.main(
-            [
-                "compare",
-                str(folder / "a"),
-                str(folder / "b"),
-                "--out",
-                str(out),
-                "--threads",
-                str(threads),
-                "--quiet",
-                "--restart",
-                *extra,
-            ]
-        )
-    elapsed = time.perf_counter() - start, _cpu() - cpu
-    if status != 0:
-        raise SystemExit(f"segconsist compare failed with status {status}")
-    return elapsed
+    segconsist.compare(
+        folder / "a",
+        folder / "b",
+        folder / "out",
+        threads=threads,
+        progress=False,
+        restart=True,
+        **options,
+    )
+    return time.perf_counter() - start, _cpu() - cpu
 
 
 def main(argv=None) -> None:
@@ -136,9 +123,7 @@ def main(argv=None) -> None:
         for _ in range(args.repeat):
             runs["decode"].append(decode_only(folder, args.threads))
             runs["compare"].append(compare(folder, args.threads))
-            runs["compare_nofig"].append(
-                compare(folder, args.threads, "--object-figures", "0", "--review-crops", "0")
-            )
+            runs["compare_nofig"].append(compare(folder, args.threads, figures=False))
             runs["decode1"].append(decode_only(folder, 1))
         wall = {name: statistics.median(r[0] for r in values) for name, values in runs.items()}
         cpu = {name: statistics.median(r[1] for r in values) for name, values in runs.items()}

@@ -38,7 +38,8 @@ Regenerate with:
     pip install opencv-python-headless scipy pillow
     python examples/make_demo_motion.py [--source DIR] [--out DIR] [--check]
 
-The source defaults to ../shared/data/cdnet2014_highway next to the repository. The output is
+The source is the CDnet 2014 "highway" folder (``--source DIR``, or the environment variable
+CDNET_HIGHWAY; download it from changedetection.net). The output is
 deterministic for a given OpenCV build (no randomness; the same labels with 1 or 2 threads); other
 OpenCV or JPEG-decoder versions may move a few boundary pixels. ``--check`` reads the written files
 back and prints how well each ground-truth vehicle is matched by its best segment.
@@ -59,7 +60,6 @@ from PIL import Image
 from scipy import ndimage
 
 REPO = Path(__file__).resolve().parents[1]
-DEFAULT_SOURCE = REPO.parent / "shared" / "data" / "cdnet2014_highway"
 DEFAULT_OUT = REPO / "data" / "highway"
 
 FIRST_FRAME, LAST_FRAME = 470, 1700  # temporalROI.txt of the source: frames with ground truth
@@ -235,8 +235,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--source",
         type=Path,
-        default=DEFAULT_SOURCE,
-        help="CDnet highway folder (input/, groundtruth/)",
+        default=os.environ.get("CDNET_HIGHWAY"),
+        required="CDNET_HIGHWAY" not in os.environ,
+        help="CDnet highway folder (input/, groundtruth/); default $CDNET_HIGHWAY",
     )
     parser.add_argument(
         "--out",

@@ -1,8 +1,9 @@
-"""The ``segconsist`` command end to end: formats, outputs, bad input, resuming, the demo.
+"""The ``segconsist`` command end to end: messages, exit status, resuming, the demo, dask.
 
-Most runs call ``segconsist.cli.main`` in this process; the cases whose point is what a user
-sees (a clean message, an exit status, no traceback; a real Ctrl-C) run
-``python -m segconsist`` in a subprocess.
+The job itself (formats, the tables, the folder) is tested through ``segconsist.compare`` in
+test_harness.py; here the cases whose point is what a user of the command sees (a clean
+message, an exit status, no traceback; a real Ctrl-C) run ``python -m segconsist`` in a
+subprocess, and a few call ``segconsist.cli.main`` in this process.
 """
 
 from __future__ import annotations
@@ -27,85 +28,23 @@ tifffile = pytest.importorskip("tifffile")
 from PIL import Image  # noqa: E402
 
 import segconsist  # noqa: E402
+from jobdata import (  # noqa: E402
+    SHAPE,
+    assert_matches_reference,
+    manifest,
+    outputs_equal,
+    read_table,
+    temporaries,
+    traffic,
+    write_folder,
+)
 from segconsist import cli  # noqa: E402
+from segconsist._journal import LOCK, MANIFEST  # noqa: E402
 from segconsist.io import ComponentLinker, open_frames  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 DEMO = REPO / "data" / "highway"
-SHAPE = (24, 32)
 FAST = ["--review-crops", "2", "--crops-per-stretch", "1"]  # keeps the report quick to draw
-
-
-# ----------------------------------------------------------------------------------------------
-# Data
-
-
-def traffic(n_frames=12, shape=SHAPE, seed=0):
-    """A: three boxes with persistent ids moving right; B: a stationary segment 1, a segment
-    per box that spills past it (split in two in some frames), unsegmented 0 at the border."""
-    rng = np.random.default_rng(seed)
-    height, width = shape
-    a = np.zeros((n_frames,) + shape, np.uint16)
-    b = np.ones((n_frames,) + shape, np.uint16)
-    b[:, :2], b[:, -2:], b[:, :, :2], b[:, :, -2:] = 0, 0, 0, 0
-    for t in range(n_frames):
-        for k, (top, size, speed) in enumerate(((3, 6, 1), (12, 5, 2), (17, 4, 0))):
-            left = (2 + speed * t + 7 * k) % (width - size - 2)
-            a[t, top : top + size, left : left + size] = k + 1
-            grow = int(rng.integers(0, 3))
-            label = 10 + 3 * k + int(rng.integers(0, 2))
-            columns = slice(max(0, left - grow), left + size + grow)
-            b[t, max(0, top - grow) : top + size + grow, columns] = label
-            if rng.random() < 0.4:  # over-segmentation: the lower half is another segment
-                b[t, top + size // 2 : top + size + grow, columns] = label + 1
-        b[t, 2:4, 2:6] = 0  # a patch without texture
-    return a, b
-
-
-def write_folder(folder: Path, stack: np.ndarray, kind: str, *, first: int = 0, prefix="f"):
-    folder.mkdir(parents=True, exist_ok=True)
-    for k, frame in enumerate(stack):
-        number = first + k
-        if kind == "png8":
-            Image.fromarray(frame.astype(np.uint8)).save(folder / f"{prefix}{number:06d}.png")
-        elif kind == "png16":
-            Image.fromarray(frame.astype(np.uint16)).save(folder / f"{prefix}{number:06d}.png")
-        elif kind == "palette":
-            image = Image.frombytes("P", frame.shape[::-1], frame.astype(np.uint8).tobytes())
-            image.putpalette([value for i in range(256) for value in (i, 255 - i, (7 * i) % 256)])
-            image.save(folder / f"{prefix}{number:06d}.png")
-        elif kind == "tiff":
-            tifffile.imwrite(folder / f"{prefix}{number:06d}.tif", frame)
-        else:
-            raise ValueError(kind)
-    return folder
-
-
-def write_source(path: Path, stack: np.ndarray, kind: str) -> str:
-    """Write a stack in one of the formats; returns the argument naming it."""
-    if kind in ("png8", "png16", "palette", "tiff"):
-        return str(write_folder(path, stack, kind))
-    if kind == "multitiff":
-        tifffile.imwrite(str(path) + ".tif", stack)
-        return str(path) + ".tif"
-    if kind == "npy":
-        np.save(str(path) + ".npy", stack)
-        return str(path) + ".npy"
-    if kind == "npz":
-        np.savez(str(path) + ".npz", labels=stack)
-        return str(path) + ".npz"
-    if kind == "zarr":
-        zarr = pytest.importorskip("zarr")
-        array = zarr.open(
-            str(path) + ".zarr",
-            mode="w",
-            shape=stack.shape,
-            chunks=(1,) + stack.shape[1:],
-            dtype=stack.dtype,
-        )
-        array[:] = stack
-        return str(path) + ".zarr"
-    raise ValueError(kind)
 
 
 def run(*args: str, expect: int = 0) -> None:
@@ -113,13 +52,23 @@ def run(*args: str, expect: int = 0) -> None:
     assert status == expect
 
 
-def run_process(*args, env=None, expect=None, timeout=300):
+FAULTS = Path(__file__).with_name("faults.py")
+
+
+def command(*args, faults=()) -> list[str]:
+    """``python -m segconsist ARGS``, or with ``faults`` (see faults.py) injected."""
+    if faults:
+        return [sys.executable, str(FAULTS), *map(str, faults), "--", *map(str, args)]
+    return [sys.executable, "-m", "segconsist", *map(str, args)]
+
+
+def run_process(*args, env=None, faults=(), expect=None, timeout=300):
     """``python -m segconsist ARGS`` in a subprocess; never a traceback on stderr."""
     environment = dict(os.environ)
     environment.pop(cli._TRACEBACK, None)
     environment.update(env or {})
     done = subprocess.run(
-        [sys.executable, "-m", "segconsist", *map(str, args)],
+        command(*args, faults=faults),
         capture_output=True,
         text=True,
         env=environment,
@@ -129,280 +78,6 @@ def run_process(*args, env=None, expect=None, timeout=300):
     if expect is not None:
         assert done.returncode == expect, (done.returncode, done.stdout, done.stderr)
     return done
-
-
-def read_table(out: Path) -> pd.DataFrame:
-    return pd.read_parquet(out / "table.parquet")
-
-
-def manifest(out: Path) -> dict:
-    return json.loads((out / cli.MANIFEST).read_text())
-
-
-def temporaries(out: Path):
-    return sorted(str(p.relative_to(out)) for p in out.rglob("*.tmp-*"))
-
-
-def assert_matches_reference(table: pd.DataFrame, reference: pd.DataFrame) -> None:
-    """The CLI's per-frame table holds segconsist.consistency's columns with equal values."""
-    assert len(table) == len(reference)
-    for column in reference.columns:
-        got = table[column].reset_index(drop=True)
-        want = reference[column].reset_index(drop=True)
-        if column == "best_segment":
-            assert got.isna().tolist() == want.isna().tolist()
-            got = got.astype("Int64").fillna(-1).astype(np.int64)
-            want = want.astype("Int64").fillna(-1).astype(np.int64)
-        if want.dtype.kind == "f":
-            np.testing.assert_allclose(
-                got.to_numpy(np.float64),
-                want.to_numpy(np.float64),
-                rtol=0,
-                atol=1e-12,
-                err_msg=column,
-            )
-        else:
-            got, want = got.to_numpy().astype(np.int64), want.to_numpy().astype(np.int64)
-            assert got.tolist() == want.tolist(), column
-
-
-def outputs_equal(first: Path, second: Path) -> None:
-    """Two runs wrote the same results (the report and figures differ only in timestamps)."""
-    pd.testing.assert_frame_equal(read_table(first), read_table(second))
-    for name in ("table.csv", "summary.csv", "review.csv"):
-        assert (first / name).read_bytes() == (second / name).read_bytes(), name
-    assert sorted(p.name for p in (first / "figures").iterdir()) == sorted(
-        p.name for p in (second / "figures").iterdir()
-    )
-
-
-# ----------------------------------------------------------------------------------------------
-# Formats and the per-frame table
-
-
-@pytest.mark.parametrize(
-    "kind", ["png8", "png16", "palette", "tiff", "multitiff", "npy", "npz", "zarr"]
-)
-def test_formats_give_the_table_of_consistency(tmp_path, kind):
-    a, b = traffic()
-    path_a = write_source(tmp_path / "a", a, kind)
-    path_b = write_source(tmp_path / "b", b, "png16" if kind == "palette" else kind)
-    out = tmp_path / "out"
-    run("compare", path_a, path_b, "--out", out, "--chunk-frames", "5", "--quiet", *FAST)
-
-    table = read_table(out)
-    reference = segconsist.consistency(a, b, frame_numbers=np.arange(len(a))).table
-    assert_matches_reference(table, reference)
-    assert set(table["category"].unique()) <= set(segconsist.CATEGORIES)
-
-    csv = pd.read_csv(out / "table.csv")
-    assert csv["max_consistency"].tolist() == pytest.approx(table["max_consistency"].tolist())
-    summary = pd.read_csv(out / "summary.csv", index_col="object")
-    assert summary.loc["total", "n_frames"] == len(table)
-    for obj in (1, 2, 3):
-        assert (out / "figures" / f"object-{obj:06d}.png").is_file()
-    assert (out / "review.csv").is_file()
-    page = (out / "report.html").read_text()
-    assert page.index('id="summary"') < page.index('id="review"') < page.index('id="objects"')
-    assert manifest(out)["complete"] is True
-    assert temporaries(out) == []
-
-
-def test_outputs_are_well_formed(tmp_path):
-    a, b = traffic(n_frames=20)
-    write_folder(tmp_path / "a", a, "png16", first=100)
-    write_folder(tmp_path / "b", b, "png16", first=100)
-    out = tmp_path / "out"
-    run(
-        "compare",
-        tmp_path / "a",
-        tmp_path / "b",
-        "--out",
-        out,
-        "--quiet",
-        "--threads",
-        "2",
-        "--review-crops",
-        "3",
-        "--crops-per-stretch",
-        "2",
-    )
-
-    table = read_table(out)
-    assert table["frame"].min() == 100 and table["frame"].max() == 119
-    review = pd.read_csv(out / "review.csv")
-    assert review["n_frames"].tolist() == sorted(review["n_frames"], reverse=True)
-    crops = sorted((out / "crops").iterdir())
-    assert crops and all(Image.open(p).size[0] > 0 for p in crops)
-    for rank in range(min(3, len(review))):
-        frames = [int(f) for f in str(review.loc[rank, "crop_frames"]).split()]
-        obj = review.loc[rank, "object"]
-        for frame in frames:
-            assert review.loc[rank, "first_frame"] <= frame <= review.loc[rank, "last_frame"]
-            assert (out / "crops" / f"object-{obj:06d}_frame-{frame:06d}_best.png").is_file()
-    # one self-contained page: every image embedded, nothing fetched from elsewhere
-    page = (out / "report.html").read_text()
-    sources = [part.split('"', 1)[0] for part in page.split(' src="')[1:]]
-    assert sources and all(src.startswith("data:image/png;base64,") for src in sources)
-    assert 'href="http' not in page and "<link" not in page
-    written = set(manifest(out)["outputs"])
-    assert {"table.parquet", "table.csv", "summary.csv", "review.csv", "report.html"} <= written
-    assert all((out / name).is_file() for name in written)
-
-
-def test_threads_do_not_change_the_results(tmp_path):
-    a, b = traffic(n_frames=15)
-    write_folder(tmp_path / "a", a, "png16")
-    write_folder(tmp_path / "b", b, "png16")
-    for threads in ("1", "2"):
-        run(
-            "compare",
-            tmp_path / "a",
-            tmp_path / "b",
-            "--out",
-            tmp_path / threads,
-            "--quiet",
-            "--threads",
-            threads,
-            "--chunk-frames",
-            "4",
-            *FAST,
-        )
-    outputs_equal(tmp_path / "1", tmp_path / "2")
-
-
-def test_components_and_linking_of_a_foreground_mask(tmp_path):
-    a, b = traffic(n_frames=14)
-    mask = np.where(a > 0, 255, 0).astype(np.uint8)
-    mask[:, 0, :] = 170  # a band to ignore
-    mask[:, 10, :] = 50  # counts as background
-    write_folder(tmp_path / "a", mask, "png8")
-    write_folder(tmp_path / "b", b, "png16")
-    out = tmp_path / "out"
-    run(
-        "compare",
-        tmp_path / "a",
-        tmp_path / "b",
-        "--out",
-        out,
-        "--components",
-        "--link",
-        "--foreground-a",
-        "255",
-        "--ignore-a",
-        "170",
-        "--chunk-frames",
-        "4",
-        "--quiet",
-        *FAST,
-    )
-
-    linker = ComponentLinker()
-    ignored = np.uint32(2**32 - 1)
-    linked = np.stack([np.where(m == 170, ignored, linker(m == 255)) for m in mask])
-    reference = segconsist.consistency(linked, b, ignore_a=[int(ignored)]).table
-    assert_matches_reference(read_table(out), reference)
-
-
-def test_mask_and_speeds(tmp_path):
-    a, b = traffic(n_frames=12)
-    write_folder(tmp_path / "a", a, "png16")
-    write_folder(tmp_path / "b", b, "png16")
-    roi = np.ones(SHAPE, bool)
-    roi[:, 25:] = False
-    Image.fromarray(roi.astype(np.uint8) * 255).save(tmp_path / "roi.png")
-    speeds = pd.DataFrame(
-        {
-            "frame": np.repeat(np.arange(12), 3),
-            "object": np.tile([1, 2, 3], 12),
-            "speed": np.tile([1.0, 2.0, 0.0], 12),
-        }
-    )
-    speeds.to_csv(tmp_path / "speeds.csv", index=False)
-    out = tmp_path / "out"
-    run(
-        "compare",
-        tmp_path / "a",
-        tmp_path / "b",
-        "--out",
-        out,
-        "--mask",
-        tmp_path / "roi.png",
-        "--speeds",
-        tmp_path / "speeds.csv",
-        "--quiet",
-        *FAST,
-    )
-
-    reference = segconsist.consistency(a, b, mask=roi).table
-    assert_matches_reference(read_table(out), reference)
-    summary = pd.read_csv(out / "summary.csv", index_col="object")
-    # object 3 never moves: every step not good is standing
-    assert summary.loc["3", "standing"] + summary.loc["3", "good"] == summary.loc["3", "n_frames"]
-    assert summary.loc["3", "standing"] > 0
-
-
-def test_mot_boxes_as_a(tmp_path):
-    _, b = traffic(n_frames=6)
-    write_folder(tmp_path / "b", b, "png16", first=1)
-    lines = [
-        f"{t},{k},{3 + 2 * t + 8 * k},{4 + 6 * k},6,5,1,-1,-1,-1"
-        for t in range(1, 7)
-        for k in (1, 2)
-    ]
-    (tmp_path / "tracks.txt").write_text("\n".join(lines) + "\n")
-    out = tmp_path / "out"
-    run(
-        "compare",
-        tmp_path / "tracks.txt",
-        tmp_path / "b",
-        "--out",
-        out,
-        "--mot-origin",
-        "1",
-        "--quiet",
-        *FAST,
-    )
-
-    a = open_frames(tmp_path / "tracks.txt", shape=SHAPE, origin=1)
-    reference = segconsist.consistency(np.stack(list(a)), b, frame_numbers=a.numbers).table
-    assert_matches_reference(read_table(out), reference)
-
-
-def test_polygons_as_a(tmp_path):
-    _, b = traffic(n_frames=4)
-    write_folder(tmp_path / "b", b, "png16", first=10)
-    document = {
-        "frames": {
-            str(10 + t): {"5": [[2 + t, 3], [9 + t, 3], [9 + t, 8], [2 + t, 8]]} for t in range(4)
-        }
-    }
-    (tmp_path / "outline.json").write_text(json.dumps(document))
-    out = tmp_path / "out"
-    run("compare", tmp_path / "outline.json", tmp_path / "b", "--out", out, "--quiet", *FAST)
-    table = read_table(out)
-    assert table["object"].unique().tolist() == [5]
-    assert table["frame"].tolist() == [10, 11, 12, 13]
-    assert (table["area"] == 8 * 6).all()
-
-
-def test_frames_option_selects_numbers(tmp_path):
-    a, b = traffic(n_frames=12)
-    write_folder(tmp_path / "a", a, "png16", first=100)
-    write_folder(tmp_path / "b", b, "png16", first=100)
-    out = tmp_path / "out"
-    run(
-        "compare",
-        tmp_path / "a",
-        tmp_path / "b",
-        "--out",
-        out,
-        "--frames",
-        "103:107",
-        "--quiet",
-        *FAST,
-    )
-    assert sorted(read_table(out)["frame"].unique()) == [103, 104, 105, 106]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -581,7 +256,7 @@ def test_a_failed_run_never_loses_an_earlier_result(tmp_path, folders):
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
 
     def results():
-        return {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and p.name != cli.MANIFEST}
+        return {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and p.name != MANIFEST}
 
     before = results()
     # into the same folder: a corrupt first frame, then a corrupt later frame, then other options
@@ -675,7 +350,7 @@ def test_resume_after_an_interruption_equals_an_uninterrupted_run(tmp_path, link
     run_process(*args, "--out", whole, expect=0)
 
     out = tmp_path / "out"
-    done = run_process(*args, "--out", out, env={cli._STOP_AFTER: "2"}, expect=130)
+    done = run_process(*args, "--out", out, faults=["--stop-after", 2], expect=130)
     assert "interrupted: 6 of 16 frames are kept" in done.stderr
     chunks = _assert_consistent_partial(out, n_chunks=6)
     assert sorted(int(k) for k in chunks) == [0, 1]
@@ -695,7 +370,7 @@ def test_resume_after_a_crash(tmp_path, folders):
     a_folder, b_folder = folders
     args = ["compare", a_folder, b_folder, "--chunk-frames", "2", *FAST]
     out = tmp_path / "out"
-    done = run_process(*args, "--out", out, env={cli._CRASH_AFTER: "1"})
+    done = run_process(*args, "--out", out, faults=["--crash-after", 1])
     assert done.returncode == -signal.SIGKILL
     # killed after writing chunk 1 under its temporary name: never under the final one
     assert not (out / "parts" / "part-000001.npz").exists()
@@ -717,9 +392,6 @@ def test_ctrl_c_in_a_real_process(tmp_path, signum):
     write_folder(tmp_path / "b", b, "png16")
     out = tmp_path / "out"
     args = [
-        sys.executable,
-        "-m",
-        "segconsist",
         "compare",
         tmp_path / "a",
         tmp_path / "b",
@@ -731,13 +403,11 @@ def test_ctrl_c_in_a_real_process(tmp_path, signum):
         "2",
         *FAST,
     ]
-    environment = dict(os.environ, **{cli._CHUNK_DELAY: "0.3"})
     process = subprocess.Popen(
-        [str(arg) for arg in args],
+        command(*args, faults=["--chunk-delay", 0.3]),
         stderr=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
-        env=environment,
     )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -754,7 +424,7 @@ def test_ctrl_c_in_a_real_process(tmp_path, signum):
     chunks = _assert_consistent_partial(out, n_chunks=10)
     kept = _chunk_record(out)
 
-    done = run_process(*args[3:], expect=0)
+    done = run_process(*args, expect=0)
     assert f"resuming: {len(chunks)} of 10 chunks" in done.stderr
     after = _chunk_record(out)
     assert {k: after[k] for k in kept} == kept
@@ -776,27 +446,13 @@ def test_ctrl_c_in_a_real_process(tmp_path, signum):
 def test_ctrl_c_while_drawing_the_report(tmp_path, folders):
     a_folder, b_folder = folders
     out = tmp_path / "out"
-    args = [
-        sys.executable,
-        "-m",
-        "segconsist",
-        "compare",
-        a_folder,
-        b_folder,
-        "--out",
-        out,
-        "--threads",
-        "2",
-        *FAST,
-    ]
-    environment = dict(os.environ, SEGCONSIST_TEST_CURVE_DELAY="1")
+    args = ["compare", a_folder, b_folder, "--out", out, "--threads", "2", *FAST]
     # a session of its own: Ctrl-C in a terminal signals the whole process group
     process = subprocess.Popen(
-        [str(arg) for arg in args],
+        command(*args, faults=["--curve-delay", 1]),
         stderr=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
-        env=environment,
         start_new_session=True,
     )
     for line in process.stderr:
@@ -811,7 +467,7 @@ def test_ctrl_c_while_drawing_the_report(tmp_path, folders):
     assert manifest(out)["complete"] is False and not (out / "report.html").exists()
     assert temporaries(out) == []
 
-    done = run_process(*args[3:], expect=0)
+    done = run_process(*args, expect=0)
     assert "resuming" not in done.stderr  # every chunk was kept: only the report is drawn
     assert all(attempt == 1 for attempt, _, _ in _chunk_record(out).values())
     assert (out / "report.html").is_file() and manifest(out)["complete"] is True
@@ -822,7 +478,7 @@ def test_one_run_at_a_time_per_folder(tmp_path, folders):
     a_folder, b_folder = folders
     out = tmp_path / "out"
     out.mkdir()
-    with open(out / cli.LOCK, "a") as handle:
+    with open(out / LOCK, "a") as handle:
         fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         done = run_process("compare", a_folder, b_folder, "--out", out, expect=1)
     assert "another segconsist run is writing to this folder" in done.stderr

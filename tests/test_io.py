@@ -16,6 +16,7 @@ tifffile = pytest.importorskip("tifffile")
 from PIL import Image
 
 from segconsist import io as frame_io
+from segconsist import objects
 from segconsist.io import (
     ComponentLinker,
     FrameReadError,
@@ -836,11 +837,11 @@ def test_link_prelabelled_components():
     assert linked[1].tolist() == [[0, 0, 2, 2, 2]]
 
 
-def test_numpy_pair_table_matches_the_core_when_built():
+def test_pair_table_of_the_linker_matches_a_plain_count():
     rng = np.random.default_rng(1)
     previous = rng.integers(0, 6, (30, 40)).astype(np.uint32)
     current = rng.integers(0, 5, (30, 40)).astype(np.uint32)
-    got = frame_io._pair_table_numpy(previous, current)
+    got = objects.pair_table(previous, current)
     # A plain reference: every (p, c) with both non-zero.
     pairs = {}
     for p, c in zip(previous.ravel(), current.ravel()):
@@ -851,11 +852,6 @@ def test_numpy_pair_table_matches_the_core_when_built():
     assert got[2].tolist() == [pairs[k] for k in keys]
     assert got[3].tolist() == [int((previous == p).sum()) for p, _ in keys]
     assert got[4].tolist() == [int((current == c).sum()) for _, c in keys]
-    if frame_io._core_overlap() is None:
-        pytest.skip("segconsist.overlap (the compiled core) is not importable")
-    core = frame_io._pair_table(previous, current)
-    for mine, theirs in zip(got, core):
-        np.testing.assert_array_equal(mine, theirs)
 
 
 # -- the real ground truth ---------------------------------------------------------------------

@@ -1,6 +1,8 @@
 """segconsist: how well two pixel-wise segmentations of the same frames agree, and where not.
 
-The public names; see each one's docstring. Plotting lives in :mod:`segconsist.plot`,
+The public names; see each one's docstring. :func:`compare` runs the whole comparison of two
+segmentations (the ``segconsist compare`` command as a function). Plotting lives in
+:mod:`segconsist.plot`,
 frame readers in :mod:`segconsist.io`, drop-in scorers in :mod:`segconsist.compat`.
 """
 
@@ -12,6 +14,7 @@ from .consistency import (
     consistency,
     consistency_from_overlaps,
 )
+from .harness import Comparison, ComparisonError, compare
 from .overlap import FrameOverlaps, Overlap, overlap, overlap_frames
 
 __all__ = [
@@ -25,4 +28,7 @@ __all__ = [
     "consistency_from_overlaps",
     "border_labels",
     "CATEGORIES",
+    "compare",
+    "Comparison",
+    "ComparisonError",
 ]

@@ -38,12 +38,11 @@ import math
 import numbers
 import operator
 import os
-import pickle
-import threading
 import uuid
-from typing import NamedTuple
 
 import numpy as np
+
+from ._checks import check_ignore, check_label
 
 try:
     import dask
@@ -55,8 +54,10 @@ except ImportError as error:  # pragma: no cover - depends on the environment
         "(installs dask[array], distributed and zarr)"
     ) from error
 
-from .consistency import _interior, consistency_from_overlaps
-from .overlap import FrameOverlaps, Overlap
+from ._distributed import SourceOverlaps, iter_overlaps_from_sources, overlaps_from_sources
+from ._edges import border_edge_labels, mask_edge_block, mask_edge_labels
+from .consistency import consistency_from_overlaps
+from .overlap import FrameOverlaps, Overlap, usable_cores
 from .overlap import overlap as _overlap_in_memory
 from .overlap import overlap_frames as _overlap_frames_in_memory
 
@@ -296,35 +297,6 @@ def _reduce_combine(parts, axis, keepdims, ndim, ordered):
 # --------------------------------------------------------------------------------- the kernel
 
 
-def _border_edge_labels(block, block_id, block_counts):
-    """(frame, label) of the block's pixels on the image border: its faces that lie on it."""
-    faces = []
-    for axis in range(1, block.ndim):
-        for end, on_border in (
-            (0, block_id[axis] == 0),
-            (-1, block_id[axis] == block_counts[axis] - 1),
-        ):
-            if on_border and block.shape[axis]:
-                index = [slice(None)] * block.ndim
-                index[axis] = end
-                faces.append(block[tuple(index)].reshape(block.shape[0], -1))
-    if not faces:
-        return np.zeros(0, np.int64), block.reshape(-1)[:0]
-    values = np.concatenate(faces, axis=1)
-    frames = np.broadcast_to(np.arange(block.shape[0], dtype=np.int64)[:, None], values.shape)
-    return frames.ravel(), values.ravel()
-
-
-def _mask_edge_labels(block, edge):
-    """(frame, label) of the block's pixels on the mask edge (``edge``: per frame or shared)."""
-    if edge.ndim == block.ndim:
-        frames, *coordinates = np.nonzero(edge)
-        return frames.astype(np.int64), block[(frames, *coordinates)]
-    values = block[:, edge]
-    frames = np.broadcast_to(np.arange(block.shape[0], dtype=np.int64)[:, None], values.shape)
-    return frames.ravel(), values.ravel()
-
-
 def _block_tables(
     block_a,
     block_b,
@@ -363,9 +335,9 @@ def _block_tables(
     tables = _Tables(frames, table.pairs_a, table.pairs_b, table.intersections)
     if edges:
         if has_edge:
-            edge_frames, values = _mask_edge_labels(block_a, extra[-1])
+            edge_frames, values = mask_edge_labels(block_a, extra[-1])
         else:
-            edge_frames, values = _border_edge_labels(block_a, block_id, block_counts)
+            edge_frames, values = border_edge_labels(block_a, block_id, block_counts)
         keep = values != background_a
         edge_frames, values = edge_frames[keep], values[keep]
         order = _sort_order(edge_frames, values)
@@ -373,11 +345,6 @@ def _block_tables(
         unique = _starts(edge_frames, values)
         tables.edge_frames, tables.edge_labels = edge_frames[unique], values[unique]
     return _wrapped(tables, block_a.ndim)
-
-
-def _mask_edge_block(valid, lead):
-    """Valid pixels with an invalid axis neighbour, on a block padded by one pixel of halo."""
-    return valid & ~_interior(valid, lead, image_edge=False)
 
 
 def _block_tables_on_border(*blocks, block_id=None, **options):
@@ -423,7 +390,7 @@ def default_chunks(shape, dtype, storage_chunks=None):
         return da.core.normalize_chunks(
             spec, shape, dtype=dtype, limit=limit, previous_chunks=storage_chunks
         )
-    n_slabs = max(4 * _cores(), math.ceil(shape[0] * slice_bytes / limit))
+    n_slabs = max(4 * usable_cores(), math.ceil(shape[0] * slice_bytes / limit))
     step = min(max(1, math.ceil(shape[0] / n_slabs)), max(1, limit // slice_bytes))
     if storage_chunks is not None:
         step = max(storage_chunks[0], step - step % storage_chunks[0])
@@ -478,29 +445,6 @@ def _from_numpy(x: np.ndarray, chunks):
 def _check_labels(x, name: str) -> None:
     if np.dtype(x.dtype).kind not in "iub":
         raise TypeError(f"{name} has dtype {x.dtype}; label images must hold integers or bools")
-
-
-def _check_ignore(values, name: str) -> tuple:
-    if isinstance(values, (numbers.Integral, np.integer, bool, np.bool_)):
-        values = (values,)
-    try:
-        values = tuple(values)
-    except TypeError:
-        raise TypeError(
-            f"{name} must be an integer or an iterable of integers, got {values!r}"
-        ) from None
-    for value in values:
-        if not isinstance(value, (numbers.Integral, np.integer, bool, np.bool_)):
-            raise TypeError(f"{name} must hold integer labels, got {value!r}")
-    return tuple(int(value) for value in values)
-
-
-def _check_background(value, name: str) -> int:
-    if isinstance(value, (bool, np.bool_)):
-        return int(value)
-    if not isinstance(value, (numbers.Integral, np.integer)):
-        raise TypeError(f"{name} must be an integer label, got {type(value).__name__} {value!r}")
-    return int(value)
 
 
 def _compute_options(scheduler, client) -> dict:
@@ -613,8 +557,8 @@ def _frame_tables(
     compute_options,
 ):
     """The merged partial tables of every frame block, frames counted from the first frame."""
-    ignore_a = _check_ignore(ignore_a, "ignore_a")
-    ignore_b = _check_ignore(ignore_b, "ignore_b")
+    ignore_a = check_ignore(ignore_a, "ignore_a")
+    ignore_b = check_ignore(ignore_b, "ignore_b")
     inputs = [a, b]
     if mask is not None:
         inputs.append(mask)
@@ -624,7 +568,7 @@ def _frame_tables(
         depth = {axis: (1 if axis >= lead else 0) for axis in range(mask.ndim)}
         inputs.append(
             da.map_overlap(
-                _mask_edge_block,
+                mask_edge_block,
                 mask,
                 depth=depth,
                 boundary=False,
@@ -921,8 +865,8 @@ def consistency(
     >>> float(c.table.max_consistency[0]), float(c.table.consistency_best_union[0])
     (0.6666666666666666, 0.75)
     """
-    background_a = _check_background(background_a, "background_a")
-    background_b = _check_background(background_b, "background_b")
+    background_a = check_label(background_a, "background_a")
+    background_b = check_label(background_b, "background_b")
     stack_a, stack_b, stack_mask = _prepare(a, b, mask, frames=True)
     tables = _frame_tables(
         stack_a,
@@ -955,407 +899,3 @@ def consistency(
 
 
 # ------------------------------------------------------------------------ frame sources (CLI)
-
-
-class SourceOverlaps(NamedTuple):
-    """Tables of frames read from sources: the inputs of ``consistency_from_overlaps``.
-
-    ``frame_overlaps`` as :func:`segconsist.overlap_frames` gives for the frames read in order;
-    ``border_labels`` one sorted array per frame, the labels of A on the image border or the
-    mask's edge (``None`` when not asked for); ``frame_shape`` the shape of one frame.
-    """
-
-    numbers: list
-    frame_overlaps: FrameOverlaps
-    border_labels: list | None
-    frame_shape: tuple | None
-
-
-def _cores() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not on Linux
-        return max(1, os.cpu_count() or 1)
-
-
-_opened_sources: dict = {}
-_opened_lock = threading.Lock()
-
-
-def _opened(source, options):
-    """A FrameSource for ``source``; paths are opened once per process (on each worker)."""
-    from .io import FrameSource, open_frames
-
-    if isinstance(source, FrameSource):
-        return source
-    key = pickle.dumps((os.fspath(source), sorted(options.items())))
-    with _opened_lock:
-        opened = _opened_sources.get(key)
-    if opened is None:
-        opened = open_frames(source, **options)
-        with _opened_lock:
-            opened = _opened_sources.setdefault(key, opened)
-    return opened
-
-
-def _edge_coordinates(frame_shape, mask):
-    valid = np.ones(frame_shape, bool) if mask is None else np.asarray(mask, bool)
-    if valid.shape != tuple(frame_shape):
-        raise ValueError(f"mask has shape {valid.shape}, frames have shape {tuple(frame_shape)}")
-    padded = np.pad(valid, 1, constant_values=False)
-    edge = _mask_edge_block(padded, 0)[(slice(1, -1),) * valid.ndim]
-    return np.nonzero(edge)
-
-
-def _source_batch(
-    source_a,
-    options_a,
-    source_b,
-    options_b,
-    batch,
-    mask,
-    ignore_a,
-    ignore_b,
-    background_a,
-    border,
-    objects_a,
-):
-    """One task: read a batch of frame pairs, count them (one thread), note the edge labels."""
-    from .io import read_pairs
-
-    frames_a, frames_b = [], []
-    for _, frame_a, frame_b in read_pairs(
-        _opened(source_a, options_a), _opened(source_b, options_b), batch, threads=1
-    ):
-        frames_a.append(frame_a if objects_a is None else objects_a(frame_a))
-        frames_b.append(frame_b)
-    tables = _overlap_frames_in_memory(
-        frames_a, frames_b, ignore_a=ignore_a, ignore_b=ignore_b, mask=mask, threads=1
-    )
-    edges = None
-    if border:
-        edges = []
-        coordinates = _edge_coordinates(frames_a[0].shape, mask) if frames_a else None
-        for frame in frames_a:
-            values = frame[coordinates]
-            edges.append(np.unique(values[values != background_a]))
-    shape = tuple(frames_a[0].shape) if frames_a else None
-    return SourceOverlaps(list(batch), tables, edges, shape)
-
-
-def _concatenated(parts) -> FrameOverlaps:
-    """Frame tables of consecutive batches laid end to end (dtypes as one stream would give)."""
-    dtype_a = np.result_type(*[p.pairs_a.dtype for p in parts])
-    dtype_b = np.result_type(*[p.pairs_b.dtype for p in parts])
-    names = (
-        "pairs_a",
-        "pairs_b",
-        "intersections",
-        "index_a",
-        "index_b",
-        "pair_offsets",
-        "labels_a",
-        "areas_a",
-        "label_offsets_a",
-        "labels_b",
-        "areas_b",
-        "label_offsets_b",
-    )
-    columns = {name: [] for name in names}
-    base = {"pairs": 0, "a": 0, "b": 0}
-    for k, part in enumerate(parts):
-        skip = 0 if k == 0 else 1  # each part's offsets start at 0
-        columns["pairs_a"].append(part.pairs_a.astype(dtype_a, copy=False))
-        columns["pairs_b"].append(part.pairs_b.astype(dtype_b, copy=False))
-        columns["labels_a"].append(part.labels_a.astype(dtype_a, copy=False))
-        columns["labels_b"].append(part.labels_b.astype(dtype_b, copy=False))
-        for name in ("intersections", "areas_a", "areas_b"):
-            columns[name].append(getattr(part, name))
-        columns["index_a"].append(part.index_a + base["a"])
-        columns["index_b"].append(part.index_b + base["b"])
-        columns["pair_offsets"].append(part.pair_offsets[skip:] + base["pairs"])
-        columns["label_offsets_a"].append(part.label_offsets_a[skip:] + base["a"])
-        columns["label_offsets_b"].append(part.label_offsets_b[skip:] + base["b"])
-        base["pairs"] += len(part.intersections)
-        base["a"] += len(part.labels_a)
-        base["b"] += len(part.labels_b)
-    return FrameOverlaps(*(np.concatenate(columns[name]) for name in names))
-
-
-def _connect(scheduler, local, workers):
-    """(client, close) for an address, a Client, or a new LocalCluster; (None, no-op) otherwise."""
-    if local and scheduler is not None:
-        raise TypeError("give scheduler= (an address or a Client) or local=True, not both")
-    if scheduler is None and not local:
-        return None, lambda: None
-    try:
-        import distributed
-    except ImportError as error:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "a dask.distributed scheduler needs distributed: pip install 'segconsist[dask]'"
-        ) from error
-    if isinstance(scheduler, distributed.Client):
-        return scheduler, lambda: None
-    if local:
-        cluster = distributed.LocalCluster(
-            n_workers=workers or _cores(),
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",
-        )
-        client = distributed.Client(cluster, set_as_default=False)
-
-        def close():
-            client.close()
-            cluster.close()
-
-        return client, close
-    if not isinstance(scheduler, str) or ":" not in scheduler:
-        raise TypeError(
-            f"scheduler must be a dask.distributed address (tcp://host:8786) or a Client, "
-            f"got {scheduler!r}"
-        )
-    client = distributed.Client(scheduler, set_as_default=False)
-    return client, client.close
-
-
-def iter_overlaps_from_sources(
-    source_a,
-    source_b,
-    batches,
-    *,
-    open_a=None,
-    open_b=None,
-    ignore_a=(),
-    ignore_b=(),
-    mask=None,
-    background_a=0,
-    objects_a=None,
-    border=True,
-    scheduler=None,
-    local=False,
-    workers=None,
-):
-    """Tables of batches of frames read from two sources, on dask workers, yielded in order.
-
-    Made for the command line (``segconsist compare --scheduler ADDRESS`` or ``--dask``), which
-    writes each batch (its chunk) to its journal as it arrives. Each batch is one task: it reads
-    its frame pairs with :func:`segconsist.io.read_pairs`, turns A's frames into objects with
-    ``objects_a`` if given, counts them with the kernel on one thread and notes the labels of A
-    on the image border or the mask's edge. The batches run at once on the workers; they are
-    yielded in the order given. On a distributed scheduler the workers open the sources
-    themselves, from their paths, so the frames must be where the workers can read them.
-
-    Parameters
-    ----------
-    source_a, source_b : str, path or FrameSource
-        Anything :func:`segconsist.io.open_frames` opens; a path is opened (once per worker
-        process) with the keywords ``open_a`` / ``open_b``. An open FrameSource only works
-        without a distributed scheduler (it holds locks and file handles that cannot travel).
-    batches : iterable of sequences of int
-        Frame numbers, one sequence per task (e.g. the command line's chunks).
-    open_a, open_b : dict, optional
-        Keywords of :func:`segconsist.io.open_frames` (``format``, ``pattern``, ``offset``,
-        ``shape``, ...), the ones that opened the sources in the calling process.
-    ignore_a, ignore_b : int or iterable of int, optional
-        Labels left out of every count.
-    mask : ndarray of bool, optional
-        One frame-shaped region of interest, sent to every worker once.
-    background_a : int, optional
-        Left out of the border labels. Default 0.
-    objects_a : callable, optional
-        Applied to every frame of A as read, returning the frame of objects to compare (for
-        instance connected components); it must pickle for a distributed scheduler. It sees the
-        frames of a batch in order but not those of other batches, so it must not carry state
-        from frame to frame (linking components over frames cannot run here).
-    border : bool, optional
-        Find the labels on the border (default True).
-    scheduler : str or distributed.Client, optional
-        A dask.distributed scheduler address (``"tcp://host:8786"``; connected for the duration
-        of the iteration) or a Client. Default: threads of this process.
-    local : bool, optional
-        Start a ``distributed.LocalCluster`` of ``workers`` single-threaded processes for the
-        duration of the iteration.
-    workers : int, optional
-        Processes of the local cluster, or threads without a scheduler. Default: the usable
-        cores.
-
-    Yields
-    ------
-    SourceOverlaps
-        One per batch: its ``numbers``, ``frame_overlaps``, ``border_labels`` (None unless
-        ``border``) and ``frame_shape``.
-
-    Raises
-    ------
-    TypeError
-        If an open FrameSource is to travel to worker processes, or the options clash.
-    segconsist.io.FrameReadError
-        When a frame cannot be read or the two frames of a pair differ in shape, raised when
-        that batch's turn comes.
-
-    Examples
-    --------
-    >>> for part in iter_overlaps_from_sources("gt/", "flow/", chunks, local=True):
-    ...     journal.write(part)  # doctest: +SKIP
-    """
-    from .io import FrameSource
-
-    open_a, open_b = dict(open_a or {}), dict(open_b or {})
-    ignore_a = _check_ignore(ignore_a, "ignore_a")
-    ignore_b = _check_ignore(ignore_b, "ignore_b")
-    background_a = _check_background(background_a, "background_a")
-    batches = [[int(number) for number in batch] for batch in batches]
-    if mask is not None:
-        mask = np.asarray(mask)
-        if mask.dtype != np.bool_:
-            raise TypeError(f"mask must be a bool array, got dtype {mask.dtype}")
-    if workers is not None and workers < 1:
-        raise ValueError(f"workers must be at least 1, got {workers}")
-    travels = scheduler is not None or local
-    if travels and (isinstance(source_a, FrameSource) or isinstance(source_b, FrameSource)):
-        raise TypeError(
-            "an open FrameSource cannot be sent to worker processes; pass the path and the "
-            "open_frames keywords (open_a=, open_b=) so that each worker opens it"
-        )
-    return _iterate_batches(
-        source_a,
-        source_b,
-        batches,
-        open_a,
-        open_b,
-        ignore_a,
-        ignore_b,
-        mask,
-        background_a,
-        objects_a,
-        border,
-        scheduler,
-        local,
-        workers,
-    )
-
-
-def _iterate_batches(
-    source_a,
-    source_b,
-    batches,
-    open_a,
-    open_b,
-    ignore_a,
-    ignore_b,
-    mask,
-    background_a,
-    objects_a,
-    border,
-    scheduler,
-    local,
-    workers,
-):
-    from .io import FrameSource, open_frames
-
-    client, close = _connect(scheduler, local, workers)
-    opened_here = []
-    try:
-        if client is None:
-            # threads of this process: open once here and share the sources
-            if not isinstance(source_a, FrameSource):
-                source_a = open_frames(source_a, **open_a)
-                opened_here.append(source_a)
-            if not isinstance(source_b, FrameSource):
-                source_b = open_frames(source_b, **open_b)
-                opened_here.append(source_b)
-            arguments = (source_a, {}, source_b, {})
-        else:
-            arguments = (os.fspath(source_a), open_a, os.fspath(source_b), open_b)
-        options = (mask, ignore_a, ignore_b, background_a, border, objects_a)
-        if client is not None:
-            shared_mask = client.scatter(mask, broadcast=True) if mask is not None else None
-            futures = [
-                client.submit(
-                    _source_batch, *arguments, batch, shared_mask, *options[1:], pure=False
-                )
-                for batch in batches
-            ]
-            try:
-                for future in futures:
-                    yield future.result()
-            finally:
-                client.cancel(futures)
-        else:
-            import concurrent.futures
-
-            threads = workers or _cores()
-            with concurrent.futures.ThreadPoolExecutor(threads) as pool:
-                pending = []
-                queue = iter(batches)
-                try:
-                    for batch in queue:
-                        pending.append(pool.submit(_source_batch, *arguments, batch, *options))
-                        if len(pending) >= 2 * threads:
-                            yield pending.pop(0).result()
-                    while pending:
-                        yield pending.pop(0).result()
-                finally:
-                    for future in pending:
-                        future.cancel()
-    finally:
-        close()
-        for source in opened_here:
-            source.close()
-
-
-def overlaps_from_sources(
-    source_a, source_b, numbers, *, frames_per_task=None, **options
-) -> SourceOverlaps:
-    """The tables of all ``numbers`` of two frame sources at once, on dask workers.
-
-    :func:`iter_overlaps_from_sources` over batches of ``frames_per_task`` frames, laid end to
-    end.
-
-    Parameters
-    ----------
-    source_a, source_b, **options
-        As for :func:`iter_overlaps_from_sources`.
-    numbers : sequence of int
-        The frame numbers to compare, in order (e.g. the first array of
-        :func:`segconsist.io.pair_frames`).
-    frames_per_task : int, optional
-        Frame pairs per task. Default: enough for four tasks per worker, and at most 64.
-
-    Returns
-    -------
-    SourceOverlaps
-        Of all the frames: ready for :func:`segconsist.consistency_from_overlaps`.
-
-    Raises
-    ------
-    As :func:`iter_overlaps_from_sources`; ValueError if ``frames_per_task`` < 1.
-
-    Examples
-    --------
-    >>> result = overlaps_from_sources("gt/", "flow/", numbers, local=True)  # doctest: +SKIP
-    >>> segconsist.consistency_from_overlaps(
-    ...     result.frame_overlaps, frame_numbers=result.numbers, frame_shape=result.frame_shape,
-    ...     border_touch=result.border_labels)  # doctest: +SKIP
-    """
-    numbers = [int(number) for number in numbers]
-    if frames_per_task is None:
-        workers = options.get("workers") or _cores()
-        frames_per_task = max(1, min(64, math.ceil(len(numbers) / (4 * workers))))
-    elif frames_per_task < 1:
-        raise ValueError(f"frames_per_task must be at least 1, got {frames_per_task}")
-    batches = [numbers[k : k + frames_per_task] for k in range(0, len(numbers), frames_per_task)]
-    parts = list(iter_overlaps_from_sources(source_a, source_b, batches, **options))
-    border = options.get("border", True)
-    if not parts:
-        empty = np.zeros(0, np.int64)
-        tables = _frame_overlaps([_Tables(empty, empty, empty, empty)], 0)
-        return SourceOverlaps([], tables, [] if border else None, None)
-    border_labels = [labels for part in parts for labels in part.border_labels] if border else None
-    return SourceOverlaps(
-        numbers,
-        _concatenated([part.frame_overlaps for part in parts]),
-        border_labels,
-        parts[0].frame_shape,
-    )

@@ -12,7 +12,8 @@ same video are paired by frame number, never by position in a listing:
 
 The readers know nothing of the analysis: they turn files into arrays, check them, and say
 clearly which file is wrong when one is. Foreground masks become objects with
-:func:`label_components` and :func:`link_components`; tracker output (MOT boxes, polygons) is
+:func:`label_components` and :func:`link_components` (they live in :mod:`segconsist.objects`
+and are importable from here too); tracker output (MOT boxes, polygons) is
 rasterised into label frames by ``open_frames(..., format="mot" | "polygons", shape=(H, W))``.
 
 Every failure to read or check a frame raises :class:`FrameReadError`, whose message names the
@@ -25,7 +26,6 @@ import collections
 import concurrent.futures
 import contextlib
 import copy
-import functools
 import os
 import re
 import threading
@@ -34,6 +34,13 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
+from ._errors import FrameReadError
+from ._tracker import tracker_frames
+
+# Foreground masks to objects live in segconsist.objects; the names stay importable here.
+from .objects import ComponentLinker, label_components, link_components
+from .overlap import usable_cores
 
 __all__ = [
     "ComponentLinker",
@@ -53,13 +60,6 @@ _LAST_DIGITS = re.compile(r"(\d+)(?!.*\d)")
 # "stack.npz:name" or "volume.zarr:group/array"; greedy so that a drive letter or an earlier
 # ".zarr" in a parent folder's name does not end the path early.
 _NAMED_MEMBER = re.compile(r"^(?P<path>.+\.(?:npz|zarr))[:](?P<name>[^:]+)$", re.IGNORECASE)
-
-
-class FrameReadError(ValueError):
-    """A frame could not be read, or is not a 2-D integer label image of the expected shape.
-
-    The message names the file (or the array) and the frame number.
-    """
 
 
 # ----------------------------------------------------------------------------------------------
@@ -774,30 +774,15 @@ def _open_raster(
     origin: int,
     span: tuple[int, int] | None,
 ) -> FrameSource:
-    from . import _rasterize
-
     if shape is None:
         raise TypeError(
             f"open_frames({str(path)!r}, format={format!r}) needs shape=(height, width) to "
             "rasterise into"
         )
     shape = _frame_shape(shape)
-    if order not in _rasterize.ORDERS:
-        raise ValueError(f"order={order!r}: expected one of {', '.join(_rasterize.ORDERS)}")
-    if format == "mot":
-        objects = _rasterize.read_mot(path, min_conf=min_conf, origin=origin)
-        draw = functools.partial(_rasterize.draw_boxes, order=order)
-        numbers = list(range(min(objects), max(objects) + 1)) if objects else []
-    else:
-        objects = _rasterize.read_polygons(path)
-        draw = functools.partial(_rasterize.draw_polygons, order=order)
-        numbers = sorted(objects)
-    if span is not None:
-        first, last = (int(bound) for bound in span)
-        numbers = list(range(first, last + 1))
-        objects = {number: items for number, items in objects.items() if first <= number <= last}
-    if not numbers:
-        raise FrameReadError(f"{path}: holds no frames")
+    objects, numbers, draw = tracker_frames(
+        path, format, order=order, min_conf=min_conf, origin=origin, span=span
+    )
     return _RasterSource(
         path, objects, numbers, shape=shape, draw=draw, format=format, offset=offset
     )
@@ -1153,7 +1138,7 @@ def read_pairs(
     # Checked here, not at the first next(), so that a bad option fails where it is given.
     source_a, source_b = _as_source(source_a), _as_source(source_b)
     if threads is None:
-        threads = os.cpu_count() or 1
+        threads = usable_cores()
     threads = int(threads)
     if threads < 1:
         raise ValueError(f"threads={threads}: expected 1 or more")
@@ -1183,277 +1168,3 @@ def _read_pairs_threaded(source_a, source_b, numbers, *, threads, window):
         for future in pending:
             future.cancel()
         pool.shutdown(wait=True)
-
-
-# ----------------------------------------------------------------------------------------------
-# Foreground masks to objects
-
-
-def label_components(mask: np.ndarray, *, min_size: int = 0, connectivity: int = 2) -> np.ndarray:
-    """Label the connected components of a foreground mask.
-
-    Parameters
-    ----------
-    mask : ndarray
-        Foreground where non-zero (or True); any number of dimensions.
-    min_size : int, default 0
-        Components of fewer pixels are dropped (become background).
-    connectivity : int, default 2
-        Neighbours are pixels at most this many orthogonal steps apart: in 2-D, 1 is
-        4-connectivity and 2 is 8-connectivity.
-
-    Returns
-    -------
-    ndarray of uint32
-        Components numbered 1, 2, ... in raster order of their first pixel; 0 is background.
-
-    Examples
-    --------
-    >>> label_components(np.array([[1, 0, 0], [0, 1, 0], [0, 0, 0]]), connectivity=1).tolist()
-    [[1, 0, 0], [0, 2, 0], [0, 0, 0]]
-    """
-    from scipy import ndimage
-
-    mask = np.asarray(mask)
-    if not 1 <= connectivity <= max(mask.ndim, 1):
-        raise ValueError(f"connectivity={connectivity}: expected 1 to {mask.ndim}")
-    structure = ndimage.generate_binary_structure(mask.ndim, connectivity)
-    labels = np.empty(mask.shape, dtype=np.int32)
-    count = ndimage.label(mask != 0, structure=structure, output=labels)
-    if min_size > 0 and count:
-        sizes = np.bincount(labels.ravel(), minlength=count + 1)
-        keep = sizes >= min_size
-        keep[0] = False
-        # Renumber the survivors 1..k, keeping their raster order.
-        renumber = np.where(keep, np.cumsum(keep), 0).astype(np.uint32)
-        return renumber[labels]
-    return labels.astype(np.uint32)
-
-
-@functools.cache
-def _core_overlap() -> Callable | None:
-    """``segconsist.overlap`` when the compiled core is importable, else None."""
-    try:
-        import segconsist
-    except ImportError:
-        return None
-    return getattr(segconsist, "overlap", None)
-
-
-def _pair_table(previous: np.ndarray, current: np.ndarray):
-    """Overlapping (previous, current) label pairs, background 0 excluded on both sides.
-
-    Returns labels of each pair, their intersections and the two labels' full areas.
-    """
-    overlap = _core_overlap()
-    if overlap is not None:
-        table = overlap(previous, current)
-        keep = (table.pairs_a != 0) & (table.pairs_b != 0)
-        return (
-            np.asarray(table.pairs_a[keep], dtype=np.int64),
-            np.asarray(table.pairs_b[keep], dtype=np.int64),
-            np.asarray(table.intersections[keep], dtype=np.int64),
-            np.asarray(table.pair_areas_a()[keep], dtype=np.int64),
-            np.asarray(table.pair_areas_b()[keep], dtype=np.int64),
-        )
-    return _pair_table_numpy(previous, current)
-
-
-def _pair_table_numpy(previous: np.ndarray, current: np.ndarray):
-    previous = previous.ravel().astype(np.int64)
-    current = current.ravel().astype(np.int64)
-    both = (previous != 0) & (current != 0)
-    stride = np.int64(current.max() + 1) if current.size else np.int64(1)
-    pairs, intersections = np.unique(previous[both] * stride + current[both], return_counts=True)
-    pairs_previous, pairs_current = np.divmod(pairs, stride)
-    labels_previous, areas_previous = np.unique(previous, return_counts=True)
-    areas_current = np.bincount(current, minlength=int(stride))
-    return (
-        pairs_previous,
-        pairs_current,
-        intersections.astype(np.int64),
-        areas_previous[np.searchsorted(labels_previous, pairs_previous)].astype(np.int64),
-        areas_current[pairs_current].astype(np.int64),
-    )
-
-
-class ComponentLinker:
-    """Give connected components persistent ids over frames, one frame at a time.
-
-    Each frame's components are matched to the previous frame's objects by overlap; a matched
-    component keeps its object's id, an unmatched one gets a new id (never reused).
-
-    Parameters
-    ----------
-    min_iou : float, default 0.1
-        A component and a previous object can match only if their intersection over union is
-        at least this.
-    min_overlap : float, default 0.0
-        ... and their intersection covers at least this fraction of the smaller of the two.
-        ``min_iou=0, min_overlap=0.5`` matches by containment, which keeps ids through large
-        changes of size.
-    labelled : bool, default False
-        False: frames are foreground masks (non-zero is foreground), labelled with
-        :func:`label_components`. True: frames already hold one label per component (0 is
-        background), e.g. a per-frame instance segmentation.
-    min_size, connectivity : int
-        Passed to :func:`label_components` (``min_size`` also applies when ``labelled``).
-    first_id : int, default 1
-        The id given to the first object.
-
-    Notes
-    -----
-    Matching is greedy, one-to-one, on the candidate pairs sorted by IoU (highest first);
-    ties go to the larger intersection, then the lower previous id (the older object), then
-    the component whose first pixel comes first in raster order. So:
-
-    - an object that moves keeps its id while consecutive masks overlap enough;
-    - a split: the part that overlaps the object best keeps the id, the others get new ids;
-    - a merge: the merged component takes the id of the object it overlaps best (usually the
-      larger one); the other object's id ends;
-    - an object that disappears ends its id; if it comes back it gets a new one. Only the
-      previous frame is looked at, so frame numbers with gaps are linked across the gap.
-
-    Examples
-    --------
-    >>> linker = ComponentLinker()
-    >>> frame = np.array([[1, 1, 0, 1, 1, 0, 0]], bool)
-    >>> linker(frame).tolist()
-    [[1, 1, 0, 2, 2, 0, 0]]
-    >>> linker(np.roll(frame, 1)).tolist()  # both move one pixel right
-    [[0, 1, 1, 0, 2, 2, 0]]
-    """
-
-    def __init__(
-        self,
-        *,
-        min_iou: float = 0.1,
-        min_overlap: float = 0.0,
-        labelled: bool = False,
-        min_size: int = 0,
-        connectivity: int = 2,
-        first_id: int = 1,
-    ):
-        if not 0 <= min_iou <= 1 or not 0 <= min_overlap <= 1:
-            raise ValueError(
-                f"min_iou={min_iou}, min_overlap={min_overlap}: expected values in [0, 1]"
-            )
-        if first_id < 1:
-            raise ValueError(f"first_id={first_id}: ids start at 1 or more (0 is background)")
-        self.min_iou = float(min_iou)
-        self.min_overlap = float(min_overlap)
-        self.labelled = bool(labelled)
-        self.min_size = int(min_size)
-        self.connectivity = int(connectivity)
-        self.next_id = int(first_id)
-        self._previous: np.ndarray | None = None
-
-    def reset(self) -> None:
-        """Forget the previous frame (ids keep counting up)."""
-        self._previous = None
-
-    def state(self) -> dict:
-        """What the linker remembers, to save and :meth:`restore` (e.g. to resume a run).
-
-        Returns
-        -------
-        dict
-            ``"previous"``: the last linked frame (uint32) or None; ``"next_id"``: int.
-        """
-        previous = None if self._previous is None else self._previous.copy()
-        return {"previous": previous, "next_id": self.next_id}
-
-    def restore(self, state: dict) -> None:
-        """Continue from a :meth:`state`, as if the frames before had just been linked."""
-        previous = state.get("previous")
-        self._previous = None if previous is None else np.asarray(previous, dtype=np.uint32)
-        self.next_id = int(state["next_id"])
-
-    def _components(self, frame: np.ndarray) -> np.ndarray:
-        frame = np.asarray(frame)
-        if not self.labelled:
-            return label_components(frame, min_size=self.min_size, connectivity=self.connectivity)
-        if frame.dtype.kind not in "biu":
-            raise TypeError(f"labelled frames must be integer, not {frame.dtype}")
-        values, compact = np.unique(frame, return_inverse=True)
-        compact = compact.reshape(frame.shape)
-        if values[0] != 0:
-            compact = compact + 1  # no background present: every value is a component
-        components = compact.astype(np.uint32)
-        if self.min_size > 0:
-            sizes = np.bincount(components.ravel())
-            keep = sizes >= self.min_size
-            keep[0] = False
-            components = np.where(keep, np.cumsum(keep), 0).astype(np.uint32)[components]
-        return components
-
-    def __call__(self, frame: np.ndarray) -> np.ndarray:
-        """Link one frame; returns its objects as persistent ids (uint32, 0 background)."""
-        components = self._components(frame)
-        count = int(components.max()) if components.size else 0
-        ids = np.zeros(count + 1, dtype=np.uint32)
-        if self._previous is not None and count:
-            if self._previous.shape != components.shape:
-                raise ValueError(
-                    f"frame shape {components.shape} differs from the previous frame's "
-                    f"{self._previous.shape}"
-                )
-            self._match(self._previous, components, ids)
-        for component in range(1, count + 1):
-            if ids[component] == 0:
-                ids[component] = self.next_id
-                self.next_id += 1
-        linked = ids[components]
-        self._previous = linked
-        return linked
-
-    def _match(self, previous: np.ndarray, components: np.ndarray, ids: np.ndarray) -> None:
-        pairs_previous, pairs_current, inter, area_previous, area_current = _pair_table(
-            previous, components
-        )
-        union = area_previous + area_current - inter
-        iou = inter / union
-        cover = inter / np.minimum(area_previous, area_current)
-        candidate = (iou >= self.min_iou) & (cover >= self.min_overlap) & (inter > 0)
-        pairs_previous, pairs_current = pairs_previous[candidate], pairs_current[candidate]
-        iou, inter = iou[candidate], inter[candidate]
-        # lexsort sorts by the last key first: IoU desc, intersection desc, old id, component.
-        ranking = np.lexsort((pairs_current, pairs_previous, -inter, -iou))
-        taken: set = set()
-        for index in ranking:
-            component, object_id = int(pairs_current[index]), int(pairs_previous[index])
-            if ids[component] == 0 and object_id not in taken:
-                ids[component] = object_id
-                taken.add(object_id)
-
-
-def link_components(frames: Iterable[np.ndarray], **options: Any) -> Iterator[np.ndarray]:
-    """Link components over a stream of frames into persistent object ids.
-
-    Parameters
-    ----------
-    frames : iterable of ndarray
-        Foreground masks (or, with ``labelled=True``, per-frame component labels) in frame
-        order; consumed lazily.
-    **options
-        Keyword-only options of :class:`ComponentLinker` (``min_iou``, ``min_overlap``,
-        ``labelled``, ``min_size``, ``connectivity``, ``first_id``).
-
-    Yields
-    ------
-    ndarray of uint32
-        Each frame's objects labelled by persistent id, 0 background.
-
-    See Also
-    --------
-    ComponentLinker : the matching rule, ties, splits and merges.
-
-    Examples
-    --------
-    >>> masks = [np.array([[1, 1, 0, 0]]), np.array([[0, 1, 1, 0]]), np.array([[1, 0, 0, 1]])]
-    >>> [linked.tolist() for linked in link_components(masks)]
-    [[[1, 1, 0, 0]], [[0, 1, 1, 0]], [[2, 0, 0, 3]]]
-    """
-    linker = ComponentLinker(**options)
-    for frame in frames:
-        yield linker(frame)

@@ -161,6 +161,23 @@ class Overlap:
         )
 
 
+#: FrameOverlaps' columns in the order of its constructor.
+_COLUMNS = (
+    "pairs_a",
+    "pairs_b",
+    "intersections",
+    "index_a",
+    "index_b",
+    "pair_offsets",
+    "labels_a",
+    "areas_a",
+    "label_offsets_a",
+    "labels_b",
+    "areas_b",
+    "label_offsets_b",
+)
+
+
 class FrameOverlaps(Sequence):
     """The contingency tables of T frame pairs.
 
@@ -254,6 +271,49 @@ class FrameOverlaps(Sequence):
     def label_frames_b(self) -> np.ndarray:
         return np.repeat(np.arange(len(self), dtype=np.int64), np.diff(self.label_offsets_b))
 
+    @classmethod
+    def concatenate(cls, parts: Sequence[FrameOverlaps]) -> FrameOverlaps:
+        """The tables of consecutive runs of frames laid end to end, as one.
+
+        Parameters
+        ----------
+        parts : sequence of FrameOverlaps
+            At least one; their frames follow each other in this order.
+
+        Returns
+        -------
+        FrameOverlaps
+            Indices and offsets shifted to the joined columns; labels take the common dtype
+            of the parts' labels (as one stream of all the frames would give). One part is
+            returned as it is.
+        """
+        parts = list(parts)
+        if not parts:
+            raise ValueError("FrameOverlaps.concatenate needs at least one part")
+        if len(parts) == 1:
+            return parts[0]
+        dtype_a = np.result_type(*[part.pairs_a.dtype for part in parts])
+        dtype_b = np.result_type(*[part.pairs_b.dtype for part in parts])
+        columns: dict[str, list[np.ndarray]] = {name: [] for name in _COLUMNS}
+        base = {"pairs": 0, "a": 0, "b": 0}
+        for k, part in enumerate(parts):
+            skip = 0 if k == 0 else 1  # each part's offsets start at 0
+            columns["pairs_a"].append(part.pairs_a.astype(dtype_a, copy=False))
+            columns["pairs_b"].append(part.pairs_b.astype(dtype_b, copy=False))
+            columns["labels_a"].append(part.labels_a.astype(dtype_a, copy=False))
+            columns["labels_b"].append(part.labels_b.astype(dtype_b, copy=False))
+            for name in ("intersections", "areas_a", "areas_b"):
+                columns[name].append(getattr(part, name))
+            columns["index_a"].append(part.index_a + base["a"])
+            columns["index_b"].append(part.index_b + base["b"])
+            columns["pair_offsets"].append(part.pair_offsets[skip:] + base["pairs"])
+            columns["label_offsets_a"].append(part.label_offsets_a[skip:] + base["a"])
+            columns["label_offsets_b"].append(part.label_offsets_b[skip:] + base["b"])
+            base["pairs"] += len(part.intersections)
+            base["a"] += len(part.labels_a)
+            base["b"] += len(part.labels_b)
+        return cls(*(np.concatenate(columns[name]) for name in _COLUMNS))
+
     pair_areas_a = Overlap.pair_areas_a
     pair_areas_b = Overlap.pair_areas_b
     unions = Overlap.unions
@@ -339,12 +399,17 @@ def _ignore_values(values: list[int], dtype: np.dtype) -> list[int]:
     return [v for v in values if info.min <= v <= info.max]
 
 
+def usable_cores() -> int:
+    """The cores this process may run on: its CPU affinity where the OS reports one."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
 def _threads(threads) -> int:
     if threads is None:
-        try:
-            return max(1, len(os.sched_getaffinity(0)))
-        except AttributeError:  # pragma: no cover - not on Linux
-            return max(1, os.cpu_count() or 1)
+        return usable_cores()
     if isinstance(threads, bool) or not isinstance(threads, (numbers.Integral, np.integer)):
         raise TypeError(f"threads must be an integer or None, got {threads!r}")
     if threads < 1:
@@ -406,26 +471,7 @@ class _Assembler:
             return FrameOverlaps(
                 empty_a, empty_b, i64, i64, i64, zero, empty_a, i64, zero, empty_b, i64, zero
             )
-        if len(self.parts) == 1:
-            return FrameOverlaps(*self.parts[0])
-        cols = {k: [] for k in range(12)}
-        base_pairs = base_a = base_b = 0
-        for k, p in enumerate(self.parts):
-            for c in (0, 1, 2, 7, 10):
-                cols[c].append(p[c])
-            cols[6].append(p[6])
-            cols[9].append(p[9])
-            cols[3].append(p[3] + base_a)
-            cols[4].append(p[4] + base_b)
-            # Offsets: each part starts at 0; drop that 0 after the first part.
-            start = 0 if k == 0 else 1
-            cols[5].append(p[5][start:] + base_pairs)
-            cols[8].append(p[8][start:] + base_a)
-            cols[11].append(p[11][start:] + base_b)
-            base_pairs += len(p[2])
-            base_a += len(p[6])
-            base_b += len(p[9])
-        return FrameOverlaps(*(np.concatenate(cols[k]) for k in range(12)))
+        return FrameOverlaps.concatenate([FrameOverlaps(*part) for part in self.parts])
 
 
 def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1) -> Overlap:

@@ -7,7 +7,8 @@ it as the cell's value, or pass ``ax=`` to draw into a pyplot figure of your own
 
 References
 ----------
-.. [1] The seed paper (see :mod:`segconsist.consistency`): figures 2, 3, 4, 9 and 10.
+.. [1] ``docs/method.md``, "Reading the curves"; the source paper (see
+   :mod:`segconsist.consistency`) draws the same curves and crops in its figures.
 """
 
 from __future__ import annotations
@@ -82,7 +83,7 @@ def plot_series(
 
     References
     ----------
-    .. [1] The seed paper, figures 3 and 10.
+    .. [1] ``docs/method.md``, "Reading the curves".
 
     Examples
     --------
@@ -90,7 +91,7 @@ def plot_series(
     >>> plot_series(c, 7, weak=True, path="object7.png")  # doctest: +SKIP
     """
     rows = consistency.series(object)
-    stretches = consistency.good_stretches(threshold, min_frames)
+    stretches = consistency.good_stretches(threshold, min_frames=min_frames)
     stretches = stretches[stretches["object"].to_numpy() == object]
     if ax is None:
         fig = _figure((8, 3.5))
@@ -237,7 +238,7 @@ def plot_overlay(
 
     References
     ----------
-    .. [1] The seed paper, figures 2, 4 and 9.
+    .. [1] ``docs/method.md``, "Good stretches and the review list" (the crops' colours).
 
     Examples
     --------

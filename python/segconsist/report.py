@@ -308,10 +308,6 @@ def _draw_curve(job: tuple[str, int, float, int]) -> None:
     from .plot import plot_series
 
     path, obj, threshold, min_frames = job
-    if os.environ.get("SEGCONSIST_TEST_CURVE_DELAY"):  # a test hook: time to send a signal
-        import time
-
-        time.sleep(float(os.environ["SEGCONSIST_TEST_CURVE_DELAY"]))
     with atomic_path(Path(path), durable=False) as tmp:
         plot_series(
             _worker_consistency,

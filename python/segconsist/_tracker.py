@@ -1,21 +1,24 @@
 """Tracker output as label frames: MOT-challenge boxes and polygons, parsed and drawn.
 
-Used by :func:`segconsist.io.open_frames` for ``format="mot"`` and ``format="polygons"``; the
-rules (coordinates, overlaps, the JSON schema) are documented there.
+Used by :func:`segconsist.io.open_frames` for ``format="mot"`` and ``format="polygons"`` (through
+:func:`tracker_frames`); the rules (coordinates, overlaps, the JSON schema) are documented there.
+This room knows nothing of frame sources, so that :mod:`segconsist.io` imports it without a
+circle.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .io import FrameReadError
+from ._errors import FrameReadError
 
 #: Ways to decide which of two overlapping objects is drawn on top.
 ORDERS = ("file", "smaller", "bottom")
@@ -237,3 +240,33 @@ def draw_polygons(
         for ring in rings:
             draw.polygon([(float(x), float(y)) for x, y in ring], fill=int(object_id))
     return np.asarray(canvas).astype(np.uint32)
+
+
+def tracker_frames(
+    path: Path,
+    format: str,
+    *,
+    order: str,
+    min_conf: float | None,
+    origin: int,
+    span: tuple[int, int] | None,
+) -> tuple[dict[int, list], list[int], Callable]:
+    """Parse a MOT or polygon file: its objects per frame, the frame numbers it covers, and
+    the function that draws one frame's objects into a label image of a given shape."""
+    if order not in ORDERS:
+        raise ValueError(f"order={order!r}: expected one of {', '.join(ORDERS)}")
+    if format == "mot":
+        objects = read_mot(path, min_conf=min_conf, origin=origin)
+        draw = functools.partial(draw_boxes, order=order)
+        numbers = list(range(min(objects), max(objects) + 1)) if objects else []
+    else:
+        objects = read_polygons(path)
+        draw = functools.partial(draw_polygons, order=order)
+        numbers = sorted(objects)
+    if span is not None:
+        first, last = (int(bound) for bound in span)
+        numbers = list(range(first, last + 1))
+        objects = {number: items for number, items in objects.items() if first <= number <= last}
+    if not numbers:
+        raise FrameReadError(f"{path}: holds no frames")
+    return objects, numbers, draw

@@ -1,0 +1,247 @@
+"""Opening the inputs of a comparison: A, B, the mask and the speeds, checked before any work.
+
+Also the two keys of the output folder's journal: :func:`table_key` hashes everything the
+per-frame tables depend on (a stored chunk is reused only under the same key) and
+:func:`final_key` what only the analysis of the whole sequence depends on.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._errors import ComparisonError
+from ._journal import SCHEMA
+from ._settings import Settings, is_path
+
+
+@dataclass
+class Inputs:
+    source_a: Any
+    source_b: Any
+    numbers: np.ndarray  # the paired frame numbers, in order
+    only_a: np.ndarray
+    only_b: np.ndarray
+    shape: tuple[int, int]
+    mask: np.ndarray | None
+    speeds: Any  # pandas.DataFrame or None
+
+
+def _open_options(
+    path: Any, *, format, pattern, offset, settings: Settings, shape=None
+) -> dict[str, Any]:
+    """The keywords of open_frames for one side (the dask workers open it with them too)."""
+    options: dict[str, Any] = dict(format=format, offset=offset)
+    if pattern is not None:
+        options["pattern"] = pattern
+    guessed = format
+    if guessed is None and is_path(path):
+        suffix = Path(path).suffix.lower()
+        guessed = {".txt": "mot", ".csv": "mot", ".json": "polygons"}.get(suffix)
+    if guessed in ("mot", "polygons"):
+        options.update(shape=shape, order=settings.draw_order)
+        if guessed == "mot":
+            options.update(origin=settings.mot_origin, min_conf=settings.mot_min_conf)
+    return options
+
+
+def side_options(settings: Settings, side: str, shape=None) -> dict[str, Any]:
+    return _open_options(
+        getattr(settings, side),
+        format=getattr(settings, f"format_{side}"),
+        pattern=getattr(settings, f"pattern_{side}"),
+        offset=getattr(settings, f"offset_{side}"),
+        settings=settings,
+        shape=shape,
+    )
+
+
+def _frames_of(value: Any, side: str) -> Any:
+    """What open_frames reads: a list or iterator of frames becomes one (T, H, W) stack."""
+    from .io import FrameSource
+
+    if is_path(value) or isinstance(value, FrameSource) or hasattr(value, "shape"):
+        return value
+    try:
+        frames = [np.asarray(frame) for frame in value]
+    except TypeError:
+        raise TypeError(
+            f"{side.upper()}: a {type(value).__name__} is no segmentation; pass a path, an array, "
+            "a FrameSource or an iterable of frames"
+        ) from None
+    if not frames:
+        raise ComparisonError(f"{side.upper()}: the iterable holds no frames")
+    shapes = {frame.shape for frame in frames}
+    if len(shapes) > 1:
+        raise ComparisonError(f"{side.upper()}: frames of different shapes {sorted(shapes)}")
+    return np.stack(frames)
+
+
+def _open_source(settings: Settings, side: str, shape=None):
+    from .io import open_frames
+
+    value = _frames_of(getattr(settings, side), side)
+    source = open_frames(value, **side_options(settings, side, shape))
+    if settings.frames is not None:
+        source = source.select(slice(*settings.frames))
+    return source
+
+
+def _read_mask(mask: Any, shape: tuple[int, int]) -> np.ndarray:
+    if not is_path(mask):
+        values = np.asarray(mask)
+        where = f"mask (an array of shape {values.shape})"
+    else:
+        path, file = os.fspath(mask), Path(mask)
+        where = f"--mask {path}"
+        if not file.is_file():
+            raise ComparisonError(f"--mask {path}: no such file")
+        try:
+            if file.suffix.lower() == ".npy":
+                values = np.load(file, allow_pickle=False)
+            else:
+                from PIL import Image
+
+                with Image.open(file) as image:
+                    plain = image.mode in ("1", "L", "P", "I", "I;16")
+                    values = np.asarray(image if plain else image.convert("L"))
+        except Exception as error:  # any decoder error means the file is unreadable
+            raise ComparisonError(
+                f"--mask {path}: cannot read it as an image or .npy ({error})"
+            ) from None
+        if values.ndim == 3:
+            values = values.any(axis=2)
+    if values.shape != tuple(shape):
+        shown = where if is_path(mask) else "mask"
+        raise ComparisonError(
+            f"{shown} has shape {values.shape}, but the frames have shape {tuple(shape)}"
+        )
+    return np.ascontiguousarray(values != 0)
+
+
+def _read_speeds(speeds: Any):
+    import pandas as pd
+
+    if is_path(speeds):
+        path, file = os.fspath(speeds), Path(speeds)
+        where = f"--speeds {path}"
+        if not file.is_file():
+            raise ComparisonError(f"{where}: no such file")
+        try:
+            speeds = pd.read_csv(file)
+        except Exception as error:
+            raise ComparisonError(f"{where}: cannot read it as CSV ({error})") from None
+    elif isinstance(speeds, pd.DataFrame):
+        where = "speeds"
+    else:
+        raise TypeError(f"speeds={type(speeds).__name__}: expected a CSV path or a DataFrame")
+    missing = {"frame", "object", "speed"} - set(speeds.columns)
+    if missing:
+        raise ComparisonError(
+            f"{where}: needs columns frame, object, speed; it has "
+            f"{', '.join(map(str, speeds.columns)) or 'none'}"
+        )
+    for column in ("frame", "object", "speed"):
+        if not pd.api.types.is_numeric_dtype(speeds[column]):
+            raise ComparisonError(f"{where}: column {column} must hold numbers")
+    return speeds[["frame", "object", "speed"]]
+
+
+def open_inputs(settings: Settings) -> Inputs:
+    from .io import pair_frames, read_pairs
+
+    try:
+        source_b = _open_source(settings, "b")
+        source_a = _open_source(settings, "a", shape=tuple(source_b.shape))
+        numbers, only_a, only_b = pair_frames(source_a, source_b, strict=settings.strict)
+        # Read one pair now: a wrong dtype or shape fails before anything is written.
+        first = int(numbers[0])
+        for _, frame_a, _ in read_pairs(source_a, source_b, [first], threads=1):
+            shape = tuple(int(size) for size in frame_a.shape)
+    except (ValueError, TypeError) as error:  # FrameReadError, and options that do not apply
+        raise ComparisonError(str(error)) from None
+    mask = None if settings.mask is None else _read_mask(settings.mask, shape)
+    speeds = None if settings.speeds is None else _read_speeds(settings.speeds)
+    return Inputs(source_a, source_b, numbers, only_a, only_b, shape, mask, speeds)
+
+
+def _described(value: Any) -> Any:
+    """A path as an absolute path; an array by a digest of its values; else what it is."""
+    if is_path(value):
+        return str(Path(value).resolve())
+    if isinstance(value, np.ndarray):
+        digest = hashlib.sha256(repr((value.shape, value.dtype.str)).encode())
+        digest.update(np.ascontiguousarray(value).tobytes())
+        return f"array {value.shape} {value.dtype} sha256:{digest.hexdigest()}"
+    return f"in memory: {type(value).__name__}"
+
+
+def table_key(settings: Settings, inputs: Inputs) -> tuple[str, dict[str, Any]]:
+    """The hash of everything the per-frame tables depend on, and what went into it."""
+    from ._core import __version__
+
+    described = {
+        "schema": SCHEMA,
+        "version": __version__,
+        "a": _described(settings.a),
+        "b": _described(settings.b),
+        "frames": hashlib.sha256(inputs.numbers.astype("<i8").tobytes()).hexdigest(),
+        "mask": None
+        if inputs.mask is None
+        else hashlib.sha256(np.packbits(inputs.mask).tobytes()).hexdigest(),
+    }
+    for name in (
+        "format_a",
+        "format_b",
+        "pattern_a",
+        "pattern_b",
+        "offset_a",
+        "offset_b",
+        "mot_origin",
+        "mot_min_conf",
+        "draw_order",
+        "ignore_a",
+        "ignore_b",
+        "background_a",
+        "background_b",
+        "foreground_a",
+        "components",
+        "link",
+        "min_size",
+        "connectivity",
+        "link_min_iou",
+        "link_min_overlap",
+        "chunk_frames",
+    ):
+        value = getattr(settings, name)
+        described[name] = list(value) if isinstance(value, tuple) else value
+    text = json.dumps(described, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest(), described
+
+
+def final_key(settings: Settings, inputs: Inputs) -> str:
+    speeds = None
+    if is_path(settings.speeds):
+        speeds = hashlib.sha256(Path(settings.speeds).read_bytes()).hexdigest()
+    elif inputs.speeds is not None:
+        speeds = inputs.speeds.to_csv(index=False)
+        speeds = hashlib.sha256(speeds.encode()).hexdigest()
+    described = dict(
+        threshold=settings.threshold,
+        min_frames=settings.min_frames,
+        speeds=speeds,
+        review_crops=settings.review_crops,
+        crops_per_stretch=settings.crops_per_stretch,
+        object_figures=settings.object_figures,
+        title=settings.title,
+        notes=settings.notes,
+    )
+    if not settings.figures:  # only then, so that the key of a run with figures is unchanged
+        described["figures"] = False
+    return hashlib.sha256(json.dumps(described, sort_keys=True).encode()).hexdigest()

@@ -1,0 +1,238 @@
+"""Table 1 of the consistency test: a category for every potential tracking step.
+
+Every (frame, object) row of a :class:`~segconsist.Consistency` table is a potential tracking
+step; it is good (A), standing (B), stopping or starting (C), a segmentation problem (D) or
+other (E), by the rules and defaults listed in ``docs/method.md`` and in
+:meth:`Consistency.classify`. :meth:`Consistency.summary` counts them per object and in total.
+The methods of :class:`~segconsist.Consistency` check their arguments and call these functions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+#: The categories of Table 1, in its order (A to E).
+CATEGORIES = ("good", "standing", "stopping_starting", "segmentation_problem", "other")
+#: How an object's track ended, in the summary's ``ended`` column.
+END_REASONS = ("end of sequence", "left field of view", "lost")
+
+
+def speed_per_row(table, speed):
+    """The caller's speeds aligned with the table rows (NaN where unknown)."""
+    import pandas as pd
+
+    n = len(table)
+    if speed is None:
+        return np.full(n, np.nan)
+    if isinstance(speed, pd.DataFrame):
+        if {"frame", "object", "speed"} <= set(speed.columns):
+            long = speed[["frame", "object", "speed"]]
+        elif "speed" in speed.columns and speed.index.nlevels == 2:
+            long = speed["speed"].rename_axis(["frame", "object"]).reset_index()
+        else:
+            raise ValueError(
+                "a speed DataFrame needs columns frame, object, speed; "
+                f"got columns {list(speed.columns)}"
+            )
+    elif isinstance(speed, pd.Series):
+        if speed.index.nlevels != 2:
+            raise ValueError("a speed Series needs a (frame, object) MultiIndex")
+        long = speed.rename("speed").rename_axis(["frame", "object"]).reset_index()
+    elif isinstance(speed, Mapping):
+        long = _speed_from_mapping(table, speed)
+    else:
+        raise TypeError(
+            "speed must be None, a DataFrame (frame, object, speed), a Series indexed by "
+            f"(frame, object), or a mapping object -> speeds; got {type(speed).__name__}"
+        )
+    try:
+        values = np.asarray(long["speed"], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"speeds must be numbers, got dtype {long['speed'].dtype}") from None
+    if long.duplicated(["frame", "object"]).any():
+        raise ValueError("speed gives more than one value for some (frame, object)")
+    keys = pd.DataFrame(
+        {
+            "frame": table["frame"].to_numpy(),
+            "object": table["object"].to_numpy().astype(np.int64),
+        }
+    )
+    long = pd.DataFrame(
+        {
+            "frame": np.asarray(long["frame"]).astype(np.int64),
+            "object": np.asarray(long["object"]).astype(np.int64),
+            "speed": values,
+        }
+    )
+    merged = keys.merge(long, how="left", on=["frame", "object"])
+    return merged["speed"].to_numpy(dtype=np.float64, na_value=np.nan)
+
+
+def _speed_from_mapping(table, speed):
+    import pandas as pd
+
+    objects = table["object"].to_numpy()
+    frames = table["frame"].to_numpy()
+    parts = []
+    for obj, values in speed.items():
+        if isinstance(values, pd.Series):
+            part = pd.DataFrame({"frame": values.index.to_numpy(), "speed": values.to_numpy()})
+        elif isinstance(values, Mapping):
+            part = pd.DataFrame({"frame": list(values.keys()), "speed": list(values.values())})
+        elif np.ndim(values) == 0:
+            # one speed for the whole track (e.g. a parked car)
+            own = frames[objects == obj]
+            part = pd.DataFrame({"frame": own, "speed": np.full(own.size, float(values))})
+        else:
+            own = frames[objects == obj]
+            values = np.asarray(values, dtype=np.float64)
+            if values.shape != own.shape:
+                raise ValueError(
+                    f"speed for object {obj!r} has {values.size} values, the object is "
+                    f"present in {own.size} frames (pass a Series or dict keyed by frame to "
+                    "give speeds for some frames only)"
+                )
+            part = pd.DataFrame({"frame": own, "speed": values})
+        part["object"] = obj
+        parts.append(part)
+    if not parts:
+        return pd.DataFrame({"frame": [], "object": [], "speed": np.zeros(0)})
+    return pd.concat(parts, ignore_index=True)
+
+
+def _neighbours(objects, frame_index, offset, reach):
+    """Rows ``offset`` positions away that hold the same object within ``reach`` frames."""
+    n = objects.size
+    rows = np.arange(max(0, -offset), min(n, n - offset))
+    other = rows + offset
+    same = (objects[other] == objects[rows]) & (
+        np.abs(frame_index[other] - frame_index[rows]) <= reach
+    )
+    return other[same], rows[same]
+
+
+def categories(
+    table, good, speeds, order, frame_index, *, column, standing_speed, change, window, area_drop
+):
+    """The category of every row of a consistency table (see :meth:`Consistency.classify`).
+
+    ``good`` and ``speeds`` are per row of ``table``; ``order`` sorts the rows by (object,
+    frame) and ``frame_index`` gives each row's frame position; the caller checked the options.
+    """
+    import pandas as pd
+
+    objects = table["object"].to_numpy()[order]
+    frame_index = frame_index[order]
+    n = order.size
+    speed_s = speeds[order]
+    area_s = table["area"].to_numpy()[order].astype(np.float64)
+
+    # Windows over the rows of one object: rows are sorted by (object, frame) and frames are
+    # unique per object, so every frame within h frames lies within h rows.
+    half = window // 2
+    high = speed_s.copy()
+    low = speed_s.copy()
+    for offset in range(-half, half + 1):
+        if offset == 0:
+            continue
+        other, same = _neighbours(objects, frame_index, offset, half)
+        high[same] = np.fmax(high[same], speed_s[other])
+        low[same] = np.fmin(low[same], speed_s[other])
+    speed_change = np.where(np.isnan(speed_s), np.nan, high - low)
+
+    reference = np.full(n, -np.inf)
+    for lag in range(1, window + 1):
+        other, same = _neighbours(objects, frame_index, -lag, window)
+        reference[same] = np.maximum(reference[same], area_s[other])
+    dropped_s = area_s < (1.0 - area_drop) * reference
+
+    slow_s = speed_s < standing_speed
+    changing_s = speed_change >= change
+    category_s = np.full(n, CATEGORIES.index("segmentation_problem"), dtype=np.int8)
+    touches = table["touches_border"].to_numpy()[order]
+    category_s[touches | dropped_s] = CATEGORIES.index("other")
+    category_s[slow_s & changing_s] = CATEGORIES.index("stopping_starting")
+    category_s[slow_s & ~changing_s] = CATEGORIES.index("standing")
+    category_s[good[order]] = CATEGORIES.index("good")
+
+    category = np.empty(n, dtype=np.int8)
+    category[order] = category_s
+    dropped = np.empty(n, dtype=bool)
+    dropped[order] = dropped_s
+    change_rows = np.empty(n)
+    change_rows[order] = speed_change
+    return pd.DataFrame(
+        {
+            "frame": table["frame"].to_numpy(),
+            "object": table["object"].to_numpy(),
+            column: table[column].to_numpy(),
+            "speed": speeds,
+            "speed_change": change_rows,
+            "touches_border": table["touches_border"].to_numpy(),
+            "area_dropped": dropped,
+            "category": pd.Categorical.from_codes(category, categories=list(CATEGORIES)),
+        }
+    )
+
+
+def table1(classes, order, frame_index, starts, *, n_frames, frame_numbers):
+    """Table 1 from the categories of :func:`categories` (see :meth:`Consistency.summary`).
+
+    ``order`` sorts the rows by (object, frame), ``frame_index`` gives each row's frame position
+    and ``starts`` the first sorted row of each object; ``n_frames`` and ``frame_numbers`` are
+    the sequence's.
+    """
+    import pandas as pd
+
+    objects = classes["object"].to_numpy()[order]
+    frame_index = frame_index[order]
+    codes = classes["category"].cat.codes.to_numpy()[order]
+    touches = classes["touches_border"].to_numpy()[order]
+    ends = np.append(starts[1:], objects.size)[: starts.size] - 1
+    object_id = np.repeat(np.arange(starts.size), np.diff(np.append(starts, objects.size)))
+    counts = np.zeros((starts.size, len(CATEGORIES)), dtype=np.int64)
+    np.add.at(counts, (object_id, codes), 1)
+
+    last = frame_index[ends]
+    ended = np.where(
+        last == n_frames - 1,
+        END_REASONS[0],
+        np.where(touches[ends], END_REASONS[1], END_REASONS[2]),
+    )
+    rows = {
+        "first_frame": frame_numbers[frame_index[starts]].tolist(),
+        "last_frame": frame_numbers[last].tolist(),
+        "ended": ended.tolist(),
+        "n_frames": (ends - starts + 1).tolist(),
+    }
+    for k, name in enumerate(CATEGORIES):
+        rows[name] = counts[:, k].tolist()
+    index = objects[starts].tolist()
+
+    total = counts.sum(axis=0)
+    n_steps = int(total.sum())
+    standing = int(total[CATEGORIES.index("standing")])
+    base = n_steps - standing
+
+    def percent(count, of):
+        return round(100.0 * count / of, 1) if of else float("nan")
+
+    extra = {
+        "total": [None, None, None, n_steps] + total.tolist(),
+        "percent": [None, None, None, percent(n_steps, n_steps)]
+        + [percent(c, n_steps) for c in total],
+        "percent without standing": [None, None, None, percent(base, base)]
+        + [
+            float("nan") if name == "standing" else percent(c, base)
+            for name, c in zip(CATEGORIES, total)
+        ],
+    }
+    columns = list(rows)
+    body = {name: rows[name] + [extra[key][k] for key in extra] for k, name in enumerate(columns)}
+    result = pd.DataFrame({name: pd.Series(values, dtype=object) for name, values in body.items()})
+    result.index = pd.Index(index + list(extra), dtype=object, name="object")
+    result.attrs["n_steps"] = n_steps
+    result.attrs["n_steps_without_standing"] = base
+    return result

@@ -1,0 +1,889 @@
+"""The comparison job: two segmentations of the same frames in, the consistency test out.
+
+:func:`compare` reads two sequences of label frames (anything :func:`segconsist.io.open_frames`
+reads: folders of PNG/TIFF, multi-page TIFF, .npy/.npz stacks, zarr arrays, arrays in memory,
+or tracker output as MOT boxes or polygons), pairs them by frame number, counts the contingency
+table of every pair, and runs the consistency analysis of the whole sequence (see
+``docs/method.md``). With ``out`` it also writes the tables, figures and the report, and keeps a
+journal of finished chunks of frames so that an interrupted run resumes where it stopped
+(:mod:`segconsist._journal`); everything that spans frames is computed from all the chunks at
+the end, so a resumed run writes exactly what an uninterrupted one would. The ``segconsist
+compare`` command is this function behind argparse.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._edges import edge_coordinates
+from ._errors import ComparisonError, FrameReadError
+from ._inputs import Inputs, final_key, open_inputs, side_options, table_key
+from ._journal import (
+    CHUNK_FRAMES,
+    FrameTables,
+    OutputFolder,
+    StoredTables,
+    chunk_identities,
+    chunks_of,
+    now,
+)
+from ._settings import Settings, check, import_dask, is_path, python_call, replaced, shown
+from .overlap import overlap, usable_cores
+
+__all__ = ["Comparison", "ComparisonError", "Interrupted", "Settings", "compare"]
+
+#: The dask tasks leave this label out of A's edge labels: no frame holds it (it lies outside
+#: every integer dtype), so the edge labels, and what touches the edge, are the local path's.
+_NO_LABEL = 2**64
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM in the command) during :func:`compare`: the finished chunks are kept.
+
+    A ``KeyboardInterrupt``, so that it stops a caller as Ctrl-C does; its message says how
+    many frames the output folder keeps and that calling again resumes.
+    """
+
+
+# ----------------------------------------------------------------------------------------------
+# Settings
+
+
+# ----------------------------------------------------------------------------------------------
+# Messages and progress
+
+
+def say(message: str, *, quiet: bool = False) -> None:
+    """A progress message on standard error, as the command prints it."""
+    if not quiet:
+        print(f"segconsist: {message}", file=sys.stderr, flush=True)
+
+
+def _bar_width() -> dict[str, Any]:
+    """tqdm's width options: follow the terminal, or 100 columns where it reports none."""
+    try:
+        columns = os.get_terminal_size(sys.stderr.fileno()).columns
+    except (OSError, ValueError, AttributeError):
+        columns = 0
+    return {"dynamic_ncols": True} if columns > 0 else {"ncols": 100, "nrows": 24}
+
+
+def _in_notebook() -> bool:
+    shell = sys.modules.get("IPython")
+    ipython = getattr(shell, "get_ipython", lambda: None)() if shell else None
+    return ipython is not None and "IPKernelApp" in getattr(ipython, "config", {})
+
+
+class _CallbackBar:
+    """The bar's interface over a ``progress(done, total)`` callable."""
+
+    def __init__(self, callback: Callable[[int, int], Any], total: int, initial: int):
+        self.callback, self.total, self.done = callback, total, initial
+        callback(initial, total)
+
+    def update(self, count: int) -> None:
+        self.done += count
+        self.callback(self.done, self.total)
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(total: int, initial: int, progress: Any):
+    if callable(progress) and not isinstance(progress, bool):
+        return _CallbackBar(progress, total, initial)
+    options: dict[str, Any] = dict(total=total, initial=initial, unit="frame", desc="comparing")
+    if progress is None and _in_notebook():
+        try:
+            from tqdm.notebook import tqdm as notebook_bar
+
+            return notebook_bar(**options)
+        except ImportError:  # no ipywidgets: the text bar
+            progress = True
+    from tqdm import tqdm
+
+    # disable=None: tqdm shows the bar only on a terminal
+    disable = {None: None, True: False, False: True}[progress]
+    return tqdm(disable=disable, file=sys.stderr, smoothing=0.1, **options, **_bar_width())
+
+
+# ----------------------------------------------------------------------------------------------
+# Opening the inputs
+
+
+# ----------------------------------------------------------------------------------------------
+# Computing the per-frame tables
+
+
+class Scorer:
+    """The per-frame work: objects of A, the contingency table, which objects touch the edge."""
+
+    def __init__(self, settings: Settings, inputs: Inputs):
+        self.objects = settings.objects_of_a()
+        self.mask = inputs.mask
+        self.ignore_b = list(settings.ignore_b)
+        # The edge of the view is the same in every frame: find its pixels once.
+        self.edge = edge_coordinates(inputs.shape, inputs.mask)
+
+    def __call__(self, number: int, raw_a: np.ndarray, frame_b: np.ndarray, tables: FrameTables):
+        objects, mapping = self.objects(raw_a)
+        table = overlap(
+            objects,
+            frame_b,
+            ignore_a=self.objects.ignore_labels,
+            ignore_b=self.ignore_b,
+            mask=self.mask,
+            threads=1,
+        )
+        on_edge = np.unique(objects[self.edge])
+        touching = np.isin(np.asarray(table.labels_a), on_edge)
+        tables.add(number, table, touching, mapping)
+
+
+def _workers(threads: int | None) -> int:
+    return usable_cores() if threads is None else threads
+
+
+def _score_chunks(
+    settings: Settings,
+    inputs: Inputs,
+    chunks: Sequence[np.ndarray],
+    todo: Sequence[int],
+    bar,
+    finished: Callable[[int, dict[str, np.ndarray]], None],
+    restore: Callable[[int], dict[str, np.ndarray]] | None = None,
+) -> None:
+    """Score the frames of the chunks in ``todo`` (in order) and hand each chunk's arrays to
+    ``finished(index, arrays)`` as it ends. ``restore(index)`` gives a stored chunk, from whose
+    state the linker continues when the chunk before ``index`` was not computed here."""
+    if settings.dask or settings.scheduler is not None:
+        _score_on_dask(settings, inputs, chunks, todo, bar, finished)
+        return
+    from .io import read_pairs
+
+    scorer = Scorer(settings, inputs)
+    wanted = np.concatenate([chunks[index] for index in todo])
+    threads = _workers(settings.threads)
+    # a deep read-ahead, so that decoding goes on while a chunk is written
+    pairs = read_pairs(
+        inputs.source_a, inputs.source_b, wanted, threads=threads, window=16 * threads
+    )
+    with contextlib.closing(pairs):
+        computed = None  # the chunk scored last: the linker continues from it
+        for index in todo:
+            if scorer.objects.linker is not None and index > 0 and computed != index - 1:
+                scorer.objects.restore(restore(index - 1))
+            tables = FrameTables()
+            for number in chunks[index]:
+                got, frame_a, frame_b = next(pairs)
+                if got != number:  # read_pairs yields in the order asked
+                    raise RuntimeError(f"read frame {got} where {number} was expected")
+                scorer(got, frame_a, frame_b, tables)
+                bar.update(1)
+            arrays = tables.arrays()
+            arrays.update(scorer.objects.state())
+            finished(index, arrays)
+            computed = index
+
+
+def _score_on_dask(settings, inputs, chunks, todo, bar, finished) -> None:
+    """The chunks in todo as dask.distributed tasks (one per chunk), handed on as they arrive."""
+    flag = "--dask" if settings.dask else "--scheduler"
+    iter_overlaps_from_sources = import_dask(flag)
+    objects = settings.objects_of_a()
+    # The workers open the sources themselves, from absolute paths and the same keywords;
+    # `frames` needs no selection there, the chunks name the frames.
+    parts = iter_overlaps_from_sources(
+        str(Path(settings.a).resolve()),
+        str(Path(settings.b).resolve()),
+        [chunks[index] for index in todo],
+        open_a=side_options(settings, "a", shape=tuple(inputs.source_b.shape)),
+        open_b=side_options(settings, "b"),
+        ignore_a=objects.ignore_labels,
+        ignore_b=list(settings.ignore_b),
+        mask=inputs.mask,
+        background_a=_NO_LABEL,
+        objects_a=None if settings.mode == "labels" else objects.objects,
+        scheduler=settings.scheduler,
+        local=settings.dask,
+        workers=settings.threads,
+    )
+    with contextlib.closing(parts):
+        for index, part in zip(todo, parts):
+            expected = [int(number) for number in chunks[index]]
+            if list(part.numbers) != expected:
+                raise RuntimeError(f"dask returned frames {part.numbers[:3]}... for chunk {index}")
+            tables = FrameTables()
+            for t, number in enumerate(part.numbers):
+                table = part.frame_overlaps[t]
+                touching = np.isin(np.asarray(table.labels_a), part.border_labels[t])
+                tables.add(number, table, touching, None)
+                bar.update(1)
+            finished(index, tables.arrays())
+
+
+# ----------------------------------------------------------------------------------------------
+# The analysis of the whole sequence
+
+
+@dataclass
+class Analysis:
+    consistency: Any
+    table: Any  # the per-(frame, object) table with categories
+    summary: Any
+    review: Any
+
+
+def _analyse(settings: Settings, inputs: Inputs, tables: StoredTables) -> Analysis:
+    from .consistency import consistency_from_overlaps
+
+    result = consistency_from_overlaps(
+        tables.frame_overlaps,
+        background_a=settings.objects_of_a().background_label,
+        background_b=settings.background_b,
+        frame_numbers=tables.numbers,
+        frame_shape=inputs.shape,
+        border_touch=tables.touching,
+    )
+    options = dict(threshold=settings.threshold, min_frames=settings.min_frames)
+    try:
+        classes = result.classify(inputs.speeds, **options)
+    except (ValueError, TypeError) as error:
+        if inputs.speeds is None:
+            raise
+        where = f"--speeds {settings.speeds}" if is_path(settings.speeds) else "speeds"
+        raise ComparisonError(f"{where}: {error}") from None
+    table = result.table.copy()
+    table["category"] = classes["category"].to_numpy()
+    if inputs.speeds is not None:
+        table["speed"] = classes["speed"].to_numpy()
+    table["area_dropped"] = classes["area_dropped"].to_numpy()
+    summary = result.summary(inputs.speeds, **options)
+    review = result.review_list(**options)
+    return Analysis(result, table, summary, review)
+
+
+class FrameReader:
+    """Reads frames again (for the crops): A's objects as compared, and B."""
+
+    def __init__(self, settings: Settings, inputs: Inputs, tables: StoredTables):
+        self.inputs = inputs
+        self.threads = settings.threads
+        self.objects = settings.objects_of_a()
+        self.tables = tables
+        self.position = {int(n): k for k, n in enumerate(tables.numbers)}
+        self.ignore_b = np.array(settings.ignore_b, dtype=np.int64)
+        self.background_b = settings.background_b
+
+    def __call__(self, numbers: Sequence[int]):
+        """Yield (number, A's objects, B) as the table saw them: uncounted pixels blanked."""
+        from .io import read_pairs
+
+        pairs = read_pairs(
+            self.inputs.source_a, self.inputs.source_b, numbers, threads=self.threads
+        )
+        with contextlib.closing(pairs):
+            for number, raw_a, frame_b in pairs:
+                yield (number,) + self._as_compared(number, raw_a, frame_b)
+
+    def _as_compared(self, number: int, raw_a: np.ndarray, frame_b: np.ndarray):
+        keys, ids = self.tables.mapping(self.position[number])
+        objects = self.objects.replay(raw_a, keys, ids)
+        counted = np.ones(objects.shape, dtype=bool)
+        if self.inputs.mask is not None:
+            counted &= self.inputs.mask
+        ignore_a = self.objects.ignore_labels
+        if ignore_a:
+            counted &= ~np.isin(objects, ignore_a)
+        if self.ignore_b.size:
+            counted &= ~np.isin(frame_b, self.ignore_b)
+        # Blank what the table did not count, so that the crop's |B_j| is the table's.
+        objects = np.where(counted, objects, self.objects.background_label)
+        frame_b = np.where(counted, frame_b, self.background_b)
+        return objects, frame_b
+
+
+def _run_info(settings: Settings, inputs: Inputs, created: str | None) -> dict[str, Any]:
+    from ._core import __version__
+
+    numbers = inputs.numbers
+    shown_a, shown_b = (shown(settings.a), shown(settings.b))
+    return {
+        "title": settings.title or f"segconsist: {shown_a} against {shown_b}",
+        "a": shown_a,
+        "b": shown_b,
+        "command": settings.command,
+        "version": __version__,
+        "n_frames": int(len(numbers)),
+        "first_frame": int(numbers[0]),
+        "last_frame": int(numbers[-1]),
+        "frame_shape": tuple(inputs.shape),
+        "only_a": [int(n) for n in inputs.only_a],
+        "only_b": [int(n) for n in inputs.only_b],
+        "threshold": settings.threshold,
+        "min_frames": settings.min_frames,
+        "speeds": None if settings.speeds is None else shown(settings.speeds),
+        "notes": list(settings.notes),
+        "created": created,
+        "finished": now(),
+        "options": {
+            "objects of A": settings.mode,
+            "ignore A": list(settings.ignore_a),
+            "ignore B": list(settings.ignore_b),
+            "background A": settings.background_a,
+            "background B": settings.background_b,
+            "foreground A": list(settings.foreground_a),
+            "min size": settings.min_size,
+            "mask": None if settings.mask is None else shown(settings.mask),
+        },
+    }
+
+
+def _write_report(
+    settings: Settings,
+    inputs: Inputs,
+    tables: StoredTables,
+    analysis: Analysis,
+    path: Path,
+    created: str | None,
+) -> list[str]:
+    from . import report
+
+    say("writing tables, figures and the report", quiet=settings.quiet)
+    path.mkdir(parents=True, exist_ok=True)
+    figures = settings.figures
+    return report.write_outputs(
+        path,
+        analysis=analysis,
+        read_frames=FrameReader(settings, inputs, tables),
+        threshold=settings.threshold,
+        min_frames=settings.min_frames,
+        review_crops=settings.review_crops if figures else 0,
+        crops_per_stretch=settings.crops_per_stretch,
+        object_figures=settings.object_figures if figures else 0,
+        background_b=settings.background_b,
+        info=_run_info(settings, inputs, created),
+        workers=_workers(settings.threads),
+        quiet=settings.quiet,
+    )
+
+
+def _finish(settings, inputs, folder: OutputFolder, tables, analysis, final: str) -> list[str]:
+    """Write the outputs into the journal's folder and record them in the manifest."""
+    manifest = folder.manifest
+    manifest["complete"] = False
+    manifest["final_key"] = None
+    folder.save()
+    previous_outputs = set(manifest.get("outputs", []))
+    created = manifest.get("created")
+    written = _write_report(settings, inputs, tables, analysis, folder.path, created)
+    for name in sorted(previous_outputs - set(written)):
+        with contextlib.suppress(OSError):
+            (folder.path / name).unlink()
+    manifest["outputs"] = sorted(written)
+    manifest["complete"] = True
+    manifest["final_key"] = final
+    manifest["finished"] = now()
+    folder.save()
+    return written
+
+
+# ----------------------------------------------------------------------------------------------
+# The result
+
+
+@dataclass
+class Comparison:
+    """What :func:`compare` found, and what it wrote.
+
+    Attributes
+    ----------
+    consistency : Consistency
+        The per-(frame, object) analysis; its methods give stretches, Table 1 and curves.
+    table : pandas.DataFrame
+        ``consistency.table`` with each row's category (and speed, when speeds were given).
+    summary : pandas.DataFrame
+        Table 1: per object and in total (as ``summary.csv``).
+    review : pandas.DataFrame
+        The critical stretches, longest first (as ``review.csv``).
+    frames : ndarray of int64
+        The frame numbers compared (in both A and B); ``only_a``/``only_b`` those skipped.
+    only_a, only_b : ndarray of int64
+        Frame numbers found on one side only.
+    frame_shape : (int, int)
+        The frames' (height, width).
+    settings : Settings
+        Every option the comparison ran with.
+    out : Path or None
+        The output folder, None for a comparison in memory.
+    paths : list of Path
+        The files the comparison (or the last :meth:`report`) wrote, tables and report
+        included; empty in memory.
+    """
+
+    consistency: Any
+    table: Any
+    summary: Any
+    review: Any
+    frames: np.ndarray
+    only_a: np.ndarray
+    only_b: np.ndarray
+    frame_shape: tuple[int, int]
+    settings: Settings
+    out: Path | None
+    paths: list[Path]
+    _inputs: Inputs = field(repr=False)
+    _tables: StoredTables = field(repr=False)
+
+    def __repr__(self) -> str:
+        where = "in memory" if self.out is None else f"in {self.out}"
+        return (
+            f"Comparison({len(self.frames)} frames, {self.consistency.objects.size} objects, "
+            f"{len(self.review)} critical stretches, {where})"
+        )
+
+    def report(self, out: str | os.PathLike | None = None, *, figures: bool | None = None):
+        """Write (again) the tables, figures, crops and ``report.html``.
+
+        Parameters
+        ----------
+        out : str or Path, optional
+            Where to write; default the comparison's own folder (whose manifest then lists
+            the new files). A comparison made in memory needs one.
+        figures : bool, optional
+            Draw the per-object figures and crops (default: as the comparison did).
+
+        Returns
+        -------
+        list of Path
+            The files written.
+        """
+        settings = self.settings
+        if figures is not None:
+            settings = replaced(settings, figures=bool(figures))
+        target = Path(out) if out is not None else self.out
+        if target is None:
+            raise ComparisonError("this comparison was made in memory: pass report(out=DIR)")
+        analysis = Analysis(self.consistency, self.table, self.summary, self.review)
+        if self.out is not None and target.resolve() == Path(self.out).resolve():
+            folder = OutputFolder(target)
+            folder.check(table_key(settings, self._inputs)[0], restart=False, force=False)
+            folder.lock()
+            try:
+                key = final_key(settings, self._inputs)
+                written = _finish(settings, self._inputs, folder, self._tables, analysis, key)
+            finally:
+                folder.unlock()
+        else:
+            written = _write_report(settings, self._inputs, self._tables, analysis, target, None)
+        self.paths = [target / name for name in written]
+        return list(self.paths)
+
+
+# ----------------------------------------------------------------------------------------------
+# The job
+
+
+def _announce(settings: Settings, inputs: Inputs) -> None:
+    numbers = inputs.numbers
+    say(
+        f"{len(numbers)} frames to compare ({numbers[0]}–{numbers[-1]}), "
+        f"{inputs.shape[1]}x{inputs.shape[0]} pixels",
+        quiet=settings.quiet,
+    )
+    for side, skipped in (("A", inputs.only_a), ("B", inputs.only_b)):
+        if len(skipped):
+            shown = ", ".join(str(int(n)) for n in skipped[:10])
+            more = f", ... ({len(skipped)} in all)" if len(skipped) > 10 else ""
+            print(
+                f"segconsist: warning: {len(skipped)} frames are only in {side} and are "
+                f"skipped: {shown}{more}",
+                file=sys.stderr,
+            )
+
+
+def _in_memory(settings: Settings, inputs: Inputs) -> StoredTables:
+    chunks = chunks_of(inputs.numbers, settings.chunk_frames)
+    scored: list[dict[str, np.ndarray]] = []
+    bar = _progress(len(inputs.numbers), 0, settings.progress)
+    try:
+        _score_chunks(
+            settings,
+            inputs,
+            chunks,
+            range(len(chunks)),
+            bar,
+            lambda index, arrays: scored.append(arrays),
+        )
+    except FrameReadError as error:
+        raise ComparisonError(str(error)) from None
+    finally:
+        bar.close()
+    return StoredTables.from_chunks(scored)
+
+
+def _in_folder(settings: Settings, inputs: Inputs) -> tuple[StoredTables, Analysis, list[str]]:
+    """The journaled run: returns the tables, the analysis and the files it wrote."""
+    key, described = table_key(settings, inputs)
+    final = final_key(settings, inputs)
+    folder = OutputFolder(settings.out)
+    action = folder.check(key, restart=settings.restart, force=settings.force)
+    _announce(settings, inputs)
+    folder.lock()
+    try:
+        if action == "restart":
+            folder.clear()
+        folder.remove_stale_temporaries()
+        chunks = chunks_of(inputs.numbers, settings.chunk_frames)
+        identities = chunk_identities(inputs.source_a, inputs.source_b, chunks)
+        manifest = folder.manifest
+        done = folder.done_chunks(identities, prefix=settings.link)
+        if (
+            action == "resume"
+            and len(done) == len(chunks)
+            and manifest.get("complete")
+            and manifest.get("final_key") == final
+            and all((folder.path / name).exists() for name in manifest.get("outputs", []))
+        ):
+            say(
+                f"{settings.out} already holds this comparison (pass --restart to compute it "
+                "again)",
+                quiet=settings.quiet,
+            )
+            tables = folder.load(len(chunks))
+            return tables, _analyse(settings, inputs, tables), list(manifest["outputs"])
+        attempt = folder.start(
+            key,
+            described,
+            command=settings.command,
+            numbers=inputs.numbers,
+            shape=inputs.shape,
+            only_a=inputs.only_a,
+            only_b=inputs.only_b,
+            n_chunks=len(chunks),
+        )
+        _compute_missing(settings, inputs, folder, attempt, chunks, identities)
+        try:
+            tables = folder.load(len(chunks))
+            analysis = _analyse(settings, inputs, tables)
+            if not settings.report:
+                return tables, analysis, []
+            written = _finish(settings, inputs, folder, tables, analysis, final)
+        except KeyboardInterrupt:
+            raise Interrupted(
+                f"interrupted while writing the report; every frame is computed and kept in "
+                f"{settings.out}: run the same command again to write it"
+            ) from None
+        return tables, analysis, written
+    finally:
+        folder.unlock()
+
+
+def _compute_missing(settings, inputs, folder: OutputFolder, attempt, chunks, identities) -> None:
+    """Score the chunks the journal does not hold, writing each as it ends."""
+    done = folder.done_chunks(identities, prefix=settings.link)
+    todo = [index for index in range(len(chunks)) if index not in done]
+
+    def kept() -> int:
+        entries = folder.done_chunks(identities, prefix=settings.link).values()
+        return sum(entry["frames"] for entry in entries)
+
+    if not todo:
+        return
+    frames_done = sum(len(chunks[index]) for index in done)
+    if done:
+        say(
+            f"resuming: {len(done)} of {len(chunks)} chunks ({frames_done} frames) are done",
+            quiet=settings.quiet,
+        )
+    bar = _progress(len(inputs.numbers), frames_done, settings.progress)
+    try:
+        _score_chunks(
+            settings,
+            inputs,
+            chunks,
+            todo,
+            bar,
+            lambda index, arrays: folder.write_chunk(index, arrays, attempt, identities[index]),
+            restore=folder.read_chunk,
+        )
+    except KeyboardInterrupt:
+        raise Interrupted(
+            f"interrupted: {kept()} of {len(inputs.numbers)} frames are kept in "
+            f"{settings.out}; run the same command again to resume"
+        ) from None
+    except FrameReadError as error:
+        frames = kept()
+        note = ""
+        if frames:
+            note = (
+                f" ({frames} frames computed so far are kept in {settings.out}; fix "
+                "the input and run the same command again to resume)"
+            )
+        raise ComparisonError(f"{error}{note}") from None
+    finally:
+        bar.close()
+
+
+def run(settings: Settings) -> Comparison:
+    """The job for checked settings (what :func:`compare` runs)."""
+    check(settings)
+    if settings.out is not None:
+        settings.out = Path(settings.out)
+    if settings.command is None:
+        settings.command = python_call(settings)
+    inputs = open_inputs(settings)
+    if settings.out is None:
+        _announce(settings, inputs)
+        tables = _in_memory(settings, inputs)
+        analysis = _analyse(settings, inputs, tables)
+        written: list[str] = []
+    else:
+        tables, analysis, written = _in_folder(settings, inputs)
+    return Comparison(
+        consistency=analysis.consistency,
+        table=analysis.table,
+        summary=analysis.summary,
+        review=analysis.review,
+        frames=inputs.numbers,
+        only_a=inputs.only_a,
+        only_b=inputs.only_b,
+        frame_shape=inputs.shape,
+        settings=settings,
+        out=settings.out,
+        paths=[settings.out / name for name in written] if settings.out is not None else [],
+        _inputs=inputs,
+        _tables=tables,
+    )
+
+
+def compare(
+    a: Any,
+    b: Any,
+    out: str | os.PathLike | None = None,
+    *,
+    components: bool = False,
+    link: bool = False,
+    ignore_a: Sequence[int] = (),
+    ignore_b: Sequence[int] = (),
+    background_a: int = 0,
+    background_b: int = 0,
+    foreground_a: Sequence[int] = (),
+    min_size: int = 0,
+    connectivity: int = 2,
+    link_min_iou: float = 0.1,
+    link_min_overlap: float = 0.0,
+    mask: Any = None,
+    frames: slice | tuple[int | None, ...] | None = None,
+    strict: bool = False,
+    format_a: str | None = None,
+    format_b: str | None = None,
+    pattern_a: str | None = None,
+    pattern_b: str | None = None,
+    offset_a: int = 0,
+    offset_b: int = 0,
+    mot_origin: int = 0,
+    mot_min_conf: float | None = None,
+    draw_order: str = "file",
+    threshold: float = 0.33,
+    min_frames: int = 5,
+    speeds: Any = None,
+    review_crops: int = 40,
+    crops_per_stretch: int = 2,
+    object_figures: int = 200,
+    report: bool = True,
+    figures: bool = True,
+    threads: int | None = None,
+    scheduler: str | None = None,
+    dask: bool = False,
+    restart: bool = False,
+    force: bool = False,
+    progress: bool | Callable[[int, int], Any] | None = None,
+    title: str | None = None,
+    notes: Sequence[str] = (),
+    command: str | None = None,
+    chunk_frames: int = CHUNK_FRAMES,
+) -> Comparison:
+    """Compare segmentation A (objects) with segmentation B (segments), frame by frame.
+
+    For every frame and every object of A: its consistency with the best-matching segment of B
+    and the weak test over unions of segments; then the good and critical stretches and
+    Table 1 (see ``docs/method.md``). The ``segconsist compare`` command is this function; its
+    flags are these keywords (``--ignore-a`` is ``ignore_a``).
+
+    Parameters
+    ----------
+    a, b : str, Path, ndarray, array-like or FrameSource
+        The two segmentations, as :func:`segconsist.io.open_frames` reads them: a folder of
+        label images, a multi-page TIFF, a .npy/.npz stack, a zarr array, an array (T, H, W),
+        or (for A) tracker output: MOT boxes (.txt/.csv) or polygons (.json), drawn into
+        frames of B's size. Frames are paired by number.
+    out : str or Path, optional
+        The output folder: tables, figures, crops, ``report.html``, and the journal that lets
+        an interrupted call resume (call again with the same arguments). Without it the
+        comparison runs in memory and writes nothing.
+    components : bool, default False
+        A is a foreground mask: its connected components are the objects.
+    link : bool, default False
+        Give A's objects (its components, or its per-frame labels) persistent ids by best
+        overlap with the previous frame.
+    ignore_a, ignore_b : sequence of int
+        Values whose pixels take part in no count.
+    background_a, background_b : int, default 0
+        The value that is no object (A) or no segment (B; such pixels still count in an
+        object's area but match no segment).
+    foreground_a : sequence of int
+        With ``components``: the values of A that are foreground (default: every value but the
+        background and the ignored ones).
+    min_size : int, default 0
+        With ``components``/``link``: drop components smaller than this.
+    connectivity : {1, 2}, default 2
+        Components: 1 for 4-neighbours, 2 for 8-neighbours.
+    link_min_iou, link_min_overlap : float, defaults 0.1 and 0
+        Linking: the least IoU of a component with the previous object, and the least share
+        of the smaller of the two that overlaps.
+    mask : str, Path or array, optional
+        Region of interest of the frames' shape, non-zero inside (an image or .npy file, or an
+        array); pixels outside count nowhere, and its edge is the border of the view.
+    frames : slice or (start, stop[, step]), optional
+        Only frame numbers ``start <= n < stop`` (either may be None).
+    strict : bool, default False
+        Fail when a frame is in A or B only, instead of skipping it.
+    format_a, format_b : str, optional
+        ``"folder"``, ``"tiff"``, ``"npy"``, ``"npz"``, ``"zarr"``, ``"mot"`` or ``"polygons"``
+        (default: told from the path).
+    pattern_a, pattern_b : str, optional
+        Folders: a glob choosing which files are frames.
+    offset_a, offset_b : int, default 0
+        Added to every frame number of that side.
+    mot_origin : {0, 1}, default 0
+        MOT boxes: the pixel coordinate of the first row and column.
+    mot_min_conf : float, optional
+        MOT boxes: skip rows whose confidence is below this.
+    draw_order : {"file", "smaller", "bottom"}, default "file"
+        MOT boxes and polygons: which object is drawn on top where they overlap.
+    threshold : float, default 0.33
+        The consistency a frame must exceed to be good.
+    min_frames : int, default 5
+        The shortest run of good frames that counts as a good stretch.
+    speeds : str, Path or pandas.DataFrame, optional
+        Columns frame, object, speed (pixels per frame), for the standing and
+        stopping/starting categories of Table 1.
+    review_crops, crops_per_stretch : int, defaults 40 and 2
+        Overlay crops for the ``review_crops`` longest critical stretches,
+        ``crops_per_stretch`` worst frames each.
+    object_figures : int, default 200
+        Draw the curves of at most this many objects, those present in most frames first.
+    report : bool, default True
+        With ``out``: write the tables, figures and ``report.html`` (False: only the journal
+        and the stored tables; :meth:`Comparison.report` writes the rest later).
+    figures : bool, default True
+        Draw the per-object figures and the crops (False: tables and report only).
+    threads : int, optional
+        Threads for decoding frames (default: every usable core).
+    scheduler : str, optional
+        Count the frames as tasks on the dask.distributed scheduler at this address (needs
+        ``segconsist[dask]``; not with ``link``; A and B must be paths the workers can read).
+    dask : bool, default False
+        Count the frames on a local dask.distributed cluster of ``threads`` processes.
+    restart : bool, default False
+        Start over instead of resuming, replacing what segconsist wrote in ``out`` before.
+    force : bool, default False
+        Write into ``out`` even if it holds files segconsist did not write.
+    progress : bool or callable, optional
+        None: a progress bar on a terminal or in a notebook, and progress messages on standard
+        error. False: neither. True: the bar even when standard error is not a terminal. A
+        callable is called as ``progress(done, total)`` (frames) instead.
+    title : str, optional
+        The report's title.
+    notes : sequence of str
+        Paragraphs the report shows under its title.
+    command : str, optional
+        The command recorded in the manifest and the report (default: this call).
+    chunk_frames : int, default 100
+        Frames per stored chunk of the journal.
+
+    Returns
+    -------
+    Comparison
+        The consistency analysis, the summary and review tables, the files written and the
+        settings.
+
+    Raises
+    ------
+    ComparisonError
+        Bad input (a file, a frame, an option that does not apply) or a refused output folder;
+        the message is the one the command prints. Unreadable frames are reported through it.
+    TypeError
+        An option of the wrong type.
+    Interrupted
+        Ctrl-C while writing into ``out``; the finished chunks are kept.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a = np.zeros((6, 8, 8), np.uint8); a[:, 2:5, 2:5] = 1
+    >>> b = a.copy(); b[3] = 0
+    >>> c = compare(a, b, progress=False, min_frames=2)
+    >>> c.table["max_consistency"].round(2).tolist()
+    [1.0, 1.0, 1.0, 0.0, 1.0, 1.0]
+    """
+    if isinstance(frames, slice):
+        frames = (frames.start, frames.stop, frames.step)
+    elif frames is not None:
+        frames = tuple(frames) + (None,) * (3 - len(tuple(frames)))
+    settings = Settings(
+        a=a,
+        b=b,
+        out=None if out is None else Path(out),
+        format_a=format_a,
+        format_b=format_b,
+        pattern_a=pattern_a,
+        pattern_b=pattern_b,
+        offset_a=offset_a,
+        offset_b=offset_b,
+        mot_origin=mot_origin,
+        mot_min_conf=mot_min_conf,
+        draw_order=draw_order,
+        ignore_a=tuple(ignore_a),
+        ignore_b=tuple(ignore_b),
+        background_a=background_a,
+        background_b=background_b,
+        foreground_a=tuple(foreground_a),
+        components=components,
+        link=link,
+        min_size=min_size,
+        connectivity=connectivity,
+        link_min_iou=link_min_iou,
+        link_min_overlap=link_min_overlap,
+        mask=mask,
+        frames=frames,
+        strict=strict,
+        chunk_frames=chunk_frames,
+        threshold=threshold,
+        min_frames=min_frames,
+        speeds=speeds,
+        review_crops=review_crops,
+        crops_per_stretch=crops_per_stretch,
+        object_figures=object_figures,
+        threads=threads,
+        scheduler=scheduler,
+        dask=dask,
+        restart=restart,
+        force=force,
+        report=report,
+        figures=figures,
+        progress=progress,
+        command=command,
+        title=title,
+        notes=list(notes),
+    )
+    return run(settings)
