@@ -87,7 +87,7 @@ def store(folder, name, array):
 
 
 def describe_chunks(array, stored):
-    default = segconsist.dask.default_chunks(array.shape, array.dtype, stored.chunks)
+    default = segconsist.dask.default_chunks(array.shape, array.dtype, storage_chunks=stored.chunks)
     print(
         f"  zarr's default chunks {stored.chunks} ({np.prod(da.from_zarr(stored).numblocks)} "
         f"blocks); segconsist.dask's default chunks for a numpy array or a zarr path "

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import FrameReadError
+from ._source import FrameSource, frame_shape
 
 #: Ways to decide which of two overlapping objects is drawn on top.
 ORDERS = ("file", "smaller", "bottom")
@@ -270,3 +271,62 @@ def tracker_frames(
     if not numbers:
         raise FrameReadError(f"{path}: holds no frames")
     return objects, numbers, draw
+
+
+class TrackerSource(FrameSource):
+    """Tracker output drawn into label frames on demand."""
+
+    def __init__(
+        self,
+        path: Path,
+        objects: dict,
+        numbers: Sequence[int],
+        *,
+        shape: tuple[int, int],
+        draw: Callable,
+        format: str,
+        offset: int,
+    ):
+        self._file = path
+        self._objects = {number + offset: items for number, items in objects.items()}
+        self._draw = draw
+        self.format = format
+        super().__init__(numbers, name=str(path), offset=offset)
+        self._probed = (tuple(shape), np.dtype(np.uint32))
+
+    def path(self, number: int) -> Path | None:
+        return self._file
+
+    def describe(self, number: int) -> str:
+        return f"{self._file}, frame {int(number) - self._offset}"
+
+    def _read(self, number: int) -> np.ndarray:
+        return self._draw(self._probed[0], self._objects.get(number, ()))
+
+    def _probe_first(self):
+        return self._probed
+
+
+def open_tracker(
+    path: Path,
+    format: str,
+    *,
+    shape: tuple[int, int] | None,
+    offset: int,
+    order: str,
+    min_conf: float | None,
+    origin: int,
+    span: tuple[int, int] | None,
+) -> FrameSource:
+    if shape is None:
+        raise TypeError(
+            f"open_frames({str(path)!r}, format={format!r}) needs shape=(height, width) to "
+            "rasterise into"
+        )
+    shape = frame_shape(shape)
+    objects, numbers, draw = tracker_frames(
+        path, format, order=order, min_conf=min_conf, origin=origin, span=span
+    )
+    return TrackerSource(
+        path, objects, numbers, shape=shape, draw=draw, format=format, offset=offset
+    )

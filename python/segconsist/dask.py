@@ -355,7 +355,7 @@ def _block_tables_on_border(*blocks, block_id=None, **options):
 # -------------------------------------------------------------------------------- arguments
 
 
-def default_chunks(shape, dtype, storage_chunks=None):
+def default_chunks(shape, dtype, *, storage_chunks=None):
     """The chunks given to an input that is not a dask array yet: even slabs along axis 0.
 
     At least four slabs per core (so that no core idles at the end) and none above dask's
@@ -416,7 +416,7 @@ def _as_dask(x, chunks=None):
     ):
         storage = None
     if chunks is None:
-        chunks = default_chunks(x.shape, x.dtype, storage)
+        chunks = default_chunks(x.shape, x.dtype, storage_chunks=storage)
     if type(x).__module__.split(".")[0] == "zarr":
         return da.from_zarr(x, chunks=chunks)
     if isinstance(x, np.ndarray):

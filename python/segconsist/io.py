@@ -25,18 +25,22 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import contextlib
-import copy
 import os
 import re
 import threading
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from ._errors import FrameReadError
-from ._tracker import tracker_frames
+from ._source import FrameSource
+from ._source import as_labels as _as_labels
+from ._source import few as _few
+from ._source import frame_shape as _frame_shape
+from ._source import span as _span
+from ._tracker import open_tracker
 
 # Foreground masks to objects live in segconsist.objects; the names stay importable here.
 from .objects import ComponentLinker, label_components, link_components
@@ -64,240 +68,6 @@ _NAMED_MEMBER = re.compile(r"^(?P<path>.+\.(?:npz|zarr))[:](?P<name>[^:]+)$", re
 
 # ----------------------------------------------------------------------------------------------
 # Frame sources
-
-
-class FrameSource:
-    """A numbered sequence of 2-D integer label frames of one shape.
-
-    Made by :func:`open_frames`; not constructed directly.
-
-    Attributes
-    ----------
-    numbers : ndarray of int64
-        The frame numbers, sorted ascending, read-only.
-    format : str
-        ``"folder"``, ``"tiff"``, ``"npy"``, ``"npz"``, ``"zarr"``, ``"array"``, ``"mot"`` or
-        ``"polygons"``.
-    name : str
-        The path (or ``"array"``) used in messages.
-
-    Notes
-    -----
-    Iterating a source yields its frames in number order; :meth:`items` yields
-    ``(number, frame)``. Frames are read on demand, so a source holds one frame at a time, except
-    ``.npz`` stacks, which are read whole (a zip member cannot be memory-mapped). A source is
-    safe to read from several threads at once.
-    """
-
-    format = "?"
-
-    def __init__(self, numbers: Sequence[int], *, name: str, offset: int = 0):
-        numbers = np.asarray(numbers, dtype=np.int64) + np.int64(offset)
-        numbers.setflags(write=False)
-        self._numbers = numbers
-        self._offset = int(offset)
-        self.name = name
-        self._probed: tuple[tuple[int, ...], np.dtype | None] | None = None
-        self._probe_lock = threading.Lock()
-
-    # -- the public surface --------------------------------------------------------------------
-
-    @property
-    def numbers(self) -> np.ndarray:
-        return self._numbers
-
-    @property
-    def shape(self) -> tuple[int, ...]:
-        """Shape of every frame, (height, width); read from the first frame's header."""
-        return self._probe()[0]
-
-    @property
-    def dtype(self) -> np.dtype | None:
-        """Label dtype of the first frame (of every frame for stacks), or None if unknown.
-
-        Files in a folder may differ (some 8-bit, some 16-bit PNG); each frame is read with its
-        own dtype.
-        """
-        return self._probe()[1]
-
-    def __len__(self) -> int:
-        return len(self._numbers)
-
-    def __contains__(self, number: object) -> bool:
-        try:
-            return self._position(int(number)) is not None  # type: ignore[call-overload]
-        except (TypeError, ValueError):
-            return False
-
-    def __iter__(self) -> Iterator[np.ndarray]:
-        for number in self._numbers:
-            yield self.read(int(number))
-
-    def items(self) -> Iterator[tuple[int, np.ndarray]]:
-        """Yield ``(number, frame)`` in number order."""
-        for number in self._numbers:
-            yield int(number), self.read(int(number))
-
-    def read(self, number: int) -> np.ndarray:
-        """Read one frame.
-
-        Parameters
-        ----------
-        number : int
-            A frame number from :attr:`numbers`.
-
-        Returns
-        -------
-        ndarray
-            2-D integer label array (bool frames become uint8 0/1), native byte order. It may
-            be a read-only view of the underlying array.
-
-        Raises
-        ------
-        FrameReadError
-            If the number is not in the source, the file is unreadable or corrupt, or the
-            frame is float, colour, or of a shape different from the source's.
-        """
-        number = int(number)
-        if self._position(number) is None:
-            raise FrameReadError(f"{self.name}: there is no frame {number}")
-        frame = self._read(number)
-        return self._check_frame(frame, number)
-
-    def path(self, number: int) -> Path | None:
-        """The file that holds frame ``number``, or None for in-memory arrays."""
-        return None
-
-    def describe(self, number: int) -> str:
-        """Name frame ``number`` for a message: its file and number."""
-        return f"{self.name}, frame {number}"
-
-    def select(self, frames: slice | range | Iterable[int] | None) -> FrameSource:
-        """A source with only some of these frames (see ``frames`` in :func:`open_frames`)."""
-        if frames is None:
-            return self
-        numbers = _select_numbers(self._numbers, frames, self.name)
-        chosen = copy.copy(self)
-        chosen._numbers = numbers
-        chosen._probed = None
-        chosen._probe_lock = threading.Lock()
-        return chosen
-
-    def close(self) -> None:
-        """Release open file handles (only multi-page TIFF sources hold any)."""
-
-    def __enter__(self) -> FrameSource:
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        self.close()
-
-    def __repr__(self) -> str:
-        numbers = self._numbers
-        span = f"{numbers[0]}–{numbers[-1]}" if len(numbers) else "none"
-        try:
-            about = f", shape {self.shape}, {self.dtype}"
-        except FrameReadError:
-            about = ""
-        return f"<FrameSource {self.format} {self.name!r}: {len(numbers)} frames {span}{about}>"
-
-    # -- for subclasses ------------------------------------------------------------------------
-
-    def _position(self, number: int) -> int | None:
-        position = int(np.searchsorted(self._numbers, number))
-        if position < len(self._numbers) and self._numbers[position] == number:
-            return position
-        return None
-
-    def _read(self, number: int) -> np.ndarray:
-        raise NotImplementedError
-
-    def _probe_first(self) -> tuple[tuple[int, ...], np.dtype | None]:
-        """Shape and dtype of the first frame, cheaply (a header, not a decode, where possible)."""
-        frame = self._read(int(self._numbers[0]))
-        return tuple(frame.shape[:2]), frame.dtype
-
-    def _probe(self) -> tuple[tuple[int, ...], np.dtype | None]:
-        if self._probed is None:
-            with self._probe_lock:
-                if self._probed is None:
-                    self._probed = self._probe_first()
-        return self._probed
-
-    def _check_frame(self, frame: np.ndarray, number: int) -> np.ndarray:
-        frame = np.asarray(frame)
-        where = self.describe(number)
-        if frame.ndim != 2:
-            raise FrameReadError(f"{where}: has shape {frame.shape}; expected a 2-D label image")
-        frame = _as_labels(frame, where)
-        if frame.shape != self.shape:
-            first = int(self._numbers[0])
-            raise FrameReadError(
-                f"{where} has shape {frame.shape} but {self.describe(first)} has shape "
-                f"{self.shape}; all frames of one source must have one shape"
-            )
-        return frame
-
-
-def _as_labels(frame: np.ndarray, where: str) -> np.ndarray:
-    """Check an array holds integer labels; native byte order; bool becomes uint8."""
-    kind = frame.dtype.kind
-    if kind == "b":
-        return frame.view(np.uint8)
-    if kind == "f":
-        raise FrameReadError(
-            f"{where}: float image ({frame.dtype}) where integer labels are expected"
-        )
-    if kind not in "iu":
-        raise FrameReadError(f"{where}: {frame.dtype} values where integer labels are expected")
-    if not frame.dtype.isnative:
-        # The kernel and numpy's fast paths want native order; labels survive the swap exactly.
-        frame = frame.astype(frame.dtype.newbyteorder("="))
-    return frame
-
-
-def _select_numbers(numbers: np.ndarray, frames: Any, name: str) -> np.ndarray:
-    if isinstance(frames, range):
-        if frames.step < 0:
-            frames = sorted(frames)
-        else:
-            frames = slice(frames.start, frames.stop, frames.step)
-    if isinstance(frames, slice):
-        start = numbers[0] if frames.start is None else frames.start
-        stop = numbers[-1] + 1 if frames.stop is None else frames.stop
-        step = 1 if frames.step is None else frames.step
-        if step <= 0:
-            raise ValueError(f"frames={frames!r}: the step must be positive")
-        keep = (numbers >= start) & (numbers < stop) & ((numbers - start) % step == 0)
-        chosen = numbers[keep]
-    else:
-        wanted = np.unique(np.asarray(list(frames), dtype=np.int64))
-        missing = np.setdiff1d(wanted, numbers)
-        if len(missing):
-            raise FrameReadError(f"{name}: has no frame {_few(missing)} (asked for by frames=)")
-        chosen = wanted
-    if len(chosen) == 0:
-        raise FrameReadError(
-            f"{name}: none of its frames ({_span(numbers)}) is in frames={frames!r}"
-        )
-    chosen = np.array(chosen, dtype=np.int64)
-    chosen.setflags(write=False)
-    return chosen
-
-
-def _few(numbers: np.ndarray, limit: int = 8) -> str:
-    shown = ", ".join(str(int(n)) for n in numbers[:limit])
-    if len(numbers) > limit:
-        shown += f", ... ({len(numbers)} in all)"
-    return shown
-
-
-def _span(numbers: np.ndarray) -> str:
-    if len(numbers) == 0:
-        return "no frames"
-    if len(numbers) == 1:
-        return f"1 frame, number {numbers[0]}"
-    return f"{len(numbers)} frames numbered {numbers[0]}–{numbers[-1]}"
 
 
 # -- one file per frame -------------------------------------------------------------------------
@@ -729,72 +499,6 @@ def _open_zarr(path: Path, member: str | None, *, offset: int) -> FrameSource:
 # -- rasterised tracker output -------------------------------------------------------------------
 
 
-class _RasterSource(FrameSource):
-    """Tracker output drawn into label frames on demand."""
-
-    def __init__(
-        self,
-        path: Path,
-        objects: dict,
-        numbers: Sequence[int],
-        *,
-        shape: tuple[int, int],
-        draw: Callable,
-        format: str,
-        offset: int,
-    ):
-        self._file = path
-        self._objects = {number + offset: items for number, items in objects.items()}
-        self._draw = draw
-        self.format = format
-        super().__init__(numbers, name=str(path), offset=offset)
-        self._probed = (tuple(shape), np.dtype(np.uint32))
-
-    def path(self, number: int) -> Path | None:
-        return self._file
-
-    def describe(self, number: int) -> str:
-        return f"{self._file}, frame {int(number) - self._offset}"
-
-    def _read(self, number: int) -> np.ndarray:
-        return self._draw(self._probed[0], self._objects.get(number, ()))
-
-    def _probe_first(self):
-        return self._probed
-
-
-def _open_raster(
-    path: Path,
-    format: str,
-    *,
-    shape: tuple[int, int] | None,
-    offset: int,
-    order: str,
-    min_conf: float | None,
-    origin: int,
-    span: tuple[int, int] | None,
-) -> FrameSource:
-    if shape is None:
-        raise TypeError(
-            f"open_frames({str(path)!r}, format={format!r}) needs shape=(height, width) to "
-            "rasterise into"
-        )
-    shape = _frame_shape(shape)
-    objects, numbers, draw = tracker_frames(
-        path, format, order=order, min_conf=min_conf, origin=origin, span=span
-    )
-    return _RasterSource(
-        path, objects, numbers, shape=shape, draw=draw, format=format, offset=offset
-    )
-
-
-def _frame_shape(shape: Any) -> tuple[int, int]:
-    shape = tuple(int(size) for size in shape)
-    if len(shape) != 2 or min(shape) <= 0:
-        raise ValueError(f"shape={shape}: expected (height, width), both positive")
-    return shape  # type: ignore[return-value]
-
-
 # -- the entry point -----------------------------------------------------------------------------
 
 _FORMATS = ("folder", "tiff", "npy", "npz", "zarr", "array", "mot", "polygons")
@@ -978,7 +682,7 @@ def _open_path(
         _refuse(options, defaults, keep=("min_conf", "order", "origin", "span"), what=format)
         if format == "polygons":
             _refuse(options, defaults, keep=("order", "span"), what=format)
-        return _open_raster(
+        return open_tracker(
             path,
             format,
             shape=shape,
