@@ -13,16 +13,61 @@ References
 
 from __future__ import annotations
 
+import functools
 import numbers
 
 import numpy as np
 
 __all__ = ["plot_overlay", "plot_series"]
 
-# the paper's colours for the overlay: A_i green, B_j red, their intersection blue
-_GREEN = np.array([0.0, 0.8, 0.0])
-_RED = np.array([0.9, 0.0, 0.0])
-_BLUE = np.array([0.0, 0.3, 1.0])
+# the overlay's colours: A_i green, B_j red, their intersection blue, blended at ALPHA
+GREEN = np.array([0.0, 0.8, 0.0])
+RED = np.array([0.9, 0.0, 0.0])
+BLUE = np.array([0.0, 0.3, 1.0])
+ALPHA = 0.6
+
+
+def best_segment(inside, b, *, background_b=0):
+    """The segments of ``b`` that overlap the object ``inside`` (a bool mask), and the best.
+
+    The table's rules: IoU over every pixel of the frame, ties to the lowest id, B's background
+    never a segment. Returns the overlapping segment labels, the best one (None when there is
+    none) and its IoU.
+    """
+    area = int(np.count_nonzero(inside))
+    segments, counts = np.unique(b[inside], return_counts=True)
+    keep = segments != background_b
+    segments, counts = segments[keep], counts[keep]
+    if not segments.size:
+        return segments, None, 0.0
+    # |B_j| over the whole frame, for the overlapping segments only
+    sizes = np.array([np.count_nonzero(b == s) for s in segments], dtype=np.int64)
+    iou = counts / (area + sizes - counts)
+    first = np.lexsort((segments, -iou))[0]  # ties: lowest id
+    return segments, segments[first], float(iou[first])
+
+
+@functools.lru_cache(maxsize=1)
+def _palette():
+    from matplotlib import colormaps
+
+    # looking a colormap up copies it: do it once
+    return np.array(colormaps["tab20"].colors)[:, :3]
+
+
+def blend(picture, obj, seg_crop, segments, best, *, all_segments):
+    """Paint a crop in place: A_i green, the best segment red, both blue; or every segment of
+    ``segments`` in its own colour of matplotlib's tab20 (``all_segments``)."""
+    if all_segments:
+        palette = _palette()
+        for k, segment in enumerate(segments):
+            where = seg_crop == segment
+            picture[where] = (1 - ALPHA) * picture[where] + ALPHA * palette[k % len(palette)]
+        return picture
+    segment = (seg_crop == best) if best is not None else np.zeros_like(obj)
+    for where, colour in ((obj & ~segment, GREEN), (segment & ~obj, RED), (obj & segment, BLUE)):
+        picture[where] = (1 - ALPHA) * picture[where] + ALPHA * colour
+    return picture
 
 
 def _figure(figsize, dpi=100):
@@ -277,18 +322,7 @@ def plot_overlay(
     inside = a == object
     if not inside.any():
         raise ValueError(f"object {object!r} is not in this frame")
-    area = int(np.count_nonzero(inside))
-    segments, counts = np.unique(b[inside], return_counts=True)
-    keep = segments != background_b
-    segments, counts = segments[keep], counts[keep]
-    best = None
-    best_iou = 0.0
-    if segments.size:
-        # |B_j| over the whole frame, for the overlapping segments only
-        sizes = np.array([np.count_nonzero(b == s) for s in segments], dtype=np.int64)
-        iou = counts / (area + sizes - counts)
-        order = np.lexsort((segments, -iou))  # ties: lowest id
-        best, best_iou = segments[order[0]], float(iou[order[0]])
+    segments, best, best_iou = best_segment(inside, b, background_b=background_b)
 
     rows, cols = np.nonzero(inside)
     r0, r1 = max(0, rows.min() - margin), min(a.shape[0], rows.max() + margin + 1)
@@ -298,29 +332,17 @@ def plot_overlay(
     picture = np.repeat(grey, 3, axis=2) * 0.6 + 0.2
     obj = inside[crop]
     seg_crop = b[crop]
-    alpha = 0.6
 
     fig = _figure((4, 4.4))
     ax = fig.add_subplot()
+    ax.imshow(
+        blend(picture, obj, seg_crop, segments, best, all_segments=all_segments),
+        interpolation="nearest",
+    )
     if all_segments:
-        from matplotlib import colormaps
-
-        palette = colormaps["tab20"]
-        for k, s in enumerate(segments):
-            where = seg_crop == s
-            picture[where] = (1 - alpha) * picture[where] + alpha * np.array(palette(k % 20)[:3])
-        ax.imshow(picture, interpolation="nearest")
-        ax.contour(obj.astype(float), levels=[0.5], colors=[_GREEN], linewidths=1.5)
+        ax.contour(obj.astype(float), levels=[0.5], colors=[GREEN], linewidths=1.5)
         title = f"object {object}: {segments.size} overlapping segments"
     else:
-        segment = (seg_crop == best) if best is not None else np.zeros_like(obj)
-        for where, colour in (
-            (obj & ~segment, _GREEN),
-            (segment & ~obj, _RED),
-            (obj & segment, _BLUE),
-        ):
-            picture[where] = (1 - alpha) * picture[where] + alpha * colour
-        ax.imshow(picture, interpolation="nearest")
         match = "no segment" if best is None else f"segment {best}, IoU {best_iou:.2f}"
         title = f"object {object}: {match}"
     ax.set_title(title if frame is None else f"frame {frame}, {title}", fontsize="small")

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import base64
 import contextlib
-import functools
 import html
 import os
 from collections.abc import Iterator, Sequence
@@ -23,6 +22,8 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
+from .plot import GREEN, best_segment, blend
 
 __all__ = [
     "atomic_path",
@@ -385,25 +386,6 @@ class _CurvePainter:
 # ----------------------------------------------------------------------------------------------
 # Overlay crops, drawn with numpy and Pillow
 
-# the colours of segconsist.plot.plot_overlay (the paper's): A_i green, B_j red, both blue
-_GREEN = np.array([0.0, 0.8, 0.0])
-_RED = np.array([0.9, 0.0, 0.0])
-_BLUE = np.array([0.0, 0.3, 1.0])
-_ALPHA = 0.6
-
-
-@functools.lru_cache(maxsize=1)
-def _palette() -> np.ndarray:
-    from matplotlib import colormaps
-
-    # plot_overlay's colours for all segments (looking a colormap up copies it: do it once)
-    return np.array(colormaps["tab20"].colors)[:, :3]
-
-
-def _segment_colours(count: int) -> np.ndarray:
-    palette = _palette()
-    return palette[np.arange(count) % len(palette)]
-
 
 def overlay_crop(
     a: np.ndarray,
@@ -435,33 +417,13 @@ def overlay_crop(
         raise ValueError(f"object {obj} is not in this frame")
     r0, r1 = max(0, rows[0] - margin), min(a.shape[0], rows[-1] + margin + 1)
     c0, c1 = max(0, cols[0] - margin), min(a.shape[1], cols[-1] + margin + 1)
-    box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-    segments, counts = np.unique(b[box][inside[box]], return_counts=True)
-    area = int(counts.sum())
-    keep = segments != background_b
-    segments, counts = segments[keep], counts[keep]
-    best, best_iou = None, 0.0
-    if segments.size:
-        sizes = np.array([np.count_nonzero(b == segment) for segment in segments], np.int64)
-        iou = counts / (area + sizes - counts)
-        first = np.lexsort((segments, -iou))[0]
-        best, best_iou = int(segments[first]), float(iou[first])
+    segments, best, best_iou = best_segment(inside, b, background_b=background_b)
+    best = None if best is None else int(best)
 
     obj_crop = inside[r0:r1, c0:c1]
     seg_crop = b[r0:r1, c0:c1]
     picture = np.full(obj_crop.shape + (3,), 0.5)
-    if all_segments:
-        for segment, colour in zip(segments, _segment_colours(segments.size)):
-            where = seg_crop == segment
-            picture[where] = (1 - _ALPHA) * picture[where] + _ALPHA * colour
-    else:
-        segment = seg_crop == best if best is not None else np.zeros_like(obj_crop)
-        for where, colour in (
-            (obj_crop & ~segment, _GREEN),
-            (segment & ~obj_crop, _RED),
-            (obj_crop & segment, _BLUE),
-        ):
-            picture[where] = (1 - _ALPHA) * picture[where] + _ALPHA * colour
+    blend(picture, obj_crop, seg_crop, segments, best, all_segments=all_segments)
     scale = int(min(8, max(1, round(width / max(obj_crop.shape[1], 1)))))
     picture = (picture * 255 + 0.5).astype(np.uint8)
     picture = np.repeat(np.repeat(picture, scale, axis=0), scale, axis=1)
@@ -470,7 +432,7 @@ def overlay_crop(
         big = np.repeat(np.repeat(obj_crop, scale, axis=0), scale, axis=1)
         padded = np.pad(big, 1)
         edge = big & ~(padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2] & padded[1:-1, 2:])
-        picture[edge] = (_GREEN * 255 + 0.5).astype(np.uint8)
+        picture[edge] = (GREEN * 255 + 0.5).astype(np.uint8)
     about = {"best_segment": best, "iou": best_iou, "n_segments": int(segments.size)}
     return picture, about
 
