@@ -108,8 +108,12 @@ def _progress(total: int, initial: int, progress: Any):
             return notebook_bar(**options)
         except ImportError:  # no ipywidgets: the text bar
             progress = True
-    from tqdm import tqdm
-
+    try:
+        from tqdm import tqdm
+    except ImportError:  # no bar without tqdm (segconsist[cli]), unless one was asked for
+        if progress:
+            raise
+        return _CallbackBar(lambda done, total: None, total, initial)
     # disable=None: tqdm shows the bar only on a terminal
     disable = {None: None, True: False, False: True}[progress]
     return tqdm(disable=disable, file=sys.stderr, smoothing=0.1, **options, **_bar_width())
