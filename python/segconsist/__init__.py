@@ -1,8 +1,9 @@
 """segconsist: how well two pixel-wise segmentations of the same frames agree, and where not.
 
-The public names; see each one's docstring. Plotting lives in :mod:`segconsist.plot`,
-frame readers in :mod:`segconsist.io`, the calibration against ground truth in
-:mod:`segconsist.calibrate`, drop-in scorers in :mod:`segconsist.compat`.
+The public names; see each one's docstring. :func:`compare` runs the whole comparison of two
+segmentations (the ``segconsist compare`` command as a function). Plotting lives in
+:mod:`segconsist.plot`, frame readers in :mod:`segconsist.io`, the calibration against ground
+truth in :mod:`segconsist.calibrate`, drop-in scorers in :mod:`segconsist.compat`.
 """
 
 from ._core import __version__
@@ -14,6 +15,7 @@ from .consistency import (
     consistency,
     consistency_from_overlaps,
 )
+from .harness import Comparison, ComparisonError, compare
 from .overlap import FrameOverlaps, Overlap, overlap, overlap_frames
 
 __all__ = [
@@ -30,4 +32,7 @@ __all__ = [
     "calibrate",
     "Calibration",
     "OperatingPoint",
+    "compare",
+    "Comparison",
+    "ComparisonError",
 ]

@@ -1,21 +1,25 @@
 """Tracker output as label frames: MOT-challenge boxes and polygons, parsed and drawn.
 
-Used by :func:`segconsist.io.open_frames` for ``format="mot"`` and ``format="polygons"``; the
-rules (coordinates, overlaps, the JSON schema) are documented there.
+Used by :func:`segconsist.io.open_frames` for ``format="mot"`` and ``format="polygons"`` (through
+:func:`tracker_frames`); the rules (coordinates, overlaps, the JSON schema) are documented there.
+This room knows nothing of frame sources, so that :mod:`segconsist.io` imports it without a
+circle.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .io import FrameReadError
+from ._errors import FrameReadError
+from ._source import FrameSource, frame_shape
 
 #: Ways to decide which of two overlapping objects is drawn on top.
 ORDERS = ("file", "smaller", "bottom")
@@ -237,3 +241,92 @@ def draw_polygons(
         for ring in rings:
             draw.polygon([(float(x), float(y)) for x, y in ring], fill=int(object_id))
     return np.asarray(canvas).astype(np.uint32)
+
+
+def tracker_frames(
+    path: Path,
+    format: str,
+    *,
+    order: str,
+    min_conf: float | None,
+    origin: int,
+    span: tuple[int, int] | None,
+) -> tuple[dict[int, list], list[int], Callable]:
+    """Parse a MOT or polygon file: its objects per frame, the frame numbers it covers, and
+    the function that draws one frame's objects into a label image of a given shape."""
+    if order not in ORDERS:
+        raise ValueError(f"order={order!r}: expected one of {', '.join(ORDERS)}")
+    if format == "mot":
+        objects = read_mot(path, min_conf=min_conf, origin=origin)
+        draw = functools.partial(draw_boxes, order=order)
+        numbers = list(range(min(objects), max(objects) + 1)) if objects else []
+    else:
+        objects = read_polygons(path)
+        draw = functools.partial(draw_polygons, order=order)
+        numbers = sorted(objects)
+    if span is not None:
+        first, last = (int(bound) for bound in span)
+        numbers = list(range(first, last + 1))
+        objects = {number: items for number, items in objects.items() if first <= number <= last}
+    if not numbers:
+        raise FrameReadError(f"{path}: holds no frames")
+    return objects, numbers, draw
+
+
+class TrackerSource(FrameSource):
+    """Tracker output drawn into label frames on demand."""
+
+    def __init__(
+        self,
+        path: Path,
+        objects: dict,
+        numbers: Sequence[int],
+        *,
+        shape: tuple[int, int],
+        draw: Callable,
+        format: str,
+        offset: int,
+    ):
+        self._file = path
+        self._objects = {number + offset: items for number, items in objects.items()}
+        self._draw = draw
+        self.format = format
+        super().__init__(numbers, name=str(path), offset=offset)
+        self._probed = (tuple(shape), np.dtype(np.uint32))
+
+    def path(self, number: int) -> Path | None:
+        return self._file
+
+    def describe(self, number: int) -> str:
+        return f"{self._file}, frame {int(number) - self._offset}"
+
+    def _read(self, number: int) -> np.ndarray:
+        return self._draw(self._probed[0], self._objects.get(number, ()))
+
+    def _probe_first(self):
+        return self._probed
+
+
+def open_tracker(
+    path: Path,
+    format: str,
+    *,
+    shape: tuple[int, int] | None,
+    offset: int,
+    order: str,
+    min_conf: float | None,
+    origin: int,
+    span: tuple[int, int] | None,
+) -> FrameSource:
+    if shape is None:
+        raise TypeError(
+            f"open_frames({str(path)!r}, format={format!r}) needs shape=(height, width) to "
+            "rasterise into"
+        )
+    shape = frame_shape(shape)
+    objects, numbers, draw = tracker_frames(
+        path, format, order=order, min_conf=min_conf, origin=origin, span=span
+    )
+    return TrackerSource(
+        path, objects, numbers, shape=shape, draw=draw, format=format, offset=offset
+    )
