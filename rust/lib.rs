@@ -4,8 +4,11 @@
 //! `cargo test --no-default-features`; `py` is the one thin binding layer, built
 //! only with the `python` feature (which maturin enables).
 
+pub mod decode;
 pub mod parallel;
 pub mod table;
 
 #[cfg(feature = "python")]
 mod py;
+#[cfg(feature = "python")]
+mod py_decode;

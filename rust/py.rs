@@ -108,7 +108,7 @@ fn run<'py, T: Label + Element + for<'a> FromPyObject<'a, 'py>>(
 }
 
 /// Concatenate per-frame tables into flat arrays with offsets, indices global.
-fn to_python<'py, T: Label + Element>(
+pub(crate) fn to_python<'py, T: Label + Element>(
     py: Python<'py>,
     tables: Vec<Contingency<T>>,
 ) -> PyResult<Bound<'py, PyTuple>> {
@@ -200,6 +200,7 @@ fn py_contingency_frames<'py>(
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(py_contingency_frames, m)?)?;
+    crate::py_decode::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,1237 @@
+//! Label frames from PNG and TIFF files, decoded in Rust and counted without a
+//! round trip through Python.
+//!
+//! The readers give exactly the arrays the Python readers (`segconsist/io.py`,
+//! Pillow and tifffile) give: grey samples as they are stored (1-, 2- and 4-bit
+//! grey keep their values, 16-bit PNG becomes native-order u16), palette PNG as
+//! palette indices, 8-bit grey saved as RGB/RGBA/grey+alpha as its one grey
+//! channel, single-sample integer TIFF (8, 16, 32 bits, signed or not, any of
+//! uncompressed, LZW, Deflate and PackBits, in strips or tiles) as its samples.
+//! What they do not handle (float or colour TIFF, JPEG-compressed TIFF, ...) is
+//! reported as [`Problem::Unsupported`] so that the caller can hand the file to
+//! the Python readers; broken files and images that cannot hold labels are errors
+//! whose message names the file and the frame, worded as the Python readers word
+//! them. Nothing here panics on bad input: a decoder panic becomes an error too.
+//!
+//! The batch functions decode frames on a rayon pool: [`read_stack`] into one
+//! (T, H, W) array, [`count_files`] straight into the contingency tables of frame
+//! pairs, each pair decoded and counted by one worker with no frame kept.
+
+use std::fs::File;
+use std::io::{BufReader, Cursor, Read, Seek};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+
+use crate::parallel::{contingency_frames, FramePair};
+use crate::table::{Contingency, Label};
+
+/// Largest decoded image accepted, in bytes (a forged header cannot ask for more).
+const MAX_BYTES: usize = 1 << 32;
+
+// ------------------------------------------------------------------------------------------
+// Label dtypes and pixels
+
+/// A label dtype: integer, `bits` wide, signed or not (numpy's u8 ... i64).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Kind {
+    pub signed: bool,
+    pub bits: u8,
+}
+
+impl Kind {
+    pub const U8: Kind = Kind::new(false, 8);
+    pub const U16: Kind = Kind::new(false, 16);
+
+    const fn new(signed: bool, bits: u8) -> Kind {
+        Kind { signed, bits }
+    }
+
+    /// numpy's dtype code: "u8", "i16", ...
+    pub fn code(self) -> String {
+        format!("{}{}", if self.signed { 'i' } else { 'u' }, self.bits)
+    }
+
+    /// The smallest kind that holds every value of both, as numpy's `promote_types`
+    /// (an unsigned type next to a signed one needs a signed type twice as wide).
+    pub fn promote(self, other: Kind) -> Kind {
+        match (self.signed, other.signed) {
+            (false, false) | (true, true) => Kind::new(self.signed, self.bits.max(other.bits)),
+            (false, true) => Kind::new(true, other.bits.max(2 * self.bits)),
+            (true, false) => other.promote(self),
+        }
+    }
+}
+
+/// The pixels of one or more frames, in one of the label dtypes.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Pixels {
+    U8(Vec<u8>),
+    I8(Vec<i8>),
+    U16(Vec<u16>),
+    I16(Vec<i16>),
+    U32(Vec<u32>),
+    I32(Vec<i32>),
+    I64(Vec<i64>),
+}
+
+/// Run `$body` with `$v` bound to the vector inside a `Pixels`, whatever its type.
+macro_rules! with_pixels {
+    ($pixels:expr, $v:ident => $body:expr) => {
+        match $pixels {
+            Pixels::U8($v) => $body,
+            Pixels::I8($v) => $body,
+            Pixels::U16($v) => $body,
+            Pixels::I16($v) => $body,
+            Pixels::U32($v) => $body,
+            Pixels::I32($v) => $body,
+            Pixels::I64($v) => $body,
+        }
+    };
+}
+
+/// A label type pixels can be cast into; `as` is exact wherever [`Kind::promote`] allows it.
+pub trait Cast: Label {
+    const KIND: Kind;
+    fn from_i64(v: i64) -> Option<Self>;
+    fn vec(p: Pixels) -> Option<Vec<Self>>;
+    fn cast_into(p: &Pixels, out: &mut [Self]);
+}
+
+macro_rules! cast_impl {
+    ($($t:ty => $variant:ident, $signed:expr, $bits:expr);* $(;)?) => {$(
+        impl Cast for $t {
+            const KIND: Kind = Kind::new($signed, $bits);
+            fn from_i64(v: i64) -> Option<Self> {
+                <$t>::try_from(v).ok()
+            }
+            fn vec(p: Pixels) -> Option<Vec<Self>> {
+                match p {
+                    Pixels::$variant(v) => Some(v),
+                    _ => None,
+                }
+            }
+            fn cast_into(p: &Pixels, out: &mut [Self]) {
+                with_pixels!(p, v => {
+                    for (o, &x) in out.iter_mut().zip(v.iter()) {
+                        *o = x as $t;
+                    }
+                })
+            }
+        }
+    )*};
+}
+
+cast_impl! {
+    u8 => U8, false, 8;
+    i8 => I8, true, 8;
+    u16 => U16, false, 16;
+    i16 => I16, true, 16;
+    u32 => U32, false, 32;
+    i32 => I32, true, 32;
+    i64 => I64, true, 64;
+}
+
+impl Pixels {
+    pub fn kind(&self) -> Kind {
+        match self {
+            Pixels::U8(_) => u8::KIND,
+            Pixels::I8(_) => i8::KIND,
+            Pixels::U16(_) => u16::KIND,
+            Pixels::I16(_) => i16::KIND,
+            Pixels::U32(_) => u32::KIND,
+            Pixels::I32(_) => i32::KIND,
+            Pixels::I64(_) => i64::KIND,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        with_pixels!(self, v => v.len())
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// `len` zeros of `kind` (a kind no decoder makes, such as u64, is refused).
+    pub fn zeros(kind: Kind, len: usize) -> Option<Pixels> {
+        Some(match (kind.signed, kind.bits) {
+            (false, 8) => Pixels::U8(vec![0; len]),
+            (true, 8) => Pixels::I8(vec![0; len]),
+            (false, 16) => Pixels::U16(vec![0; len]),
+            (true, 16) => Pixels::I16(vec![0; len]),
+            (false, 32) => Pixels::U32(vec![0; len]),
+            (true, 32) => Pixels::I32(vec![0; len]),
+            (true, 64) => Pixels::I64(vec![0; len]),
+            _ => return None,
+        })
+    }
+
+    /// These pixels as `T`, cast if they are of another kind.
+    pub fn into_vec<T: Cast>(self) -> Vec<T> {
+        if self.kind() == T::KIND {
+            return T::vec(self).unwrap_or_default();
+        }
+        let mut out = vec![T::default(); self.len()];
+        T::cast_into(&self, &mut out);
+        out
+    }
+}
+
+/// One decoded frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    pub height: usize,
+    pub width: usize,
+    pub pixels: Pixels,
+}
+
+// ------------------------------------------------------------------------------------------
+// Errors
+
+/// What went wrong with one file, before it is named.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Problem {
+    /// Not readable as a PNG or TIFF (truncated, bad checksum, bad data): the decoder's words.
+    Corrupt {
+        format: &'static str,
+        detail: String,
+    },
+    /// Read, but it cannot hold labels (colour, 16-bit colour, several pages in a folder).
+    Labels(String),
+    /// Valid but outside what this decoder handles; the Python readers may read it.
+    Unsupported(String),
+}
+
+/// An error that names the file and the frame.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DecodeError {
+    /// True when the Python readers should be tried instead.
+    pub unsupported: bool,
+    pub message: String,
+}
+
+impl std::fmt::Display for DecodeError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for DecodeError {}
+
+impl Problem {
+    /// The message for the frame `at` ("path (frame 12)"), worded as io.py words it. A page
+    /// of a multi-page TIFF says "cannot read (...)" as io.py's TIFF stack source does.
+    pub fn at(self, at: &str, page_of_stack: bool) -> DecodeError {
+        let (unsupported, message) = match self {
+            Problem::Corrupt { detail, .. } if page_of_stack => {
+                (false, format!("{at}: cannot read ({detail})"))
+            }
+            Problem::Corrupt { format, detail } => (
+                false,
+                format!("{at}: cannot read the {format} file ({detail})"),
+            ),
+            Problem::Labels(m) => (false, format!("{at}: {m}")),
+            Problem::Unsupported(m) => (true, format!("{at}: {m}")),
+        };
+        DecodeError {
+            unsupported,
+            message,
+        }
+    }
+}
+
+fn png_problem(e: png::DecodingError) -> Problem {
+    Problem::Corrupt {
+        format: "PNG",
+        detail: e.to_string(),
+    }
+}
+
+fn tiff_problem(e: tiff::TiffError) -> Problem {
+    match e {
+        tiff::TiffError::UnsupportedError(u) => Problem::Unsupported(format!("TIFF {u}")),
+        other => Problem::Corrupt {
+            format: "TIFF",
+            detail: other.to_string(),
+        },
+    }
+}
+
+/// Run a decoder, turning a panic inside it into an error.
+fn guarded<T>(format: &'static str, f: impl FnOnce() -> Result<T, Problem>) -> Result<T, Problem> {
+    catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|panic| {
+        let what = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "no message".into());
+        Err(Problem::Corrupt {
+            format,
+            detail: format!("the decoder failed: {what}"),
+        })
+    })
+}
+
+// ------------------------------------------------------------------------------------------
+// PNG
+
+/// Decode a PNG held in memory.
+pub fn decode_png(data: &[u8]) -> Result<Frame, Problem> {
+    guarded("PNG", || png_frame(data))
+}
+
+fn png_frame(data: &[u8]) -> Result<Frame, Problem> {
+    use png::{BitDepth, ColorType};
+    let mut decoder = png::Decoder::new_with_limits(
+        Cursor::new(data),
+        png::Limits {
+            bytes: MAX_BYTES.min(isize::MAX as usize),
+        },
+    );
+    // Raw samples: 16 bits big-endian, palette indices, low bit depths packed.
+    decoder.set_transformations(png::Transformations::IDENTITY);
+    decoder.set_ignore_text_chunk(true);
+    decoder.set_ignore_iccp_chunk(true);
+    let mut reader = decoder.read_info().map_err(png_problem)?;
+    let (colour, depth) = reader.output_color_type();
+    let (width, height) = reader.info().size();
+    let (width, height) = (width as usize, height as usize);
+    if depth == BitDepth::Sixteen
+        && matches!(
+            colour,
+            ColorType::GrayscaleAlpha | ColorType::Rgb | ColorType::Rgba
+        )
+    {
+        // As io.py: 16-bit colour cannot be reduced to one label channel without losing labels.
+        let kind = if colour == ColorType::GrayscaleAlpha {
+            "grey with alpha"
+        } else {
+            "RGB"
+        };
+        return Err(Problem::Labels(format!(
+            "16-bit {kind} where labels are expected; save labels as one grey channel"
+        )));
+    }
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| Problem::Corrupt {
+            format: "PNG",
+            detail: "the image is too large".into(),
+        })?;
+    if size > MAX_BYTES {
+        return Err(Problem::Corrupt {
+            format: "PNG",
+            detail: format!("the image would take {size} bytes"),
+        });
+    }
+    let mut raw = vec![0u8; size];
+    let info = reader.next_frame(&mut raw).map_err(png_problem)?;
+    let line = info.line_size;
+    let n = width * height;
+    let pixels = match (colour, depth) {
+        (ColorType::Grayscale | ColorType::Indexed, BitDepth::Eight) => {
+            raw.truncate(n);
+            Pixels::U8(raw)
+        }
+        (ColorType::Grayscale, BitDepth::Sixteen) => Pixels::U16(
+            raw[..2 * n]
+                .chunks_exact(2)
+                .map(|c| u16::from_be_bytes([c[0], c[1]]))
+                .collect(),
+        ),
+        (ColorType::Grayscale | ColorType::Indexed, low) => {
+            Pixels::U8(unpack(&raw, line, width, height, low as u8))
+        }
+        (ColorType::GrayscaleAlpha, _) => {
+            Pixels::U8(raw[..2 * n].iter().step_by(2).copied().collect())
+        }
+        (ColorType::Rgb | ColorType::Rgba, _) => {
+            let channels = if colour == ColorType::Rgb { 3 } else { 4 };
+            Pixels::U8(grey_from_colour(&raw[..channels * n], channels)?)
+        }
+    };
+    Ok(Frame {
+        height,
+        width,
+        pixels,
+    })
+}
+
+/// Samples of `bits` (1, 2 or 4) bits, packed high bits first in rows of `line` bytes.
+fn unpack(raw: &[u8], line: usize, width: usize, height: usize, bits: u8) -> Vec<u8> {
+    let per_byte = 8 / bits as usize;
+    let mask = (1u8 << bits) - 1;
+    let mut out = Vec::with_capacity(width * height);
+    for row in raw.chunks_exact(line).take(height) {
+        for x in 0..width {
+            let shift = 8 - bits as usize * (x % per_byte + 1);
+            out.push((row[x / per_byte] >> shift) & mask);
+        }
+    }
+    out
+}
+
+/// The labels of 8-bit RGB(A) whose colour channels are equal everywhere; alpha is ignored.
+fn grey_from_colour(raw: &[u8], channels: usize) -> Result<Vec<u8>, Problem> {
+    let mut out = Vec::with_capacity(raw.len() / channels);
+    let mut same = true;
+    for px in raw.chunks_exact(channels) {
+        same &= (px[0] == px[1]) & (px[0] == px[2]);
+        out.push(px[0]);
+    }
+    if !same {
+        return Err(Problem::Labels(
+            "RGB where labels are expected (the colour channels differ); save labels as a \
+             grey or palette image"
+                .into(),
+        ));
+    }
+    Ok(out)
+}
+
+// ------------------------------------------------------------------------------------------
+// TIFF
+
+/// An open TIFF file; pages are decoded one at a time, in any order.
+pub struct Tiff<R: Read + Seek> {
+    decoder: tiff::decoder::Decoder<R>,
+}
+
+impl Tiff<BufReader<File>> {
+    pub fn open(path: &Path) -> Result<Self, Problem> {
+        let file = File::open(path).map_err(|e| Problem::Corrupt {
+            format: "TIFF",
+            detail: e.to_string(),
+        })?;
+        Tiff::new(BufReader::new(file))
+    }
+}
+
+impl<R: Read + Seek> Tiff<R> {
+    pub fn new(reader: R) -> Result<Self, Problem> {
+        let mut limits = tiff::decoder::Limits::default();
+        limits.decoding_buffer_size = MAX_BYTES;
+        let decoder = guarded("TIFF", || {
+            tiff::decoder::Decoder::new(reader)
+                .map(|d| d.with_limits(limits))
+                .map_err(tiff_problem)
+        })?;
+        Ok(Tiff { decoder })
+    }
+
+    /// The number of pages (walks the chain of directories once; later seeks are cheap).
+    pub fn pages(&mut self) -> Result<usize, Problem> {
+        let d = &mut self.decoder;
+        guarded("TIFF", || {
+            let mut k = 0;
+            loop {
+                d.seek_to_image(k).map_err(tiff_problem)?;
+                k += 1;
+                if !d.more_images() {
+                    return Ok(k);
+                }
+            }
+        })
+    }
+
+    /// Decode page `page`.
+    pub fn page(&mut self, page: usize) -> Result<Frame, Problem> {
+        let d = &mut self.decoder;
+        guarded("TIFF", || {
+            d.seek_to_image(page).map_err(tiff_problem)?;
+            tiff_frame(d)
+        })
+    }
+}
+
+fn tiff_frame<R: Read + Seek>(d: &mut tiff::decoder::Decoder<R>) -> Result<Frame, Problem> {
+    use tiff::decoder::DecodingResult as D;
+    use tiff::tags::Tag;
+    let (width, height) = d.dimensions().map_err(tiff_problem)?;
+    let colour = d.colortype().map_err(tiff_problem)?;
+    // Only one grey sample per pixel, black is zero: tifffile gives the samples as they are
+    // stored then, and so does this decoder. Everything else goes to tifffile.
+    let photometric: Option<u16> = d
+        .find_tag_unsigned(Tag::PhotometricInterpretation)
+        .map_err(tiff_problem)?;
+    if !matches!(colour, tiff::ColorType::Gray(8 | 16 | 32)) || photometric != Some(1) {
+        return Err(Problem::Unsupported(format!(
+            "TIFF of colour type {colour:?} (photometric {photometric:?})"
+        )));
+    }
+    let pixels = match d.read_image().map_err(tiff_problem)? {
+        D::U8(v) => Pixels::U8(v),
+        D::I8(v) => Pixels::I8(v),
+        D::U16(v) => Pixels::U16(v),
+        D::I16(v) => Pixels::I16(v),
+        D::U32(v) => Pixels::U32(v),
+        D::I32(v) => Pixels::I32(v),
+        _ => {
+            return Err(Problem::Unsupported(
+                "TIFF of float or 64-bit samples".into(),
+            ))
+        }
+    };
+    let (width, height) = (width as usize, height as usize);
+    if pixels.len() != width * height {
+        return Err(Problem::Corrupt {
+            format: "TIFF",
+            detail: format!(
+                "{} samples for an image of {width} x {height} pixels",
+                pixels.len()
+            ),
+        });
+    }
+    Ok(Frame {
+        height,
+        width,
+        pixels,
+    })
+}
+
+// ------------------------------------------------------------------------------------------
+// Files
+
+/// Where a frame comes from: a file (PNG or single-page TIFF) or a page of a TIFF stack.
+#[derive(Debug, Clone)]
+pub struct Item {
+    pub path: PathBuf,
+    /// `Some(k)`: page k of a multi-page TIFF; `None`: the file is one frame.
+    pub page: Option<usize>,
+    /// How messages name the frame, e.g. "frames/gt000470.png (frame 470)".
+    pub at: String,
+}
+
+impl Item {
+    pub fn file(path: impl Into<PathBuf>, at: impl Into<String>) -> Item {
+        Item {
+            path: path.into(),
+            page: None,
+            at: at.into(),
+        }
+    }
+}
+
+fn suffix(path: &Path) -> String {
+    path.extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default()
+}
+
+/// Decode one frame file: a PNG, or a TIFF that must hold exactly one page.
+pub fn read_file(path: &Path) -> Result<Frame, Problem> {
+    let format = match suffix(path).as_str() {
+        "png" => "PNG",
+        "tif" | "tiff" => "TIFF",
+        other => {
+            return Err(Problem::Unsupported(format!(
+                "no decoder for .{other} files"
+            )))
+        }
+    };
+    let data = std::fs::read(path).map_err(|e| Problem::Corrupt {
+        format,
+        detail: e.to_string(),
+    })?;
+    if format == "PNG" {
+        return decode_png(&data);
+    }
+    let mut tiff = Tiff::new(Cursor::new(&data[..]))?;
+    let pages = tiff.pages()?;
+    if pages != 1 {
+        return Err(Problem::Labels(format!(
+            "has {pages} pages; a folder holds one frame per file (open a multi-page TIFF by \
+             its file name)"
+        )));
+    }
+    tiff.page(0)
+}
+
+/// Decodes items, keeping an open TIFF between pages of the same file.
+#[derive(Default)]
+struct Reader {
+    open: Option<(PathBuf, Tiff<BufReader<File>>)>,
+}
+
+impl Reader {
+    fn read(&mut self, item: &Item) -> Result<Frame, DecodeError> {
+        let Some(page) = item.page else {
+            return read_file(&item.path).map_err(|p| p.at(&item.at, false));
+        };
+        if self
+            .open
+            .as_ref()
+            .map(|(p, _)| p != &item.path)
+            .unwrap_or(true)
+        {
+            let tiff = Tiff::open(&item.path).map_err(|p| p.at(&item.at, true))?;
+            self.open = Some((item.path.clone(), tiff));
+        }
+        let (_, tiff) = self.open.as_mut().expect("opened above");
+        tiff.page(page).map_err(|p| p.at(&item.at, true))
+    }
+}
+
+/// "(576, 768)", as Python prints a shape.
+fn shape((height, width): (usize, usize)) -> String {
+    format!("({height}, {width})")
+}
+
+impl Frame {
+    fn dims(&self) -> (usize, usize) {
+        (self.height, self.width)
+    }
+}
+
+/// A frame must have the shape of the first frame of its source.
+fn check_shape(
+    frame: &Frame,
+    item: &Item,
+    first: (usize, usize),
+    first_item: &Item,
+) -> Result<(), DecodeError> {
+    if frame.dims() == first {
+        return Ok(());
+    }
+    Err(DecodeError {
+        unsupported: false,
+        message: format!(
+            "{} has shape {} but {} has shape {}; all frames of one source must have one shape",
+            item.at,
+            shape(frame.dims()),
+            first_item.at,
+            shape(first)
+        ),
+    })
+}
+
+/// Run `work` over `0..n` on `threads` threads (in this thread when one), results in order.
+fn run_parallel<T: Send, S>(
+    n: usize,
+    threads: usize,
+    init: impl Fn() -> S + Send + Sync,
+    work: impl Fn(&mut S, usize) -> T + Send + Sync,
+) -> Result<Vec<T>, DecodeError> {
+    if threads <= 1 || n <= 1 {
+        let mut state = init();
+        return Ok((0..n).map(|k| work(&mut state, k)).collect());
+    }
+    // A pool per call: a call decodes many frames, and a pool made now survives no fork.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("segconsist-decode-{i}"))
+        .build()
+        .map_err(|e| DecodeError {
+            unsupported: false,
+            message: format!("cannot start {threads} decoding threads ({e})"),
+        })?;
+    Ok(pool.install(|| {
+        (0..n)
+            .into_par_iter()
+            .map_init(&init, |state, k| work(state, k))
+            .collect()
+    }))
+}
+
+/// The first error in item order, or every value.
+fn first_error<T>(results: Vec<Result<T, DecodeError>>) -> Result<Vec<T>, DecodeError> {
+    results.into_iter().collect()
+}
+
+/// A (T, H, W) stack of decoded frames.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stack {
+    pub frames: usize,
+    pub height: usize,
+    pub width: usize,
+    /// In the kind that holds every frame's dtype (numpy's `result_type` of them).
+    pub pixels: Pixels,
+}
+
+/// Decode `items` into one stack on `threads` threads. Every frame must have the first's
+/// shape; the first error in item order is returned.
+pub fn read_stack(items: &[Item], threads: usize) -> Result<Stack, DecodeError> {
+    let Some(first_item) = items.first() else {
+        return Ok(Stack {
+            frames: 0,
+            height: 0,
+            width: 0,
+            pixels: Pixels::U8(Vec::new()),
+        });
+    };
+    let mut reader = Reader::default();
+    let first = reader.read(first_item)?;
+    let len = first.height * first.width;
+    // Decode into the first frame's kind; a wider frame later on means one more pass.
+    let mut kind = first.pixels.kind();
+    loop {
+        let mut out = Pixels::zeros(kind, items.len() * len).ok_or_else(|| DecodeError {
+            unsupported: true,
+            message: format!("{}: frames of more than one dtype", first_item.at),
+        })?;
+        let wider: Vec<Option<Kind>> =
+            with_pixels!(&mut out, v => fill(v, items, &first, threads)?);
+        match wider.into_iter().flatten().reduce(Kind::promote) {
+            Some(w) if w.promote(kind) != kind => kind = w.promote(kind),
+            _ => {
+                return Ok(Stack {
+                    frames: items.len(),
+                    height: first.height,
+                    width: first.width,
+                    pixels: out,
+                })
+            }
+        }
+    }
+}
+
+/// Decode every item into its slice of `out`; a frame whose kind does not fit `T` is left
+/// out and its kind returned.
+fn fill<T: Cast>(
+    out: &mut [T],
+    items: &[Item],
+    first: &Frame,
+    threads: usize,
+) -> Result<Vec<Option<Kind>>, DecodeError> {
+    let len = first.height * first.width;
+    let slots: Vec<std::sync::Mutex<&mut [T]>> = out
+        .chunks_mut(len.max(1))
+        .map(std::sync::Mutex::new)
+        .collect();
+    let results = run_parallel(items.len(), threads, Reader::default, |reader, k| {
+        let frame = reader.read(&items[k])?;
+        check_shape(&frame, &items[k], first.dims(), &items[0])?;
+        let kind = frame.pixels.kind();
+        if kind.promote(T::KIND) != T::KIND {
+            return Ok(Some(kind));
+        }
+        if len > 0 {
+            let mut slot = slots[k].lock().unwrap_or_else(|e| e.into_inner());
+            T::cast_into(&frame.pixels, &mut slot);
+        }
+        Ok(None)
+    })?;
+    first_error(results)
+}
+
+// ------------------------------------------------------------------------------------------
+// Decode and count
+
+/// The counting options of [`count_files`].
+#[derive(Debug, Clone, Default)]
+pub struct CountOptions<'a> {
+    pub ignore_a: &'a [i64],
+    pub ignore_b: &'a [i64],
+    /// One mask for every frame (pixels where false are not counted).
+    pub mask: Option<&'a [bool]>,
+    pub threads: usize,
+}
+
+/// The tables of a run of frame pairs, labels widened to i64, with the dtype of each side
+/// (numpy's `result_type` of the frames' dtypes, which holds every label exactly).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Counted {
+    pub tables: Vec<Contingency<i64>>,
+    pub kind_a: Kind,
+    pub kind_b: Kind,
+}
+
+/// Decode frame pairs `(a[k], b[k])` and count each into its contingency table: each pair is
+/// decoded and counted by one worker, and only tables are kept. All frames of A must have
+/// A[0]'s shape and B[k] the shape of A[k]; the first error in pair order is returned.
+pub fn count_files(
+    a: &[Item],
+    b: &[Item],
+    options: &CountOptions<'_>,
+) -> Result<Counted, DecodeError> {
+    if a.len() != b.len() {
+        return Err(DecodeError {
+            unsupported: false,
+            message: format!("{} frames of A but {} of B", a.len(), b.len()),
+        });
+    }
+    let threads = options.threads.max(1);
+    let pair = |reader: &mut (Reader, Reader), k: usize, first: Option<(usize, usize)>| {
+        let fa = reader.0.read(&a[k])?;
+        if let Some(f) = first {
+            check_shape(&fa, &a[k], f, &a[0])?;
+        }
+        let fb = reader.1.read(&b[k])?;
+        if fa.dims() != fb.dims() {
+            return Err(DecodeError {
+                unsupported: false,
+                message: format!(
+                    "frames of different shapes: {} is {}, {} is {}",
+                    a[k].at,
+                    shape(fa.dims()),
+                    b[k].at,
+                    shape(fb.dims())
+                ),
+            });
+        }
+        if let Some(m) = options.mask {
+            if m.len() != fa.height * fa.width {
+                return Err(DecodeError {
+                    unsupported: false,
+                    message: format!(
+                        "{}: the mask has {} pixels, the frame {} x {} = {}",
+                        a[k].at,
+                        m.len(),
+                        fa.height,
+                        fa.width,
+                        fa.height * fa.width
+                    ),
+                });
+            }
+        }
+        let kinds = (fa.pixels.kind(), fb.pixels.kind());
+        let dims = fa.dims();
+        Ok((count_pair(fa.pixels, fb.pixels, options), kinds, dims))
+    };
+    let mut out = Vec::with_capacity(a.len());
+    let (mut kind_a, mut kind_b) = (None::<Kind>, None::<Kind>);
+    let mut first = None;
+    if !a.is_empty() {
+        // Pair 0 first: its A frame is the shape every other frame is checked against.
+        let (table, kinds, dims) = pair(&mut Default::default(), 0, None)?;
+        out.push(table);
+        (kind_a, kind_b) = (Some(kinds.0), Some(kinds.1));
+        first = Some(dims);
+    }
+    let rest = run_parallel(
+        a.len().saturating_sub(1),
+        threads,
+        Default::default,
+        |r, k| pair(r, k + 1, first).map(|(t, kinds, _)| (t, kinds)),
+    )?;
+    for (table, (ka, kb)) in first_error(rest)? {
+        out.push(table);
+        kind_a = kind_a.map(|k| k.promote(ka));
+        kind_b = kind_b.map(|k| k.promote(kb));
+    }
+    Ok(Counted {
+        tables: out,
+        kind_a: kind_a.unwrap_or(Kind::U8),
+        kind_b: kind_b.unwrap_or(Kind::U8),
+    })
+}
+
+/// The table of one pair, counted in the kind that holds both frames' labels.
+fn count_pair(a: Pixels, b: Pixels, options: &CountOptions<'_>) -> Contingency<i64> {
+    match a.kind().promote(b.kind()) {
+        Kind {
+            bits: 8,
+            signed: false,
+        } => count_as::<u8>(a, b, options),
+        Kind {
+            bits: 8,
+            signed: true,
+        } => count_as::<i8>(a, b, options),
+        Kind {
+            bits: 16,
+            signed: false,
+        } => count_as::<u16>(a, b, options),
+        Kind {
+            bits: 16,
+            signed: true,
+        } => count_as::<i16>(a, b, options),
+        Kind {
+            bits: 32,
+            signed: false,
+        } => count_as::<u32>(a, b, options),
+        Kind {
+            bits: 32,
+            signed: true,
+        } => count_as::<i32>(a, b, options),
+        _ => count_as::<i64>(a, b, options),
+    }
+}
+
+fn count_as<T: Cast + Into<i64>>(
+    a: Pixels,
+    b: Pixels,
+    options: &CountOptions<'_>,
+) -> Contingency<i64> {
+    let (a, b) = (a.into_vec::<T>(), b.into_vec::<T>());
+    let ignore = |values: &[i64]| {
+        let mut kept: Vec<T> = values.iter().filter_map(|&v| T::from_i64(v)).collect();
+        kept.sort_unstable();
+        kept
+    };
+    let frame = [FramePair {
+        a: &a,
+        b: &b,
+        mask: options.mask,
+    }];
+    let table = contingency_frames(
+        &frame,
+        &ignore(options.ignore_a),
+        &ignore(options.ignore_b),
+        1,
+    )
+    .pop()
+    .unwrap_or_default();
+    widen(table)
+}
+
+fn widen<T: Copy + Into<i64>>(t: Contingency<T>) -> Contingency<i64> {
+    let w = |v: Vec<T>| v.into_iter().map(Into::into).collect::<Vec<i64>>();
+    Contingency {
+        pairs_a: w(t.pairs_a),
+        pairs_b: w(t.pairs_b),
+        counts: t.counts,
+        index_a: t.index_a,
+        index_b: t.index_b,
+        labels_a: w(t.labels_a),
+        areas_a: t.areas_a,
+        labels_b: w(t.labels_b),
+        areas_b: t.areas_b,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::table::contingency;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    fn png_bytes(
+        w: u32,
+        h: u32,
+        colour: png::ColorType,
+        depth: png::BitDepth,
+        data: &[u8],
+    ) -> Vec<u8> {
+        let mut out = Vec::new();
+        let mut enc = png::Encoder::new(&mut out, w, h);
+        enc.set_color(colour);
+        enc.set_depth(depth);
+        if colour == png::ColorType::Indexed {
+            enc.set_palette(
+                (0..=255u8)
+                    .flat_map(|i| [i, 255 - i, i / 2])
+                    .collect::<Vec<_>>(),
+            );
+        }
+        let mut writer = enc.write_header().unwrap();
+        writer.write_image_data(data).unwrap();
+        writer.finish().unwrap();
+        out
+    }
+
+    fn tiff_bytes<C: tiff::encoder::colortype::ColorType>(
+        w: u32,
+        h: u32,
+        pages: &[&[C::Inner]],
+        compression: tiff::encoder::Compression,
+    ) -> Vec<u8>
+    where
+        [C::Inner]: tiff::encoder::TiffValue,
+    {
+        let mut out = Cursor::new(Vec::new());
+        let mut enc = tiff::encoder::TiffEncoder::new(&mut out)
+            .unwrap()
+            .with_compression(compression);
+        for page in pages {
+            enc.write_image::<C>(w, h, page).unwrap();
+        }
+        out.into_inner()
+    }
+
+    /// A file in the temporary folder, unique to this test run.
+    fn file(name: &str, bytes: &[u8]) -> PathBuf {
+        static N: AtomicUsize = AtomicUsize::new(0);
+        let dir = std::env::temp_dir().join(format!("segconsist-decode-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(format!("{}-{name}", N.fetch_add(1, Ordering::Relaxed)));
+        std::fs::write(&path, bytes).unwrap();
+        path
+    }
+
+    fn labels16(w: usize, h: usize) -> Vec<u16> {
+        (0..w * h).map(|i| ((i / 7) % 1000) as u16 * 61).collect()
+    }
+
+    #[test]
+    fn png_grey_and_palette_give_their_samples() {
+        use png::{BitDepth as B, ColorType as C};
+        let (w, h) = (13usize, 5usize);
+        let v16 = labels16(w, h);
+        let be: Vec<u8> = v16.iter().flat_map(|v| v.to_be_bytes()).collect();
+        let got = decode_png(&png_bytes(13, 5, C::Grayscale, B::Sixteen, &be)).unwrap();
+        assert_eq!((got.height, got.width), (5, 13));
+        assert_eq!(got.pixels, Pixels::U16(v16));
+        let v8: Vec<u8> = (0..w * h).map(|i| (i * 37 % 256) as u8).collect();
+        for colour in [C::Grayscale, C::Indexed] {
+            let got = decode_png(&png_bytes(13, 5, colour, B::Eight, &v8)).unwrap();
+            assert_eq!(got.pixels, Pixels::U8(v8.clone()));
+        }
+        // 1, 2 and 4 bits: rows padded to whole bytes, high bits first.
+        for (depth, bits) in [(B::One, 1usize), (B::Two, 2), (B::Four, 4)] {
+            let values: Vec<u8> = (0..w * h).map(|i| (i * 5 % (1 << bits)) as u8).collect();
+            let line = (w * bits).div_ceil(8);
+            let mut packed = vec![0u8; line * h];
+            for (i, &v) in values.iter().enumerate() {
+                let (y, x) = (i / w, i % w);
+                packed[y * line + x * bits / 8] |= v << (8 - bits - (x * bits) % 8);
+            }
+            for colour in [C::Grayscale, C::Indexed] {
+                let got = decode_png(&png_bytes(13, 5, colour, depth, &packed)).unwrap();
+                assert_eq!(
+                    got.pixels,
+                    Pixels::U8(values.clone()),
+                    "{colour:?} {bits} bits"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn png_colour_is_grey_or_refused() {
+        use png::{BitDepth as B, ColorType as C};
+        let grey: Vec<u8> = (0..12u8).collect();
+        let rgb: Vec<u8> = grey.iter().flat_map(|&g| [g, g, g]).collect();
+        let got = decode_png(&png_bytes(4, 3, C::Rgb, B::Eight, &rgb)).unwrap();
+        assert_eq!(got.pixels, Pixels::U8(grey.clone()));
+        let la: Vec<u8> = grey.iter().flat_map(|&g| [g, 7]).collect();
+        let got = decode_png(&png_bytes(4, 3, C::GrayscaleAlpha, B::Eight, &la)).unwrap();
+        assert_eq!(got.pixels, Pixels::U8(grey.clone()));
+        let mut rgba: Vec<u8> = grey.iter().flat_map(|&g| [g, g, g, 255]).collect();
+        rgba[5] ^= 1;
+        match decode_png(&png_bytes(4, 3, C::Rgba, B::Eight, &rgba)) {
+            Err(Problem::Labels(m)) => {
+                assert!(m.starts_with("RGB where labels are expected"), "{m}")
+            }
+            other => panic!("{other:?}"),
+        }
+        let rgb16 = vec![0u8; 4 * 3 * 6];
+        match decode_png(&png_bytes(4, 3, C::Rgb, B::Sixteen, &rgb16)) {
+            Err(Problem::Labels(m)) => assert!(m.starts_with("16-bit RGB where"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn broken_png_is_an_error_naming_the_frame() {
+        use png::{BitDepth as B, ColorType as C};
+        let good = png_bytes(40, 30, C::Grayscale, B::Eight, &[3u8; 1200]);
+        for cut in [0, 7, 20, 40, good.len() - 20, good.len() - 13] {
+            let err = decode_png(&good[..cut]).unwrap_err();
+            assert!(
+                matches!(err, Problem::Corrupt { .. }),
+                "cut at {cut}: {err:?}"
+            );
+        }
+        // Change the CRC of the IDAT chunk.
+        let idat = good.windows(4).position(|w| w == b"IDAT").unwrap();
+        let length = u32::from_be_bytes(good[idat - 4..idat].try_into().unwrap()) as usize;
+        let mut bad = good.clone();
+        bad[idat + 4 + length] ^= 0x55;
+        let err = decode_png(&bad).unwrap_err().at("x.png (frame 3)", false);
+        assert!(!err.unsupported);
+        assert!(
+            err.message
+                .starts_with("x.png (frame 3): cannot read the PNG file ("),
+            "{}",
+            err.message
+        );
+        assert!(
+            err.message.to_lowercase().contains("crc"),
+            "{}",
+            err.message
+        );
+        // Garbage is never a panic, whatever it is.
+        let mut noise = good.clone();
+        for (i, byte) in noise.iter_mut().enumerate().skip(33) {
+            *byte = (i as u8).wrapping_mul(151);
+        }
+        assert!(decode_png(&noise).is_err());
+    }
+
+    #[test]
+    fn tiff_integers_every_compression_and_pages() {
+        use tiff::encoder::{colortype, Compression, DeflateLevel};
+        let (w, h) = (37usize, 19usize);
+        let v16 = labels16(w, h);
+        let pages: Vec<Vec<u16>> = (0..3u16)
+            .map(|k| v16.iter().map(|v| v + k).collect())
+            .collect();
+        let refs: Vec<&[u16]> = pages.iter().map(|p| &p[..]).collect();
+        for (name, c) in [
+            ("none", Compression::Uncompressed),
+            ("lzw", Compression::Lzw),
+            ("deflate", Compression::Deflate(DeflateLevel::Balanced)),
+            ("packbits", Compression::Packbits),
+        ] {
+            let bytes = tiff_bytes::<colortype::Gray16>(37, 19, &refs, c);
+            let mut t = Tiff::new(Cursor::new(&bytes[..])).unwrap();
+            assert_eq!(t.pages().unwrap(), 3);
+            for k in [2, 0, 1] {
+                assert_eq!(
+                    t.page(k).unwrap().pixels,
+                    Pixels::U16(pages[k].clone()),
+                    "{name}"
+                );
+            }
+            let path = file("stack.tif", &bytes);
+            match read_file(&path) {
+                Err(Problem::Labels(m)) => assert!(m.starts_with("has 3 pages;"), "{m}"),
+                other => panic!("{other:?}"),
+            }
+        }
+        let i32s: Vec<i32> = (0..(w * h) as i32)
+            .map(|i| i * 1_000_003 - 7_000_000)
+            .collect();
+        let bytes = tiff_bytes::<colortype::GrayI32>(37, 19, &[&i32s], Compression::Lzw);
+        assert_eq!(
+            read_file(&file("a.tif", &bytes)).unwrap().pixels,
+            Pixels::I32(i32s)
+        );
+        let floats = vec![0.5f32; w * h];
+        let bytes =
+            tiff_bytes::<colortype::Gray32Float>(37, 19, &[&floats], Compression::Uncompressed);
+        assert!(matches!(
+            read_file(&file("f.tif", &bytes)),
+            Err(Problem::Unsupported(_))
+        ));
+        let truncated = &tiff_bytes::<colortype::Gray16>(37, 19, &[&v16], Compression::Lzw)[..300];
+        assert!(matches!(
+            read_file(&file("t.tif", truncated)),
+            Err(Problem::Corrupt { .. })
+        ));
+    }
+
+    #[test]
+    fn stacks_widen_and_check_shapes() {
+        use png::{BitDepth as B, ColorType as C};
+        let small: Vec<u8> = (0..12).collect();
+        let v16: Vec<u16> = (0..12).map(|i| i * 300).collect();
+        let be: Vec<u8> = v16.iter().flat_map(|v| v.to_be_bytes()).collect();
+        let p8 = file("a.png", &png_bytes(4, 3, C::Grayscale, B::Eight, &small));
+        let p16 = file("b.png", &png_bytes(4, 3, C::Grayscale, B::Sixteen, &be));
+        let items = vec![
+            Item::file(&p8, "a (frame 0)"),
+            Item::file(&p16, "b (frame 1)"),
+        ];
+        for threads in [1, 2] {
+            let s = read_stack(&items, threads).unwrap();
+            let want: Vec<u16> = small
+                .iter()
+                .map(|&v| v as u16)
+                .chain(v16.iter().copied())
+                .collect();
+            assert_eq!((s.frames, s.height, s.width), (2, 3, 4));
+            assert_eq!(s.pixels, Pixels::U16(want));
+        }
+        let wide = file("c.png", &png_bytes(3, 4, C::Grayscale, B::Eight, &small));
+        let items = vec![
+            Item::file(&p8, "a (frame 0)"),
+            Item::file(&p8, "a (frame 1)"),
+            Item::file(&wide, "c (frame 2)"),
+        ];
+        let err = read_stack(&items, 2).unwrap_err();
+        assert_eq!(
+            err.message,
+            "c (frame 2) has shape (4, 3) but a (frame 0) has shape (3, 4); all frames of one \
+             source must have one shape"
+        );
+        let missing = vec![
+            Item::file(&p8, "a (frame 0)"),
+            Item::file("/nonexistent/x.png", "x (frame 1)"),
+        ];
+        let err = read_stack(&missing, 2).unwrap_err();
+        assert!(
+            err.message
+                .starts_with("x (frame 1): cannot read the PNG file ("),
+            "{}",
+            err.message
+        );
+    }
+
+    #[test]
+    fn decoded_and_counted_equals_counted() {
+        use png::{BitDepth as B, ColorType as C};
+        let (w, h) = (64usize, 48usize);
+        let mut a_items = Vec::new();
+        let mut b_items = Vec::new();
+        let mut want = Vec::new();
+        let mask: Vec<bool> = (0..w * h).map(|i| i % 11 != 0).collect();
+        for k in 0..6usize {
+            let a: Vec<u16> = (0..w * h)
+                .map(|i| ((i / 9 + k) % 40) as u16 * 300)
+                .collect();
+            let b: Vec<u8> = (0..w * h).map(|i| ((i / 13 + 2 * k) % 30) as u8).collect();
+            let be: Vec<u8> = a.iter().flat_map(|v| v.to_be_bytes()).collect();
+            a_items.push(Item::file(
+                file("a.png", &png_bytes(64, 48, C::Grayscale, B::Sixteen, &be)),
+                format!("a{k}"),
+            ));
+            b_items.push(Item::file(
+                file("b.png", &png_bytes(64, 48, C::Indexed, B::Eight, &b)),
+                format!("b{k}"),
+            ));
+            let b16: Vec<u16> = b.iter().map(|&v| v as u16).collect();
+            let t = contingency(&a, &b16, Some(&mask), &[0, 300], &[5]);
+            want.push(widen(t));
+        }
+        for threads in [1, 2, 3] {
+            let options = CountOptions {
+                ignore_a: &[0, 300, -4, 1 << 40],
+                ignore_b: &[5],
+                mask: Some(&mask),
+                threads,
+            };
+            let got = count_files(&a_items, &b_items, &options).unwrap();
+            assert_eq!(got.tables, want, "threads={threads}");
+            assert_eq!((got.kind_a, got.kind_b), (Kind::U16, Kind::U8));
+        }
+        // A frame of A of another size is named, with the first frame of A.
+        let odd = file(
+            "odd.png",
+            &png_bytes(48, 64, C::Grayscale, B::Eight, &vec![1u8; w * h]),
+        );
+        let mut bad_a = a_items.clone();
+        bad_a[4] = Item::file(odd, "odd (frame 4)");
+        let err = count_files(
+            &bad_a,
+            &b_items,
+            &CountOptions {
+                threads: 2,
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert!(
+            err.message
+                .starts_with("odd (frame 4) has shape (64, 48) but a0 has shape (48, 64)"),
+            "{}",
+            err.message
+        );
+        let err = count_files(
+            &a_items,
+            &bad_a,
+            &CountOptions {
+                threads: 2,
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert_eq!(
+            err.message,
+            "frames of different shapes: a4 is (48, 64), odd (frame 4) is (64, 48)"
+        );
+    }
+
+    #[test]
+    fn kinds_promote_as_numpy() {
+        let k = |s: bool, b: u8| Kind::new(s, b);
+        assert_eq!(k(false, 8).promote(k(true, 8)), k(true, 16));
+        assert_eq!(k(false, 16).promote(k(true, 8)), k(true, 32));
+        assert_eq!(k(true, 32).promote(k(false, 16)), k(true, 32));
+        assert_eq!(k(false, 32).promote(k(true, 16)), k(true, 64));
+        assert_eq!(k(false, 8).promote(k(false, 16)), k(false, 16));
+        assert_eq!(k(true, 16).code(), "i16");
+    }
+}

@@ -1,0 +1,138 @@
+//! Python bindings of the decoders (`decode.rs`). The Python side (`segconsist/io.py`) names
+//! every frame for messages and turns the errors into `FrameReadError`: a `ValueError` here is
+//! a file that cannot be read as labels, a `NotImplementedError` one that the Python readers
+//! (Pillow, tifffile) may still read. The GIL is released while frames are decoded.
+
+use std::path::PathBuf;
+
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyNotImplementedError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyTuple;
+
+use crate::decode::{count_files, read_stack, CountOptions, DecodeError, Item, Pixels};
+use crate::py::to_python;
+
+fn py_error(e: DecodeError) -> PyErr {
+    if e.unsupported {
+        PyNotImplementedError::new_err(e.message)
+    } else {
+        PyValueError::new_err(e.message)
+    }
+}
+
+fn items(
+    paths: Vec<PathBuf>,
+    pages: Vec<Option<usize>>,
+    wheres: Vec<String>,
+) -> PyResult<Vec<Item>> {
+    if paths.len() != pages.len() || paths.len() != wheres.len() {
+        return Err(PyValueError::new_err(format!(
+            "{} paths, {} pages and {} names",
+            paths.len(),
+            pages.len(),
+            wheres.len()
+        )));
+    }
+    Ok(paths
+        .into_iter()
+        .zip(pages)
+        .zip(wheres)
+        .map(|((path, page), at)| Item { path, page, at })
+        .collect())
+}
+
+fn threads_arg(threads: usize) -> PyResult<usize> {
+    if threads == 0 {
+        return Err(PyValueError::new_err("threads must be at least 1"));
+    }
+    Ok(threads)
+}
+
+/// decode_frames(paths, pages, wheres, threads) -> ndarray (T, H, W)
+///
+/// Decode frame files (page None) or pages of TIFF stacks into one stack, in the dtype that
+/// holds every frame's; `wheres[k]` names frame k in messages.
+#[pyfunction]
+fn decode_frames<'py>(
+    py: Python<'py>,
+    paths: Vec<PathBuf>,
+    pages: Vec<Option<usize>>,
+    wheres: Vec<String>,
+    threads: usize,
+) -> PyResult<Bound<'py, PyAny>> {
+    let items = items(paths, pages, wheres)?;
+    let threads = threads_arg(threads)?;
+    let stack = py
+        .detach(|| read_stack(&items, threads))
+        .map_err(py_error)?;
+    let dims = [stack.frames, stack.height, stack.width];
+    macro_rules! array {
+        ($v:expr) => {
+            PyArray1::from_vec(py, $v).reshape(dims)?.into_any()
+        };
+    }
+    Ok(match stack.pixels {
+        Pixels::U8(v) => array!(v),
+        Pixels::I8(v) => array!(v),
+        Pixels::U16(v) => array!(v),
+        Pixels::I16(v) => array!(v),
+        Pixels::U32(v) => array!(v),
+        Pixels::I32(v) => array!(v),
+        Pixels::I64(v) => array!(v),
+    })
+}
+
+/// decode_count(paths_a, wheres_a, paths_b, wheres_b, ignore_a, ignore_b, mask, threads)
+///
+/// Decode frame files pair by pair and count each pair's contingency table; no frame reaches
+/// Python. Returns (the kernel's 12-tuple with labels as int64, dtype code of A, of B).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn decode_count<'py>(
+    py: Python<'py>,
+    paths_a: Vec<PathBuf>,
+    wheres_a: Vec<String>,
+    paths_b: Vec<PathBuf>,
+    wheres_b: Vec<String>,
+    ignore_a: Vec<i64>,
+    ignore_b: Vec<i64>,
+    mask: Option<PyReadonlyArrayDyn<'py, bool>>,
+    threads: usize,
+) -> PyResult<Bound<'py, PyTuple>> {
+    let (na, nb) = (paths_a.len(), paths_b.len());
+    let a = items(paths_a, vec![None; na], wheres_a)?;
+    let b = items(paths_b, vec![None; nb], wheres_b)?;
+    let threads = threads_arg(threads)?;
+    let mask = match &mask {
+        Some(m) if !m.is_c_contiguous() => {
+            return Err(PyValueError::new_err("mask must be C-contiguous"))
+        }
+        Some(m) => Some(m.as_slice()?),
+        None => None,
+    };
+    let options = CountOptions {
+        ignore_a: &ignore_a,
+        ignore_b: &ignore_b,
+        mask,
+        threads,
+    };
+    let counted = py
+        .detach(|| count_files(&a, &b, &options))
+        .map_err(py_error)?;
+    let tables = to_python(py, counted.tables)?;
+    PyTuple::new(
+        py,
+        [
+            tables.into_any(),
+            counted.kind_a.code().into_pyobject(py)?.into_any(),
+            counted.kind_b.code().into_pyobject(py)?.into_any(),
+        ],
+    )
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(decode_frames, m)?)?;
+    m.add_function(wrap_pyfunction!(decode_count, m)?)?;
+    Ok(())
+}
