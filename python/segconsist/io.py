@@ -41,8 +41,10 @@ __all__ = [
     "FrameSource",
     "label_components",
     "link_components",
+    "count_files",
     "open_frames",
     "pair_frames",
+    "read_frames",
     "read_pairs",
 ]
 
@@ -53,6 +55,9 @@ _LAST_DIGITS = re.compile(r"(\d+)(?!.*\d)")
 # "stack.npz:name" or "volume.zarr:group/array"; greedy so that a drive letter or an earlier
 # ".zarr" in a parent folder's name does not end the path early.
 _NAMED_MEMBER = re.compile(r"^(?P<path>.+\.(?:npz|zarr))[:](?P<name>[^:]+)$", re.IGNORECASE)
+#: Who decodes PNG and TIFF files: the Rust decoder where it can ("auto"), only it, or Pillow
+#: and tifffile as before.
+DECODERS = ("auto", "rust", "pillow")
 
 
 class FrameReadError(ValueError):
@@ -306,9 +311,10 @@ def _span(numbers: np.ndarray) -> str:
 class _FolderSource(FrameSource):
     format = "folder"
 
-    def __init__(self, folder: Path, files: dict, *, offset: int):
+    def __init__(self, folder: Path, files: dict, *, offset: int, decoder: str = "auto"):
         self._folder = folder
         self._files = {number + offset: path for number, path in files.items()}
+        self._decoder = decoder
         super().__init__(sorted(files), name=str(folder), offset=offset)
 
     def path(self, number: int) -> Path | None:
@@ -319,7 +325,10 @@ class _FolderSource(FrameSource):
         return f"{path} (frame {number})" if path is not None else super().describe(number)
 
     def _read(self, number: int) -> np.ndarray:
-        return _read_image_file(self._files[number], number)
+        return _read_image_file(self._files[number], number, self._decoder)
+
+    def _decode_items(self, numbers: Sequence[int]) -> list[tuple[str, int | None, str]]:
+        return [(str(self._files[n]), None, self.describe(n)) for n in numbers]
 
     def _probe_first(self):
         return _probe_image_file(self._files[int(self._numbers[0])], int(self._numbers[0]))
@@ -369,10 +378,35 @@ def _scan_folder(folder: Path, pattern: str | None) -> dict:
     return {number: folder / name for number, name in by_number.items()}
 
 
-def _read_image_file(path: Path, number: int) -> np.ndarray:
+def _read_image_file(path: Path, number: int, decoder: str = "auto") -> np.ndarray:
+    if decoder != "pillow":
+        frame = _rust_decode([(str(path), None, f"{path} (frame {number})")], 1, decoder)
+        if frame is not None:
+            return frame[0]
     if path.suffix.lower() == ".png":
         return _read_png(path, number)
     return _read_tiff_file(path, number)
+
+
+def _rust_decode(items: list, threads: int, decoder: str) -> np.ndarray | None:
+    """Decode ``(path, page or None, name for messages)`` items in Rust into a (T, H, W) stack.
+
+    None when the Rust decoder does not handle a file (float or colour TIFF, say) and
+    ``decoder`` is ``"auto"``: the caller then reads with Pillow or tifffile.
+    """
+    from . import _core
+
+    paths, pages, wheres = zip(*items) if items else ((), (), ())
+    try:
+        return _core.decode_frames(list(paths), list(pages), list(wheres), threads)
+    except NotImplementedError as error:
+        if decoder == "rust":
+            raise FrameReadError(
+                f"{error} (decoder='rust'; Pillow or tifffile may read it)"
+            ) from None
+        return None
+    except ValueError as error:
+        raise FrameReadError(str(error)) from None
 
 
 def _probe_image_file(path: Path, number: int):
@@ -526,6 +560,203 @@ def _tiff_page_labels(page: Any, where: str) -> np.ndarray:
     return pixels
 
 
+def _decode_threads(threads: int | None) -> int:
+    if threads is None:
+        try:
+            return max(1, len(os.sched_getaffinity(0)))
+        except AttributeError:  # not on Linux
+            return max(1, os.cpu_count() or 1)
+    threads = int(threads)
+    if threads < 1:
+        raise ValueError(f"threads={threads}: expected 1 or more")
+    return threads
+
+
+def read_frames(
+    path: Any,
+    *,
+    frames: slice | range | Iterable[int] | None = None,
+    threads: int | None = None,
+    decoder: str = "auto",
+) -> np.ndarray:
+    """Read label frames into one (T, H, W) array, decoding them in parallel.
+
+    Parameters
+    ----------
+    path : str, path, FrameSource or anything :func:`open_frames` accepts
+        A folder of PNG or TIFF frames or a multi-page TIFF is decoded in Rust, frames on
+        ``threads`` threads with the GIL released; other sources are read frame by frame.
+    frames : slice, range or iterable of int, optional
+        Only these frame numbers, as in :func:`open_frames`.
+    threads : int, optional
+        Decoding threads; default every core this process may use.
+    decoder : {"auto", "rust", "pillow"}, default "auto"
+        As in :func:`open_frames`.
+
+    Returns
+    -------
+    ndarray
+        The frames in number order, in the dtype that holds every frame's (uint16 for a
+        folder of 8- and 16-bit PNGs); the same array as stacking ``open_frames(path)``'s
+        frames.
+
+    Raises
+    ------
+    FrameReadError
+        As :meth:`FrameSource.read`, for the first frame (in number order) that fails.
+
+    Examples
+    --------
+    >>> stack = read_frames("data/highway/groundtruth", frames=range(470, 480))  # doctest: +SKIP
+    >>> stack.shape, stack.dtype  # doctest: +SKIP
+    ((10, 240, 320), dtype('uint8'))
+    """
+    threads = _decode_threads(threads)
+    if isinstance(path, FrameSource):
+        source = open_frames(path, frames=frames)
+    else:
+        source = open_frames(path, frames=frames, decoder=decoder)
+    numbers = [int(number) for number in source.numbers]
+    choose = getattr(source, "_decoder", "pillow")
+    if choose != "pillow" and hasattr(source, "_decode_items"):
+        stack = _rust_decode(source._decode_items(numbers), threads, choose)
+        if stack is not None:
+            return stack
+    with concurrent.futures.ThreadPoolExecutor(threads) as pool:
+        return np.stack(list(pool.map(source.read, numbers)))
+
+
+def count_files(
+    paths_a: Sequence[Any],
+    paths_b: Sequence[Any],
+    *,
+    numbers: Sequence[int] | None = None,
+    ignore_a: Iterable[int] = (),
+    ignore_b: Iterable[int] = (),
+    mask: np.ndarray | None = None,
+    threads: int | None = None,
+):
+    """Decode frame files pair by pair and count their contingency tables, in one call.
+
+    Equal to ``overlap_frames(read_frames(A), read_frames(B), ...)`` for the same files, but
+    no frame is kept: each pair is decoded and counted by one worker thread, in Rust, and
+    only its table comes back. Files the Rust decoder does not read (float or colour TIFF)
+    are read with Pillow or tifffile and counted by :func:`segconsist.overlap_frames`.
+
+    Parameters
+    ----------
+    paths_a, paths_b : sequences of str or path
+        Equally many PNG or single-page TIFF files; ``paths_a[k]`` is paired with
+        ``paths_b[k]``.
+    numbers : sequence of int, optional
+        The frame number of each pair, for messages; by default the last run of digits in
+        the file name of A, as in a folder source.
+    ignore_a, ignore_b : iterable of int, optional
+        Labels left out of every count, as in :func:`segconsist.overlap_frames`.
+    mask : ndarray of bool, optional
+        One frame-shaped mask for every pair.
+    threads : int, optional
+        Worker threads; default every core this process may use.
+
+    Returns
+    -------
+    FrameOverlaps
+        One table per pair, in order; label columns in the dtype that holds every frame's.
+
+    Raises
+    ------
+    FrameReadError
+        For the first pair (in order) with a missing, truncated or corrupt file, an image that
+        cannot hold labels, a frame of A whose shape differs from the first frame of A, a
+        frame of B whose shape differs from its frame of A, or a mask of another shape; the
+        message names the file and the frame.
+    """
+    from .overlap import FrameOverlaps, overlap_frames
+
+    paths_a = [Path(path) for path in paths_a]
+    paths_b = [Path(path) for path in paths_b]
+    if len(paths_a) != len(paths_b):
+        raise ValueError(f"{len(paths_a)} files of A but {len(paths_b)} of B")
+    if numbers is None:
+        numbers = [_file_number(path, k) for k, path in enumerate(paths_a)]
+    numbers = [int(number) for number in numbers]
+    if len(numbers) != len(paths_a):
+        raise ValueError(f"{len(numbers)} numbers for {len(paths_a)} pairs of files")
+    threads = _decode_threads(threads)
+    ignores = [
+        _int64_labels(values, name)
+        for values, name in ((ignore_a, "ignore_a"), (ignore_b, "ignore_b"))
+    ]
+    if mask is not None:
+        mask = np.ascontiguousarray(mask)
+        if mask.dtype != np.bool_:
+            raise TypeError(f"mask must be a bool array, got dtype {mask.dtype}")
+    wheres = [
+        [f"{path} (frame {number})" for path, number in zip(paths, numbers)]
+        for paths in (paths_a, paths_b)
+    ]
+    from . import _core
+
+    try:
+        raw, code_a, code_b = _core.decode_count(
+            [str(p) for p in paths_a],
+            wheres[0],
+            [str(p) for p in paths_b],
+            wheres[1],
+            *ignores,
+            mask,
+            threads,
+        )
+    except ValueError as error:
+        raise FrameReadError(str(error)) from None
+    except NotImplementedError:
+        # Some file needs Pillow or tifffile: read this run of pairs the way the sources do.
+        def read(k: int) -> tuple[np.ndarray, np.ndarray]:
+            return (
+                _read_image_file(paths_a[k], numbers[k]),
+                _read_image_file(paths_b[k], numbers[k]),
+            )
+
+        with concurrent.futures.ThreadPoolExecutor(threads) as pool:
+            pairs = list(pool.map(read, range(len(paths_a))))
+        return overlap_frames(
+            [a for a, _ in pairs],
+            [b for _, b in pairs],
+            ignore_a=ignores[0],
+            ignore_b=ignores[1],
+            mask=mask,
+            threads=threads,
+        )
+    raw = list(raw)
+    dtype_a, dtype_b = _DTYPE_CODES[code_a], _DTYPE_CODES[code_b]
+    for column, dtype in ((0, dtype_a), (6, dtype_a), (1, dtype_b), (9, dtype_b)):
+        raw[column] = raw[column].astype(dtype)
+    return FrameOverlaps(*raw)
+
+
+_DTYPE_CODES = {
+    f"{kind}{bits}": np.dtype(f"{kind}{bits // 8}") for kind in "ui" for bits in (8, 16, 32, 64)
+}
+
+
+def _file_number(path: Path, position: int) -> int:
+    match = _LAST_DIGITS.search(path.stem)
+    return int(match.group(1)) if match else position
+
+
+def _int64_labels(values: Any, name: str) -> list[int]:
+    """Ignore values as ints an int64 holds (larger ones can be in no decoded frame)."""
+    if isinstance(values, (int, np.integer)):
+        values = [values]
+    out = []
+    for value in values:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise TypeError(f"{name} must hold integer labels, got {value!r}")
+        if -(2**63) <= int(value) < 2**63:
+            out.append(int(value))
+    return out
+
+
 # -- stacks ------------------------------------------------------------------------------------
 
 
@@ -588,10 +819,11 @@ class _TiffStackSource(FrameSource):
 
     format = "tiff"
 
-    def __init__(self, path: Path, *, offset: int):
+    def __init__(self, path: Path, *, offset: int, decoder: str = "auto"):
         import tifffile
 
         self._file = path
+        self._decoder = decoder
         try:
             with tifffile.TiffFile(path) as tiff:
                 count = len(tiff.pages)
@@ -624,8 +856,15 @@ class _TiffStackSource(FrameSource):
                 self._handles.append(tiff)
         return tiff
 
+    def _decode_items(self, numbers: Sequence[int]) -> list[tuple[str, int | None, str]]:
+        return [(str(self._file), n - self._offset, self.describe(n)) for n in numbers]
+
     def _read(self, number: int) -> np.ndarray:
         where = self.describe(number)
+        if self._decoder != "pillow":
+            frame = _rust_decode(self._decode_items([number]), 1, self._decoder)
+            if frame is not None:
+                return frame[0]
         try:
             return _tiff_page_labels(self._handle().pages[number - self._offset], where)
         except Exception as error:
@@ -827,6 +1066,7 @@ def open_frames(
     min_conf: float | None = None,
     origin: int = 0,
     span: tuple[int, int] | None = None,
+    decoder: str = "auto",
 ) -> FrameSource:
     """Open label frames from a folder, a stack file, a zarr array, tracker output or an array.
 
@@ -877,6 +1117,13 @@ def open_frames(
         MOT and polygons: the first and last frame number (inclusive) the output covers; frames
         without records are empty. By default MOT covers its first to last frame and polygons
         the frames listed in the file.
+    decoder : {"auto", "rust", "pillow"}, default "auto"
+        Folders and TIFF files: who decodes PNG and TIFF. ``"auto"`` uses segconsist's Rust
+        decoder for what it reads (grey and palette PNG, 8-bit grey saved as colour, integer
+        TIFF of one sample, uncompressed, LZW, Deflate or PackBits, strips or tiles) and
+        Pillow or tifffile for the rest; ``"pillow"`` always uses Pillow and tifffile;
+        ``"rust"`` refuses what the Rust decoder cannot read. The frames are the same arrays
+        either way.
 
     Returns
     -------
@@ -920,8 +1167,10 @@ def open_frames(
     >>> source.numbers.tolist(), source.shape, source.dtype
     ([10, 11, 12], (4, 5), dtype('uint16'))
     """
-    options = {"pattern": pattern, "min_conf": min_conf, "span": span}
-    defaults = {"pattern": None, "min_conf": None, "span": None}
+    options = {"pattern": pattern, "min_conf": min_conf, "span": span, "decoder": decoder}
+    defaults = {"pattern": None, "min_conf": None, "span": None, "decoder": "auto"}
+    if decoder not in DECODERS:
+        raise ValueError(f"decoder={decoder!r}: expected one of {', '.join(DECODERS)}")
     if order != "file":
         options["order"], defaults["order"] = order, "file"
     if origin != 0:
@@ -955,6 +1204,7 @@ def open_frames(
             origin=origin,
             span=span,
             pattern=pattern,
+            decoder=decoder,
         )
     opened = opened.select(frames)
     if shape is not None and opened.format not in ("mot", "polygons"):
@@ -975,7 +1225,19 @@ def _refuse(options: dict, defaults: dict, *, keep: tuple[str, ...], what: str) 
 
 
 def _open_path(
-    source, *, format, offset, options, defaults, shape, order, min_conf, origin, span, pattern
+    source,
+    *,
+    format,
+    offset,
+    options,
+    defaults,
+    shape,
+    order,
+    min_conf,
+    origin,
+    span,
+    pattern,
+    decoder="auto",
 ) -> FrameSource:
     text = os.fspath(source)
     path, member = Path(text), None
@@ -1004,11 +1266,13 @@ def _open_path(
             span=span,
         )
     if format == "folder":
-        _refuse(options, defaults, keep=("pattern",), what="a folder")
+        _refuse(options, defaults, keep=("pattern", "decoder"), what="a folder")
         if not path.is_dir():
             raise FrameReadError(f"{path}: is not a folder")
-        return _FolderSource(path, _scan_folder(path, pattern), offset=offset)
-    _refuse(options, defaults, keep=(), what=f"a {format} source")
+        return _FolderSource(path, _scan_folder(path, pattern), offset=offset, decoder=decoder)
+    _refuse(
+        options, defaults, keep=("decoder",) if format == "tiff" else (), what=f"a {format} source"
+    )
     if format == "zarr":
         return _open_zarr(path, member, offset=offset)
     if path.is_dir():
@@ -1018,7 +1282,7 @@ def _open_path(
     if format == "npz":
         return _open_npz(path, member, offset=offset)
     if format == "tiff":
-        return _TiffStackSource(path, offset=offset)
+        return _TiffStackSource(path, offset=offset, decoder=decoder)
     raise FrameReadError(f"{path}: format {format!r} is for in-memory arrays, not files")
 
 
