@@ -465,7 +465,8 @@ def _read_png(path: Path, number: int) -> np.ndarray:
             rawmode = _pillow_rawmode(image)
             # Pillow reduces 16-bit colour PNGs to 8 bits per channel: labels would be lost.
             if image.mode in ("LA", "RGB", "RGBA") and rawmode.endswith(";16B"):
-                kind = "grey with alpha" if image.mode == "LA" else "RGB"
+                # Pillow opens 16-bit grey with alpha as RGBA: tell it by the raw mode.
+                kind = "grey with alpha" if rawmode.startswith("LA") else "RGB"
                 raise FrameReadError(
                     f"{where}: 16-bit {kind} where labels are expected; save labels as one "
                     "grey channel"
