@@ -96,6 +96,9 @@ pub trait Cast: Label {
     const KIND: Kind;
     fn from_i64(v: i64) -> Option<Self>;
     fn vec(p: Pixels) -> Option<Vec<Self>>;
+    fn slice(p: &Pixels) -> Option<&[Self]>;
+    /// `p` made a vector of `n` values of this type, reusing its memory if it is one.
+    fn buffer(p: &mut Pixels, n: usize) -> &mut Vec<Self>;
     fn cast_into(p: &Pixels, out: &mut [Self]);
 }
 
@@ -111,6 +114,20 @@ macro_rules! cast_impl {
                     Pixels::$variant(v) => Some(v),
                     _ => None,
                 }
+            }
+            fn slice(p: &Pixels) -> Option<&[Self]> {
+                match p {
+                    Pixels::$variant(v) => Some(v),
+                    _ => None,
+                }
+            }
+            fn buffer(p: &mut Pixels, n: usize) -> &mut Vec<Self> {
+                if !matches!(p, Pixels::$variant(_)) {
+                    *p = Pixels::$variant(Vec::new());
+                }
+                let Pixels::$variant(v) = p else { unreachable!("made above") };
+                v.resize(n, 0);
+                v
             }
             fn cast_into(p: &Pixels, out: &mut [Self]) {
                 with_pixels!(p, v => {
@@ -279,10 +296,31 @@ fn guarded<T>(format: &'static str, f: impl FnOnce() -> Result<T, Problem>) -> R
 
 /// Decode a PNG held in memory.
 pub fn decode_png(data: &[u8]) -> Result<Frame, Problem> {
-    guarded("PNG", || png_frame(data))
+    let mut pixels = Pixels::U8(Vec::new());
+    let (height, width) = decode_png_into(data, &mut Vec::new(), &mut pixels)?;
+    Ok(Frame {
+        height,
+        width,
+        pixels,
+    })
 }
 
-fn png_frame(data: &[u8]) -> Result<Frame, Problem> {
+/// Decode a PNG into `out`, reusing its memory (and `scratch`'s) when it can; returns the
+/// (height, width). 8-bit grey and palette images and 16-bit grey are inflated straight into
+/// `out`, without a copy.
+pub fn decode_png_into(
+    data: &[u8],
+    scratch: &mut Vec<u8>,
+    out: &mut Pixels,
+) -> Result<(usize, usize), Problem> {
+    guarded("PNG", || png_into(data, scratch, out))
+}
+
+fn png_into(
+    data: &[u8],
+    scratch: &mut Vec<u8>,
+    out: &mut Pixels,
+) -> Result<(usize, usize), Problem> {
     use png::{BitDepth, ColorType};
     let mut decoder = png::Decoder::new_with_limits(
         Cursor::new(data),
@@ -326,60 +364,61 @@ fn png_frame(data: &[u8]) -> Result<Frame, Problem> {
             detail: format!("the image would take {size} bytes"),
         });
     }
-    let mut raw = vec![0u8; size];
-    let info = reader.next_frame(&mut raw).map_err(png_problem)?;
-    let line = info.line_size;
     let n = width * height;
-    let pixels = match (colour, depth) {
+    match (colour, depth) {
         (ColorType::Grayscale | ColorType::Indexed, BitDepth::Eight) => {
-            raw.truncate(n);
-            Pixels::U8(raw)
+            let v = u8::buffer(out, n);
+            reader.next_frame(v).map_err(png_problem)?;
         }
-        (ColorType::Grayscale, BitDepth::Sixteen) => Pixels::U16(
-            raw[..2 * n]
-                .chunks_exact(2)
-                .map(|c| u16::from_be_bytes([c[0], c[1]]))
-                .collect(),
-        ),
-        (ColorType::Grayscale | ColorType::Indexed, low) => {
-            Pixels::U8(unpack(&raw, line, width, height, low as u8))
+        (ColorType::Grayscale, BitDepth::Sixteen) => {
+            let v = u16::buffer(out, n);
+            // SAFETY: the bytes of the u16 buffer, which has no padding and takes any bits.
+            let bytes = unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr() as *mut u8, 2 * n) };
+            reader.next_frame(bytes).map_err(png_problem)?;
+            for x in v.iter_mut() {
+                *x = u16::from_be(*x);
+            }
         }
-        (ColorType::GrayscaleAlpha, _) => {
-            Pixels::U8(raw[..2 * n].iter().step_by(2).copied().collect())
+        _ => {
+            scratch.resize(size, 0);
+            let line = reader.next_frame(scratch).map_err(png_problem)?.line_size;
+            let raw = &scratch[..];
+            let v = u8::buffer(out, n);
+            match colour {
+                ColorType::GrayscaleAlpha => {
+                    for (o, px) in v.iter_mut().zip(raw.chunks_exact(2)) {
+                        *o = px[0];
+                    }
+                }
+                ColorType::Rgb | ColorType::Rgba => {
+                    let channels = if colour == ColorType::Rgb { 3 } else { 4 };
+                    grey_from_colour(&raw[..channels * n], channels, v)?;
+                }
+                _ => unpack(raw, line, width, depth as u8, v),
+            }
         }
-        (ColorType::Rgb | ColorType::Rgba, _) => {
-            let channels = if colour == ColorType::Rgb { 3 } else { 4 };
-            Pixels::U8(grey_from_colour(&raw[..channels * n], channels)?)
-        }
-    };
-    Ok(Frame {
-        height,
-        width,
-        pixels,
-    })
+    }
+    Ok((height, width))
 }
 
 /// Samples of `bits` (1, 2 or 4) bits, packed high bits first in rows of `line` bytes.
-fn unpack(raw: &[u8], line: usize, width: usize, height: usize, bits: u8) -> Vec<u8> {
+fn unpack(raw: &[u8], line: usize, width: usize, bits: u8, out: &mut [u8]) {
     let per_byte = 8 / bits as usize;
     let mask = (1u8 << bits) - 1;
-    let mut out = Vec::with_capacity(width * height);
-    for row in raw.chunks_exact(line).take(height) {
-        for x in 0..width {
+    for (row, samples) in raw.chunks_exact(line).zip(out.chunks_exact_mut(width)) {
+        for (x, o) in samples.iter_mut().enumerate() {
             let shift = 8 - bits as usize * (x % per_byte + 1);
-            out.push((row[x / per_byte] >> shift) & mask);
+            *o = (row[x / per_byte] >> shift) & mask;
         }
     }
-    out
 }
 
 /// The labels of 8-bit RGB(A) whose colour channels are equal everywhere; alpha is ignored.
-fn grey_from_colour(raw: &[u8], channels: usize) -> Result<Vec<u8>, Problem> {
-    let mut out = Vec::with_capacity(raw.len() / channels);
+fn grey_from_colour(raw: &[u8], channels: usize, out: &mut [u8]) -> Result<(), Problem> {
     let mut same = true;
-    for px in raw.chunks_exact(channels) {
+    for (o, px) in out.iter_mut().zip(raw.chunks_exact(channels)) {
         same &= (px[0] == px[1]) & (px[0] == px[2]);
-        out.push(px[0]);
+        *o = px[0];
     }
     if !same {
         return Err(Problem::Labels(
@@ -388,7 +427,7 @@ fn grey_from_colour(raw: &[u8], channels: usize) -> Result<Vec<u8>, Problem> {
                 .into(),
         ));
     }
-    Ok(out)
+    Ok(())
 }
 
 // ------------------------------------------------------------------------------------------
@@ -549,16 +588,34 @@ pub fn read_file(path: &Path) -> Result<Frame, Problem> {
     tiff.page(0)
 }
 
-/// Decodes items, keeping an open TIFF between pages of the same file.
+/// Decodes items into reused buffers, keeping an open TIFF between pages of the same file.
 #[derive(Default)]
 struct Reader {
     open: Option<(PathBuf, Tiff<BufReader<File>>)>,
+    file: Vec<u8>,
+    scratch: Vec<u8>,
 }
 
 impl Reader {
-    fn read(&mut self, item: &Item) -> Result<Frame, DecodeError> {
+    /// Decode `item` into `out`; returns its (height, width).
+    fn read(&mut self, item: &Item, out: &mut Pixels) -> Result<(usize, usize), DecodeError> {
+        let named = |p: Problem| p.at(&item.at, item.page.is_some());
         let Some(page) = item.page else {
-            return read_file(&item.path).map_err(|p| p.at(&item.at, false));
+            if suffix(&item.path) != "png" {
+                let frame = read_file(&item.path).map_err(named)?;
+                *out = frame.pixels;
+                return Ok((frame.height, frame.width));
+            }
+            self.file.clear();
+            File::open(&item.path)
+                .and_then(|mut f| f.read_to_end(&mut self.file))
+                .map_err(|e| {
+                    named(Problem::Corrupt {
+                        format: "PNG",
+                        detail: e.to_string(),
+                    })
+                })?;
+            return decode_png_into(&self.file, &mut self.scratch, out).map_err(named);
         };
         if self
             .open
@@ -566,11 +623,23 @@ impl Reader {
             .map(|(p, _)| p != &item.path)
             .unwrap_or(true)
         {
-            let tiff = Tiff::open(&item.path).map_err(|p| p.at(&item.at, true))?;
+            let tiff = Tiff::open(&item.path).map_err(named)?;
             self.open = Some((item.path.clone(), tiff));
         }
         let (_, tiff) = self.open.as_mut().expect("opened above");
-        tiff.page(page).map_err(|p| p.at(&item.at, true))
+        let frame = tiff.page(page).map_err(named)?;
+        *out = frame.pixels;
+        Ok((frame.height, frame.width))
+    }
+
+    fn frame(&mut self, item: &Item) -> Result<Frame, DecodeError> {
+        let mut pixels = Pixels::U8(Vec::new());
+        let (height, width) = self.read(item, &mut pixels)?;
+        Ok(Frame {
+            height,
+            width,
+            pixels,
+        })
     }
 }
 
@@ -587,12 +656,12 @@ impl Frame {
 
 /// A frame must have the shape of the first frame of its source.
 fn check_shape(
-    frame: &Frame,
+    dims: (usize, usize),
     item: &Item,
     first: (usize, usize),
     first_item: &Item,
 ) -> Result<(), DecodeError> {
-    if frame.dims() == first {
+    if dims == first {
         return Ok(());
     }
     Err(DecodeError {
@@ -600,7 +669,7 @@ fn check_shape(
         message: format!(
             "{} has shape {} but {} has shape {}; all frames of one source must have one shape",
             item.at,
-            shape(frame.dims()),
+            shape(dims),
             first_item.at,
             shape(first)
         ),
@@ -661,8 +730,7 @@ pub fn read_stack(items: &[Item], threads: usize) -> Result<Stack, DecodeError> 
             pixels: Pixels::U8(Vec::new()),
         });
     };
-    let mut reader = Reader::default();
-    let first = reader.read(first_item)?;
+    let first = Reader::default().frame(first_item)?;
     let len = first.height * first.width;
     // Decode into the first frame's kind; a wider frame later on means one more pass.
     let mut kind = first.pixels.kind();
@@ -700,16 +768,17 @@ fn fill<T: Cast>(
         .chunks_mut(len.max(1))
         .map(std::sync::Mutex::new)
         .collect();
-    let results = run_parallel(items.len(), threads, Reader::default, |reader, k| {
-        let frame = reader.read(&items[k])?;
-        check_shape(&frame, &items[k], first.dims(), &items[0])?;
-        let kind = frame.pixels.kind();
+    let init = || (Reader::default(), Pixels::U8(Vec::new()));
+    let results = run_parallel(items.len(), threads, init, |(reader, pixels), k| {
+        let dims = reader.read(&items[k], pixels)?;
+        check_shape(dims, &items[k], first.dims(), &items[0])?;
+        let kind = pixels.kind();
         if kind.promote(T::KIND) != T::KIND {
             return Ok(Some(kind));
         }
         if len > 0 {
             let mut slot = slots[k].lock().unwrap_or_else(|e| e.into_inner());
-            T::cast_into(&frame.pixels, &mut slot);
+            T::cast_into(pixels, &mut slot);
         }
         Ok(None)
     })?;
@@ -753,59 +822,64 @@ pub fn count_files(
         });
     }
     let threads = options.threads.max(1);
-    let pair = |reader: &mut (Reader, Reader), k: usize, first: Option<(usize, usize)>| {
-        let fa = reader.0.read(&a[k])?;
+    let new_state = || {
+        (
+            Reader::default(),
+            Pixels::U8(Vec::new()),
+            Pixels::U8(Vec::new()),
+        )
+    };
+    let pair = |(reader, pa, pb): &mut (Reader, Pixels, Pixels),
+                k: usize,
+                first: Option<(usize, usize)>| {
+        let da = reader.read(&a[k], pa)?;
         if let Some(f) = first {
-            check_shape(&fa, &a[k], f, &a[0])?;
+            check_shape(da, &a[k], f, &a[0])?;
         }
-        let fb = reader.1.read(&b[k])?;
-        if fa.dims() != fb.dims() {
+        let db = reader.read(&b[k], pb)?;
+        if da != db {
             return Err(DecodeError {
                 unsupported: false,
                 message: format!(
                     "frames of different shapes: {} is {}, {} is {}",
                     a[k].at,
-                    shape(fa.dims()),
+                    shape(da),
                     b[k].at,
-                    shape(fb.dims())
+                    shape(db)
                 ),
             });
         }
         if let Some(m) = options.mask {
-            if m.len() != fa.height * fa.width {
+            if m.len() != da.0 * da.1 {
                 return Err(DecodeError {
                     unsupported: false,
                     message: format!(
                         "{}: the mask has {} pixels, the frame {} x {} = {}",
                         a[k].at,
                         m.len(),
-                        fa.height,
-                        fa.width,
-                        fa.height * fa.width
+                        da.0,
+                        da.1,
+                        da.0 * da.1
                     ),
                 });
             }
         }
-        let kinds = (fa.pixels.kind(), fb.pixels.kind());
-        let dims = fa.dims();
-        Ok((count_pair(fa.pixels, fb.pixels, options), kinds, dims))
+        let kinds = (pa.kind(), pb.kind());
+        Ok((count_pair(pa, pb, options), kinds, da))
     };
     let mut out = Vec::with_capacity(a.len());
     let (mut kind_a, mut kind_b) = (None::<Kind>, None::<Kind>);
     let mut first = None;
     if !a.is_empty() {
         // Pair 0 first: its A frame is the shape every other frame is checked against.
-        let (table, kinds, dims) = pair(&mut Default::default(), 0, None)?;
+        let (table, kinds, dims) = pair(&mut new_state(), 0, None)?;
         out.push(table);
         (kind_a, kind_b) = (Some(kinds.0), Some(kinds.1));
         first = Some(dims);
     }
-    let rest = run_parallel(
-        a.len().saturating_sub(1),
-        threads,
-        Default::default,
-        |r, k| pair(r, k + 1, first).map(|(t, kinds, _)| (t, kinds)),
-    )?;
+    let rest = run_parallel(a.len().saturating_sub(1), threads, new_state, |r, k| {
+        pair(r, k + 1, first).map(|(t, kinds, _)| (t, kinds))
+    })?;
     for (table, (ka, kb)) in first_error(rest)? {
         out.push(table);
         kind_a = kind_a.map(|k| k.promote(ka));
@@ -819,7 +893,7 @@ pub fn count_files(
 }
 
 /// The table of one pair, counted in the kind that holds both frames' labels.
-fn count_pair(a: Pixels, b: Pixels, options: &CountOptions<'_>) -> Contingency<i64> {
+fn count_pair(a: &Pixels, b: &Pixels, options: &CountOptions<'_>) -> Contingency<i64> {
     match a.kind().promote(b.kind()) {
         Kind {
             bits: 8,
@@ -850,19 +924,29 @@ fn count_pair(a: Pixels, b: Pixels, options: &CountOptions<'_>) -> Contingency<i
 }
 
 fn count_as<T: Cast + Into<i64>>(
-    a: Pixels,
-    b: Pixels,
+    a: &Pixels,
+    b: &Pixels,
     options: &CountOptions<'_>,
 ) -> Contingency<i64> {
-    let (a, b) = (a.into_vec::<T>(), b.into_vec::<T>());
+    // Frames already of the counting type are counted where they are; others are cast.
+    let cast = |p: &Pixels| {
+        T::slice(p).is_none().then(|| {
+            let mut v = vec![T::default(); p.len()];
+            T::cast_into(p, &mut v);
+            v
+        })
+    };
+    let (ca, cb) = (cast(a), cast(b));
+    let a = ca.as_deref().or(T::slice(a)).unwrap_or_default();
+    let b = cb.as_deref().or(T::slice(b)).unwrap_or_default();
     let ignore = |values: &[i64]| {
         let mut kept: Vec<T> = values.iter().filter_map(|&v| T::from_i64(v)).collect();
         kept.sort_unstable();
         kept
     };
     let frame = [FramePair {
-        a: &a,
-        b: &b,
+        a,
+        b,
         mask: options.mask,
     }];
     let table = contingency_frames(
