@@ -14,7 +14,8 @@ chunk, back to back, in alternating order, so that load from elsewhere hits all 
 
 It prints frames/s (medians over chunks), CPU ms per frame (all threads of this process), the
 ratios against the targets (Rust >= 2x Pillow's single-core rate; two threads >= 1.8x one) and
-the load average. Other work on the machine shows in the CPU column less than in the rates.
+the load average. Other work on the machine shows in the CPU column less than in the rates;
+"cores used" (CPU over wall time) tells whether two threads got two cores.
 
     python benches/bench_decode.py [--frames 1000] [--chunk 100]
 """
@@ -133,6 +134,7 @@ def main(argv=None) -> None:
             run[1](chunks[0][:4])
         rates = {name: [] for name in chosen}
         cpu = {name: 0.0 for name in chosen}
+        walls = {name: 0.0 for name in chosen}
         decoded = {name: 0 for name in chosen}
         for index, chunk in enumerate(chunks):
             names = list(chosen) if index % 2 == 0 else list(chosen)[::-1]
@@ -141,11 +143,18 @@ def main(argv=None) -> None:
                 wall, seconds = timed(run, chunk)
                 rates[name].append(per_call * len(chunk) / wall)
                 cpu[name] += seconds
+                walls[name] += wall
                 decoded[name] += per_call * len(chunk)
         median = {name: statistics.median(values) for name, values in rates.items()}
-        print(f"{'':44s} {'frames/s':>9s} {'CPU ms/frame':>13s}   (median of {len(chunks)} chunks)")
+        print(
+            f"{'':44s} {'frames/s':>9s} {'CPU ms/frame':>13s} {'cores used':>11s}   "
+            f"(median of {len(chunks)} chunks)"
+        )
         for name in chosen:
-            print(f"{name:44s} {median[name]:9.0f} {1e3 * cpu[name] / decoded[name]:13.2f}")
+            print(
+                f"{name:44s} {median[name]:9.0f} {1e3 * cpu[name] / decoded[name]:13.2f} "
+                f"{cpu[name] / walls[name]:11.2f}"
+            )
         pillow, one, two = (
             median[k] for k in ("pillow, 1 thread", "rust, 1 thread", "rust, 2 threads")
         )

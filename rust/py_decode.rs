@@ -3,14 +3,17 @@
 //! a file that cannot be read as labels, a `NotImplementedError` one that the Python readers
 //! (Pillow, tifffile) may still read. The GIL is released while frames are decoded.
 
+use std::fs::File;
+use std::io::BufReader;
 use std::path::PathBuf;
+use std::sync::Mutex;
 
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyNotImplementedError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use crate::decode::{count_files, read_stack, CountOptions, DecodeError, Item, Pixels};
+use crate::decode::{count_files, read_stack, CountOptions, DecodeError, Item, Pixels, Tiff};
 use crate::py::to_python;
 
 fn py_error(e: DecodeError) -> PyErr {
@@ -66,13 +69,16 @@ fn decode_frames<'py>(
     let stack = py
         .detach(|| read_stack(&items, threads))
         .map_err(py_error)?;
-    let dims = [stack.frames, stack.height, stack.width];
+    to_numpy(py, stack.pixels, &[stack.frames, stack.height, stack.width])
+}
+
+fn to_numpy<'py>(py: Python<'py>, pixels: Pixels, dims: &[usize]) -> PyResult<Bound<'py, PyAny>> {
     macro_rules! array {
         ($v:expr) => {
             PyArray1::from_vec(py, $v).reshape(dims)?.into_any()
         };
     }
-    Ok(match stack.pixels {
+    Ok(match pixels {
         Pixels::U8(v) => array!(v),
         Pixels::I8(v) => array!(v),
         Pixels::U16(v) => array!(v),
@@ -131,7 +137,36 @@ fn decode_count<'py>(
     )
 }
 
+/// TiffPages(path, where): an open TIFF whose pages are decoded one at a time, in any order;
+/// the chain of pages is walked once, not once per page.
+#[pyclass(frozen)]
+struct TiffPages {
+    tiff: Mutex<Tiff<BufReader<File>>>,
+}
+
+#[pymethods]
+impl TiffPages {
+    #[new]
+    fn new(path: PathBuf, at: &str) -> PyResult<Self> {
+        let tiff = Tiff::open(&path).map_err(|p| py_error(p.at(at, false)))?;
+        Ok(TiffPages {
+            tiff: Mutex::new(tiff),
+        })
+    }
+
+    /// read(page, where) -> ndarray (H, W)
+    fn read<'py>(&self, py: Python<'py>, page: usize, at: &str) -> PyResult<Bound<'py, PyAny>> {
+        let frame = py.detach(|| {
+            let mut tiff = self.tiff.lock().unwrap_or_else(|e| e.into_inner());
+            tiff.page(page).map_err(|p| p.at(at, true))
+        });
+        let frame = frame.map_err(py_error)?;
+        to_numpy(py, frame.pixels, &[frame.height, frame.width])
+    }
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<TiffPages>()?;
     m.add_function(wrap_pyfunction!(decode_frames, m)?)?;
     m.add_function(wrap_pyfunction!(decode_count, m)?)?;
     Ok(())

@@ -261,6 +261,29 @@ def test_multipage_tiff(tmp_path, options):
             read_frames(folder, decoder=decoder)
 
 
+def test_truncated_stack_names_the_page(tmp_path):
+    # Six pages (tifffile takes a first axis of 4 or fewer for samples of one page).
+    stack = np.stack([labels((30, 40), 5000, seed) for seed in range(6)])
+    path = tmp_path / "stack.tif"
+    tifffile.imwrite(path, stack, compression="zlib")
+    data = path.read_bytes()
+    # Overwrite the start of page 3's compressed data.
+    with tifffile.TiffFile(path) as tiff:
+        start = [page.dataoffsets[0] for page in tiff.pages][3]
+    cut = bytearray(data)
+    cut[start : start + 40] = bytes(40)
+    path.write_bytes(bytes(cut))
+    source = open_frames(path, decoder="rust")
+    np.testing.assert_array_equal(source.read(2), stack[2])
+    with pytest.raises(FrameReadError) as caught:
+        source.read(3)
+    assert str(caught.value).startswith(f"{path}, page 3 (frame 3): cannot read ("), str(
+        caught.value
+    )
+    with pytest.raises(FrameReadError, match=r"page 3 \(frame 3\): cannot read \("):
+        read_frames(path, decoder="rust", threads=2)
+
+
 def test_what_rust_does_not_read_goes_to_tifffile(tmp_path):
     frame = labels((20, 30), 200, 9, np.uint8)
     tifffile.imwrite(tmp_path / "rgb1.tif", np.dstack([frame] * 3), photometric="rgb")

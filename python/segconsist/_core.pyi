@@ -29,3 +29,26 @@ def contingency_frames(
     np.ndarray,
     np.ndarray,
 ]: ...
+
+# The decoders (rust/py_decode.rs): ValueError for a file that cannot be read as labels,
+# NotImplementedError for one the Python readers may still read.
+def decode_frames(
+    paths: Sequence[str],
+    pages: Sequence[int | None],
+    wheres: Sequence[str],
+    threads: int,
+) -> np.ndarray: ...
+def decode_count(
+    paths_a: Sequence[str],
+    wheres_a: Sequence[str],
+    paths_b: Sequence[str],
+    wheres_b: Sequence[str],
+    ignore_a: Sequence[int],
+    ignore_b: Sequence[int],
+    mask: np.ndarray | None,
+    threads: int,
+) -> tuple[tuple[np.ndarray, ...], str, str]: ...
+
+class TiffPages:
+    def __init__(self, path: str, at: str) -> None: ...
+    def read(self, page: int, at: str) -> np.ndarray: ...

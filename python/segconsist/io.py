@@ -846,6 +846,16 @@ class _TiffStackSource(FrameSource):
     def describe(self, number: int) -> str:
         return f"{self._file}, page {int(number) - self._offset} (frame {number})"
 
+    def _rust_handle(self) -> Any:
+        """This thread's Rust reader of the file (pages are found once, then seeked to)."""
+        pages = getattr(self._local, "rust", None)
+        if pages is None:
+            from . import _core
+
+            pages = _core.TiffPages(str(self._file), str(self._file))
+            self._local.rust = pages
+        return pages
+
     def _handle(self) -> Any:
         tiff = getattr(self._local, "tiff", None)
         if tiff is None:
@@ -863,9 +873,13 @@ class _TiffStackSource(FrameSource):
     def _read(self, number: int) -> np.ndarray:
         where = self.describe(number)
         if self._decoder != "pillow":
-            frame = _rust_decode(self._decode_items([number]), 1, self._decoder)
-            if frame is not None:
-                return frame[0]
+            try:
+                return self._rust_handle().read(number - self._offset, where)
+            except NotImplementedError as error:
+                if self._decoder == "rust":
+                    raise FrameReadError(f"{error} (decoder='rust')") from None
+            except ValueError as error:
+                raise FrameReadError(str(error)) from None
         try:
             return _tiff_page_labels(self._handle().pages[number - self._offset], where)
         except Exception as error:
