@@ -17,8 +17,8 @@ from PIL import Image
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "data" / "highway"
-# CI keeps the team's shared folder next to the clone; the ground truth there is the original.
-SHARED_SUMS = REPO.parent / "shared" / "data" / "cdnet2014_highway" / "SHA256SUMS"
+# the SHA256 sums the CDnet source lists for the files copied unchanged into data/highway
+SOURCE_SUMS = DATA / "SHA256SUMS"
 
 FIRST, LAST = 470, 1700
 FRAMES = range(FIRST, LAST + 1)
@@ -135,11 +135,9 @@ def test_motion_labels_are_unsegmented_stationary_and_moving():
     assert with_moving >= 0.95 * len(facts)
 
 
-def test_groundtruth_bytes_match_the_shared_sha256sums():
-    if not SHARED_SUMS.is_file():
-        pytest.skip(f"{SHARED_SUMS} not present")
+def test_groundtruth_bytes_match_the_sums_of_the_source():
     listed = {}
-    for line in SHARED_SUMS.read_text().splitlines():
+    for line in SOURCE_SUMS.read_text().splitlines():
         digest, name = line.split(maxsplit=1)
         listed[name.lstrip("*").removeprefix("./")] = digest
     for number in FRAMES:

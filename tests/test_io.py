@@ -28,9 +28,8 @@ from segconsist.io import (
     read_pairs,
 )
 
-GROUND_TRUTH = (
-    Path(__file__).resolve().parents[1].parent / "shared/data/cdnet2014_highway/groundtruth"
-)
+# the CDnet highway ground truth of frames 470-1700, bundled with the demo
+GROUND_TRUTH = Path(__file__).resolve().parents[1] / "data" / "highway" / "groundtruth"
 
 
 def labels(shape=(5, 7), dtype=np.uint16, seed=0, high=None):
@@ -857,10 +856,9 @@ def test_pair_table_of_the_linker_matches_a_plain_count():
 # -- the real ground truth ---------------------------------------------------------------------
 
 
-@pytest.mark.skipif(not GROUND_TRUTH.is_dir(), reason="CDnet highway ground truth not present")
 def test_cdnet_highway_ground_truth_reads_as_uint8_labels():
     source = open_frames(GROUND_TRUTH)
-    assert source.numbers.tolist() == list(range(1, 1701))
+    assert source.numbers.tolist() == list(range(470, 1701))
     assert source.shape == (240, 320) and source.dtype == np.uint8
     seen = set()
     chosen = source.numbers[::7]
