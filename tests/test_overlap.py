@@ -732,7 +732,7 @@ def test_generators_are_consumed_a_window_at_a_time(monkeypatch):
     count = overlap_module._count
 
     def spy(*args):
-        seen.append(("count", len(args[1])))
+        seen.append(("count", sum(args[3])))  # frames in this call
         return count(*args)
 
     monkeypatch.setattr(overlap_module, "_count", spy)
@@ -1420,3 +1420,162 @@ def test_unaligned_arrays_give_the_same_table():
     np.testing.assert_array_equal(got.intersections, want["intersections"])
     frames = overlap_frames(a[None], b[None])
     np.testing.assert_array_equal(frames.intersections, want["intersections"])
+
+
+# ------------------------------------------------------------ issue 10: edges of the input
+
+
+def refilled(frames):
+    """A reader that refills one buffer for every frame, as video decoders do."""
+    frames = list(frames)
+    buffer = np.empty_like(frames[0])
+    for f in frames:
+        buffer[...] = f
+        yield buffer
+
+
+@pytest.mark.parametrize("shape", [(2, 2), (7, 9), (130, 140)], ids=["tiny", "small", "large"])
+def test_a_reader_that_refills_one_buffer_gets_every_frame(shape):
+    # Frames held until the window filled were all read as the last one.
+    rng = np.random.default_rng(40)
+    a = piecewise(rng, (5,) + shape, [0, 1, 2, 3, 999], run=4, dtype=np.uint16)
+    b = piecewise(rng, (5,) + shape, [0, 5, 6, 65535], run=6, dtype=np.uint16)
+    masks = rng.random((5,) + shape) < 0.75
+    want = overlap_frames(a, b, mask=masks)
+    assert_same_frames(overlap_frames(refilled(a), refilled(b), mask=masks), want)
+    assert_same_frames(overlap_frames(refilled(a), list(b), mask=refilled(masks)), want)
+    assert_same_frames(overlap_frames(a, b, mask=refilled(masks)), want)
+    # the case of the issue
+    frames = [np.full((2, 2), t, np.uint16) for t in range(3)]
+    fo = overlap_frames(refilled(frames), refilled(frames))
+    assert [f.labels_a.tolist() for f in fo] == [[0], [1], [2]]
+
+
+def test_consistency_of_a_reader_that_refills_one_buffer():
+    # consistency() streams its frames through overlap_frames, so it is covered there
+    from segconsist import consistency
+
+    rng = np.random.default_rng(41)
+    a = piecewise(rng, (4, 6, 8), [0, 1, 2, 3], run=5, dtype=np.uint16)
+    b = piecewise(rng, (4, 6, 8), [0, 5, 6], run=7, dtype=np.uint16)
+    want = consistency(a, b).table
+    got = consistency(refilled(a), refilled(b)).table
+    assert got.equals(want)
+
+
+def bool_view(values):
+    """uint8 bytes viewed as bool: True that is not 1."""
+    return np.asarray(values, np.uint8).view(np.bool_)
+
+
+def test_bool_arrays_whose_bytes_are_not_0_or_1():
+    rng = np.random.default_rng(42)
+    raw = rng.integers(0, 4, (3, 5, 6)).astype(np.uint8)
+    a, clean = bool_view(raw), raw != 0
+    b = rng.integers(0, 3, (3, 5, 6)).astype(np.int16)
+    mask_raw = rng.integers(0, 3, (5, 6)).astype(np.uint8)
+    mask, clean_mask = bool_view(mask_raw), mask_raw != 0
+    for t in range(3):
+        got = overlap(a[t], b[t], mask=mask)
+        assert_matches_reference(got, clean[t], b[t], mask=clean_mask)
+        assert got.labels_a.tolist() in ([False, True], [True], [False])
+        assert_same_overlap(got, overlap(clean[t], b[t], mask=clean_mask))
+        assert_same_overlap(overlap(b[t], a[t]), overlap(b[t], clean[t]))
+    want = overlap_frames(clean, b, mask=clean_mask)
+    assert_same_frames(overlap_frames(a, b, mask=mask), want)
+    assert_same_frames(overlap_frames(list(a), list(b), mask=mask), want)
+    masks = bool_view(rng.integers(0, 3, (3, 5, 6)))
+    assert_same_frames(
+        overlap_frames(a, b, mask=masks), overlap_frames(clean, b, mask=masks.view(np.uint8) != 0)
+    )
+    assert_same_frames(
+        overlap_frames(list(a), list(b), mask=list(masks)),
+        overlap_frames(clean, b, mask=masks.view(np.uint8) != 0),
+    )
+
+
+def test_many_small_views_of_one_array_reach_the_kernel_as_one_array(monkeypatch):
+    # 40,000 2x2 views took 5.8 s: each view was a separate array for the kernel, whose
+    # borrow bookkeeping compares every view of one base with every other. Small frames
+    # now reach it gathered; the answer is the same.
+    rng = np.random.default_rng(43)
+    stack = rng.integers(0, 3, (3000, 2, 2)).astype(np.uint16)
+    masks = rng.random((3000, 2, 2)) < 0.7
+    calls = []
+    count = overlap_module._count
+
+    def spy(*args):
+        calls.append((len(args[1]), len(args[2]), None if args[5] is None else len(args[5])))
+        return count(*args)
+
+    monkeypatch.setattr(overlap_module, "_count", spy)
+    want = overlap_frames(stack, stack[::-1], mask=masks)
+    for mask in (masks, list(masks), masks[0]):
+        calls.clear()
+        got = overlap_frames(list(stack), list(stack[::-1]), mask=mask)
+        assert calls == [(1, 1, 1)]
+        if mask is masks:
+            assert_same_frames(got, want)
+        else:
+            assert_frames_match_reference(
+                got, stack, stack[::-1], masks=mask if isinstance(mask, list) else [mask] * 3000
+            )
+
+
+def test_single_image_errors_speak_of_the_image():
+    a = np.zeros((2, 3), np.int32)
+    cases = [
+        ((a, np.zeros((2, 4), np.int32)), {}, ValueError),
+        ((np.zeros((2, 3), object), a), {}, TypeError),
+        ((a, np.zeros((2, 3), np.float32)), {}, TypeError),
+        ((a, np.int32(4)), {}, ValueError),
+        ((a, a), {"mask": np.ones((3, 2), bool)}, ValueError),
+        ((a, a), {"mask": np.ones((2, 3), np.uint8)}, TypeError),
+    ]
+    for args, kwargs, error in cases:
+        with pytest.raises(error) as info:
+            overlap(*args, **kwargs)
+        message = str(info.value)
+        assert "frame" not in message and "[0]" not in message, message
+    with pytest.raises(TypeError, match=r"^a has dtype object"):
+        overlap(np.zeros((2, 3), object), a)
+    with pytest.raises(ValueError, match=r"^shapes differ: a has shape \(2, 3\)"):
+        overlap(a, np.zeros((2, 4), np.int32))
+    # frames still name the frame
+    with pytest.raises(TypeError, match=r"a\[1\] has dtype object"):
+        overlap_frames([a, np.zeros((2, 3), object)], [a, a])
+
+
+def test_ignore_values_as_numpy_arrays():
+    a = np.arange(6).reshape(2, 3)
+    for ignore in (np.array(0), np.array([0]), np.array([[0, 5]]), np.array(0, np.uint8)):
+        got = overlap(a, a, ignore_a=ignore, ignore_b=ignore)
+        assert_matches_reference(
+            got, a, a, ignore.reshape(-1).tolist(), ignore.reshape(-1).tolist()
+        )
+        assert 0 not in got.labels_a
+    with pytest.raises(TypeError, match="ignore_a.*float64"):
+        overlap(a, a, ignore_a=np.array(0.0))
+    with pytest.raises(TypeError, match="ignore_b.*float64"):
+        overlap_frames(a[None], a[None], ignore_b=np.array([1.5]))
+
+
+def test_masked_arrays_are_refused_not_read_without_their_mask():
+    data = np.arange(6).reshape(2, 3) % 4
+    hidden = np.ma.masked_array(data, mask=[[1, 0, 0], [0, 0, 1]])
+    mask = np.ma.masked_array(np.ones((2, 3), bool), mask=[[1, 0, 0], [0, 0, 0]])
+    for call in (
+        lambda: overlap(hidden, data),
+        lambda: overlap(data, hidden),
+        lambda: overlap(data, data, mask=mask),
+        lambda: overlap_frames(hidden[None], data[None]),
+        lambda: overlap_frames([hidden], [data]),
+        lambda: overlap_frames(iter([data]), iter([data]), mask=iter([mask])),
+        lambda: overlap_frames(data[None], data[None], mask=mask),
+        lambda: overlap_frames(data[None], data[None], mask=[mask]),
+    ):
+        with pytest.raises(TypeError, match="numpy.ma masked array"):
+            call()
+    # a masked array that hides nothing is its data
+    nothing_hidden = np.ma.masked_array(data)
+    assert_same_overlap(overlap(nothing_hidden, data), overlap(data, data))

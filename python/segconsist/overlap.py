@@ -275,11 +275,34 @@ class FrameOverlaps(Sequence):
 # -------------------------------------------------------------------------- validation
 
 
+def _refuse_masked(x, name: str) -> None:
+    """A ``numpy.ma`` array whose mask hides values: ``np.asarray`` would drop the mask."""
+    if np.ma.isMaskedArray(x) and np.ma.getmaskarray(x).any():
+        way_out = (
+            "pass x.filled(False)"
+            if name.startswith("mask")
+            else "pass x.data and leave the masked pixels out with mask=~x.mask"
+        )
+        raise TypeError(
+            f"{name} is a numpy.ma masked array with masked values, and its mask would be "
+            f"ignored: {way_out}"
+        )
+
+
+def _normal_bool(arr: np.ndarray) -> np.ndarray:
+    """A bool array whose bytes are all 0 or 1. A uint8 array viewed as bool may hold
+    other bytes, which would count as distinct labels (and the kernel reads masks as 0/1)."""
+    if arr.size and arr.view(np.uint8).max() > 1:
+        return arr.view(np.uint8) != 0
+    return arr
+
+
 def _labels(x, name: str) -> np.ndarray:
-    """An integer label array, bool viewed as uint8, native byte order."""
+    """An integer label array, bool as uint8 0/1, native byte order, aligned."""
+    _refuse_masked(x, name)
     arr = np.asarray(x)
     if arr.dtype == np.bool_:
-        arr = arr.view(np.uint8)
+        arr = _normal_bool(arr).view(np.uint8)
     if arr.dtype.kind not in "iu":
         raise TypeError(f"{name} has dtype {arr.dtype}; label images must hold integers or bools")
     if not arr.dtype.isnative:
@@ -292,10 +315,11 @@ def _labels(x, name: str) -> np.ndarray:
 
 
 def _mask(x, name: str = "mask") -> np.ndarray:
+    _refuse_masked(x, name)
     arr = np.asarray(x)
     if arr.dtype != np.bool_:
         raise TypeError(f"{name} must be a bool array, got dtype {arr.dtype}")
-    return arr
+    return _normal_bool(arr)
 
 
 def _kernel_dtype(da: np.dtype, db: np.dtype, a: np.ndarray, b: np.ndarray) -> np.dtype:
@@ -322,6 +346,12 @@ def _ignore_list(values, name: str) -> list[int]:
     first of several kernel calls."""
     if isinstance(values, (numbers.Integral, np.integer, np.bool_)):
         values = [values]
+    elif isinstance(values, np.ndarray):
+        if values.dtype.kind not in "iub":
+            raise TypeError(
+                f"{name} must hold integer labels, got an array of dtype {values.dtype}"
+            )
+        values = values.reshape(-1).tolist()  # a 0-d array is one value
     elif not isinstance(values, Iterable):
         raise TypeError(f"{name} must be an integer label or an iterable of them, got {values!r}")
     out = []
@@ -455,7 +485,9 @@ def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1) -> Overlap:
     Raises
     ------
     TypeError
-        If an image is not of an integer or bool dtype, or the mask is not bool.
+        If an image is not of an integer or bool dtype, the mask is not bool, an image
+        or the mask is a ``numpy.ma`` array with masked values (its mask would be
+        lost), or an ignore value is not an integer.
     ValueError
         If the shapes differ, an image is 0-d, or ``threads`` < 1.
 
@@ -470,22 +502,24 @@ def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1) -> Overlap:
     >>> ov.iou()
     array([0.66666667, 0.16666667, 0.75      ])
     """
-    frames = overlap_frames(
+    frames = _overlap_streams(
         [a],
         [b],
-        ignore_a=ignore_a,
-        ignore_b=ignore_b,
-        mask=None if mask is None else [mask],
-        threads=threads,
+        _ignore_list(ignore_a, "ignore_a"),
+        _ignore_list(ignore_b, "ignore_b"),
+        None if mask is None else [mask],
+        _threads(threads),
+        single=True,
     )
     return frames[0]
 
 
 def _check_pair(a: np.ndarray, b: np.ndarray, where: str) -> None:
+    """Both images have one shape of at least one dimension; `where` prefixes the message."""
     if a.ndim == 0 or b.ndim == 0:
-        raise ValueError(f"{where}: label images must have at least one dimension, got 0-d input")
+        raise ValueError(f"{where}label images must have at least one dimension, got 0-d input")
     if a.shape != b.shape:
-        raise ValueError(f"{where}: shapes differ: a has shape {a.shape}, b has shape {b.shape}")
+        raise ValueError(f"{where}shapes differ: a has shape {a.shape}, b has shape {b.shape}")
 
 
 def _is_stack(x) -> bool:
@@ -507,8 +541,10 @@ def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None) -
         that can be sliced along the first axis, such as zarr or memory-mapped
         arrays, which are read a window of frames at a time), or two equally long
         iterables of frames (lists, generators), consumed as they come so that memory
-        is bounded by a window of frames and not by T. Frames of one pair must have
-        the same shape; successive pairs may differ in shape.
+        is bounded by a window of frames and not by T. A generator may refill one
+        buffer for every frame: what is kept of it is copied (small frames) or counted
+        before the next frame is read. Frames of one pair must have the same shape;
+        successive pairs may differ in shape.
     ignore_a, ignore_b : int or iterable of int, optional
         Label values left out of every count, as in :func:`overlap`.
     mask : array_like of bool, optional
@@ -527,8 +563,9 @@ def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None) -
     Raises
     ------
     TypeError
-        If a frame is not of an integer or bool dtype, a mask is not bool, or the frames
-        of one side have dtypes that no integer dtype holds together (uint64 and signed).
+        If a frame is not of an integer or bool dtype, a mask is not bool, a frame or
+        mask is a ``numpy.ma`` array with masked values, or the frames of one side have
+        dtypes that no integer dtype holds together (uint64 and signed).
     ValueError
         If a pair of frames differ in shape (the message names the frame), the two
         iterables differ in length (naming the frame index where one ran out), a mask
@@ -551,9 +588,20 @@ def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None) -
         return _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads)
     if _is_stack(a) or _is_stack(b):
         # A stack next to an iterable (or a mask iterator): iterate the stack's frames too.
-        a = iter(a) if _is_stack(a) else a
-        b = iter(b) if _is_stack(b) else b
+        a = _StackFrames(a) if _is_stack(a) else a
+        b = _StackFrames(b) if _is_stack(b) else b
     return _overlap_streams(a, b, ignore_a, ignore_b, mask, threads)
+
+
+class _StackFrames:
+    """The frames of a stack, one after the other. Unlike a reader's frames they stay
+    valid after the next one is read, so they are kept without a copy."""
+
+    def __init__(self, stack):
+        self.stack = stack
+
+    def __iter__(self):
+        return iter(self.stack)
 
 
 def _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
@@ -571,6 +619,8 @@ def _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
             raise TypeError(f"{name} has dtype {x.dtype}; label images must hold integers or bools")
     shared_mask = None
     if isinstance(mask, (list, tuple)):
+        for t, m in enumerate(mask):
+            _refuse_masked(m, f"mask[{t}]")
         # a list of per-frame masks (an empty one for no frames) or one nested-list mask
         mask = np.asarray(mask) if len(mask) else np.zeros((0,) + a_shape[1:], bool)
     if mask is not None:
@@ -642,7 +692,37 @@ def _column_dtype(so_far, dtype: np.dtype, name: str, t: int) -> np.dtype:
     return common
 
 
-def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
+#: Frames of a stream (a generator, a reader) may be refilled in place once the next one
+#: is read, so a frame kept for a later kernel call is copied; frames at least this large
+#: are counted at once instead (from about this size one call per frame costs less than
+#: the copy).
+COUNT_AT_ONCE_BYTES = 32 << 10
+
+#: Frames this small are gathered into one array per kernel call: the kernel's
+#: per-array bookkeeping would otherwise dominate, and grow quadratically for many
+#: views of one array.
+GATHER_BELOW_BYTES = 64 << 10
+
+
+def _held_safely(x) -> bool:
+    """Frames of `x` stay valid after the next frame is read (all of them exist at once)."""
+    return isinstance(x, (list, tuple, _StackFrames)) or _is_stack(x)
+
+
+def _own(arr: np.ndarray, source: np.ndarray) -> np.ndarray:
+    """`arr`, copied if it shares memory with the caller's `source`."""
+    return arr.copy() if np.may_share_memory(arr, source) else arr
+
+
+def _gather(arrays: list[np.ndarray]) -> np.ndarray:
+    """Equal-sized frames as one flat array, frame after frame."""
+    if len(arrays) == 1:
+        return arrays[0]
+    return np.concatenate([x.reshape(-1) for x in arrays])
+
+
+def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads, single=False) -> FrameOverlaps:
+    """The tables of two iterables of frames; `single` words errors for one image pair."""
     if not isinstance(a, Iterable) or not isinstance(b, Iterable):
         raise TypeError("a and b must both be arrays shaped (T, ...) or iterables of frames")
     # A bool ndarray mask is shared by every frame when it has the frames' number of
@@ -657,6 +737,8 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
                 f"{type(mask).__name__}"
             )
         masks_iter = iter(mask)
+    keep_a, keep_b = _held_safely(a), _held_safely(b)
+    keep_masks = mask is None or _held_safely(mask)
     pairs = itertools.zip_longest(a, b, fillvalue=_END)
     assembler = _Assembler()
     out_a = out_b = None
@@ -675,11 +757,24 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
             frame_len = int(group[0][0].size)
             # Masks go frame by frame: each frame's layout was chosen with its mask.
             masks = [w[2] for w in group] if group[0][2] is not None else None
+            if group[0][0].nbytes < GATHER_BELOW_BYTES:
+                items_a, items_b = (
+                    [_gather([w[0] for w in group])],
+                    [_gather([w[1] for w in group])],
+                )
+                if masks is not None and any(m is not masks[0] for m in masks):
+                    masks = [_gather(masks)]
+                elif masks is not None:
+                    masks = masks[:1]  # one frame-sized mask is shared by every frame
+                frames_per_item = [len(group)]
+            else:
+                items_a, items_b = [w[0] for w in group], [w[1] for w in group]
+                frames_per_item = [1] * len(group)
             raw = _count(
                 dtype,
-                [w[0] for w in group],
-                [w[1] for w in group],
-                [1] * len(group),
+                items_a,
+                items_b,
+                frames_per_item,
                 frame_len,
                 masks,
                 _ignore_values(ignore_a, dtype),
@@ -690,18 +785,21 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
         window = []
         window_bytes = 0
 
+    name_a, name_b = ("a", "b") if single else ("a[{}]", "b[{}]")
     for t, (fa, fb) in enumerate(pairs):
         if fa is _END or fb is _END:
             short = "a" if fa is _END else "b"
             raise ValueError(
                 f"a and b differ in length: {short} ran out at frame {t} while the other went on"
             )
-        fa_arr, fb_arr = _labels(fa, f"a[{t}]"), _labels(fb, f"b[{t}]")
-        _check_pair(fa_arr, fb_arr, f"frame {t}")
-        da = np.dtype(np.uint8) if np.asarray(fa).dtype == np.bool_ else fa_arr.dtype
-        db = np.dtype(np.uint8) if np.asarray(fb).dtype == np.bool_ else fb_arr.dtype
-        out_a = _column_dtype(out_a, np.asarray(fa).dtype, "a", t)
-        out_b = _column_dtype(out_b, np.asarray(fb).dtype, "b", t)
+        fa_arr = _labels(fa, name_a.format(t))
+        fb_arr = _labels(fb, name_b.format(t))
+        _check_pair(fa_arr, fb_arr, "" if single else f"frame {t}: ")
+        source_a, source_b = np.asarray(fa), np.asarray(fb)
+        da = np.dtype(np.uint8) if source_a.dtype == np.bool_ else fa_arr.dtype
+        db = np.dtype(np.uint8) if source_b.dtype == np.bool_ else fb_arr.dtype
+        out_a = _column_dtype(out_a, source_a.dtype, "a", t)
+        out_b = _column_dtype(out_b, source_b.dtype, "b", t)
         dtype = _kernel_dtype(fa_arr.dtype, fb_arr.dtype, fa_arr, fb_arr)
         arrays = [fa_arr.astype(dtype, copy=False), fb_arr.astype(dtype, copy=False)]
         if t == 0 and mask_is_array:
@@ -724,17 +822,32 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
                     f"mask ran out at frame {t}: give one mask per frame or a single frame-shaped "
                     "mask"
                 )
-            m = _mask(m, f"mask[{t}]")
+            m_source = m
+            m = _mask(m, "mask" if single else f"mask[{t}]")
         if m is not None:
             if m.shape != fa_arr.shape:
+                where = "" if single else f"frame {t}: "
                 raise ValueError(
-                    f"frame {t}: mask has shape {m.shape}, frames have shape {fa_arr.shape}"
+                    f"{where}mask has shape {m.shape}, images have shape {fa_arr.shape}"
                 )
             arrays.append(m)
         arrays = _contiguous(arrays)
+        if not (keep_a and keep_b and keep_masks):
+            if arrays[0].nbytes >= COUNT_AT_ONCE_BYTES:
+                flush()  # what was gathered first, then this frame on its own
+            else:
+                # A reader may refill its buffers for the next frame: keep a copy.
+                if not keep_a:
+                    arrays[0] = _own(arrays[0], source_a)
+                if not keep_b:
+                    arrays[1] = _own(arrays[1], source_b)
+                if not keep_masks and masks_iter is not None:
+                    arrays[2] = _own(arrays[2], np.asarray(m_source))
         window.append((arrays[0], arrays[1], arrays[2] if m is not None else None, da, db))
         window_bytes += arrays[0].nbytes
-        if window_bytes >= WINDOW_BYTES:
+        if window_bytes >= WINDOW_BYTES or (
+            not (keep_a and keep_b and keep_masks) and arrays[0].nbytes >= COUNT_AT_ONCE_BYTES
+        ):
             flush()
     if masks_iter is not None and next(masks_iter, _END) is not _END:
         n_frames = t + 1 if out_a is not None else 0
