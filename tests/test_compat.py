@@ -938,3 +938,157 @@ def test_no_original_is_imported():
             assert origin not in text, (f.name, origin)
     assert "segconsist.compat.stardist" in sys.modules
     assert os.path.basename(code) == "compat"
+
+
+# ------------------------------------------------- issue 10 and 13: huge ids, no assignment
+
+
+def huge_id_pair(rng, shape=(40, 50)):
+    true, pred = blobs(rng, shape, 12, dtype=np.int64), None
+    pred = perturbed(rng, true)
+    big_t = np.where(true > 0, true * 2**40 + 7, 0).astype(np.uint64)
+    big_p = np.where(pred > 0, pred * 2**39 + 3, 0).astype(np.uint64)
+    return true, pred, big_t, big_p
+
+
+def test_cellpose_aggregated_jaccard_index_with_40_bit_ids():
+    # raised MemoryError: Unable to allocate 40.0 TiB (an array indexed by true id)
+    rng = np.random.default_rng(50)
+    true, pred, big_t, big_p = huge_id_pair(rng)
+    want = cp.aggregated_jaccard_index([true], [pred])
+    got = cp.aggregated_jaccard_index([big_t], [big_p])
+    assert got.tolist() == want.tolist() and 0 < want[0] < 1
+    want_ap = cp.average_precision(true, pred)
+    for x, y in zip(cp.average_precision(big_t, big_p), want_ap):
+        assert x.tolist() == y.tolist()
+    # mask_ious's outputs are indexed by true id by definition: a clear refusal
+    with pytest.raises(ValueError, match="one entry per label id.*aggregated_jaccard_index"):
+        cp.mask_ious(big_t, big_p)
+
+
+def test_skimage_contingency_table_with_ids_too_large_for_csr():
+    # raised MemoryError (a CSR matrix with 2**40 rows)
+    rng = np.random.default_rng(51)
+    _, _, big_t, big_p = huge_id_pair(rng)
+    for sparse_type in ("matrix", "array"):
+        with pytest.raises(ValueError, match=r"indptr.*sparse_type=\"coo\".*segconsist\.overlap"):
+            sk.contingency_table(big_t, big_p, sparse_type=sparse_type)
+    assert sk.contingency_table(big_t, big_p, sparse_type="coo").shape[0] == int(big_t.max()) + 1
+
+
+def half_split_pairs(rng, n_images=30, shape=(12, 16)):
+    """Images built of 2x2 and 2x4 blocks so that IoU is often exactly 0.5, and objects
+    often have two partners at exactly 0.5: the ties the threshold matching must solve."""
+    for _ in range(n_images):
+        coarse = rng.integers(0, 6, (shape[0] // 2, shape[1] // 4))
+        true = np.kron(coarse, np.ones((2, 4), np.int32))
+        fine = rng.integers(0, 9, (shape[0] // 2, shape[1] // 2))
+        pred = np.kron(fine, np.ones((2, 2), np.int32))
+        pred = np.where(rng.random(pred.shape) < 0.5, pred, np.kron(coarse, np.ones((2, 4), int)))
+        yield true, pred.astype(np.int32)
+
+
+MATCH_THRESHOLDS = [0.1, 1 / 3, 0.5, np.nextafter(0.5, 1), 0.50000001, 0.6, 2 / 3, 0.9]
+
+
+def test_threshold_matching_is_the_assignment_restricted_to_passing_pairs():
+    from segconsist import overlap
+    from segconsist.compat._matching import SparseAssignment, ThresholdMatching
+
+    rng = np.random.default_rng(52)
+    cases = list(image_pairs(53, 30)) + list(half_split_pairs(rng))
+    solved_somewhere = 0
+    for true, pred in cases:
+        t = overlap(true, pred)
+        keep = (t.pairs_a != 0) & (t.pairs_b != 0)
+        rows, cols = t.index_a[keep], t.index_b[keep]
+        inter = t.intersections[keep]
+        area_t, area_p = t.areas_a[t.index_a[keep]], t.areas_b[t.index_b[keep]]
+        n = max(1, min(len(np.unique(rows)), len(np.unique(cols))))
+        assignment, fast = SparseAssignment(rows, cols), ThresholdMatching(rows, cols)
+        for score in (inter / (area_t + area_p - inter), inter / area_t, inter / area_p):
+            for thresh in MATCH_THRESHOLDS:
+                for passes in (score >= thresh, score.astype(np.float32) >= np.float32(thresh)):
+                    costs = -passes.astype(np.float64) - score / (2 * n)
+                    want = assignment.solve(costs)
+                    want = want[passes[want]]
+                    got = fast.passing(passes, costs)
+                    np.testing.assert_array_equal(got, want)
+                    solved_somewhere += fast._edge_component is not None
+    assert solved_somewhere  # the ties at 0.5 were met, not only the forced cases
+
+
+def test_stardist_matching_without_report_is_the_assignment_result(monkeypatch):
+    from segconsist.compat import _matching
+
+    rng = np.random.default_rng(54)
+    cases = list(image_pairs(55, 24)) + list(half_split_pairs(rng, 20))
+    for true, pred in cases:
+        for criterion in ("iou", "iot", "iop"):
+            for exact in (False, True):
+                thresh = tuple(float(x) for x in MATCH_THRESHOLDS)
+                fast = sd.matching(true, pred, thresh=thresh, criterion=criterion, exact=exact)
+                full = sd.matching(
+                    true, pred, thresh=thresh, criterion=criterion, exact=exact, report_matches=True
+                )
+                for f, g in zip(fast, full):
+                    for field in f._fields:
+                        assert same_value(getattr(f, field), getattr(g, field)), field
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # ap = 0 / 0 for empty pairs
+            tps = cp.average_precision(true, pred, threshold=MATCH_THRESHOLDS)[1]
+        assert tps.tolist() == dense_cellpose_reference(true, pred, MATCH_THRESHOLDS)[0].tolist()
+
+    # above IoU 0.5 nothing is solved at all
+    def no_assignment(*args, **kwargs):
+        raise AssertionError("an assignment was solved")
+
+    monkeypatch.setattr(_matching.SparseAssignment, "solve", no_assignment)
+    for true, pred in image_pairs(56, 12):
+        for thresh in (0.5000001, 0.7, 0.9):
+            sd.matching(true, pred, thresh=thresh)
+            sd.matching_dataset([true, true], [pred, pred], thresh=thresh, show_progress=False)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                cp.average_precision(true, pred, threshold=[thresh])
+
+
+def davis_sized_pair(rng, shape, noise=0.05):
+    """A few large objects and a second segmentation of them, with scattered noise."""
+    yy, xx = np.ogrid[: shape[0], : shape[1]]
+    a, b = np.zeros(shape, np.uint8), np.zeros(shape, np.uint8)
+    for k in range(1, int(rng.integers(2, 6))):
+        cy, cx = rng.integers(0, shape[0]), rng.integers(0, shape[1])
+        r = rng.integers(shape[0] // 8, shape[0] // 2)
+        a[(yy - cy) ** 2 + (xx - cx) ** 2 <= r * r] = k
+        cy, cx, r = (
+            cy + rng.integers(-40, 41),
+            cx + rng.integers(-40, 41),
+            r + rng.integers(-30, 31),
+        )
+        b[(yy - cy) ** 2 + (xx - cx) ** 2 <= r * r] = k
+    b[rng.random(shape) < noise] = 7
+    return a, b
+
+
+@pytest.mark.parametrize("shape", [(480, 854), (1080, 1920)], ids=["480p", "1080p"])
+def test_skimage_vi_within_1e_12_on_davis_sized_frames(shape):
+    # The exact entropies differed from scikit-image's by up to 1.8e-12 on 1080p frames:
+    # its normalised cells are float running sums of 1/n. Computed from the same cells,
+    # as it does, they agree to a few units in the last place.
+    metrics = pytest.importorskip("skimage.metrics")
+    for seed in range(3):
+        a, b = davis_sized_pair(np.random.default_rng(seed), shape)
+        for ignore in ((), (0,)):
+            want = metrics.variation_of_information(a, b, ignore_labels=ignore)
+            got = sk.variation_of_information(a, b, ignore_labels=ignore)
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+        table = metrics.contingency_table(a, b, normalize=True)
+        np.testing.assert_allclose(
+            sk.variation_of_information(table=table),
+            metrics.variation_of_information(a, b),
+            rtol=0,
+            atol=1e-12,
+        )
+        want = metrics.adapted_rand_error(a, b)
+        assert sk.adapted_rand_error(a, b) == want

@@ -6,14 +6,16 @@ overlap. Zero-cost entries only decide which leftover objects are paired with wh
 the optimum itself lives on the overlapping pairs. So the same optimum is found by
 solving each connected component of the overlap graph on its own: components of a
 single pair are matched outright, small ones go to ``linear_sum_assignment`` on their
-own (rows x cols) block, and large ones to scipy's sparse LAPJVsp solver.
+own (rows x cols) block, and large ones to scipy's sparse LAPJVsp solver. Where only
+the true positives are wanted, most components need no solving at all
+(:class:`ThresholdMatching`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SparseAssignment", "assign_sparse", "fill_leftovers"]
+__all__ = ["SparseAssignment", "ThresholdMatching", "assign_sparse", "fill_leftovers"]
 
 #: A component whose dense block would exceed this many cells is solved sparsely.
 DENSE_BLOCK_CELLS = 1 << 22
@@ -37,20 +39,7 @@ class SparseAssignment:
         self.groups = []
         if n_edges == 0:
             return
-        from scipy.sparse import coo_array
-        from scipy.sparse.csgraph import connected_components
-
-        # Only rows and columns that have an edge take part.
-        _, local_rows = np.unique(rows, return_inverse=True)
-        _, local_cols = np.unique(cols, return_inverse=True)
-        local_rows, local_cols = local_rows.reshape(-1), local_cols.reshape(-1)
-        n_r, n_c = int(local_rows.max()) + 1, int(local_cols.max()) + 1
-        graph = coo_array(
-            (np.ones(n_edges, np.int8), (local_rows, n_r + local_cols)),
-            shape=(n_r + n_c, n_r + n_c),
-        )
-        _, node_component = connected_components(graph, directed=False)
-        edge_component = node_component[local_rows]
+        local_rows, local_cols, edge_component = _components(rows, cols)
         single = np.bincount(edge_component)[edge_component] == 1
         self.single = np.flatnonzero(single)
         multi = np.flatnonzero(~single)
@@ -94,6 +83,75 @@ class SparseAssignment:
             chosen.append(hit[hit >= 0])
         matched = np.concatenate(chosen)
         return matched[np.lexsort((self.cols[matched], self.rows[matched]))]
+
+
+class ThresholdMatching:
+    """The pairs at or above a threshold that an optimal assignment takes, solving an
+    assignment only where the answer is not forced.
+
+    With stardist's cost ``-(s >= t) - s / (2 n)`` the assignment first maximises the
+    number of passing pairs (the score terms add up to less than one pair). Where the
+    passing pairs of a connected component of the overlap graph share no object, they
+    are a matching already, so every optimum takes all of them, whatever else it
+    assigns. That is always so for IoU above 0.5 (an object's pairs above 0.5 would
+    each cover more than half of it) and usually so at 0.5; only the components with
+    an object that has two passing pairs go to the assignment.
+
+    Parameters
+    ----------
+    rows, cols : ndarray of intp
+        Row and column index of every edge, at most one edge per (row, col), sorted by
+        (row, col).
+    """
+
+    def __init__(self, rows, cols):
+        self.rows = np.asarray(rows, dtype=np.intp)
+        self.cols = np.asarray(cols, dtype=np.intp)
+        self._edge_component = None
+
+    def passing(self, passes, costs):
+        """Positions of the passing edges an optimal assignment (for `costs`, stardist's)
+        takes, in (row, col) order: what ``SparseAssignment.solve`` gives, passing only."""
+        passes = np.asarray(passes, dtype=bool)
+        shared = passes & ~_alone(self.rows, self.cols, passes)  # objects with two passing
+        if not shared.any():
+            return np.flatnonzero(passes)
+        if self._edge_component is None:
+            self._edge_component = _components(self.rows, self.cols)[2]
+        component = self._edge_component
+        solve = np.isin(component, np.unique(component[shared]))
+        edges = np.flatnonzero(solve)
+        chosen = edges[SparseAssignment(self.rows[edges], self.cols[edges]).solve(costs[edges])]
+        taken = np.zeros(len(passes), bool)
+        taken[chosen] = True
+        return np.flatnonzero(passes & (taken | ~solve))
+
+
+def _alone(rows, cols, passes):
+    """Which edges pass and are the only passing edge of their row and of their column."""
+    alone = passes.copy()
+    for nodes in (rows, cols):
+        _, inverse, counts = np.unique(nodes[passes], return_inverse=True, return_counts=True)
+        alone[passes] &= counts[inverse.reshape(-1)] == 1
+    return alone
+
+
+def _components(rows, cols):
+    """Rows and columns renumbered 0, 1, ... over those with an edge, and the connected
+    component of every edge of the bipartite graph."""
+    from scipy.sparse import coo_array
+    from scipy.sparse.csgraph import connected_components
+
+    _, local_rows = np.unique(rows, return_inverse=True)
+    _, local_cols = np.unique(cols, return_inverse=True)
+    local_rows, local_cols = local_rows.reshape(-1), local_cols.reshape(-1)
+    n_r, n_c = int(local_rows.max()) + 1, int(local_cols.max()) + 1
+    graph = coo_array(
+        (np.ones(len(rows), np.int8), (local_rows, n_r + local_cols)),
+        shape=(n_r + n_c, n_r + n_c),
+    )
+    _, node_component = connected_components(graph, directed=False)
+    return local_rows, local_cols, node_component[local_rows]
 
 
 def assign_sparse(rows, cols, costs, n_rows=None, n_cols=None):

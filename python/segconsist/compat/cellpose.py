@@ -41,7 +41,8 @@ from __future__ import annotations
 import numpy as np
 
 from .. import overlap as _overlap
-from ._matching import SparseAssignment, fill_leftovers
+from ._matching import SparseAssignment, ThresholdMatching, fill_leftovers
+from ._sizes import check_by_id
 
 __all__ = ["average_precision", "mask_ious", "aggregated_jaccard_index"]
 
@@ -58,6 +59,7 @@ class _Pairs:
         "max_true",
         "max_pred",
         "_assignment",
+        "_threshold_matching",
     )
 
     def __init__(self, masks_true, masks_pred):
@@ -86,6 +88,7 @@ class _Pairs:
         union = table.areas_a[table.index_a[keep]] + table.areas_b[table.index_b[keep]] - self.inter
         self.iou = self.inter / union
         self._assignment = None
+        self._threshold_matching = None
 
     def object_count(self, side, count):
         labels = self.table.labels_a if side == "true" else self.table.labels_b
@@ -95,6 +98,15 @@ class _Pairs:
             return int(labels[-1]) if len(labels) else 0
         return int(np.count_nonzero(labels))
 
+    def _costs(self, th):
+        """Stardist's cost of every overlapping pair, and whether a zero IoU passes."""
+        n_min = min(self.max_true, self.max_pred)
+        zero_passes = bool(0.0 >= th)
+        passes = self.iou >= th
+        tie_break = self.iou / (2 * n_min)
+        costs = -tie_break if zero_passes else -passes.astype(np.float64) - tie_break
+        return passes, costs, zero_passes
+
     def match(self, th):
         """The assignment of cellpose's ``_true_positive``/``mask_ious`` at threshold th.
 
@@ -102,22 +114,23 @@ class _Pairs:
         passes the threshold (then every one of the min(max_true, max_pred) assigned
         pairs is a true positive).
         """
-        n_min = min(self.max_true, self.max_pred)
-        zero_passes = bool(0.0 >= th)
-        if n_min == 0 or len(self.iou) == 0:
-            return np.zeros(0, np.intp), zero_passes
-        passes = self.iou >= th
-        tie_break = self.iou / (2 * n_min)
-        costs = -tie_break if zero_passes else -passes.astype(np.float64) - tie_break
+        if min(self.max_true, self.max_pred) == 0 or len(self.iou) == 0:
+            return np.zeros(0, np.intp), bool(0.0 >= th)
+        _, costs, zero_passes = self._costs(th)
         if self._assignment is None:  # the same graph for every threshold
             self._assignment = SparseAssignment(self.true_ids, self.pred_ids)
         return self._assignment.solve(costs), zero_passes
 
     def true_positives(self, th):
-        chosen, zero_passes = self.match(th)
-        if zero_passes:
+        if bool(0.0 >= th):
             return min(self.max_true, self.max_pred)
-        return int(np.count_nonzero(self.iou[chosen] >= th))
+        if min(self.max_true, self.max_pred) == 0 or len(self.iou) == 0:
+            return 0
+        # Only the passing pairs count: most are forced, no assignment needed.
+        passes, costs, _ = self._costs(th)
+        if self._threshold_matching is None:
+            self._threshold_matching = ThresholdMatching(self.true_ids, self.pred_ids)
+        return len(self._threshold_matching.passing(passes, costs))
 
 
 _COUNTS = ("unique", "max", "labels")
@@ -202,6 +215,13 @@ def average_precision(masks_true, masks_pred, threshold=[0.5, 0.75, 0.9], *, cou
 
 
 def _mask_ious(pairs, fill_unmatched):
+    check_by_id(
+        pairs.max_true + 1,
+        16,
+        "mask_ious's result",
+        "aggregated_jaccard_index, compat.stardist.matching(..., report_matches=True) and "
+        "segconsist.overlap work from the overlapping pairs alone.",
+    )
     chosen, _ = pairs.match(0.5)
     iout = np.zeros(pairs.max_true)
     preds = np.zeros(pairs.max_true, "int")
@@ -237,6 +257,12 @@ def mask_ious(masks_true, masks_pred, *, fill_unmatched=True):
     preds : ndarray of int, shape (max(masks_true),)
         Predicted label matched to true mask ``i + 1`` (0 when unmatched).
 
+    Raises
+    ------
+    ValueError
+        If the outputs, one entry per true id up to the largest, would not fit in this
+        machine's memory (huge sparse ids); ``aggregated_jaccard_index`` still works.
+
     Notes
     -----
     The outputs are indexed by true label, so their length is the largest true label,
@@ -270,6 +296,11 @@ def aggregated_jaccard_index(masks_true, masks_pred):
     aji : ndarray of float64, shape (len(masks_true),)
         nan where both images of a pair are all background.
 
+    Notes
+    -----
+    Computed from the overlapping pairs only, so huge sparse ids (40-bit, 64-bit) cost
+    nothing extra.
+
     References
     ----------
     .. [1] cellpose 4.2.1.1, ``cellpose.metrics.aggregated_jaccard_index``.
@@ -277,7 +308,8 @@ def aggregated_jaccard_index(masks_true, masks_pred):
     aji = np.zeros(len(masks_true))
     for n in range(len(masks_true)):
         pairs = _Pairs(masks_true[n], masks_pred[n])
-        _, _, chosen = _mask_ious(pairs, fill_unmatched=False)
+        # mask_ious's matching, without its arrays indexed by true id
+        chosen, _ = pairs.match(0.5)
         table = pairs.table
         background = (table.pairs_a == 0) & (table.pairs_b == 0)
         union = np.int64(table.n_pixels) - table.intersections[background].sum()

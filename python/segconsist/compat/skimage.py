@@ -43,6 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import overlap as _overlap
+from ._sizes import check_by_id
 
 __all__ = ["contingency_table", "variation_of_information", "adapted_rand_error"]
 
@@ -126,7 +127,9 @@ def contingency_table(
     Raises
     ------
     ValueError
-        For a negative label, empty images, or an unknown ``sparse_type``.
+        For a negative label, empty images, an unknown ``sparse_type``, or labels so
+        large that the CSR row index (one entry per true id up to the largest) would not
+        fit in memory; ``sparse_type="coo"`` or :func:`segconsist.overlap` then work.
 
     References
     ----------
@@ -157,6 +160,14 @@ def contingency_table(
         raise ValueError(f"negative axis 1 index: {table.labels_b[0]}")
     shape = (int(table.labels_a[-1]) + 1, int(table.labels_b[-1]) + 1)
 
+    if sparse_type != "coo":
+        check_by_id(
+            shape[0] + 1,
+            8,
+            "the CSR contingency table's row index (indptr)",
+            'Use sparse_type="coo", or segconsist.overlap, whose table holds the '
+            "overlapping pairs only.",
+        )
     counts = table.intersections
     ignore = _ignored(ignore_labels)
     counted = ~np.isin(table.pairs_a, np.array(ignore)) if ignore else np.ones(len(counts), bool)
@@ -198,15 +209,32 @@ def _table_arrays(table):
 
 
 def _conditional_entropies(p, rows, cols):
-    """H(X|Y), H(Y|X) in bits from the joint probabilities p of (row x, col y)."""
-    nz = p > 0
-    p, rows, cols = p[nz], rows[nz], cols[nz]
+    """H(X|Y), H(Y|X) in bits from the joint probabilities p of (row x, col y).
+
+    With scikit-image's arithmetic, step by step: marginals summed in table order,
+    ``p * (1 / px)`` rather than ``p / px``, then ``q log2 q`` summed per row and dotted
+    with the marginal. Its normalised cells are running sums of ``1 / n`` that are off
+    the exact fractions by up to about ``count * 2**-53``; fed the same cells, the same
+    steps agree with it to a few units in the last place, where the exact entropy can
+    differ from it by more than 1e-12.
+    """
     _, r = np.unique(rows, return_inverse=True)
     _, c = np.unique(cols, return_inverse=True)
+    r, c = r.reshape(-1), c.reshape(-1)
     px = np.bincount(r, weights=p)
     py = np.bincount(c, weights=p)
-    h_y_given_x = -np.sum(p * np.log2(p / px[r]))
-    h_x_given_y = -np.sum(p * np.log2(p / py[c]))
+
+    def xlogx(q):
+        out = q.copy()
+        nz = out != 0
+        out[nz] *= np.log2(out[nz])
+        return out
+
+    with np.errstate(divide="ignore"):
+        inv_px = np.where(px != 0, 1 / px, 0.0)
+        inv_py = np.where(py != 0, 1 / py, 0.0)
+    h_y_given_x = -px @ np.bincount(r, weights=xlogx(p * inv_px[r]), minlength=len(px))
+    h_x_given_y = -np.bincount(c, weights=xlogx(p * inv_py[c]), minlength=len(py)) @ py
     return h_x_given_y, h_y_given_x
 
 
@@ -258,7 +286,8 @@ def variation_of_information(image0=None, image1=None, *, table=None, ignore_lab
             raise ValueError("cannot infer dimensions from zero sized index arrays")
         if t.n_pixels == 0:
             return np.array([np.nan, np.nan])
-        p = t.intersections / np.float64(t.n_pixels)
+        # scikit-image's normalised cells, bit for bit (see _conditional_entropies)
+        p = _repeated_sums(np.float64(1.0) / np.float64(t.n_pixels), t.intersections)
         rows, cols = t.index_a, t.index_b
     h_x_given_y, h_y_given_x = _conditional_entropies(p, rows, cols)
     return np.array([h_y_given_x, h_x_given_y]) + 0.0  # -0.0 reads oddly; the original gives 0.0

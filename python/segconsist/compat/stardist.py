@@ -40,7 +40,7 @@ from collections import namedtuple
 import numpy as np
 
 from .. import overlap as _overlap
-from ._matching import SparseAssignment, fill_leftovers
+from ._matching import SparseAssignment, ThresholdMatching, fill_leftovers
 
 __all__ = ["matching", "matching_dataset", "matching_criteria"]
 
@@ -93,6 +93,7 @@ class _Scores:
         "scores32",
         "scores64",
         "_assignment",
+        "_threshold_matching",
     )
 
     def __init__(self, table, criterion):
@@ -117,12 +118,19 @@ class _Scores:
         self.rows = table.index_a[keep] - skip_t
         self.cols = table.index_b[keep] - skip_p
         self._assignment = None
+        self._threshold_matching = None
 
     def assignment(self):
         """The overlap graph's components, shared by every threshold."""
         if self._assignment is None:
             self._assignment = SparseAssignment(self.rows, self.cols)
         return self._assignment
+
+    def threshold_matching(self):
+        """The passing pairs of an optimal assignment, shared by every threshold."""
+        if self._threshold_matching is None:
+            self._threshold_matching = ThresholdMatching(self.rows, self.cols)
+        return self._threshold_matching
 
 
 def _match_one(sc, thr, criterion, report_matches, exact):
@@ -140,7 +148,11 @@ def _match_one(sc, thr, criterion, report_matches, exact):
         # passes the threshold every pair gains the same 1, which changes nothing.
         tie_break = (scores / (2 * n_matched)).astype(np.float64)
         costs = -tie_break if zero_passes else -passes.astype(np.float64) - tie_break
-        chosen = sc.assignment().solve(costs)
+        if not (zero_passes or report_matches):
+            # Only the passing pairs count: most are forced, no assignment needed.
+            chosen = sc.threshold_matching().passing(passes, costs)
+        else:
+            chosen = sc.assignment().solve(costs)
         if zero_passes:
             # Every assigned pair, fillers included, is a true positive.
             rows, cols = fill_leftovers(sc.rows[chosen], sc.cols[chosen], n_true, n_pred)
@@ -278,9 +290,13 @@ def matching(y_true, y_pred, thresh=0.5, criterion="iou", report_matches=False, 
     The assignment is stardist's (maximum number of pairs at or above the threshold,
     then maximum sum of assigned scores) solved with ``linear_sum_assignment`` on the
     connected components of the overlap graph only, so its cost grows with the number of
-    overlapping pairs rather than with ``n_true * n_pred``. Pairs with zero overlap that
-    stardist assigns to fill up ``min(n_true, n_pred)`` pairs are reported
-    deterministically here; they never count as true positives unless ``thresh <= 0``.
+    overlapping pairs rather than with ``n_true * n_pred``. Without ``report_matches``
+    only the components where an object has two pairs at or above the threshold are
+    solved; elsewhere every optimum takes all passing pairs. With ``criterion="iou"`` and
+    a threshold above 0.5 that is every component, so no assignment is solved at all.
+    Pairs with zero overlap that stardist assigns to fill up ``min(n_true, n_pred)``
+    pairs are reported deterministically here; they never count as true positives
+    unless ``thresh <= 0``.
 
     References
     ----------
