@@ -29,7 +29,12 @@ ALL_DTYPES = [np.dtype(d) for d in INT_DTYPES] + [np.dtype(np.bool_)]
 DTYPE_IDS = [d.name for d in ALL_DTYPES]
 INT64_MAX = 2**63 - 1
 
-FAST = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# Small by default; the "kernel" profile of tests/conftest.py runs 10,000 examples a test.
+FAST = (
+    settings()
+    if settings.default.max_examples >= 10_000
+    else settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+)
 
 FRAME_COLUMNS = [
     "pairs_a",
@@ -308,24 +313,37 @@ def test_overlap_matches_reference_mixed_dtypes(data, pair, threads):
     assert_same_overlap(fo[0], ov)
 
 
+def given_frame_stacks(**more):
+    """@given with what every stack test draws (dtype, frame shape, stretch, threads) and `more`."""
+    return given(
+        data=st.data(),
+        dtype=st.sampled_from(ALL_DTYPES),
+        frame_shape=hnp.array_shapes(min_dims=1, max_dims=3, min_side=0, max_side=5),
+        stretch=stretches,
+        threads=st.sampled_from([1, 2, 3]),
+        **more,
+    )
+
+
+def draw_stacks(data, dtype, coarse, stretch):
+    """Two label stacks of `dtype` and ignore values for each."""
+    a = data.draw(label_image(dtype, coarse, stretch), label="a")
+    b = data.draw(label_image(dtype, coarse, stretch), label="b")
+    ignore_a = data.draw(ignore_values(a), label="ignore_a")
+    ignore_b = data.draw(ignore_values(b), label="ignore_b")
+    return a, b, ignore_a, ignore_b
+
+
 @FAST
-@given(
-    data=st.data(),
-    dtype=st.sampled_from(ALL_DTYPES),
+@given_frame_stacks(
     n_frames=st.integers(0, 5),
-    frame_shape=hnp.array_shapes(min_dims=1, max_dims=3, min_side=0, max_side=5),
-    stretch=stretches,
     mask_kind=st.sampled_from([None, "shared", "stack", "list", "generator"]),
-    threads=st.sampled_from([1, 2, 3]),
 )
 def test_overlap_frames_matches_reference(
     data, dtype, n_frames, frame_shape, stretch, mask_kind, threads
 ):
     coarse = (n_frames,) + frame_shape
-    a = data.draw(label_image(dtype, coarse, stretch), label="a")
-    b = data.draw(label_image(dtype, coarse, stretch), label="b")
-    ignore_a = data.draw(ignore_values(a), label="ignore_a")
-    ignore_b = data.draw(ignore_values(b), label="ignore_b")
+    a, b, ignore_a, ignore_b = draw_stacks(data, dtype, coarse, stretch)
     masks = None
     mask_arg = None
     if mask_kind == "shared":
@@ -1579,3 +1597,80 @@ def test_masked_arrays_are_refused_not_read_without_their_mask():
     # a masked array that hides nothing is its data
     nothing_hidden = np.ma.masked_array(data)
     assert_same_overlap(overlap(nothing_hidden, data), overlap(data, data))
+
+
+# -------------------------------------------- hypothesis: layouts, sources and bool bytes
+
+
+def garbled_bools(byte, x):
+    """Bool `x` with `byte` (not 0/1) where True: a uint8 buffer viewed as bool."""
+    return np.where(x, np.uint8(byte), np.uint8(0)).view(np.bool_)
+
+
+# layouts that keep the shape (memory-mapping needs a folder, F covers the transposes)
+HYPOTHESIS_LAYOUTS = [
+    k for k in LAYOUTS if k not in ("memory-mapped", "transposed", "swapped-axes")
+] + ["unaligned"]
+
+
+def _layout(x, kind):
+    if kind in ("strided", "reversed", "broadcast") and x.ndim < 2:
+        kind = "C"
+    if kind == "unaligned":
+        raw = np.zeros(x.nbytes + 1, np.uint8)
+        y = raw[1:].view(x.dtype).reshape(x.shape)
+        y[...] = x
+        return y
+    return LAYOUTS[kind](x, None)
+
+
+HYPOTHESIS_SOURCES = {
+    "stack": lambda x: x,
+    "list": list,
+    "generator": lambda x: (f for f in x),
+    "refilled": lambda x: refilled(x) if len(x) else iter(()),
+    "array-like": ArrayLike,
+}
+
+
+@FAST
+@given_frame_stacks(
+    n_frames=st.integers(0, 4),
+    layouts=st.tuples(*[st.sampled_from(HYPOTHESIS_LAYOUTS)] * 3),
+    sources=st.tuples(*[st.sampled_from(list(HYPOTHESIS_SOURCES))] * 3),
+    mask_kind=st.sampled_from([None, "shared", "per-frame"]),
+    garble=st.integers(0, 255),
+)
+def test_layouts_and_sources_match_reference(
+    data, dtype, n_frames, frame_shape, stretch, layouts, sources, mask_kind, garble, threads
+):
+    coarse = (n_frames,) + frame_shape
+    a, b, ignore_a, ignore_b = draw_stacks(data, dtype, coarse, stretch)
+    masks = None
+    if mask_kind == "shared":
+        masks = data.draw(bool_image(frame_shape, stretch), label="mask")
+    elif mask_kind == "per-frame":
+        masks = data.draw(bool_image(coarse, stretch), label="masks")
+    # bool frames and masks whose True bytes are not 1 (a uint8 buffer viewed as bool),
+    # then the values in the chosen layouts
+    given_a = garbled_bools(garble, a) if dtype == np.bool_ and garble > 1 else a
+    given_m = masks if masks is None or garble < 2 else garbled_bools(garble, masks)
+    a, given_a, b = _layout(a, layouts[0]), _layout(given_a, layouts[0]), _layout(b, layouts[1])
+    if masks is not None:
+        masks, given_m = _layout(masks, layouts[2]), _layout(given_m, layouts[2])
+    want_masks = None if masks is None else ([masks] * len(a) if masks.ndim < a.ndim else masks)
+    src = HYPOTHESIS_SOURCES
+    mask_arg = given_m
+    if given_m is not None and given_m.ndim == a.ndim:
+        mask_arg = src[sources[2]](given_m)
+    fo = overlap_frames(
+        src[sources[0]](given_a),
+        src[sources[1]](b),
+        ignore_a=ignore_a,
+        ignore_b=ignore_b,
+        mask=mask_arg,
+        threads=threads,
+    )
+    assert_frames_match_reference(
+        fo, a, b, ignore_a, ignore_b, None if want_masks is None else list(want_masks)
+    )

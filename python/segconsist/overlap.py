@@ -322,6 +322,11 @@ def _mask(x, name: str = "mask") -> np.ndarray:
     return _normal_bool(arr)
 
 
+def _whole(stack):
+    """All of an array-like (zarr, h5py), read as a numpy array."""
+    return stack if isinstance(stack, np.ndarray) else np.asarray(stack[...])
+
+
 def _kernel_dtype(da: np.dtype, db: np.dtype, a: np.ndarray, b: np.ndarray) -> np.dtype:
     """One label dtype that holds every value of both images exactly."""
     if da == db:
@@ -626,7 +631,7 @@ def _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
     if mask is not None:
         mask_shape = tuple(np.shape(mask))
         if mask_shape == a_shape[1:]:
-            shared_mask = _mask(mask)
+            shared_mask = _mask(_whole(mask))
         elif mask_shape == a_shape:
             pass
         else:
@@ -803,13 +808,15 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads, single=False) -> F
         dtype = _kernel_dtype(fa_arr.dtype, fb_arr.dtype, fa_arr, fb_arr)
         arrays = [fa_arr.astype(dtype, copy=False), fb_arr.astype(dtype, copy=False)]
         if t == 0 and mask_is_array:
-            if np.ndim(mask) == fa_arr.ndim:
-                shared_mask = _mask(mask)
-            elif np.ndim(mask) == fa_arr.ndim + 1:
+            # a stack's own shape: np.shape() would read an array-like (zarr) whole
+            mask_shape = tuple(mask.shape)
+            if len(mask_shape) == fa_arr.ndim:
+                shared_mask = _mask(_whole(mask))
+            elif len(mask_shape) == fa_arr.ndim + 1:
                 masks_iter = iter(mask)
             else:
                 raise ValueError(
-                    f"mask has shape {np.shape(mask)}; expected one frame {fa_arr.shape} or a "
+                    f"mask has shape {mask_shape}; expected one frame {fa_arr.shape} or a "
                     "stack of frames"
                 )
         m = None
