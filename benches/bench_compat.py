@@ -6,7 +6,11 @@ Inputs:
   segments), scored frame by frame;
 * 1024 x 1024 uint32 images with about 3,000 instances each (discs; the prediction is
   the truth shifted by 2 pixels with 2 % of its pixels dropped);
-* a dataset of such images for ``matching_dataset``.
+* a dataset of such images for ``matching_dataset``;
+* for ``stardist.matching``, also 1024 x 1024 uint32 images of about 3,000 labels painted
+  on 4 x 4 blocks (each label on ~22 scattered blocks; the prediction is the truth shifted
+  by 2 pixels with 2 % of its pixels dropped), ~70,000 overlapping pairs in one large
+  component of the overlap graph: the case where the assignment dominates.
 
 Each timing is the median of at least ``--repeat`` runs, ours and theirs interleaved
 (originals that take more than ``--slow`` seconds a run are run once). An original that
@@ -51,6 +55,11 @@ def prediction(rng, truth):
     pred = np.roll(truth, 2, axis=1)
     pred[rng.random(truth.shape) < 0.02] = 0
     return pred
+
+
+def block_labels(rng, size=1024, n=3000, block=4, dtype=np.uint32):
+    grid = rng.integers(1, n + 1, (size // block, size // block))
+    return np.kron(grid, np.ones((block, block), np.int64)).astype(dtype)
 
 
 def _once(fn):
@@ -221,6 +230,23 @@ def main(argv=None):
             lambda: our_sd.matching(big_true, big_pred),
             lambda: sdm.matching(big_true, big_pred),
         )
+        bench(
+            "stardist.matching(thresh=0.7)",
+            big,
+            lambda: our_sd.matching(big_true, big_pred, thresh=0.7),
+            lambda: sdm.matching(big_true, big_pred, thresh=0.7),
+        )
+        block_rng = np.random.default_rng(2)
+        block_true = block_labels(block_rng)
+        block_pred = prediction(block_rng, block_true)
+        blocks = "1024² 4×4 blocks, 3000 labels"
+        for thresh in (0.5, 0.7):
+            bench(
+                f"stardist.matching(thresh={thresh})",
+                blocks,
+                lambda t=thresh: our_sd.matching(block_true, block_pred, thresh=t),
+                lambda t=thresh: sdm.matching(block_true, block_pred, thresh=t),
+            )
         bench(
             "stardist.matching(3 thresholds)",
             big,

@@ -174,6 +174,21 @@ def test_skimage_normalized_cells_are_the_float_running_sum():
     assert not np.array_equal(got.data[counts > 0], (counts / counts[:4].sum())[counts > 0])
 
 
+def test_repeated_sums_are_the_running_sum_binade_by_binade():
+    """The closed form per binade gives the bits of adding step one at a time."""
+    rng = np.random.default_rng(8)
+    steps = [1 / n for n in (1, 2, 3, 7, 10, 1000, 2**20, 2**20 + 1, 409_920, 1_234_567)]
+    steps += [0.1, 0.3, 2.0**-30 + 2.0**-60] + rng.random(6).tolist()
+    for step in map(np.float64, steps):
+        top = 300_000
+        running = np.cumsum(np.full(top, step))  # numpy accumulates left to right
+        counts = np.unique(np.r_[1, 2, 3, top, rng.integers(1, top + 1, 200)])
+        np.testing.assert_array_equal(sk._repeated_sums(step, counts), running[counts - 1])
+    # all zero, nan: as the running sum
+    assert sk._repeated_sums(np.float64(0.0), np.array([3])).tolist() == [0.0]
+    assert np.isnan(sk._repeated_sums(np.float64("nan"), np.array([3]))).all()
+
+
 def test_skimage_contingency_coo_for_huge_ids():
     true = np.array([[0, 2**40, 2**40], [5, 5, 0]], np.uint64)
     pred = np.array([[3, 3, 2**45], [3, 0, 0]], np.uint64)
@@ -1092,3 +1107,30 @@ def test_skimage_vi_within_1e_12_on_davis_sized_frames(shape):
         )
         want = metrics.adapted_rand_error(a, b)
         assert sk.adapted_rand_error(a, b) == want
+
+
+def test_skimage_scores_of_a_coo_table_with_huge_ids():
+    # adapted_rand_error(table=...) summed the table with bincount over the ids themselves
+    rng = np.random.default_rng(57)
+    true, pred, big_t, big_p = huge_id_pair(rng)
+    small = sk.contingency_table(true, pred, sparse_type="coo")
+    big = sk.contingency_table(big_t, big_p, sparse_type="coo")
+    assert sk.adapted_rand_error(table=big) == sk.adapted_rand_error(table=small)
+    np.testing.assert_array_equal(
+        sk.variation_of_information(
+            table=sk.contingency_table(big_t, big_p, normalize=True, sparse_type="coo")
+        ),
+        sk.variation_of_information(true, pred),
+    )
+
+
+def test_cellpose_mask_ious_with_huge_predicted_ids():
+    # filling in leftovers ranged over every predicted id up to the largest
+    rng = np.random.default_rng(58)
+    true, pred, _, big_p = huge_id_pair(rng)
+    with pytest.raises(ValueError, match="one entry per label id"):
+        cp.mask_ious(true, big_p)
+    iout, preds = cp.mask_ious(true, big_p, fill_unmatched=False)
+    want_iou, want_preds = cp.mask_ious(true, pred, fill_unmatched=False)
+    assert iout.tolist() == want_iou.tolist()
+    assert (preds > 0).tolist() == (want_preds > 0).tolist()

@@ -215,9 +215,10 @@ def average_precision(masks_true, masks_pred, threshold=[0.5, 0.75, 0.9], *, cou
 
 
 def _mask_ious(pairs, fill_unmatched):
+    # the outputs are indexed by true id; filling in leftovers ranges over pred ids too
     check_by_id(
-        pairs.max_true + 1,
-        16,
+        max(pairs.max_true, pairs.max_pred if fill_unmatched else 0) + 1,
+        32 if fill_unmatched else 16,
         "mask_ious's result",
         "aggregated_jaccard_index, compat.stardist.matching(..., report_matches=True) and "
         "segconsist.overlap work from the overlapping pairs alone.",

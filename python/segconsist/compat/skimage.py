@@ -40,15 +40,14 @@ them the documented way round. ``are`` is the same either way when ``alpha=0.5``
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .. import overlap as _overlap
 from ._sizes import check_by_id
 
 __all__ = ["contingency_table", "variation_of_information", "adapted_rand_error"]
-
-#: Pixels summed per block when reproducing the float accumulation of normalised cells.
-_CUMSUM_BLOCK = 1 << 20
 
 
 def _check_shape_equality(a, b):
@@ -68,30 +67,68 @@ def _repeated_sums(step, counts):
 
     scipy sums a CSR cell's duplicate entries one after the other; all entries of a cell
     are equal, so the cell is this repeated sum, which is not ``k * step`` in floating
-    point. It is computed by a running sum up to the largest k, in bounded blocks.
+    point. While the running sum stays in one binade its spacing ``u`` is fixed and each
+    addition adds ``step`` rounded to a multiple of ``u``: the sums form an exact
+    arithmetic progression there. So the sum is followed binade by binade (a few dozen
+    steps, not k), one addition at a time only where a binade is crossed or ``step``
+    lies half-way between multiples of ``u`` (where rounding to even alternates).
     """
     counts = np.asarray(counts, dtype=np.int64)
     out = np.empty(len(counts), np.float64)
     if not len(counts):
         return out
+    step = float(step)
+    if not math.isfinite(step) or step <= 0.0:
+        return np.where(counts > 0, np.float64(step), np.float64(0.0))
     order = np.argsort(counts, kind="stable")
     wanted = counts[order]
-    carry = np.float64(0.0)
-    done = 0  # the running sum holds `done` terms
-    position = 0
-    top = int(wanted[-1])
-    while done < top:
-        size = min(_CUMSUM_BLOCK, top - done)
-        block = np.full(size + 1, step, np.float64)
-        block[0] = carry
-        running = np.cumsum(block)  # running[i] = carry + i terms, left to right
-        upto = np.searchsorted(wanted, done + size, side="right")
+    wanted_list = wanted.tolist()
+    top = wanted_list[-1]
+    k, total = 0, 0.0  # the running sum of k terms
+    position = 0  # wanted[:position] are done
+
+    def emit(k_last, base, k_base, spacing):
+        """out for the wanted k in (k_base - 1, k_last], as base + (k - k_base) * spacing."""
+        nonlocal position
+        if position == len(wanted) or wanted_list[position] > k_last:
+            return
+        upto = int(np.searchsorted(wanted, k_last, side="right"))
         ks = wanted[position:upto]
-        out[order[position:upto]] = running[ks - done]
+        out[order[position:upto]] = base + (ks - k_base).astype(np.float64) * spacing
         position = upto
-        carry = running[-1]
-        done += size
-    out[order[position:]] = carry  # k == 0 (never happens for stored cells)
+
+    emit(0, 0.0, 0, 0.0)
+    while k < top:
+        if total == 0.0:
+            k, total = k + 1, step
+            emit(k, total, k, 0.0)
+            continue
+        exponent = math.frexp(total)[1]  # total in [2**(exponent-1), 2**exponent)
+        u = math.ldexp(1.0, exponent - 53)
+        # in units of u (scaling by a power of two is exact): step = whole + frac
+        q = step / u
+        whole = math.floor(q)
+        frac = q - whole
+        if frac == 0.5:
+            k, total = k + 1, total + step  # a tie: one addition as the machine does it
+            emit(k, total, k, 0.0)
+            continue
+        d_units = whole + (1 if frac > 0.5 else 0)
+        if d_units == 0:  # step is below half a unit: the sum no longer moves
+            emit(top, total, k, 0.0)
+            break
+        # additions j = 0, 1, ... whose exact result stays below the binade's top 2**53 u:
+        # total/u + j d + whole + frac < 2**53, i.e. j d <= 2**53 - total/u - whole - 1
+        margin = 2**53 - int(total / u) - whole - 1
+        n = margin // d_units + 1 if margin >= 0 else 0
+        if n == 0:
+            k, total = k + 1, total + step  # crossing into the next binade
+            emit(k, total, k, 0.0)
+            continue
+        n = min(n, top - k)
+        d = d_units * u
+        emit(k + n, total, k, d)
+        k, total = k + n, total + n * d
     return out
 
 
@@ -367,8 +404,9 @@ def adapted_rand_error(
     else:
         data, rows, cols = _table_arrays(table)
         total = data.sum()
-        a_i = np.bincount(rows, weights=data)
-        b_j = np.bincount(cols, weights=data)
+        # by position among the ids present: a COO table may have ids near 2**64
+        a_i = np.bincount(np.unique(rows, return_inverse=True)[1].reshape(-1), weights=data)
+        b_j = np.bincount(np.unique(cols, return_inverse=True)[1].reshape(-1), weights=data)
         sum_p_ij2 = data @ data - total
         sum_a2 = a_i @ a_i - total
         sum_b2 = b_j @ b_j - total
