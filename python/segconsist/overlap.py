@@ -744,6 +744,7 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads, single=False) -> F
         masks_iter = iter(mask)
     keep_a, keep_b = _held_safely(a), _held_safely(b)
     keep_masks = mask is None or _held_safely(mask)
+    may_be_refilled = not (keep_a and keep_b and keep_masks)
     pairs = itertools.zip_longest(a, b, fillvalue=_END)
     assembler = _Assembler()
     out_a = out_b = None
@@ -839,22 +840,20 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads, single=False) -> F
                 )
             arrays.append(m)
         arrays = _contiguous(arrays)
-        if not (keep_a and keep_b and keep_masks):
-            if arrays[0].nbytes >= COUNT_AT_ONCE_BYTES:
-                flush()  # what was gathered first, then this frame on its own
-            else:
-                # A reader may refill its buffers for the next frame: keep a copy.
-                if not keep_a:
-                    arrays[0] = _own(arrays[0], source_a)
-                if not keep_b:
-                    arrays[1] = _own(arrays[1], source_b)
-                if not keep_masks and masks_iter is not None:
-                    arrays[2] = _own(arrays[2], np.asarray(m_source))
+        count_now = may_be_refilled and arrays[0].nbytes >= COUNT_AT_ONCE_BYTES
+        if count_now:
+            flush()  # what was gathered first, then this frame on its own
+        elif may_be_refilled:
+            # A reader may refill its buffers for the next frame: keep a copy.
+            if not keep_a:
+                arrays[0] = _own(arrays[0], source_a)
+            if not keep_b:
+                arrays[1] = _own(arrays[1], source_b)
+            if not keep_masks and masks_iter is not None:
+                arrays[2] = _own(arrays[2], np.asarray(m_source))
         window.append((arrays[0], arrays[1], arrays[2] if m is not None else None, da, db))
         window_bytes += arrays[0].nbytes
-        if window_bytes >= WINDOW_BYTES or (
-            not (keep_a and keep_b and keep_masks) and arrays[0].nbytes >= COUNT_AT_ONCE_BYTES
-        ):
+        if window_bytes >= WINDOW_BYTES or count_now:
             flush()
     if masks_iter is not None and next(masks_iter, _END) is not _END:
         n_frames = t + 1 if out_a is not None else 0
