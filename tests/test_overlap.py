@@ -1671,6 +1671,8 @@ def test_layouts_and_sources_match_reference(
         mask=mask_arg,
         threads=threads,
     )
+    # the reference in native byte order (np.isin fails on big-endian uint64)
+    a, b = (x.astype(native(x.dtype)) for x in (a, b))
     assert_frames_match_reference(
         fo, a, b, ignore_a, ignore_b, None if want_masks is None else list(want_masks)
     )
