@@ -40,14 +40,14 @@ them the documented way round. ``are`` is the same either way when ``alpha=0.5``
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .. import overlap as _overlap
+from ._sizes import check_by_id
 
 __all__ = ["contingency_table", "variation_of_information", "adapted_rand_error"]
-
-#: Pixels summed per block when reproducing the float accumulation of normalised cells.
-_CUMSUM_BLOCK = 1 << 20
 
 
 def _check_shape_equality(a, b):
@@ -67,30 +67,68 @@ def _repeated_sums(step, counts):
 
     scipy sums a CSR cell's duplicate entries one after the other; all entries of a cell
     are equal, so the cell is this repeated sum, which is not ``k * step`` in floating
-    point. It is computed by a running sum up to the largest k, in bounded blocks.
+    point. While the running sum stays in one binade its spacing ``u`` is fixed and each
+    addition adds ``step`` rounded to a multiple of ``u``: the sums form an exact
+    arithmetic progression there. So the sum is followed binade by binade (a few dozen
+    steps, not k), one addition at a time only where a binade is crossed or ``step``
+    lies half-way between multiples of ``u`` (where rounding to even alternates).
     """
     counts = np.asarray(counts, dtype=np.int64)
     out = np.empty(len(counts), np.float64)
     if not len(counts):
         return out
+    step = float(step)
+    if not math.isfinite(step) or step <= 0.0:
+        return np.where(counts > 0, np.float64(step), np.float64(0.0))
     order = np.argsort(counts, kind="stable")
     wanted = counts[order]
-    carry = np.float64(0.0)
-    done = 0  # the running sum holds `done` terms
-    position = 0
-    top = int(wanted[-1])
-    while done < top:
-        size = min(_CUMSUM_BLOCK, top - done)
-        block = np.full(size + 1, step, np.float64)
-        block[0] = carry
-        running = np.cumsum(block)  # running[i] = carry + i terms, left to right
-        upto = np.searchsorted(wanted, done + size, side="right")
+    wanted_list = wanted.tolist()
+    top = wanted_list[-1]
+    k, total = 0, 0.0  # the running sum of k terms
+    position = 0  # wanted[:position] are done
+
+    def emit(k_last, base, k_base, spacing):
+        """out for the wanted k in (k_base - 1, k_last], as base + (k - k_base) * spacing."""
+        nonlocal position
+        if position == len(wanted) or wanted_list[position] > k_last:
+            return
+        upto = int(np.searchsorted(wanted, k_last, side="right"))
         ks = wanted[position:upto]
-        out[order[position:upto]] = running[ks - done]
+        out[order[position:upto]] = base + (ks - k_base).astype(np.float64) * spacing
         position = upto
-        carry = running[-1]
-        done += size
-    out[order[position:]] = carry  # k == 0 (never happens for stored cells)
+
+    emit(0, 0.0, 0, 0.0)
+    while k < top:
+        if total == 0.0:
+            k, total = k + 1, step
+            emit(k, total, k, 0.0)
+            continue
+        exponent = math.frexp(total)[1]  # total in [2**(exponent-1), 2**exponent)
+        u = math.ldexp(1.0, exponent - 53)
+        # in units of u (scaling by a power of two is exact): step = whole + frac
+        q = step / u
+        whole = math.floor(q)
+        frac = q - whole
+        if frac == 0.5:
+            k, total = k + 1, total + step  # a tie: one addition as the machine does it
+            emit(k, total, k, 0.0)
+            continue
+        d_units = whole + (1 if frac > 0.5 else 0)
+        if d_units == 0:  # step is below half a unit: the sum no longer moves
+            emit(top, total, k, 0.0)
+            break
+        # additions j = 0, 1, ... whose exact result stays below the binade's top 2**53 u:
+        # total/u + j d + whole + frac < 2**53, i.e. j d <= 2**53 - total/u - whole - 1
+        margin = 2**53 - int(total / u) - whole - 1
+        n = margin // d_units + 1 if margin >= 0 else 0
+        if n == 0:
+            k, total = k + 1, total + step  # crossing into the next binade
+            emit(k, total, k, 0.0)
+            continue
+        n = min(n, top - k)
+        d = d_units * u
+        emit(k + n, total, k, d)
+        k, total = k + n, total + n * d
     return out
 
 
@@ -126,7 +164,9 @@ def contingency_table(
     Raises
     ------
     ValueError
-        For a negative label, empty images, or an unknown ``sparse_type``.
+        For a negative label, empty images, an unknown ``sparse_type``, or labels so
+        large that the CSR row index (one entry per true id up to the largest) would not
+        fit in memory; ``sparse_type="coo"`` or :func:`segconsist.overlap` then work.
 
     References
     ----------
@@ -157,6 +197,14 @@ def contingency_table(
         raise ValueError(f"negative axis 1 index: {table.labels_b[0]}")
     shape = (int(table.labels_a[-1]) + 1, int(table.labels_b[-1]) + 1)
 
+    if sparse_type != "coo":
+        check_by_id(
+            shape[0] + 1,
+            8,
+            "the CSR contingency table's row index (indptr)",
+            'Use sparse_type="coo", or segconsist.overlap, whose table holds the '
+            "overlapping pairs only.",
+        )
     counts = table.intersections
     ignore = _ignored(ignore_labels)
     counted = ~np.isin(table.pairs_a, np.array(ignore)) if ignore else np.ones(len(counts), bool)
@@ -198,15 +246,32 @@ def _table_arrays(table):
 
 
 def _conditional_entropies(p, rows, cols):
-    """H(X|Y), H(Y|X) in bits from the joint probabilities p of (row x, col y)."""
-    nz = p > 0
-    p, rows, cols = p[nz], rows[nz], cols[nz]
+    """H(X|Y), H(Y|X) in bits from the joint probabilities p of (row x, col y).
+
+    With scikit-image's arithmetic, step by step: marginals summed in table order,
+    ``p * (1 / px)`` rather than ``p / px``, then ``q log2 q`` summed per row and dotted
+    with the marginal. Its normalised cells are running sums of ``1 / n`` that are off
+    the exact fractions by up to about ``count * 2**-53``; fed the same cells, the same
+    steps agree with it to a few units in the last place, where the exact entropy can
+    differ from it by more than 1e-12.
+    """
     _, r = np.unique(rows, return_inverse=True)
     _, c = np.unique(cols, return_inverse=True)
+    r, c = r.reshape(-1), c.reshape(-1)
     px = np.bincount(r, weights=p)
     py = np.bincount(c, weights=p)
-    h_y_given_x = -np.sum(p * np.log2(p / px[r]))
-    h_x_given_y = -np.sum(p * np.log2(p / py[c]))
+
+    def xlogx(q):
+        out = q.copy()
+        nz = out != 0
+        out[nz] *= np.log2(out[nz])
+        return out
+
+    with np.errstate(divide="ignore"):
+        inv_px = np.where(px != 0, 1 / px, 0.0)
+        inv_py = np.where(py != 0, 1 / py, 0.0)
+    h_y_given_x = -px @ np.bincount(r, weights=xlogx(p * inv_px[r]), minlength=len(px))
+    h_x_given_y = -np.bincount(c, weights=xlogx(p * inv_py[c]), minlength=len(py)) @ py
     return h_x_given_y, h_y_given_x
 
 
@@ -258,7 +323,8 @@ def variation_of_information(image0=None, image1=None, *, table=None, ignore_lab
             raise ValueError("cannot infer dimensions from zero sized index arrays")
         if t.n_pixels == 0:
             return np.array([np.nan, np.nan])
-        p = t.intersections / np.float64(t.n_pixels)
+        # scikit-image's normalised cells, bit for bit (see _conditional_entropies)
+        p = _repeated_sums(np.float64(1.0) / np.float64(t.n_pixels), t.intersections)
         rows, cols = t.index_a, t.index_b
     h_x_given_y, h_y_given_x = _conditional_entropies(p, rows, cols)
     return np.array([h_y_given_x, h_x_given_y]) + 0.0  # -0.0 reads oddly; the original gives 0.0
@@ -338,8 +404,9 @@ def adapted_rand_error(
     else:
         data, rows, cols = _table_arrays(table)
         total = data.sum()
-        a_i = np.bincount(rows, weights=data)
-        b_j = np.bincount(cols, weights=data)
+        # by position among the ids present: a COO table may have ids near 2**64
+        a_i = np.bincount(np.unique(rows, return_inverse=True)[1].reshape(-1), weights=data)
+        b_j = np.bincount(np.unique(cols, return_inverse=True)[1].reshape(-1), weights=data)
         sum_p_ij2 = data @ data - total
         sum_a2 = a_i @ a_i - total
         sum_b2 = b_j @ b_j - total
