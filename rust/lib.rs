@@ -1,11 +1,14 @@
 //! segconsist's core: single-pass contingency tables of label images.
 //!
-//! The kernels (`table`, `parallel`) hold no Python types and are tested with
-//! `cargo test --no-default-features`; `py` is the one thin binding layer, built
-//! only with the `python` feature (which maturin enables).
+//! The kernels (`table`, `parallel`, `boundary`) hold no Python types and are tested
+//! with `cargo test --no-default-features`; `py` and `py_boundary` are the thin
+//! binding layers, built only with the `python` feature (which maturin enables).
 
+pub mod boundary;
 pub mod parallel;
 pub mod table;
 
 #[cfg(feature = "python")]
 mod py;
+#[cfg(feature = "python")]
+mod py_boundary;

@@ -200,6 +200,7 @@ fn py_contingency_frames<'py>(
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(py_contingency_frames, m)?)?;
+    crate::py_boundary::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,28 +1,61 @@
-"""Region similarity J in the conventions of the DAVIS 2017 evaluation.
+"""The DAVIS 2017 evaluation: region similarity J, boundary accuracy F, both protocols.
 
 The DAVIS evaluation code (github.com/davisvideochallenge/davis2017-evaluation,
-``davis2017/metrics.py``, ``evaluation.py``, ``davis.py``, ``results.py``, ``utils.py``,
-master as of 2020) is not on PyPI; its conventions are reproduced from reading it:
+``davis2017/metrics.py``, ``evaluation.py``, ``davis.py``, ``results.py``, ``utils.py``
+and ``evaluation_method.py``) is not on PyPI; its conventions are reproduced from
+reading it, and the numbers are checked against a reference that follows it (with
+OpenCV and scikit-image) in the tests.
 
 * ``db_eval_iou``: masks are binarised with ``astype(bool)``; J is
   ``|A ∩ S| / |A ∪ S|`` over the pixels that are not void, summed over the last two
   axes; where the union is empty J is 1 (a plain ``1`` for 2-D input);
-* ``db_statistics``: mean ``M = nanmean(J)``, recall ``R = nanmean(J > 0.5)``, decay
+* ``f_measure`` / ``db_eval_boundary``: each mask, with its void pixels set to
+  background, becomes a one-pixel boundary map: pixel (y, x) is on the boundary when
+  the 2×2 block starting there is not uniform (so the boundary lies half a pixel
+  toward the origin), on the last row when its right neighbour differs, on the last
+  column when the pixel below differs, and the bottom-right pixel never is. Both maps
+  are dilated by ``skimage.morphology.disk(r)`` (``cv2.dilate``), ``r = bound_th`` when
+  ``bound_th >= 1`` and ``ceil(bound_th · ‖(H, W)‖)`` otherwise (8 pixels at 480×854).
+  Precision is the share of the result's boundary pixels inside the truth's dilation,
+  recall the reverse, F their harmonic mean. An empty result boundary gives precision
+  1 and recall 0, an empty truth boundary precision 0 and recall 1, both empty 1 and
+  1; F is 0 when precision + recall is 0;
+* ``db_statistics``: mean ``M = nanmean(v)``, recall ``R = nanmean(v > 0.5)``, decay
   ``D = nanmean(first quarter) - nanmean(last quarter)`` with the quarters' bounds
   ``round(linspace(1, n, 5) + 1e-10) - 1`` cast to ``uint8`` and each quarter
   including its right bound;
-* sequences (:func:`evaluate_sequence`): ground-truth frames are the sorted ``*.png``
-  of a folder, read as palette indices; value 255 is set to 0; the objects are the ids
-  1..max of the *first* ground-truth frame; results are read as ``<frame id>.png``; in
-  the semi-supervised task the first and last frames are not scored; in the
-  unsupervised task proposals are assigned to objects by ``linear_sum_assignment`` on
-  their mean J over the sequence.
+* the protocols (:func:`evaluate_semisupervised`, :func:`evaluate_unsupervised`):
+  sequences are the lines of ``ImageSets/<year>/<set>.txt`` (year 2019 for the
+  unsupervised test-dev and test-challenge sets, 2017 otherwise); ground-truth frames
+  are the sorted ``*.png`` of ``Annotations/<resolution>/<sequence>``
+  (``Annotations_unsupervised`` for the unsupervised task), read as palette indices,
+  255 is void and set to 0; the objects are ids 1..max of the *first* frame; results
+  are ``<results>/<sequence>/<frame id>.png`` and their proposals ids 1..max over the
+  sequence. Semi-supervised: result id k is object k, the first and last frames are
+  not scored, a result with fewer ids is padded with empty masks and one with more is
+  an error, void pixels are *not* excluded (the official code passes ``None``).
+  Unsupervised: at most 20 proposals, padded with empty ones up to the number of
+  objects, void pixels excluded from J and F, and proposals assigned to objects by
+  ``linear_sum_assignment`` on the mean over frames of (J + F) / 2. Per object, J and
+  F are summarised by ``db_statistics``; the global table is the mean over all
+  objects of the set, ``J&F-Mean`` the mean of ``J-Mean`` and ``F-Mean``; the CSV
+  files ``global_results-<set>.csv`` and ``per-sequence_results-<set>.csv`` are
+  written by pandas with ``float_format="%.3f"``.
+
+Where the official code differs: it lists frames from ``JPEGImages`` and stops
+(``sys.exit``) on a missing result frame or an id out of range; here frames come from
+the annotation folder, and bad input raises an error that names the sequence, frame
+and file. The dilation is not computed: "a boundary pixel of the other mask within
+the disk" is asked point by point in Rust, from one raster pass per image that finds
+the boundary pixels of every object at once.
 
 Quirks of the original, matched by default, and the keyword that corrects each:
 
-* void pixels are never excluded by the sequence evaluation: it sets 255 to 0 before
-  it looks for 255 in the (by then boolean) masks. ``ignore_void=True`` excludes the
-  pixels that are 255 in the ground truth, as ``db_eval_iou``'s ``void_pixels`` intends;
+* :func:`evaluate_sequence` (J only, one sequence) follows an earlier release of the
+  code, which never excludes void pixels: it sets 255 to 0 before it looks for 255
+  in the (by then boolean) masks. ``ignore_void=True`` excludes the pixels that are
+  255 in the ground truth, as ``db_eval_iou``'s ``void_pixels`` intends. Its
+  unsupervised assignment uses J alone, as DAVIS run with ``metric=('J',)``;
 * the decay's bin bounds are cast to ``uint8``, so they wrap around for sequences of
   more than 256 scored frames. ``uint8_bins=False`` keeps them exact;
 * in the unsupervised task, per-object results come out in proposal order, so
@@ -31,28 +64,39 @@ Quirks of the original, matched by default, and the keyword that corrects each:
 
 The original's ``db_eval_iou`` calls ``astype(np.bool)``, which fails on numpy 1.24 to
 1.26 (the alias was removed in 1.24 and restored in 2.0); this one works on any numpy.
-
-Where the original stops (``sys.exit``) because a result has fewer objects than the
-ground truth, the missing objects are scored as empty masks. DAVIS's assignment in the
-unsupervised task uses the mean of J and F by default; J alone is computed here, which
-matches DAVIS run with ``metric=('J',)``.
 """
 
 from __future__ import annotations
 
+import functools
+import math
+import numbers
 import os
 import warnings
 from collections import namedtuple
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .. import overlap as _overlap
+from .. import _core
 from .. import overlap_frames as _overlap_frames
+from ..overlap import _threads
 
-__all__ = ["db_eval_iou", "db_statistics", "evaluate_sequence", "SequenceJ"]
+__all__ = [
+    "db_eval_iou",
+    "db_eval_boundary",
+    "f_measure",
+    "db_statistics",
+    "evaluate_semisupervised",
+    "evaluate_unsupervised",
+    "DavisEvaluation",
+    "evaluate_sequence",
+    "SequenceJ",
+]
 
 VOID_LABEL = 255
 MAX_PROPOSALS = 20
+BOUND_TH = 0.008
 
 SequenceJ = namedtuple("SequenceJ", ["J", "frame_ids", "M", "R", "D", "M_per_object"])
 SequenceJ.__doc__ = """Region similarity of one sequence.
@@ -85,7 +129,8 @@ def db_eval_iou(annotation, segmentation, void_pixels=None):
     Raises
     ------
     ValueError
-        If the shapes differ or the masks have fewer than two dimensions.
+        If the shapes differ, the masks have fewer than two dimensions, or a frame has
+        no pixels (height or width 0).
 
     References
     ----------
@@ -106,8 +151,7 @@ def db_eval_iou(annotation, segmentation, void_pixels=None):
             f"Annotation({annotation.shape}) and segmentation:{segmentation.shape} dimensions do "
             "not match."
         )
-    if annotation.ndim < 2:
-        raise ValueError(f"masks must have at least 2 dimensions, got shape {annotation.shape}")
+    _check_frames(annotation.shape)
     if void_pixels is not None:
         void_pixels = np.asarray(void_pixels)
         if void_pixels.shape != annotation.shape:
@@ -128,6 +172,16 @@ def db_eval_iou(annotation, segmentation, void_pixels=None):
         j = inters / union
     j[union == 0] = 1
     return j.reshape(lead)
+
+
+def _check_frames(shape: tuple) -> None:
+    if len(shape) < 2:
+        raise ValueError(f"masks must have at least 2 dimensions, got shape {shape}")
+    if 0 in shape[-2:]:
+        raise ValueError(
+            f"masks of shape {shape} have no pixels: frames must be at least 1×1 (height and "
+            "width are the last two axes)"
+        )
 
 
 def _inter_union(a, s, mask):
@@ -190,40 +244,37 @@ def _read_png(path):
         return np.array(im)
 
 
-def _per_pair_j(gt_frames, res_frames, n_gt, n_res, void):
-    """J[r, g, t] for result id r+1 against ground-truth id g+1 in frame t.
+def _pair_j(res, gt, n_res, n_gt, void=None, threads=None):
+    """J[r, g, t] of result id r+1 against ground-truth id g+1 in frame t.
 
-    One contingency table per frame gives every (result id, ground-truth id) pair.
-    A pair absent from both images of a frame has J = 1, as in ``db_eval_iou``.
+    One contingency table per frame pair gives every (result id, ground-truth id)
+    pair at once. A pair absent from both images of a frame has J = 1, as in
+    ``db_eval_iou``. ``res`` and ``gt`` are (T, H, W) stacks or lists of frames,
+    ``void`` None or bool frames of the pixels not to count.
     """
-    n_frames = len(gt_frames)
-    j = np.zeros((n_res, n_gt, n_frames))
-    for t in range(n_frames):
-        mask = None if void is None else ~void[t]
-        table = _overlap(res_frames[t], gt_frames[t], mask=mask)
-        area_res = np.zeros(n_res + 1, np.int64)
-        area_gt = np.zeros(n_gt + 1, np.int64)
-        keep_r = (table.labels_a >= 1) & (table.labels_a <= n_res)
-        keep_g = (table.labels_b >= 1) & (table.labels_b <= n_gt)
-        area_res[table.labels_a[keep_r].astype(np.int64)] = table.areas_a[keep_r]
-        area_gt[table.labels_b[keep_g].astype(np.int64)] = table.areas_b[keep_g]
-        union = area_res[1:, None] + area_gt[None, 1:]
-        inter = np.zeros((n_res, n_gt), np.int64)
-        both = (
-            (table.pairs_a >= 1)
-            & (table.pairs_a <= n_res)
-            & (table.pairs_b >= 1)
-            & (table.pairs_b <= n_gt)
-        )
-        inter[
-            table.pairs_a[both].astype(np.int64) - 1, table.pairs_b[both].astype(np.int64) - 1
-        ] = table.intersections[both]
-        union = union - inter
-        with np.errstate(invalid="ignore", divide="ignore"):
-            frame_j = inter / union
-        frame_j[union == 0] = 1
-        j[:, :, t] = frame_j
-    return j
+    n_frames = len(gt)
+    mask = None if void is None else [~v for v in void]
+    fo = _overlap_frames(res, gt, mask=mask, threads=threads)
+    area_res = np.zeros((n_frames, n_res + 1), np.int64)
+    area_gt = np.zeros((n_frames, n_gt + 1), np.int64)
+    for area, labels, areas, frames in (
+        (area_res, fo.labels_a, fo.areas_a, fo.label_frames_a),
+        (area_gt, fo.labels_b, fo.areas_b, fo.label_frames_b),
+    ):
+        keep = (labels >= 1) & (labels < area.shape[1])
+        area[frames[keep], labels[keep].astype(np.int64)] = areas[keep]
+    inter = np.zeros((n_frames, n_res + 1, n_gt + 1), np.int64)
+    pa, pb = fo.pairs_a, fo.pairs_b
+    both = (pa >= 1) & (pa <= n_res) & (pb >= 1) & (pb <= n_gt)
+    inter[fo.frames[both], pa[both].astype(np.int64), pb[both].astype(np.int64)] = fo.intersections[
+        both
+    ]
+    inter = inter[:, 1:, 1:]
+    union = area_res[:, 1:, None] + area_gt[:, None, 1:] - inter
+    with np.errstate(invalid="ignore", divide="ignore"):
+        j = inter / union
+    j[union == 0] = 1
+    return np.ascontiguousarray(j.transpose(1, 2, 0))
 
 
 def evaluate_sequence(
@@ -306,7 +357,7 @@ def evaluate_sequence(
                 f"a result PNG of {res_dir} holds id {n_res}, higher than the number of objects "
                 f"({n_objects})"
             )
-        full = _per_pair_j(gt, res, n_objects, n_objects, void)
+        full = _pair_j(res, gt, n_objects, n_objects, void)
         j = full[np.arange(n_objects), np.arange(n_objects)]
     else:
         if n_res > MAX_PROPOSALS:
@@ -314,7 +365,7 @@ def evaluate_sequence(
                 f"a result PNG of {res_dir} holds id {n_res}, more than {MAX_PROPOSALS} proposals"
             )
         n_prop = max(n_res, n_objects)  # DAVIS pads missing proposals with empty masks
-        full = _per_pair_j(gt, res, n_objects, n_prop, void)
+        full = _pair_j(res, gt, n_prop, n_objects, void)
         from scipy.optimize import linear_sum_assignment
 
         prop_ind, obj_ind = linear_sum_assignment(-np.mean(full, axis=2))
@@ -327,3 +378,613 @@ def evaluate_sequence(
     name = sequence if sequence is not None else os.path.basename(os.path.normpath(gt_dir))
     per_object = {f"{name}_{k + 1}": s[0] for k, s in enumerate(stats)}
     return SequenceJ(j, frame_ids, m, r, d, per_object)
+
+
+# ------------------------------------------------------------------- boundary measure F
+
+
+def _radius(shape: tuple, bound_th) -> float:
+    """The disk's radius: ``bound_th`` pixels, or that fraction of the diagonal."""
+    if isinstance(bound_th, bool) or not isinstance(bound_th, numbers.Real):
+        raise TypeError(f"bound_th must be a number, got {bound_th!r}")
+    if not math.isfinite(bound_th) or bound_th < 0:
+        raise ValueError(f"bound_th must be a finite number >= 0, got {bound_th!r}")
+    if bound_th >= 1:
+        return bound_th
+    return float(np.ceil(bound_th * np.linalg.norm(shape)))
+
+
+@functools.lru_cache(maxsize=64)
+def _disk_rows(radius: float) -> tuple:
+    """``skimage.morphology.disk(radius)`` as cv2.dilate applies it, one run per row.
+
+    The footprint is the grid ``arange(-radius, radius + 1)`` squared, kept where
+    ``x² + y² <= radius²``; cv2 anchors it at index ``size // 2``, so pixel p of the
+    dilation is set when a source pixel lies at p + (row - anchor, column - anchor)
+    for a kept element. Each row of a disk is one run of columns.
+    """
+    grid = np.arange(-radius, radius + 1)
+    inside = grid[None, :] ** 2 + grid[:, None] ** 2 <= radius**2
+    anchor = len(grid) // 2
+    rows = []
+    for i, row in enumerate(inside):
+        cols = np.flatnonzero(row)
+        if cols.size:
+            rows.append((i - anchor, int(cols[0]) - anchor, int(cols[-1]) - anchor))
+    return tuple(rows)
+
+
+def _unsigned(frames: list) -> tuple[list, str]:
+    """Label frames in the smallest unsigned dtype that holds them, C-contiguous.
+
+    Negative labels match no object, so they become 0.
+    """
+    top = 0
+    out = []
+    for f in frames:
+        f = np.asarray(f)
+        if f.dtype == np.bool_:
+            f = f.view(np.uint8)
+        elif f.dtype.kind == "i" and f.size and f.min() < 0:
+            f = np.where(f < 0, 0, f)
+        elif f.dtype.kind not in "iu":
+            raise TypeError(f"label frames must hold integers, got dtype {f.dtype}")
+        top = max(top, int(f.max()) if f.size else 0)
+        out.append(f)
+    dtype = next((d for d in (np.uint8, np.uint16, np.uint32) if top <= np.iinfo(d).max), np.uint64)
+    code = {np.uint8: "u8", np.uint16: "u16", np.uint32: "u32", np.uint64: "u64"}[dtype]
+    return [np.ascontiguousarray(f, dtype=dtype) for f in out], code
+
+
+def _boundary_counts(fg, gt, void, pairs_fg, pairs_gt, radius, threads=1) -> np.ndarray:
+    """Per frame and pair: boundary pixels of the result's mask and of the truth's,
+    and how many of each have a boundary pixel of the other within the disk.
+
+    ``fg`` and ``gt`` are lists of H×W label frames; pair i compares the mask
+    ``fg == pairs_fg[i]`` with ``gt == pairs_gt[i]``. Returns int64 (T, P, 4).
+    """
+    n_frames, n_pairs = len(gt), len(pairs_fg)
+    if n_frames == 0 or n_pairs == 0:
+        return np.zeros((n_frames, n_pairs, 4), np.int64)
+    h, w = np.shape(gt[0])
+    frames, code = _unsigned(list(fg) + list(gt))
+    void = None if void is None else [np.ascontiguousarray(v, dtype=bool) for v in void]
+    flat = _core.boundary_counts(
+        code,
+        frames[:n_frames],
+        frames[n_frames:],
+        void,
+        h,
+        w,
+        [int(p) for p in pairs_fg],
+        [int(p) for p in pairs_gt],
+        list(_disk_rows(radius)),
+        threads,
+    )
+    return flat.reshape(n_frames, n_pairs, 4)
+
+
+def _f_from_counts(counts: np.ndarray) -> np.ndarray:
+    """F from boundary counts (..., 4), with DAVIS's conventions for empty boundaries."""
+    n_fg, n_gt, match_fg, match_gt = (counts[..., k] for k in range(4))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        precision = np.where(n_fg == 0, 1.0, np.where(n_gt == 0, 0.0, match_fg / n_fg))
+        recall = np.where(n_gt == 0, 1.0, np.where(n_fg == 0, 0.0, match_gt / n_gt))
+        f = 2 * precision * recall / (precision + recall)
+    return np.where(precision + recall == 0, 0.0, f)
+
+
+def _binary_frames(x: np.ndarray) -> list:
+    return list(x.astype(bool, copy=False).view(np.uint8).reshape((-1, *x.shape[-2:])))
+
+
+def f_measure(foreground_mask, gt_mask, void_pixels=None, bound_th=BOUND_TH):
+    """Boundary F measure of a binary segmentation against its ground truth, DAVIS conventions.
+
+    Parameters
+    ----------
+    foreground_mask : ndarray, shape (H, W) or (H, W, 1)
+        The segmentation; non-zero is foreground. A trailing axis of length 1 is
+        dropped (DAVIS's own result for that shape is not meaningful).
+    gt_mask : ndarray, same shape
+        The ground truth.
+    void_pixels : ndarray, optional
+        Pixels (non-zero) set to background in both masks before their boundaries
+        are found.
+    bound_th : float, optional
+        Tolerance: a radius in pixels if >= 1, else a fraction of the image diagonal
+        (the radius is then ``ceil(bound_th * ‖shape‖)``).
+
+    Returns
+    -------
+    float
+        F, the harmonic mean of boundary precision and recall.
+
+    Raises
+    ------
+    ValueError
+        If the shapes differ, a mask is not one 2-D frame, the frame has no pixels,
+        or ``bound_th`` is negative or not finite.
+
+    References
+    ----------
+    .. [1] davis2017-evaluation, ``davis2017.metrics.f_measure``.
+    .. [2] D. Martin, C. Fowlkes, J. Malik, "Learning to detect natural image
+       boundaries using local brightness, color, and texture cues", TPAMI 26 (2004).
+
+    Examples
+    --------
+    >>> a = np.zeros((20, 20), bool); a[5:15, 5:15] = True
+    >>> f_measure(a, a)
+    1.0
+    >>> round(f_measure(np.roll(a, 3, axis=1), a, bound_th=1), 3)
+    0.5
+    """
+    fg = np.asarray(foreground_mask)
+    gt = np.asarray(gt_mask)
+    shape = fg.shape
+    if fg.shape != gt.shape:
+        raise ValueError(f"foreground_mask {fg.shape} and gt_mask {gt.shape} shapes differ")
+    if fg.ndim == 3 and fg.shape[2] == 1:
+        # DAVIS accepts this shape but then broadcasts its maps to H×W×W; one frame here
+        fg, gt = fg[..., 0], gt[..., 0]
+        shape = fg.shape
+    if fg.ndim != 2:
+        raise ValueError(f"f_measure takes one 2-D frame, got shape {shape}")
+    _check_frames(fg.shape)
+    void = _void(void_pixels, np.shape(foreground_mask), fg.shape)
+    counts = _boundary_counts(
+        _binary_frames(fg),
+        _binary_frames(gt),
+        void,
+        [1],
+        [1],
+        _radius(shape, bound_th),
+    )
+    return float(_f_from_counts(counts)[0, 0])
+
+
+def _void(void_pixels, shape: tuple, frame_shape: tuple) -> list | None:
+    if void_pixels is None:
+        return None
+    void = np.asarray(void_pixels)
+    if void.shape != shape:
+        raise ValueError(f"void_pixels {void.shape} and the masks {shape} shapes differ")
+    return list(void.astype(bool).reshape((-1, *frame_shape[-2:])))
+
+
+def db_eval_boundary(annotation, segmentation, void_pixels=None, bound_th=BOUND_TH, *, threads=1):
+    """Boundary F measure per frame, DAVIS conventions (see :func:`f_measure`).
+
+    Parameters
+    ----------
+    annotation : ndarray, shape (H, W) or (T, H, W)
+        Ground-truth mask(s); non-zero is foreground.
+    segmentation : ndarray, same shape
+        Segmentation mask(s).
+    void_pixels : ndarray, optional
+        Mask of the same shape; non-zero pixels are background in both masks.
+    bound_th : float, optional
+        As in :func:`f_measure`; the radius comes from the frame size (H, W).
+    threads : int or None, optional
+        Frames counted in parallel (default 1; None for all usable cores).
+
+    Returns
+    -------
+    float or ndarray of float64
+        F of the one frame, or one F per frame (shape (T,)).
+
+    Raises
+    ------
+    ValueError
+        If the shapes differ, the masks are neither 2-D nor 3-D, a frame has no pixels,
+        or ``bound_th`` is negative or not finite.
+
+    References
+    ----------
+    .. [1] davis2017-evaluation, ``davis2017.metrics.db_eval_boundary``.
+
+    Examples
+    --------
+    >>> gt = np.zeros((2, 30, 40), np.uint8); gt[:, 10:20, 10:30] = 1
+    >>> seg = gt.copy(); seg[1] = 0
+    >>> db_eval_boundary(gt, seg).tolist()
+    [1.0, 0.0]
+    """
+    annotation = np.asarray(annotation)
+    segmentation = np.asarray(segmentation)
+    if annotation.shape != segmentation.shape:
+        raise ValueError(
+            f"annotation {annotation.shape} and segmentation {segmentation.shape} shapes differ"
+        )
+    if annotation.ndim not in (2, 3):
+        raise ValueError(
+            f"db_eval_boundary does not support tensors with {annotation.ndim} dimensions "
+            f"(shape {annotation.shape}); give (H, W) or (T, H, W)"
+        )
+    _check_frames(annotation.shape)
+    void = _void(void_pixels, annotation.shape, annotation.shape)
+    counts = _boundary_counts(
+        _binary_frames(segmentation),
+        _binary_frames(annotation),
+        void,
+        [1],
+        [1],
+        _radius(annotation.shape[-2:], bound_th),
+        _threads(threads),
+    )
+    f = _f_from_counts(counts)[:, 0]
+    return float(f[0]) if annotation.ndim == 2 else f
+
+
+# --------------------------------------------------------------------------- protocols
+
+
+class DavisEvaluation:
+    """The result of a DAVIS evaluation over a set of sequences.
+
+    Attributes
+    ----------
+    task : str
+        ``"semi-supervised"`` or ``"unsupervised"``.
+    gt_set : str
+        The set evaluated (``"val"``, ...), used in the CSV file names.
+    metrics : dict
+        As DAVIS's ``DAVISEvaluation.evaluate``: ``metrics["J"]`` and ``metrics["F"]``
+        each hold lists ``"M"``, ``"R"``, ``"D"`` (one entry per object, sequence after
+        sequence) and ``"M_per_object"`` (``"<sequence>_<k>"`` to M).
+    per_frame : dict
+        Sequence name to ``(frame_ids, J, F)``, J and F of shape (n_objects, n_frames):
+        the scored frames' values from which the statistics come.
+    """
+
+    def __init__(self, task: str, gt_set: str, metrics: dict, per_frame: dict):
+        self.task = task
+        self.gt_set = gt_set
+        self.metrics = metrics
+        self.per_frame = per_frame
+
+    def __repr__(self) -> str:
+        n = len(self.metrics["J"]["M"])
+        return (
+            f"DavisEvaluation({self.task}, set {self.gt_set!r}, {len(self.per_frame)} sequences, "
+            f"{n} objects)"
+        )
+
+    def global_values(self) -> np.ndarray:
+        """J&F-Mean, J-Mean, J-Recall, J-Decay, F-Mean, F-Recall, F-Decay (float64)."""
+        j, f = self.metrics["J"], self.metrics["F"]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", category=RuntimeWarning)
+            final_mean = (np.mean(j["M"]) + np.mean(f["M"])) / 2.0
+            return np.array(
+                [
+                    final_mean,
+                    np.mean(j["M"]),
+                    np.mean(j["R"]),
+                    np.mean(j["D"]),
+                    np.mean(f["M"]),
+                    np.mean(f["R"]),
+                    np.mean(f["D"]),
+                ]
+            )
+
+    @property
+    def global_results(self):
+        """The official global table: one row, columns J&F-Mean … F-Decay (pandas)."""
+        pd = _pandas()
+        return pd.DataFrame(self.global_values()[None, :], columns=GLOBAL_COLUMNS)
+
+    @property
+    def per_sequence_results(self):
+        """The official per-object table: columns Sequence, J-Mean, F-Mean (pandas)."""
+        pd = _pandas()
+        names = list(self.metrics["J"]["M_per_object"])
+        j = [self.metrics["J"]["M_per_object"][k] for k in names]
+        f = [self.metrics["F"]["M_per_object"][k] for k in names]
+        return pd.DataFrame(list(zip(names, j, f)), columns=["Sequence", "J-Mean", "F-Mean"])
+
+    def csv_names(self) -> tuple[str, str]:
+        """The official file names (``global_results-<set>.csv``, ``per-sequence_results-…``)."""
+        return f"global_results-{self.gt_set}.csv", f"per-sequence_results-{self.gt_set}.csv"
+
+    def write_csv(self, folder) -> tuple[str, str]:
+        """Write both official CSV files into `folder` (each replaced whole, never half-written).
+
+        Returns
+        -------
+        (str, str)
+            The paths of the global and the per-sequence file.
+        """
+        folder = os.fspath(folder)
+        os.makedirs(folder, exist_ok=True)
+        paths = []
+        for name, table in zip(self.csv_names(), (self.global_results, self.per_sequence_results)):
+            path = os.path.join(folder, name)
+            tmp = f"{path}.part"
+            try:
+                with open(tmp, "w", newline="") as fh:
+                    table.to_csv(fh, index=False, float_format="%.3f")
+                os.replace(tmp, path)
+            except OSError as err:
+                raise OSError(f"cannot write {path}: {err}") from err
+            finally:
+                if os.path.exists(tmp):
+                    os.remove(tmp)
+            paths.append(path)
+        return paths[0], paths[1]
+
+
+GLOBAL_COLUMNS = ["J&F-Mean", "J-Mean", "J-Recall", "J-Decay", "F-Mean", "F-Recall", "F-Decay"]
+
+
+def _pandas():
+    try:
+        import pandas
+    except ImportError as err:  # pragma: no cover - depends on the environment
+        raise ImportError("the DAVIS tables need pandas: pip install 'segconsist[pandas]'") from err
+    return pandas
+
+
+def _label_png(path: str, what: str) -> np.ndarray:
+    """One PNG of object ids (palette indices or grey levels) as a 2-D array."""
+    try:
+        from PIL import Image
+    except ImportError as err:  # pragma: no cover - depends on the environment
+        raise ImportError(
+            "DAVIS PNGs are read with pillow: pip install segconsist[compat]"
+        ) from err
+    try:
+        with Image.open(path) as im:
+            mode = im.mode
+            arr = np.array(im)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{what} not found: {path}") from None
+    except OSError as err:
+        raise ValueError(f"{what} {path} is not a readable image: {err}") from None
+    if arr.ndim != 2:
+        raise ValueError(
+            f"{what} {path} is a {mode} image of shape {arr.shape}; DAVIS masks are palette "
+            "or grey-level PNGs holding one object id per pixel"
+        )
+    return arr
+
+
+def _frame_id(name: str) -> str:
+    # DAVIS names a frame by its file name with every dot-separated suffix part joined
+    return "".join(name.split(".")[:-1])
+
+
+def _sequence_list(davis_root: str, task: str, gt_set: str, sequences) -> list[str]:
+    if not os.path.isdir(davis_root):
+        raise FileNotFoundError(f"DAVIS root not found: {davis_root}")
+    if sequences is not None:
+        names = [sequences] if isinstance(sequences, str) else [str(s) for s in sequences]
+        return names
+    year = "2019" if task == "unsupervised" and gt_set in ("test-dev", "test-challenge") else "2017"
+    listing = os.path.join(davis_root, "ImageSets", year, f"{gt_set}.txt")
+    if not os.path.isfile(listing):
+        raise FileNotFoundError(f"the sequence list of set {gt_set!r} is not there: {listing}")
+    with open(listing) as fh:
+        return [line.strip() for line in fh if line.strip()]
+
+
+class _Reader:
+    """Reads a sequence's ground truth and results, PNGs decoded on a thread pool."""
+
+    def __init__(self, davis_root, results_dir, task, resolution, threads):
+        folder = "Annotations" if task == "semi-supervised" else "Annotations_unsupervised"
+        self.gt_root = os.path.join(davis_root, folder, resolution)
+        if not os.path.isdir(self.gt_root):
+            raise FileNotFoundError(
+                f"the {task} annotations are not there: {self.gt_root} (DAVIS layout: "
+                f"{folder}/{resolution}/<sequence>/*.png)"
+            )
+        self.results_dir = results_dir
+        self.task = task
+        self.pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 else None
+
+    def _map(self, fn, items):
+        return list(self.pool.map(fn, items) if self.pool else map(fn, items))
+
+    def close(self):
+        if self.pool is not None:
+            self.pool.shutdown(cancel_futures=True)
+
+    def sequence(self, seq: str):
+        """(gt, void, n_objects, frame_ids, res, n_results) of the scored frames."""
+        gt_dir = os.path.join(self.gt_root, seq)
+        try:
+            names = sorted(f for f in os.listdir(gt_dir) if f.endswith(".png") and f[0] != ".")
+        except FileNotFoundError:
+            raise FileNotFoundError(f"sequence {seq}: no annotation folder {gt_dir}") from None
+        if not names:
+            raise FileNotFoundError(f"sequence {seq}: no .png annotations in {gt_dir}")
+        paths = [os.path.join(gt_dir, f) for f in names]
+        gt = self._map(lambda p: _label_png(p, f"sequence {seq}: annotation"), paths)
+        for p, g in zip(paths, gt):
+            if g.shape != gt[0].shape:
+                raise ValueError(
+                    f"sequence {seq}: annotation {p} is {g.shape}, the first frame {gt[0].shape}"
+                )
+        void = [g == VOID_LABEL for g in gt]
+        gt = [np.where(v, 0, g) if v.any() else g for g, v in zip(gt, void)]
+        n_objects = int(gt[0].max())
+        frame_ids = [_frame_id(f) for f in names]
+        if self.task == "semi-supervised":
+            gt, void, frame_ids = gt[1:-1], None, frame_ids[1:-1]
+
+        def result(fid):
+            path = os.path.join(self.results_dir, seq, f"{fid}.png")
+            return _label_png(path, f"sequence {seq}: result frame {fid}")
+
+        res = self._map(result, frame_ids)
+        for fid, r, g in zip(frame_ids, res, gt):
+            if r.shape != g.shape:
+                raise ValueError(
+                    f"sequence {seq}: result frame {fid} is {r.shape}, its annotation {g.shape}"
+                )
+        n_results = max((int(r.max()) for r in res), default=0)
+        return gt, void, n_objects, frame_ids, res, n_results
+
+
+def _evaluate(results_dir, davis_root, task, gt_set, sequences, resolution, threads, progress):
+    results_dir, davis_root = os.fspath(results_dir), os.fspath(davis_root)
+    threads = _threads(threads)
+    names = _sequence_list(davis_root, task, gt_set, sequences)
+    reader = _Reader(davis_root, results_dir, task, resolution, threads)
+    metrics = {m: {"M": [], "R": [], "D": [], "M_per_object": {}} for m in ("J", "F")}
+    per_frame = {}
+    if progress:
+        try:
+            from tqdm import tqdm
+        except ImportError as err:  # pragma: no cover - depends on the environment
+            raise ImportError("progress bars need tqdm: pip install tqdm") from err
+        names_iter = tqdm(names, desc=f"DAVIS {task} {gt_set}", unit="seq")
+    else:
+        names_iter = names
+    try:
+        from scipy.optimize import linear_sum_assignment
+    except ImportError as err:  # pragma: no cover - depends on the environment
+        raise ImportError("the DAVIS protocols need scipy: pip install segconsist[compat]") from err
+    try:
+        for seq in names_iter:
+            gt, void, n_obj, frame_ids, res, n_res = reader.sequence(seq)
+            radius = _radius(gt[0].shape, BOUND_TH) if gt else 0.0
+            if task == "semi-supervised":
+                if n_res > n_obj:
+                    raise ValueError(
+                        f"sequence {seq}: a result PNG holds id {n_res}, but the sequence has "
+                        f"{n_obj} objects (ids 1..{n_obj} in its first annotation)"
+                    )
+                ids = np.arange(1, n_obj + 1)
+                j_all = _pair_j(res, gt, n_obj, n_obj, None, threads)
+                j = np.ascontiguousarray(j_all[ids - 1, ids - 1])
+                counts = _boundary_counts(res, gt, None, ids, ids, radius, threads)
+                f = np.ascontiguousarray(_f_from_counts(counts).T)
+            else:
+                if n_res > MAX_PROPOSALS:
+                    raise ValueError(
+                        f"sequence {seq}: a result PNG holds id {n_res}, more than the "
+                        f"{MAX_PROPOSALS} proposals allowed"
+                    )
+                n_prop = max(n_res, n_obj)
+                j_all = _pair_j(res, gt, n_prop, n_obj, void, threads)
+                props, objs = np.meshgrid(
+                    np.arange(1, n_prop + 1), np.arange(1, n_obj + 1), indexing="ij"
+                )
+                counts = _boundary_counts(
+                    res, gt, void, props.ravel(), objs.ravel(), radius, threads
+                )
+                f_all = _f_from_counts(counts).reshape(len(gt), n_prop, n_obj)
+                f_all = np.ascontiguousarray(f_all.transpose(1, 2, 0))
+                score = (np.mean(j_all, axis=2) + np.mean(f_all, axis=2)) / 2
+                rows, cols = linear_sum_assignment(-score)
+                j, f = j_all[rows, cols, :], f_all[rows, cols, :]
+            per_frame[seq] = (frame_ids, j, f)
+            for k in range(n_obj):
+                for name, values in (("J", j[k]), ("F", f[k])):
+                    m, r, d = db_statistics(values)
+                    metrics[name]["M"].append(m)
+                    metrics[name]["R"].append(r)
+                    metrics[name]["D"].append(d)
+                    metrics[name]["M_per_object"][f"{seq}_{k + 1}"] = m
+    finally:
+        reader.close()
+        if progress:
+            names_iter.close()
+    return DavisEvaluation(task, gt_set, metrics, per_frame)
+
+
+_PROTOCOL_DOC = """{summary}
+
+    Parameters
+    ----------
+    results_dir : str or path
+        The results: ``<results_dir>/<sequence>/<frame id>.png``, palette or grey-level
+        PNGs of {ids}.
+    davis_root : str or path
+        The DAVIS folder: ``{annotations}/<resolution>/<sequence>/*.png`` and
+        ``ImageSets/<year>/<set>.txt``.
+    gt_set : str, optional
+        The set (the name of the ``ImageSets`` file), default ``"val"``.
+    sequences : list of str, optional
+        Evaluate these sequences instead of the set's list.
+    resolution : str, optional
+        The annotations' resolution folder, default ``"480p"``.
+    threads : int or None, optional
+        Threads for decoding PNGs and counting (default: all usable cores).
+    csv_dir : str or path, optional
+        Write the official CSV files here (DAVIS writes them into the results folder).
+    progress : bool, optional
+        Show a progress bar over the sequences (needs tqdm).
+
+    Returns
+    -------
+    DavisEvaluation
+        ``metrics`` as DAVIS returns them, ``global_results`` and
+        ``per_sequence_results`` as DataFrames, ``per_frame`` J and F.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the DAVIS root, the set's list, an annotation folder or a result frame is
+        missing (naming the sequence, frame and path).
+    ValueError
+        {value_error}
+
+    References
+    ----------
+    .. [1] davis2017-evaluation, ``davis2017.evaluation.DAVISEvaluation`` and
+       ``evaluation_method.py``.
+    .. [2] J. Pont-Tuset et al., "The 2017 DAVIS Challenge on Video Object
+       Segmentation", arXiv:1704.00675 (2017).
+    """
+
+
+def _protocol(task: str, name: str, doc: str):
+    def evaluate(
+        results_dir,
+        davis_root,
+        *,
+        gt_set="val",
+        sequences=None,
+        resolution="480p",
+        threads=None,
+        csv_dir=None,
+        progress=False,
+    ):
+        out = _evaluate(
+            results_dir, davis_root, task, gt_set, sequences, resolution, threads, progress
+        )
+        if csv_dir is not None:
+            out.write_csv(csv_dir)
+        return out
+
+    evaluate.__name__ = evaluate.__qualname__ = name
+    evaluate.__doc__ = doc
+    return evaluate
+
+
+evaluate_semisupervised = _protocol(
+    "semi-supervised",
+    "evaluate_semisupervised",
+    _PROTOCOL_DOC.format(
+        summary="The DAVIS semi-supervised evaluation: J and F of result id k against object k.",
+        ids="object ids (id k is the k-th object of the sequence's first annotation)",
+        annotations="Annotations",
+        value_error="If a result holds an id above the sequence's number of objects, or a "
+        "frame's size differs from its annotation's.",
+    ),
+)
+evaluate_unsupervised = _protocol(
+    "unsupervised",
+    "evaluate_unsupervised",
+    _PROTOCOL_DOC.format(
+        summary="The DAVIS unsupervised evaluation: up to 20 proposals assigned to the objects.",
+        ids="proposal ids (1 to at most 20)",
+        annotations="Annotations_unsupervised",
+        value_error="If a result holds more than 20 proposals, or a frame's size differs from "
+        "its annotation's.",
+    ),
+)

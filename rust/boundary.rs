@@ -1,0 +1,570 @@
+//! Boundary agreement of label images, the counts behind the DAVIS F measure.
+//!
+//! A mask's boundary map marks pixel (y, x) when the 2×2 block of the mask starting
+//! there is not uniform (the boundary sits half a pixel toward the origin); on the
+//! last row only the right neighbour counts, on the last column only the one below,
+//! and the bottom-right pixel is never a boundary. For the mask `L == k` of a label
+//! image `L`, the block is non-uniform exactly when the block of `L` holds more than
+//! one label and `k` is one of them, so one raster pass gives the boundary pixels of
+//! every label at once, in raster order.
+//!
+//! DAVIS then dilates each map by a structuring element and counts the boundary
+//! pixels of one mask that fall inside the other's dilation. Here that is asked
+//! point by point: is there a boundary pixel of the other mask at one of the
+//! element's offsets? The element is given as one contiguous run of columns per row
+//! (a disk, or any convex element), so each row costs one binary search in the
+//! other mask's boundary pixels of that row, whatever the radius's area.
+
+use std::borrow::Cow;
+
+use rayon::prelude::*;
+
+/// A structuring element: for each row offset `dy`, the column offsets `lo..=hi`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Element {
+    /// (dy, lo, hi), nearest rows first: most points find a partner close by.
+    rows: Vec<(i64, i64, i64)>,
+}
+
+impl Element {
+    /// The rows of an element as (dy, lo, hi), `lo <= hi`; empty rows are left out.
+    pub fn new(rows: impl IntoIterator<Item = (i64, i64, i64)>) -> Result<Self, String> {
+        let mut rows: Vec<(i64, i64, i64)> = rows.into_iter().collect();
+        for &(dy, lo, hi) in &rows {
+            if lo > hi {
+                return Err(format!(
+                    "element row {dy}: column range {lo}..={hi} is empty"
+                ));
+            }
+        }
+        rows.sort_by_key(|&(dy, _, _)| (dy.abs(), dy));
+        if rows.windows(2).any(|w| w[0].0 == w[1].0) {
+            return Err("element rows must have distinct row offsets".into());
+        }
+        Ok(Element { rows })
+    }
+
+    /// The disk `dx² + dy² <= r²` of an integer radius.
+    pub fn disk(radius: u32) -> Self {
+        let r = i64::from(radius);
+        let rows = (-r..=r).map(|dy| {
+            let mut half = 0;
+            while (half + 1) * (half + 1) + dy * dy <= r * r {
+                half += 1;
+            }
+            (dy, -half, half)
+        });
+        Element::new(rows).expect("a disk's rows are valid")
+    }
+
+    /// Offsets that reach furthest: (min dy, max dy, min dx, max dx), or None if empty.
+    fn reach(&self) -> Option<(i64, i64, i64, i64)> {
+        let dy0 = self.rows.iter().map(|r| r.0).min()?;
+        let dy1 = self.rows.iter().map(|r| r.0).max()?;
+        let dx0 = self.rows.iter().map(|r| r.1).min()?;
+        let dx1 = self.rows.iter().map(|r| r.2).max()?;
+        Some((dy0, dy1, dx0, dx1))
+    }
+}
+
+/// The boundary pixels of one label, indexed by row.
+#[derive(Default, Debug)]
+struct Boundary {
+    /// First and last row holding a boundary pixel (meaningless when empty).
+    y0: usize,
+    y1: usize,
+    /// Columns of the boundary pixels, row after row, increasing within a row.
+    xs: Vec<u32>,
+    /// `xs[starts[y - y0]..starts[y - y0 + 1]]` are the columns of row y.
+    starts: Vec<u32>,
+    /// Column range of all points.
+    x0: u32,
+    x1: u32,
+}
+
+impl Boundary {
+    fn len(&self) -> usize {
+        self.xs.len()
+    }
+
+    fn row(&self, y: i64) -> &[u32] {
+        if self.xs.is_empty() || y < self.y0 as i64 || y > self.y1 as i64 {
+            return &[];
+        }
+        let r = (y - self.y0 as i64) as usize;
+        &self.xs[self.starts[r] as usize..self.starts[r + 1] as usize]
+    }
+
+    /// Whether a point of this boundary lies at (y, x) + one of the element's offsets.
+    fn reaches(&self, y: i64, x: i64, element: &Element) -> bool {
+        element.rows.iter().any(|&(dy, lo, hi)| {
+            let row = self.row(y + dy);
+            if row.is_empty() {
+                return false;
+            }
+            let (from, to) = (x + lo, x + hi);
+            let i = row.partition_point(|&c| (c as i64) < from);
+            i < row.len() && row[i] as i64 <= to
+        })
+    }
+}
+
+/// Collects, in raster order, the boundary pixels of the `wanted` labels.
+struct Builder {
+    rows: Vec<Vec<(u32, u32)>>,
+}
+
+impl Builder {
+    fn finish(self) -> Vec<Boundary> {
+        self.rows
+            .into_iter()
+            .map(|pts| {
+                let Some(&(y0, _)) = pts.first() else {
+                    return Boundary::default();
+                };
+                let y1 = pts.last().map_or(y0, |p| p.0);
+                let mut starts = vec![0u32; (y1 - y0) as usize + 2];
+                for &(y, _) in &pts {
+                    starts[(y - y0) as usize + 1] += 1;
+                }
+                for i in 1..starts.len() {
+                    starts[i] += starts[i - 1];
+                }
+                let xs: Vec<u32> = pts.iter().map(|p| p.1).collect();
+                let x0 = xs.iter().copied().min().unwrap_or(0);
+                let x1 = xs.iter().copied().max().unwrap_or(0);
+                Boundary {
+                    y0: y0 as usize,
+                    y1: y1 as usize,
+                    xs,
+                    starts,
+                    x0,
+                    x1,
+                }
+            })
+            .collect()
+    }
+}
+
+/// Pixels per chunk tested at once for a uniform stretch.
+const CHUNK: usize = 32;
+
+/// The boundary pixels of each label in `wanted` (in that order) of an H×W image.
+fn boundaries<T: Copy + PartialEq>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boundary> {
+    let mut out = Builder {
+        rows: vec![Vec::new(); wanted.len()],
+    };
+    if h == 0 || w == 0 {
+        return out.finish();
+    }
+    let mut mark = |y: usize, x: usize, labels: &[T]| {
+        for (k, &v) in labels.iter().enumerate() {
+            if labels[..k].contains(&v) {
+                continue;
+            }
+            if let Some(slot) = wanted.iter().position(|&l| l == v) {
+                out.rows[slot].push((y as u32, x as u32));
+            }
+        }
+    };
+    for y in 0..h {
+        let r0 = &img[y * w..(y + 1) * w];
+        if y + 1 == h {
+            // Last row: only the right neighbour counts; the last pixel never.
+            for x in 0..w.saturating_sub(1) {
+                if r0[x] != r0[x + 1] {
+                    mark(y, x, &[r0[x], r0[x + 1]]);
+                }
+            }
+            break;
+        }
+        let r1 = &img[(y + 1) * w..(y + 2) * w];
+        let mut x = 0;
+        while x + 1 < w {
+            if x + CHUNK < w {
+                let differ = (0..CHUNK).fold(false, |d, k| {
+                    let v = r0[x + k];
+                    d | (v != r0[x + k + 1]) | (v != r1[x + k]) | (v != r1[x + k + 1])
+                });
+                if !differ {
+                    x += CHUNK;
+                    continue;
+                }
+                for xx in x..x + CHUNK {
+                    let v = [r0[xx], r0[xx + 1], r1[xx], r1[xx + 1]];
+                    if v[0] != v[1] || v[0] != v[2] || v[0] != v[3] {
+                        mark(y, xx, &v);
+                    }
+                }
+                x += CHUNK;
+            } else {
+                let v = [r0[x], r0[x + 1], r1[x], r1[x + 1]];
+                if v[0] != v[1] || v[0] != v[2] || v[0] != v[3] {
+                    mark(y, x, &v);
+                }
+                x += 1;
+            }
+        }
+        // Last column: only the pixel below counts.
+        let x = w - 1;
+        if r0[x] != r1[x] {
+            mark(y, x, &[r0[x], r1[x]]);
+        }
+    }
+    out.finish()
+}
+
+/// How many points of `from` have a point of `to` at one of the element's offsets.
+fn matched(from: &Boundary, to: &Boundary, element: &Element) -> u64 {
+    let Some((dy0, dy1, dx0, dx1)) = element.reach() else {
+        return 0;
+    };
+    if from.len() == 0 || to.len() == 0 {
+        return 0;
+    }
+    // Nothing of `to` within reach of `from`'s bounding box: no match at all.
+    let (fy0, fy1) = (from.y0 as i64, from.y1 as i64);
+    let (fx0, fx1) = (i64::from(from.x0), i64::from(from.x1));
+    if fy1 + dy1 < to.y0 as i64
+        || fy0 + dy0 > to.y1 as i64
+        || fx1 + dx1 < i64::from(to.x0)
+        || fx0 + dx0 > i64::from(to.x1)
+    {
+        return 0;
+    }
+    let mut n = 0;
+    for (r, pair) in from.starts.windows(2).enumerate() {
+        let y = (from.y0 + r) as i64;
+        for &x in &from.xs[pair[0] as usize..pair[1] as usize] {
+            n += u64::from(to.reaches(y, i64::from(x), element));
+        }
+    }
+    n
+}
+
+/// The counts of one (label in A, label in B) pair in one frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PairCounts {
+    /// Boundary pixels of A's mask and of B's mask.
+    pub n_a: u64,
+    pub n_b: u64,
+    /// Boundary pixels of A with a boundary pixel of B within the element, and the reverse.
+    pub matched_a: u64,
+    pub matched_b: u64,
+}
+
+/// One frame: two H×W label images (row-major) and optional void pixels, which count
+/// as label `T::default()` in both.
+#[derive(Clone, Copy)]
+pub struct Frame<'a, T> {
+    pub a: &'a [T],
+    pub b: &'a [T],
+    pub void: Option<&'a [bool]>,
+}
+
+fn without_void<'a, T: Copy + Default>(img: &'a [T], void: Option<&[bool]>) -> Cow<'a, [T]> {
+    match void {
+        None => Cow::Borrowed(img),
+        Some(v) => Cow::Owned(
+            img.iter()
+                .zip(v)
+                .map(|(&l, &is_void)| if is_void { T::default() } else { l })
+                .collect(),
+        ),
+    }
+}
+
+/// Counts of every pair `(pairs_a[i], pairs_b[i])` in one frame.
+pub fn frame_counts<T: Copy + PartialEq + Default>(
+    frame: &Frame<'_, T>,
+    h: usize,
+    w: usize,
+    pairs_a: &[T],
+    pairs_b: &[T],
+    element: &Element,
+) -> Vec<PairCounts> {
+    let dedup = |labels: &[T]| {
+        let mut out: Vec<T> = Vec::new();
+        for &l in labels {
+            if !out.contains(&l) {
+                out.push(l);
+            }
+        }
+        out
+    };
+    let (wanted_a, wanted_b) = (dedup(pairs_a), dedup(pairs_b));
+    let a = without_void(frame.a, frame.void);
+    let b = without_void(frame.b, frame.void);
+    let ba = boundaries(&a, h, w, &wanted_a);
+    let bb = boundaries(&b, h, w, &wanted_b);
+    pairs_a
+        .iter()
+        .zip(pairs_b)
+        .map(|(la, lb)| {
+            let pa = &ba[wanted_a.iter().position(|l| l == la).unwrap_or(0)];
+            let pb = &bb[wanted_b.iter().position(|l| l == lb).unwrap_or(0)];
+            PairCounts {
+                n_a: pa.len() as u64,
+                n_b: pb.len() as u64,
+                matched_a: matched(pa, pb, element),
+                matched_b: matched(pb, pa, element),
+            }
+        })
+        .collect()
+}
+
+/// Why a set of frames cannot be counted.
+#[derive(Debug, PartialEq, Eq)]
+pub enum BoundaryError {
+    /// A frame's images or void mask do not hold H×W pixels.
+    Size {
+        frame: usize,
+        what: &'static str,
+        len: usize,
+        expected: usize,
+    },
+    /// The pair lists differ in length.
+    Pairs { a: usize, b: usize },
+    /// The worker threads could not be started.
+    Threads(String),
+}
+
+impl std::fmt::Display for BoundaryError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BoundaryError::Size {
+                frame,
+                what,
+                len,
+                expected,
+            } => write!(
+                f,
+                "frame {frame}: {what} holds {len} pixels, expected {expected}"
+            ),
+            BoundaryError::Pairs { a, b } => {
+                write!(f, "{a} labels of A for {b} labels of B: pairs must match")
+            }
+            BoundaryError::Threads(m) => write!(f, "cannot start worker threads: {m}"),
+        }
+    }
+}
+
+/// Counts of every pair in every frame (frame-major), frames spread over `threads`.
+pub fn boundary_counts<T: Copy + PartialEq + Default + Send + Sync>(
+    frames: &[Frame<'_, T>],
+    h: usize,
+    w: usize,
+    pairs_a: &[T],
+    pairs_b: &[T],
+    element: &Element,
+    threads: usize,
+) -> Result<Vec<Vec<PairCounts>>, BoundaryError> {
+    if pairs_a.len() != pairs_b.len() {
+        return Err(BoundaryError::Pairs {
+            a: pairs_a.len(),
+            b: pairs_b.len(),
+        });
+    }
+    let n = h * w;
+    for (f, fr) in frames.iter().enumerate() {
+        let checks = [("A", fr.a.len()), ("B", fr.b.len())]
+            .into_iter()
+            .chain(fr.void.map(|v| ("the void mask", v.len())));
+        for (what, len) in checks {
+            if len != n {
+                return Err(BoundaryError::Size {
+                    frame: f,
+                    what,
+                    len,
+                    expected: n,
+                });
+            }
+        }
+    }
+    let one = |fr: &Frame<'_, T>| frame_counts(fr, h, w, pairs_a, pairs_b, element);
+    if threads <= 1 || frames.len() <= 1 {
+        return Ok(frames.iter().map(one).collect());
+    }
+    // A pool for this call only: it ends with the call, so none outlives a fork.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.min(frames.len()))
+        .thread_name(|i| format!("segconsist-boundary-{i}"))
+        .build()
+        .map_err(|e| BoundaryError::Threads(e.to_string()))?;
+    Ok(pool.install(|| frames.par_iter().map(one).collect()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The definition, pixel by pixel: boundary maps, then a brute-force dilation.
+    fn brute(a: &[u8], b: &[u8], h: usize, w: usize, la: u8, lb: u8, el: &Element) -> PairCounts {
+        let bmap = |img: &[u8], l: u8| -> Vec<bool> {
+            let m = |y: usize, x: usize| img[y * w + x] == l;
+            let mut out = vec![false; h * w];
+            for y in 0..h {
+                for x in 0..w {
+                    let v = m(y, x);
+                    out[y * w + x] = if y + 1 < h && x + 1 < w {
+                        v != m(y, x + 1) || v != m(y + 1, x) || v != m(y + 1, x + 1)
+                    } else if y + 1 == h && x + 1 < w {
+                        v != m(y, x + 1)
+                    } else if x + 1 == w && y + 1 < h {
+                        v != m(y + 1, x)
+                    } else {
+                        false
+                    };
+                }
+            }
+            out
+        };
+        let (ma, mb) = (bmap(a, la), bmap(b, lb));
+        let near = |y: usize, x: usize, other: &[bool]| {
+            el.rows.iter().any(|&(dy, lo, hi)| {
+                (lo..=hi).any(|dx| {
+                    let (yy, xx) = (y as i64 + dy, x as i64 + dx);
+                    yy >= 0
+                        && xx >= 0
+                        && (yy as usize) < h
+                        && (xx as usize) < w
+                        && other[yy as usize * w + xx as usize]
+                })
+            })
+        };
+        let mut c = PairCounts::default();
+        for y in 0..h {
+            for x in 0..w {
+                if ma[y * w + x] {
+                    c.n_a += 1;
+                    c.matched_a += u64::from(near(y, x, &mb));
+                }
+                if mb[y * w + x] {
+                    c.n_b += 1;
+                    c.matched_b += u64::from(near(y, x, &ma));
+                }
+            }
+        }
+        c
+    }
+
+    fn blobs(rng: &mut impl Rng, h: usize, w: usize, labels: u8) -> Vec<u8> {
+        let mut img = vec![0u8; h * w];
+        for _ in 0..rng.gen_range(0..6) {
+            let (cy, cx) = (rng.gen_range(0..h) as i64, rng.gen_range(0..w) as i64);
+            let (ry, rx) = (
+                rng.gen_range(0..h as i64 / 2 + 1),
+                rng.gen_range(0..w as i64 / 2 + 1),
+            );
+            let l = rng.gen_range(0..=labels);
+            for y in 0..h as i64 {
+                for x in 0..w as i64 {
+                    if (y - cy).abs() <= ry && (x - cx).abs() <= rx && (y + x) % 7 != 0 {
+                        img[y as usize * w + x as usize] = l;
+                    }
+                }
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn equals_brute_force_on_random_images() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        for case in 0..300 {
+            let (h, w) = (rng.gen_range(1..40), rng.gen_range(1..40));
+            let a = blobs(&mut rng, h, w, 3);
+            let b = blobs(&mut rng, h, w, 3);
+            let el = if case % 3 == 0 {
+                Element::new([(0, -1, 0), (-1, -1, 0)]).unwrap() // an even element
+            } else {
+                Element::disk(rng.gen_range(0..6))
+            };
+            let pairs_a: Vec<u8> = vec![1, 2, 3, 1];
+            let pairs_b: Vec<u8> = vec![1, 2, 3, 3];
+            let frame = Frame {
+                a: &a,
+                b: &b,
+                void: None,
+            };
+            let got = frame_counts(&frame, h, w, &pairs_a, &pairs_b, &el);
+            for (i, (&la, &lb)) in pairs_a.iter().zip(&pairs_b).enumerate() {
+                assert_eq!(
+                    got[i],
+                    brute(&a, &b, h, w, la, lb, &el),
+                    "case {case} pair {i}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn void_pixels_count_as_background_in_both() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let (h, w) = (23, 31);
+        let a = blobs(&mut rng, h, w, 2);
+        let b = blobs(&mut rng, h, w, 2);
+        let void: Vec<bool> = (0..h * w).map(|i| i % 5 == 0).collect();
+        let clear = |img: &[u8]| -> Vec<u8> {
+            img.iter()
+                .zip(&void)
+                .map(|(&l, &v)| if v { 0 } else { l })
+                .collect()
+        };
+        let el = Element::disk(2);
+        let frame = Frame {
+            a: &a,
+            b: &b,
+            void: Some(&void),
+        };
+        let got = frame_counts(&frame, h, w, &[1, 2], &[1, 2], &el);
+        let (ca, cb) = (clear(&a), clear(&b));
+        assert_eq!(got[0], brute(&ca, &cb, h, w, 1, 1, &el));
+        assert_eq!(got[1], brute(&ca, &cb, h, w, 2, 2, &el));
+    }
+
+    #[test]
+    fn threads_give_the_same_counts_and_sizes_are_checked() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let (h, w) = (17, 45);
+        let imgs: Vec<Vec<u8>> = (0..12).map(|_| blobs(&mut rng, h, w, 2)).collect();
+        let frames: Vec<Frame<'_, u8>> = imgs
+            .chunks(2)
+            .map(|p| Frame {
+                a: &p[0],
+                b: &p[1],
+                void: None,
+            })
+            .collect();
+        let el = Element::disk(3);
+        let one = boundary_counts(&frames, h, w, &[1, 2], &[2, 2], &el, 1).unwrap();
+        let two = boundary_counts(&frames, h, w, &[1, 2], &[2, 2], &el, 2).unwrap();
+        assert_eq!(one, two);
+        let short = [Frame {
+            a: &imgs[0][1..],
+            b: &imgs[1],
+            void: None,
+        }];
+        assert_eq!(
+            boundary_counts(&short, h, w, &[1], &[1], &el, 1).unwrap_err(),
+            BoundaryError::Size {
+                frame: 0,
+                what: "A",
+                len: h * w - 1,
+                expected: h * w
+            }
+        );
+        assert!(boundary_counts(&frames, h, w, &[1], &[1, 2], &el, 1).is_err());
+    }
+
+    #[test]
+    fn disk_rows() {
+        assert_eq!(Element::disk(0).rows, vec![(0, 0, 0)]);
+        let d = Element::disk(2);
+        assert_eq!(d.rows.len(), 5);
+        assert!(d.rows.contains(&(2, 0, 0)) && d.rows.contains(&(1, -1, 1)));
+        assert!(d.rows.contains(&(0, -2, 2)));
+        assert!(Element::new([(0, 1, 0)]).is_err());
+    }
+}

@@ -1,0 +1,136 @@
+//! Python bindings of the boundary counts (`segconsist/compat/davis.py` is the caller).
+//! The wrapper has validated shapes and brought the label images to one unsigned
+//! dtype; this layer borrows the frames, releases the GIL for the whole count and
+//! returns one flat int64 array. Whatever still goes wrong is a Python exception.
+
+use numpy::{Element, PyArray1, PyReadonlyArrayDyn};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+
+use crate::boundary::{boundary_counts, BoundaryError, Element as Footprint, Frame};
+
+fn slices<'a, T: Element>(
+    items: &'a [PyReadonlyArrayDyn<'_, T>],
+    what: &str,
+) -> PyResult<Vec<&'a [T]>> {
+    items
+        .iter()
+        .enumerate()
+        .map(|(f, x)| {
+            x.as_slice().map_err(|_| {
+                PyValueError::new_err(format!("{what} frame {f} must be C-contiguous"))
+            })
+        })
+        .collect()
+}
+
+fn labels<T: TryFrom<u64>>(values: &[u64], what: &str) -> PyResult<Vec<T>> {
+    values
+        .iter()
+        .map(|&v| {
+            T::try_from(v).map_err(|_| {
+                PyValueError::new_err(format!("{what}: label {v} does not fit the image dtype"))
+            })
+        })
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run<'py, T>(
+    py: Python<'py>,
+    a: &Bound<'py, PyAny>,
+    b: &Bound<'py, PyAny>,
+    void: Option<&Bound<'py, PyAny>>,
+    shape: (usize, usize),
+    pairs: (Vec<u64>, Vec<u64>),
+    element: &Footprint,
+    threads: usize,
+) -> PyResult<Bound<'py, PyArray1<i64>>>
+where
+    T: Element + Copy + PartialEq + Default + Send + Sync + TryFrom<u64> + 'static,
+{
+    let a: Vec<PyReadonlyArrayDyn<'py, T>> = a.extract()?;
+    let b: Vec<PyReadonlyArrayDyn<'py, T>> = b.extract()?;
+    let void: Option<Vec<PyReadonlyArrayDyn<'py, bool>>> = void.map(|v| v.extract()).transpose()?;
+    let (sa, sb) = (slices(&a, "a")?, slices(&b, "b")?);
+    let sv = void.as_ref().map(|v| slices(v, "void")).transpose()?;
+    if sa.len() != sb.len() || sv.as_ref().is_some_and(|v| v.len() != sa.len()) {
+        return Err(PyValueError::new_err(format!(
+            "{} frames of a, {} of b and {} void masks: the counts must match",
+            sa.len(),
+            sb.len(),
+            sv.as_ref().map_or(sa.len(), |v| v.len())
+        )));
+    }
+    let frames: Vec<Frame<'_, T>> = (0..sa.len())
+        .map(|f| Frame {
+            a: sa[f],
+            b: sb[f],
+            void: sv.as_ref().map(|v| v[f]),
+        })
+        .collect();
+    let pairs_a: Vec<T> = labels(&pairs.0, "pairs_a")?;
+    let pairs_b: Vec<T> = labels(&pairs.1, "pairs_b")?;
+    let counts = py
+        .detach(|| {
+            boundary_counts(
+                &frames, shape.0, shape.1, &pairs_a, &pairs_b, element, threads,
+            )
+        })
+        .map_err(|e| match e {
+            BoundaryError::Threads(_) => PyRuntimeError::new_err(e.to_string()),
+            _ => PyValueError::new_err(e.to_string()),
+        })?;
+    let flat: Vec<i64> = counts
+        .iter()
+        .flatten()
+        .flat_map(|c| [c.n_a, c.n_b, c.matched_a, c.matched_b])
+        .map(|v| v as i64)
+        .collect();
+    Ok(PyArray1::from_vec(py, flat))
+}
+
+/// boundary_counts(dtype, a, b, void, height, width, pairs_a, pairs_b, rows, threads)
+///
+/// For every frame (lists `a`, `b` of C-contiguous H×W label images of the unsigned
+/// dtype named by `dtype`, `void` None or a list of bool masks) and every pair
+/// `(pairs_a[i], pairs_b[i])`: boundary pixels of A's mask, of B's mask, those of A
+/// with a B boundary pixel at one of the element's offsets, and the reverse. The
+/// element is a list of rows `(dy, lo, hi)`. Returns int64 of length T * P * 4.
+#[pyfunction]
+#[pyo3(name = "boundary_counts")]
+#[allow(clippy::too_many_arguments)]
+fn py_boundary_counts<'py>(
+    py: Python<'py>,
+    dtype: &str,
+    a: &Bound<'py, PyAny>,
+    b: &Bound<'py, PyAny>,
+    void: Option<&Bound<'py, PyAny>>,
+    height: usize,
+    width: usize,
+    pairs_a: Vec<u64>,
+    pairs_b: Vec<u64>,
+    rows: Vec<(i64, i64, i64)>,
+    threads: usize,
+) -> PyResult<Bound<'py, PyArray1<i64>>> {
+    if threads == 0 {
+        return Err(PyValueError::new_err("threads must be at least 1"));
+    }
+    let element = Footprint::new(rows).map_err(PyValueError::new_err)?;
+    let shape = (height, width);
+    let pairs = (pairs_a, pairs_b);
+    match dtype {
+        "u8" => run::<u8>(py, a, b, void, shape, pairs, &element, threads),
+        "u16" => run::<u16>(py, a, b, void, shape, pairs, &element, threads),
+        "u32" => run::<u32>(py, a, b, void, shape, pairs, &element, threads),
+        "u64" => run::<u64>(py, a, b, void, shape, pairs, &element, threads),
+        other => Err(PyTypeError::new_err(format!(
+            "unsupported label dtype code {other:?} (u8, u16, u32 or u64)"
+        ))),
+    }
+}
+
+/// Adds this file's functions to the extension module.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(py_boundary_counts, m)?)
+}
