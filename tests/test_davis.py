@@ -202,3 +202,207 @@ def test_db_eval_iou_on_frames_without_pixels_says_so():
         with pytest.raises(ValueError, match="no pixels"):
             davis.db_eval_iou(np.zeros(shape), np.zeros(shape))
     assert davis.db_eval_iou(np.zeros((0, 4, 5)), np.zeros((0, 4, 5))).shape == (0,)
+
+
+# -------------------------------------------------------------------------- protocols
+
+
+def _protocol(task):
+    if task == "semi-supervised":
+        return davis.evaluate_semisupervised
+    return davis.evaluate_unsupervised
+
+
+def _assert_same_metrics(got, want):
+    for m in "JF":
+        for s in "MRD":
+            np.testing.assert_allclose(got[m][s], want[m][s], rtol=0, atol=1e-12)
+        assert list(got[m]["M_per_object"]) == list(want[m]["M_per_object"])
+        np.testing.assert_allclose(
+            list(got[m]["M_per_object"].values()),
+            list(want[m]["M_per_object"].values()),
+            rtol=0,
+            atol=1e-12,
+        )
+
+
+def _folder(folder, task):
+    return folder / ("Annotations" if task == "semi-supervised" else "Annotations_unsupervised")
+
+
+def _add_sequence(root, results, task, name, gt, res):
+    gt_dir = _folder(root, task) / "480p" / name
+    gt_dir.mkdir(parents=True)
+    (results / name).mkdir(parents=True)
+    for t, (g, r) in enumerate(zip(gt, res)):
+        ref.save_palette_png(gt_dir / f"{t:05d}.png", g)
+        ref.save_palette_png(results / name / f"{t:05d}.png", r)
+    with open(root / "ImageSets" / "2017" / "val.txt", "a") as fh:
+        fh.write(name + "\n")
+
+
+def _edge_sequences(root, results, task):
+    """Sequences the generator does not make: a result missing an object, an object
+    that leaves, a ground truth whose later frames hold an id above the first's."""
+    h, w = 30, 41
+    gt = np.zeros((5, h, w), np.uint8)
+    gt[:, 3:12, 4:15] = 1
+    gt[:, 15:25, 20:38] = 2
+    gt[3:, 15:25, 20:38] = 0  # object 2 leaves
+    gt[2, 0:4, 0:4] = 3  # id 3 appears after the first frame: not an object
+    gt[:, 12, :] = 255
+    res = np.zeros_like(gt)
+    res[:, 4:12, 4:16] = 1  # object 2 never found
+    res[4, 20:25, 20:30] = 1
+    _add_sequence(root, results, task, "edge-missing", gt, res)
+    res2 = np.where((gt == 255) | (gt == 3), 0, gt)
+    res2[1, 0, 0] = 2
+    _add_sequence(root, results, task, "edge-exact", gt, res2)
+    if task == "unsupervised":
+        empty_first = gt.copy()
+        empty_first[0] = 0  # no objects at all
+        _add_sequence(root, results, task, "edge-no-objects", empty_first, res)
+        many = np.zeros_like(gt)
+        for k in range(12):  # twelve proposals for two objects
+            many[:, 2 * k : 2 * k + 2, : w // 2 + k] = k + 1
+        _add_sequence(root, results, task, "edge-proposals", gt, many)
+
+
+@pytest.mark.parametrize("task", ["semi-supervised", "unsupervised"])
+@pytest.mark.parametrize(("shape", "seed"), [((48, 85), 1), ((120, 40), 2), ((9, 13), 3)])
+def test_protocols_equal_the_official_code_path(tmp_path, task, shape, seed):
+    root, results = tmp_path / "davis", tmp_path / "results"
+    ref.make_dataset(root, results, n_sequences=3, n_frames=8, shape=shape, seed=seed, task=task)
+    _edge_sequences(root, results, task)
+    want = ref.evaluate(str(results), str(root), task)
+    for threads in (1, 2):
+        got = _protocol(task)(results, root, threads=threads)
+        _assert_same_metrics(got.metrics, want)
+    # the official CSV files, byte for byte
+    got.write_csv(tmp_path / "ours")
+    want_global, want_seq = ref.tables(want)
+    names = got.csv_names()
+    assert names == ("global_results-val.csv", "per-sequence_results-val.csv")
+    for name, table in zip(names, (want_global, want_seq)):
+        written = (tmp_path / "ours" / name).read_text()
+        assert written == table.to_csv(index=False, float_format="%.3f")
+    assert list(got.global_results.columns) == list(want_global.columns)
+    np.testing.assert_allclose(got.global_results.to_numpy(), want_global.to_numpy(), atol=1e-12)
+    assert got.per_sequence_results["Sequence"].tolist() == want_seq["Sequence"].tolist()
+    # per-frame values behind the statistics
+    frame_ids, j, f = got.per_frame["edge-exact"]
+    n_scored = 3 if task == "semi-supervised" else 5
+    assert len(frame_ids) == n_scored and j.shape == f.shape == (2, n_scored)
+
+
+def test_semi_supervised_hand_worked(tmp_path):
+    root, results = tmp_path / "davis", tmp_path / "res"
+    (root / "ImageSets" / "2017").mkdir(parents=True)
+    gt = np.zeros((4, 20, 20), np.uint8)
+    gt[:, 5:15, 5:15] = 1
+    res = gt.copy()
+    res[2] = 0  # frame 2: nothing found, J 0 and F 0
+    _add_sequence(root, results, "semi-supervised", "s", gt, res)
+    out = davis.evaluate_semisupervised(results, root, csv_dir=tmp_path / "csv")
+    frame_ids, j, f = out.per_frame["s"]
+    assert frame_ids == ["00001", "00002"]  # the first and last frames are not scored
+    assert j.tolist() == [[1.0, 0.0]] and f.tolist() == [[1.0, 0.0]]
+    assert out.metrics["J"]["M_per_object"] == {"s_1": 0.5}
+    text = (tmp_path / "csv" / "global_results-val.csv").read_text().splitlines()
+    assert text[0] == "J&F-Mean,J-Mean,J-Recall,J-Decay,F-Mean,F-Recall,F-Decay"
+    assert text[1] == "0.500,0.500,0.500,1.000,0.500,0.500,1.000"
+    assert "DavisEvaluation(semi-supervised" in repr(out)
+
+
+def test_protocol_errors_name_sequence_frame_and_file(tmp_path):
+    root, results = tmp_path / "davis", tmp_path / "res"
+    (root / "ImageSets" / "2017").mkdir(parents=True)
+    gt = np.zeros((4, 10, 12), np.uint8)
+    gt[:, 2:6, 2:6] = 1
+    _add_sequence(root, results, "semi-supervised", "a", gt, gt)
+    with pytest.raises(FileNotFoundError, match="DAVIS root"):
+        davis.evaluate_semisupervised(results, tmp_path / "nowhere")
+    with pytest.raises(FileNotFoundError, match="test-dev"):
+        davis.evaluate_semisupervised(results, root, gt_set="test-dev")
+    with pytest.raises(FileNotFoundError, match="unsupervised annotations"):
+        davis.evaluate_unsupervised(results, root)
+    with pytest.raises(FileNotFoundError, match="sequence b: no annotation folder"):
+        davis.evaluate_semisupervised(results, root, sequences=["b"])
+    (results / "a" / "00002.png").unlink()
+    with pytest.raises(FileNotFoundError, match=r"sequence a: result frame 00002 not found: .*"):
+        davis.evaluate_semisupervised(results, root)
+    ref.save_palette_png(results / "a" / "00002.png", gt[2] * 2)
+    with pytest.raises(ValueError, match="sequence a: a result PNG holds id 2, but the sequence"):
+        davis.evaluate_semisupervised(results, root)
+    from PIL import Image
+
+    Image.fromarray(np.zeros((10, 12, 3), np.uint8)).save(results / "a" / "00002.png")
+    with pytest.raises(ValueError, match="RGB image of shape"):
+        davis.evaluate_semisupervised(results, root)
+    ref.save_palette_png(results / "a" / "00002.png", np.zeros((10, 13), np.uint8))
+    with pytest.raises(ValueError, match=r"result frame 00002 is \(10, 13\)"):
+        davis.evaluate_semisupervised(results, root)
+    (results / "a" / "00002.png").write_bytes(b"not a png")
+    with pytest.raises(ValueError, match="not a readable image"):
+        davis.evaluate_semisupervised(results, root)
+    # unsupervised: more than 20 proposals
+    uroot, ures = tmp_path / "u", tmp_path / "ures"
+    (uroot / "ImageSets" / "2017").mkdir(parents=True)
+    many = np.arange(10 * 12).reshape(10, 12).astype(np.uint8) % 22
+    _add_sequence(uroot, ures, "unsupervised", "m", gt, [many] * 4)
+    with pytest.raises(ValueError, match="more than the 20 proposals"):
+        davis.evaluate_unsupervised(ures, uroot)
+
+
+# ---------------------------------------------------------------------------- command
+
+
+def _command(argv):
+    import argparse
+
+    from segconsist import _davis_command
+
+    parser = argparse.ArgumentParser(prog="segconsist")
+    _davis_command.add_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(argv)
+    assert args.handler is _davis_command.run
+    return _davis_command.run(args)
+
+
+def test_command_writes_the_official_csv_files(tmp_path, capsys):
+    root, results = tmp_path / "davis", tmp_path / "results"
+    ref.make_dataset(root, results, n_sequences=2, n_frames=6, shape=(40, 71), seed=4)
+    rc = _command(["davis", str(results), "--davis-root", str(root), "--threads", "2"])
+    assert rc == 0
+    out = capsys.readouterr()
+    assert "Global results for val" in out.out and "J&F-Mean" in out.out
+    assert "seq01_1" in out.out
+    want_global, want_seq = ref.tables(ref.evaluate(str(results), str(root), "semi-supervised"))
+    written = (results / "global_results-val.csv").read_text()
+    assert written == want_global.to_csv(index=False, float_format="%.3f")
+    written = (results / "per-sequence_results-val.csv").read_text()
+    assert written == want_seq.to_csv(index=False, float_format="%.3f")
+    # --out elsewhere, the unsupervised task, quiet
+    uroot, ures = tmp_path / "u", tmp_path / "ures"
+    ref.make_dataset(uroot, ures, n_sequences=2, n_frames=5, shape=(30, 50), task="unsupervised")
+    argv = ["davis", str(ures), "--davis-root", str(uroot), "--task", "unsupervised"]
+    assert _command([*argv, "--out", str(tmp_path / "o"), "--quiet", "--set", "val"]) == 0
+    assert capsys.readouterr().out == ""
+    want_global, _ = ref.tables(ref.evaluate(str(ures), str(uroot), "unsupervised"))
+    written = (tmp_path / "o" / "global_results-val.csv").read_text()
+    assert written == want_global.to_csv(index=False, float_format="%.3f")
+    assert not (ures / "global_results-val.csv").exists()
+
+
+def test_command_bad_input_is_one_message(tmp_path, capsys):
+    root, results = tmp_path / "davis", tmp_path / "results"
+    ref.make_dataset(root, results, n_sequences=1, n_frames=4, shape=(20, 30))
+    (results / "seq00" / "00001.png").unlink()
+    assert _command(["davis", str(results), "--davis-root", str(root), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("segconsist: error: sequence seq00: result frame 00001 not found")
+    assert not (results / "global_results-val.csv").exists()
+    assert _command(["davis", str(results), "--davis-root", str(tmp_path / "no")]) == 1
+    assert "DAVIS root not found" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        _command(["davis", str(results), "--davis-root", str(root), "--threads", "0"])
