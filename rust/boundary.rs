@@ -16,6 +16,7 @@
 //! other mask's boundary pixels of that row, whatever the radius's area.
 
 use std::borrow::Cow;
+use std::ops::{BitOr, BitXor};
 
 use rayon::prelude::*;
 
@@ -149,8 +150,31 @@ impl Builder {
 /// Pixels per chunk tested at once for a uniform stretch.
 const CHUNK: usize = 32;
 
+/// The label types the kernel counts: compared with XOR so that the uniform test of a
+/// chunk is branch-free and vectorises.
+pub trait Label: Copy + PartialEq + Default + BitXor<Output = Self> + BitOr<Output = Self> {}
+impl<T: Copy + PartialEq + Default + BitXor<Output = T> + BitOr<Output = T>> Label for T {}
+
+/// Whether every 2×2 block starting in `r0[x..x + CHUNK]` (rows r0, r1) is uniform.
+#[inline]
+fn chunk_uniform<T: Label>(r0: &[T], r1: &[T], x: usize) -> bool {
+    let (Some(a), Some(b), Some(c), Some(d)) = (
+        r0.get(x..x + CHUNK),
+        r0.get(x + 1..x + CHUNK + 1),
+        r1.get(x..x + CHUNK),
+        r1.get(x + 1..x + CHUNK + 1),
+    ) else {
+        return false;
+    };
+    let mut acc = T::default();
+    for k in 0..CHUNK {
+        acc = acc | (a[k] ^ b[k]) | (a[k] ^ c[k]) | (c[k] ^ d[k]);
+    }
+    acc == T::default()
+}
+
 /// The boundary pixels of each label in `wanted` (in that order) of an H×W image.
-fn boundaries<T: Copy + PartialEq>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boundary> {
+fn boundaries<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boundary> {
     let mut out = Builder {
         rows: vec![Vec::new(); wanted.len()],
     };
@@ -182,11 +206,7 @@ fn boundaries<T: Copy + PartialEq>(img: &[T], h: usize, w: usize, wanted: &[T]) 
         let mut x = 0;
         while x + 1 < w {
             if x + CHUNK < w {
-                let differ = (0..CHUNK).fold(false, |d, k| {
-                    let v = r0[x + k];
-                    d | (v != r0[x + k + 1]) | (v != r1[x + k]) | (v != r1[x + k + 1])
-                });
-                if !differ {
+                if chunk_uniform(r0, r1, x) {
                     x += CHUNK;
                     continue;
                 }
@@ -262,7 +282,7 @@ pub struct Frame<'a, T> {
     pub void: Option<&'a [bool]>,
 }
 
-fn without_void<'a, T: Copy + Default>(img: &'a [T], void: Option<&[bool]>) -> Cow<'a, [T]> {
+fn without_void<'a, T: Label>(img: &'a [T], void: Option<&[bool]>) -> Cow<'a, [T]> {
     match void {
         None => Cow::Borrowed(img),
         Some(v) => Cow::Owned(
@@ -275,7 +295,7 @@ fn without_void<'a, T: Copy + Default>(img: &'a [T], void: Option<&[bool]>) -> C
 }
 
 /// Counts of every pair `(pairs_a[i], pairs_b[i])` in one frame.
-pub fn frame_counts<T: Copy + PartialEq + Default>(
+pub fn frame_counts<T: Label>(
     frame: &Frame<'_, T>,
     h: usize,
     w: usize,
@@ -350,7 +370,7 @@ impl std::fmt::Display for BoundaryError {
 }
 
 /// Counts of every pair in every frame (frame-major), frames spread over `threads`.
-pub fn boundary_counts<T: Copy + PartialEq + Default + Send + Sync>(
+pub fn boundary_counts<T: Label + Send + Sync>(
     frames: &[Frame<'_, T>],
     h: usize,
     w: usize,
@@ -473,7 +493,7 @@ mod tests {
     fn equals_brute_force_on_random_images() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(7);
         for case in 0..300 {
-            let (h, w) = (rng.gen_range(1..40), rng.gen_range(1..40));
+            let (h, w) = (rng.gen_range(1..40), rng.gen_range(1..100));
             let a = blobs(&mut rng, h, w, 3);
             let b = blobs(&mut rng, h, w, 3);
             let el = if case % 3 == 0 {

@@ -7,7 +7,7 @@ use numpy::{Element, PyArray1, PyReadonlyArrayDyn};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-use crate::boundary::{boundary_counts, BoundaryError, Element as Footprint, Frame};
+use crate::boundary::{boundary_counts, BoundaryError, Element as Footprint, Frame, Label};
 
 fn slices<'a, T: Element>(
     items: &'a [PyReadonlyArrayDyn<'_, T>],
@@ -47,7 +47,7 @@ fn run<'py, T>(
     threads: usize,
 ) -> PyResult<Bound<'py, PyArray1<i64>>>
 where
-    T: Element + Copy + PartialEq + Default + Send + Sync + TryFrom<u64> + 'static,
+    T: Element + Label + Send + Sync + TryFrom<u64> + 'static,
 {
     let a: Vec<PyReadonlyArrayDyn<'py, T>> = a.extract()?;
     let b: Vec<PyReadonlyArrayDyn<'py, T>> = b.extract()?;

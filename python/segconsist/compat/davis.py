@@ -415,25 +415,25 @@ def _disk_rows(radius: float) -> tuple:
 
 
 def _unsigned(frames: list) -> tuple[list, str]:
-    """Label frames in the smallest unsigned dtype that holds them, C-contiguous.
+    """Label frames in one unsigned dtype (the widest of theirs), C-contiguous.
 
-    Negative labels match no object, so they become 0.
+    Negative labels match no object, so they become 0; bools are 0/1 bytes.
     """
-    top = 0
     out = []
     for f in frames:
         f = np.asarray(f)
         if f.dtype == np.bool_:
             f = f.view(np.uint8)
-        elif f.dtype.kind == "i" and f.size and f.min() < 0:
-            f = np.where(f < 0, 0, f)
         elif f.dtype.kind not in "iu":
             raise TypeError(f"label frames must hold integers, got dtype {f.dtype}")
-        top = max(top, int(f.max()) if f.size else 0)
+        elif f.dtype.kind == "i":
+            if f.size and f.min() < 0:
+                f = np.where(f < 0, 0, f)
+            f = f.astype(f"u{f.dtype.itemsize}")
         out.append(f)
-    dtype = next((d for d in (np.uint8, np.uint16, np.uint32) if top <= np.iinfo(d).max), np.uint64)
-    code = {np.uint8: "u8", np.uint16: "u16", np.uint32: "u32", np.uint64: "u64"}[dtype]
-    return [np.ascontiguousarray(f, dtype=dtype) for f in out], code
+    size = max((f.dtype.itemsize for f in out), default=1)
+    dtype = np.dtype(f"u{size}")
+    return [np.ascontiguousarray(f, dtype=dtype) for f in out], f"u{8 * size}"
 
 
 def _boundary_counts(fg, gt, void, pairs_fg, pairs_gt, radius, threads=1) -> np.ndarray:
@@ -737,7 +737,8 @@ def _label_png(path: str, what: str) -> np.ndarray:
     try:
         with Image.open(path) as im:
             mode = im.mode
-            arr = np.array(im)
+            im.load()
+            arr = _pixels(im)
     except FileNotFoundError:
         raise FileNotFoundError(f"{what} not found: {path}") from None
     except OSError as err:
@@ -748,6 +749,27 @@ def _label_png(path: str, what: str) -> np.ndarray:
             "or grey-level PNGs holding one object id per pixel"
         )
     return arr
+
+
+def _pixels(im) -> np.ndarray:
+    """A decoded Pillow image as an array, the same values as ``np.array(im)``.
+
+    ``np.array`` goes through ``tobytes`` and costs three times the decoding itself;
+    one-byte images are taken through Pillow's Arrow export (zero-copy) when pyarrow
+    is there, else from one ``tobytes`` buffer.
+    """
+    if im.mode not in ("P", "L"):
+        return np.array(im)
+    w, h = im.size
+    try:
+        import pyarrow
+    except ImportError:
+        return np.frombuffer(im.tobytes(), np.uint8).reshape(h, w)
+    try:
+        flat = pyarrow.array(im).to_numpy(zero_copy_only=True)
+    except (TypeError, ValueError, AttributeError, pyarrow.ArrowException):
+        return np.frombuffer(im.tobytes(), np.uint8).reshape(h, w)
+    return flat.reshape(h, w)
 
 
 def _frame_id(name: str) -> str:
@@ -807,12 +829,17 @@ class _Reader:
                 raise ValueError(
                     f"sequence {seq}: annotation {p} is {g.shape}, the first frame {gt[0].shape}"
                 )
-        void = [g == VOID_LABEL for g in gt]
-        gt = [np.where(v, 0, g) if v.any() else g for g, v in zip(gt, void)]
-        n_objects = int(gt[0].max())
+        # Void pixels (255) are no object: DAVIS sets them to 0, which changes no
+        # object's mask, so only the first frame's count and the void masks need them.
+        first = gt[0][gt[0] != VOID_LABEL]
+        n_objects = int(first.max()) if first.size else 0
+        if n_objects >= VOID_LABEL:  # ids past 255 (16-bit PNGs): object 255 is void
+            gt = [np.where(g == VOID_LABEL, 0, g) for g in gt]
         frame_ids = [_frame_id(f) for f in names]
         if self.task == "semi-supervised":
             gt, void, frame_ids = gt[1:-1], None, frame_ids[1:-1]
+        else:
+            void = [g == VOID_LABEL for g in gt]
 
         def result(fid):
             path = os.path.join(self.results_dir, seq, f"{fid}.png")

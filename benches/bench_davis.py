@@ -1,0 +1,113 @@
+"""The DAVIS 2017 semi-supervised evaluation, end to end: segconsist against the official path.
+
+Input: a synthetic DAVIS-sized set, made once from a fixed seed (30 sequences × 70
+frames of 480×854, 1 to 5 objects each: moving ellipses, some with holes, with void
+bands; results shifted by a few pixels, resized, sometimes missed for a frame, with
+stray blobs), written as palette PNGs in the DAVIS layout.
+
+Timed, from the PNGs to the metrics:
+
+* the reference, ``tests/davis_reference.py``: the official code path (float64 stacks,
+  one boolean stack per object, ``_seg2bmap`` and a full-frame ``cv2.dilate`` by
+  ``skimage.morphology.disk`` per object and frame), one process, run once;
+* ``segconsist.compat.davis.evaluate_semisupervised`` on 1 and 2 threads, the median
+  of ``--repeat`` runs.
+
+The metrics are compared (they must agree to 1e-12) and the ratios printed with the
+machine's load before and after.
+
+    python benches/bench_davis.py                   # the full set (a few minutes on 2 cores)
+    python benches/bench_davis.py --quick           # 4 sequences × 20 frames, to try it out
+    python benches/bench_davis.py --keep /tmp/davis # keep (and reuse) the generated set
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import davis_reference as ref
+from segconsist.compat import davis
+
+
+def load() -> str:
+    return "load average " + ", ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def make(folder: Path, n_sequences: int, n_frames: int) -> tuple[Path, Path]:
+    root, results = folder / "DAVIS", folder / "results"
+    stamp = folder / f"made-{n_sequences}x{n_frames}"
+    if not stamp.exists():
+        t0 = time.perf_counter()
+        ref.make_dataset(
+            root,
+            results,
+            n_sequences=n_sequences,
+            n_frames=n_frames,
+            shape=(480, 854),
+            max_objects=5,
+            seed=2017,
+        )
+        stamp.touch()
+        print(f"made {n_sequences} × {n_frames} frames in {time.perf_counter() - t0:.0f} s")
+    return root, results
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="4 sequences × 20 frames")
+    parser.add_argument("--keep", type=Path, help="make (or reuse) the set in this folder")
+    parser.add_argument("--repeat", type=int, default=3, help="timed runs of segconsist")
+    args = parser.parse_args(argv)
+    n_seq, n_frames = (4, 20) if args.quick else (30, 70)
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = args.keep if args.keep is not None else Path(tmp)
+        folder.mkdir(parents=True, exist_ok=True)
+        root, results = make(folder, n_seq, n_frames)
+        print(f"before: {load()}")
+
+        ours = {}
+        for threads in (1, 2):
+            davis.evaluate_semisupervised(results, root, threads=threads)  # warm the file cache
+            times = []
+            for _ in range(args.repeat):
+                t0 = time.perf_counter()
+                out = davis.evaluate_semisupervised(results, root, threads=threads)
+                times.append(time.perf_counter() - t0)
+            ours[threads] = (statistics.median(times), out)
+            print(f"segconsist, {threads} thread(s): median {ours[threads][0]:.2f} s of {times}")
+
+        n_objects = len(ours[1][1].metrics["J"]["M"])
+        print(f"{n_seq} sequences × {n_frames} frames of 480×854, {n_objects} objects")
+        t0 = time.perf_counter()
+        want = ref.evaluate(str(results), str(root), "semi-supervised")
+        t_ref = time.perf_counter() - t0
+        print(f"reference (official code path), one process: {t_ref:.1f} s")
+        print(f"after: {load()}")
+
+    for m in "JF":
+        for s in "MRD":
+            for threads in (1, 2):
+                got = np.asarray(ours[threads][1].metrics[m][s])
+                if not np.allclose(got, want[m][s], rtol=0, atol=1e-12, equal_nan=True):
+                    print(f"MISMATCH in {m}-{s} ({threads} threads)")
+                    return 1
+    print("metrics equal to 1e-12")
+    t1, t2 = ours[1][0], ours[2][0]
+    print(f"\n| | time | vs reference |\n|---|---|---|\n| reference | {t_ref:.1f} s | 1× |")
+    print(f"| segconsist, 1 thread | {t1:.2f} s | {t_ref / t1:.1f}× |")
+    print(f"| segconsist, 2 threads | {t2:.2f} s | {t_ref / t2:.1f}× ({t1 / t2:.2f}× 1 thread) |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
