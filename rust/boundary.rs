@@ -88,24 +88,13 @@ impl Boundary {
         self.xs.len()
     }
 
-    fn row(&self, y: i64) -> &[u32] {
-        if self.xs.is_empty() || y < self.y0 as i64 || y > self.y1 as i64 {
-            return &[];
-        }
-        let r = (y - self.y0 as i64) as usize;
-        &self.xs[self.starts[r] as usize..self.starts[r + 1] as usize]
-    }
-
-    /// Whether a point of this boundary lies at (y, x) + one of the element's offsets.
-    fn reaches(&self, y: i64, x: i64, element: &Element) -> bool {
-        element.rows.iter().any(|&(dy, lo, hi)| {
-            let row = self.row(y + dy);
-            if row.is_empty() {
-                return false;
-            }
-            let (from, to) = (x + lo, x + hi);
-            let i = row.partition_point(|&c| (c as i64) < from);
-            i < row.len() && row[i] as i64 <= to
+    /// The points, row by row: (y, columns of that row).
+    fn rows(&self) -> impl Iterator<Item = (i64, &[u32])> {
+        self.starts.windows(2).enumerate().map(move |(r, pair)| {
+            (
+                (self.y0 + r) as i64,
+                &self.xs[pair[0] as usize..pair[1] as usize],
+            )
         })
     }
 }
@@ -155,22 +144,31 @@ const CHUNK: usize = 32;
 pub trait Label: Copy + PartialEq + Default + BitXor<Output = Self> + BitOr<Output = Self> {}
 impl<T: Copy + PartialEq + Default + BitXor<Output = T> + BitOr<Output = T>> Label for T {}
 
-/// Whether every 2×2 block starting in `r0[x..x + CHUNK]` (rows r0, r1) is uniform.
+/// Bit k set when the 2×2 block starting at `x + k` (rows r0, r1) is not uniform;
+/// None when the chunk does not fit before the last column.
 #[inline]
-fn chunk_uniform<T: Label>(r0: &[T], r1: &[T], x: usize) -> bool {
+fn chunk_edges<T: Label>(r0: &[T], r1: &[T], x: usize) -> Option<u32> {
     let (Some(a), Some(b), Some(c), Some(d)) = (
         r0.get(x..x + CHUNK),
         r0.get(x + 1..x + CHUNK + 1),
         r1.get(x..x + CHUNK),
         r1.get(x + 1..x + CHUNK + 1),
     ) else {
-        return false;
+        return None;
     };
     let mut acc = T::default();
     for k in 0..CHUNK {
         acc = acc | (a[k] ^ b[k]) | (a[k] ^ c[k]) | (c[k] ^ d[k]);
     }
-    acc == T::default()
+    if acc == T::default() {
+        return Some(0);
+    }
+    let mut edges = 0u32;
+    for k in 0..CHUNK {
+        let differ = (a[k] ^ b[k]) | (a[k] ^ c[k]) | (c[k] ^ d[k]);
+        edges |= u32::from(differ != T::default()) << k;
+    }
+    Some(edges)
 }
 
 /// The boundary pixels of each label in `wanted` (in that order) of an H×W image.
@@ -205,16 +203,11 @@ fn boundaries<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boun
         let r1 = &img[(y + 1) * w..(y + 2) * w];
         let mut x = 0;
         while x + 1 < w {
-            if x + CHUNK < w {
-                if chunk_uniform(r0, r1, x) {
-                    x += CHUNK;
-                    continue;
-                }
-                for xx in x..x + CHUNK {
-                    let v = [r0[xx], r0[xx + 1], r1[xx], r1[xx + 1]];
-                    if v[0] != v[1] || v[0] != v[2] || v[0] != v[3] {
-                        mark(y, xx, &v);
-                    }
+            if let Some(mut edges) = chunk_edges(r0, r1, x) {
+                while edges != 0 {
+                    let xx = x + edges.trailing_zeros() as usize;
+                    mark(y, xx, &[r0[xx], r0[xx + 1], r1[xx], r1[xx + 1]]);
+                    edges &= edges - 1;
                 }
                 x += CHUNK;
             } else {
@@ -234,32 +227,94 @@ fn boundaries<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boun
     out.finish()
 }
 
-/// How many points of `from` have a point of `to` at one of the element's offsets.
-fn matched(from: &Boundary, to: &Boundary, element: &Element) -> u64 {
-    let Some((dy0, dy1, dx0, dx1)) = element.reach() else {
+/// The pixels from which a boundary is within reach: each boundary pixel q marks
+/// every p = q - offset, row by row as bit runs, over the boundary's bounding box
+/// widened by the element and clipped to the image. Built once per label and frame,
+/// it answers "is a pixel of this boundary at one of p's offsets" with one bit.
+struct Reach {
+    y0: i64,
+    y1: i64,
+    x0: i64,
+    x1: i64,
+    words: usize,
+    bits: Vec<u64>,
+}
+
+/// Sets bits `c0..=c1` of a row of words.
+fn set_bits(row: &mut [u64], c0: usize, c1: usize) {
+    let (w0, w1) = (c0 / 64, c1 / 64);
+    let (b0, b1) = (c0 % 64, c1 % 64);
+    if w0 == w1 {
+        row[w0] |= (u64::MAX << b0) & (u64::MAX >> (63 - b1));
+        return;
+    }
+    row[w0] |= u64::MAX << b0;
+    for word in &mut row[w0 + 1..w1] {
+        *word = u64::MAX;
+    }
+    row[w1] |= u64::MAX >> (63 - b1);
+}
+
+impl Reach {
+    fn new(boundary: &Boundary, element: &Element, h: usize, w: usize) -> Option<Reach> {
+        let (dy0, dy1, dx0, dx1) = element.reach()?;
+        if boundary.len() == 0 {
+            return None;
+        }
+        let y0 = (boundary.y0 as i64 - dy1).max(0);
+        let y1 = (boundary.y1 as i64 - dy0).min(h as i64 - 1);
+        let x0 = (i64::from(boundary.x0) - dx1).max(0);
+        let x1 = (i64::from(boundary.x1) - dx0).min(w as i64 - 1);
+        if y0 > y1 || x0 > x1 {
+            return None;
+        }
+        let words = ((x1 - x0 + 1) as usize).div_ceil(64);
+        let mut bits = vec![0u64; (y1 - y0 + 1) as usize * words];
+        for (y, xs) in boundary.rows() {
+            for &(dy, lo, hi) in &element.rows {
+                let py = y - dy;
+                if py < y0 || py > y1 {
+                    continue;
+                }
+                let row = (py - y0) as usize * words;
+                let row = &mut bits[row..row + words];
+                for &x in xs {
+                    let c0 = (i64::from(x) - hi).max(x0);
+                    let c1 = (i64::from(x) - lo).min(x1);
+                    if c0 <= c1 {
+                        set_bits(row, (c0 - x0) as usize, (c1 - x0) as usize);
+                    }
+                }
+            }
+        }
+        Some(Reach {
+            y0,
+            y1,
+            x0,
+            x1,
+            words,
+            bits,
+        })
+    }
+
+    fn contains(&self, y: i64, x: i64) -> bool {
+        if y < self.y0 || y > self.y1 || x < self.x0 || x > self.x1 {
+            return false;
+        }
+        let c = (x - self.x0) as usize;
+        let word = self.bits[(y - self.y0) as usize * self.words + c / 64];
+        word >> (c % 64) & 1 == 1
+    }
+}
+
+/// How many points of `from` have a point of the boundary behind `to` within reach.
+fn matched(from: &Boundary, to: Option<&Reach>) -> u64 {
+    let Some(to) = to else {
         return 0;
     };
-    if from.len() == 0 || to.len() == 0 {
-        return 0;
-    }
-    // Nothing of `to` within reach of `from`'s bounding box: no match at all.
-    let (fy0, fy1) = (from.y0 as i64, from.y1 as i64);
-    let (fx0, fx1) = (i64::from(from.x0), i64::from(from.x1));
-    if fy1 + dy1 < to.y0 as i64
-        || fy0 + dy0 > to.y1 as i64
-        || fx1 + dx1 < i64::from(to.x0)
-        || fx0 + dx0 > i64::from(to.x1)
-    {
-        return 0;
-    }
-    let mut n = 0;
-    for (r, pair) in from.starts.windows(2).enumerate() {
-        let y = (from.y0 + r) as i64;
-        for &x in &from.xs[pair[0] as usize..pair[1] as usize] {
-            n += u64::from(to.reaches(y, i64::from(x), element));
-        }
-    }
-    n
+    from.rows()
+        .map(|(y, xs)| xs.iter().filter(|&&x| to.contains(y, i64::from(x))).count() as u64)
+        .sum()
 }
 
 /// The counts of one (label in A, label in B) pair in one frame.
@@ -317,17 +372,32 @@ pub fn frame_counts<T: Label>(
     let b = without_void(frame.b, frame.void);
     let ba = boundaries(&a, h, w, &wanted_a);
     let bb = boundaries(&b, h, w, &wanted_b);
+    let reach = |bs: &[Boundary]| -> Vec<Option<Reach>> {
+        bs.iter().map(|bd| Reach::new(bd, element, h, w)).collect()
+    };
+    let (ra, rb) = (reach(&ba), reach(&bb));
     pairs_a
         .iter()
         .zip(pairs_b)
         .map(|(la, lb)| {
-            let pa = &ba[wanted_a.iter().position(|l| l == la).unwrap_or(0)];
-            let pb = &bb[wanted_b.iter().position(|l| l == lb).unwrap_or(0)];
+            let ia = wanted_a.iter().position(|l| l == la).unwrap_or(0);
+            let ib = wanted_b.iter().position(|l| l == lb).unwrap_or(0);
+            let (pa, pb) = (&ba[ia], &bb[ib]);
+            let (n_a, n_b) = (pa.len() as u64, pb.len() as u64);
+            let both = n_a > 0 && n_b > 0;
             PairCounts {
-                n_a: pa.len() as u64,
-                n_b: pb.len() as u64,
-                matched_a: matched(pa, pb, element),
-                matched_b: matched(pb, pa, element),
+                n_a,
+                n_b,
+                matched_a: if both {
+                    matched(pa, rb[ib].as_ref())
+                } else {
+                    0
+                },
+                matched_b: if both {
+                    matched(pb, ra[ia].as_ref())
+                } else {
+                    0
+                },
             }
         })
         .collect()
@@ -516,6 +586,25 @@ mod tests {
                     "case {case} pair {i}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn elements_wider_than_a_word() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(23);
+        for case in 0..6 {
+            let (h, w) = (rng.gen_range(1..14), rng.gen_range(60..200));
+            let a = blobs(&mut rng, h, w, 2);
+            let b = blobs(&mut rng, h, w, 2);
+            let el = Element::disk(rng.gen_range(30..90));
+            let frame = Frame {
+                a: &a,
+                b: &b,
+                void: None,
+            };
+            let got = frame_counts(&frame, h, w, &[1, 2], &[2, 2], &el);
+            assert_eq!(got[0], brute(&a, &b, h, w, 1, 2, &el), "case {case}");
+            assert_eq!(got[1], brute(&a, &b, h, w, 2, 2, &el), "case {case}");
         }
     }
 

@@ -874,9 +874,18 @@ def _evaluate(results_dir, davis_root, task, gt_set, sequences, resolution, thre
         from scipy.optimize import linear_sum_assignment
     except ImportError as err:  # pragma: no cover - depends on the environment
         raise ImportError("the DAVIS protocols need scipy: pip install segconsist[compat]") from err
+    # With more than one thread, the next sequence is read while this one is counted.
+    prefetch = ThreadPoolExecutor(max_workers=1) if threads > 1 else None
+    pending = None
     try:
-        for seq in names_iter:
-            gt, void, n_obj, frame_ids, res, n_res = reader.sequence(seq)
+        for i, seq in enumerate(names_iter):
+            if prefetch is None:
+                data = reader.sequence(seq)
+            else:
+                data = (pending or prefetch.submit(reader.sequence, seq)).result()
+                more = i + 1 < len(names)
+                pending = prefetch.submit(reader.sequence, names[i + 1]) if more else None
+            gt, void, n_obj, frame_ids, res, n_res = data
             radius = _radius(gt[0].shape, BOUND_TH) if gt else 0.0
             if task == "semi-supervised":
                 if n_res > n_obj:
@@ -917,6 +926,10 @@ def _evaluate(results_dir, davis_root, task, gt_set, sequences, resolution, thre
                     metrics[name]["D"].append(d)
                     metrics[name]["M_per_object"][f"{seq}_{k + 1}"] = m
     finally:
+        if prefetch is not None:
+            if pending is not None:
+                pending.cancel()
+            prefetch.shutdown(wait=True)
         reader.close()
         if progress:
             names_iter.close()
