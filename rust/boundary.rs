@@ -8,12 +8,13 @@
 //! one label and `k` is one of them, so one raster pass gives the boundary pixels of
 //! every label at once, in raster order.
 //!
-//! DAVIS then dilates each map by a structuring element and counts the boundary
-//! pixels of one mask that fall inside the other's dilation. Here that is asked
-//! point by point: is there a boundary pixel of the other mask at one of the
-//! element's offsets? The element is given as one contiguous run of columns per row
-//! (a disk, or any convex element), so each row costs one binary search in the
-//! other mask's boundary pixels of that row, whatever the radius's area.
+//! DAVIS then dilates each map by a structuring element (a disk) over the whole
+//! frame and counts the boundary pixels of one mask that fall inside the other's
+//! dilation. Here only boundary pixels are dilated: each label's boundary marks, as
+//! row bitsets over its bounding box widened by the element, the pixels from which
+//! it is within reach, and a pair's count is one bit test per boundary pixel of the
+//! other mask. The cost follows the boundaries' length times the element's height,
+//! not the frame's area, and the bitsets of a label serve every pair it is in.
 
 use std::borrow::Cow;
 use std::ops::{BitOr, BitXor};

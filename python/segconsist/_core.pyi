@@ -29,3 +29,15 @@ def contingency_frames(
     np.ndarray,
     np.ndarray,
 ]: ...
+def boundary_counts(
+    dtype: str,
+    a: Sequence[np.ndarray],
+    b: Sequence[np.ndarray],
+    void: Sequence[np.ndarray] | None,
+    height: int,
+    width: int,
+    pairs_a: Sequence[int],
+    pairs_b: Sequence[int],
+    rows: Sequence[tuple[int, int, int]],
+    threads: int,
+) -> np.ndarray: ...

@@ -10,8 +10,10 @@ One submodule per origin, each with the original's signature and numbers, comput
 ``compat.stardist``    ``matching``, ``matching_dataset`` (``stardist.matching``)
 ``compat.cellpose``    ``average_precision``, ``mask_ious``,
                        ``aggregated_jaccard_index`` (``cellpose.metrics``)
-``compat.davis``       ``db_eval_iou``, ``db_statistics``, ``evaluate_sequence``
-                       (davis2017-evaluation, region similarity J)
+``compat.davis``       ``db_eval_iou``, ``db_eval_boundary``, ``f_measure``,
+                       ``db_statistics``, ``evaluate_semisupervised``,
+                       ``evaluate_unsupervised``, ``evaluate_sequence``
+                       (davis2017-evaluation, J and F, both protocols)
 ``compat.coco``        ``iou`` (``pycocotools.mask.iou`` on label images)
 =====================  ===============================================================
 

@@ -45,9 +45,10 @@ OpenCV and scikit-image) in the tests.
 Where the official code differs: it lists frames from ``JPEGImages`` and stops
 (``sys.exit``) on a missing result frame or an id out of range; here frames come from
 the annotation folder, and bad input raises an error that names the sequence, frame
-and file. The dilation is not computed: "a boundary pixel of the other mask within
-the disk" is asked point by point in Rust, from one raster pass per image that finds
-the boundary pixels of every object at once.
+and file. No full-frame dilation is computed: one raster pass per image finds the
+boundary pixels of every object at once, each object's boundary is dilated by the disk
+as bit rows over its bounding box plus the radius, and a pair's count is one bit test
+per boundary pixel of the other (in Rust, frames in parallel, the GIL released).
 
 Quirks of the original, matched by default, and the keyword that corrects each:
 
