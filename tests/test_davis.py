@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -406,3 +408,17 @@ def test_command_bad_input_is_one_message(tmp_path, capsys):
     assert "DAVIS root not found" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         _command(["davis", str(results), "--davis-root", str(root), "--threads", "0"])
+
+
+def test_a_sequence_without_scored_frames_gives_nan(tmp_path):
+    # two frames: the semi-supervised task scores none (the official code fails here)
+    root, results = tmp_path / "davis", tmp_path / "res"
+    (root / "ImageSets" / "2017").mkdir(parents=True)
+    gt = np.zeros((2, 10, 10), np.uint8)
+    gt[:, 2:5, 2:5] = 1
+    _add_sequence(root, results, "semi-supervised", "short", gt, gt)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = davis.evaluate_semisupervised(results, root)
+    assert out.per_frame["short"][1].shape == (1, 0)
+    assert np.isnan(out.global_values()).all()

@@ -231,7 +231,8 @@ def db_statistics(per_frame_values, *, uint8_bins=True):
     n_bins = 4
     bounds = np.round(np.linspace(1, len(values), n_bins + 1) + 1e-10) - 1
     bounds = bounds.astype(np.uint8) if uint8_bins else bounds.astype(np.int64)
-    bins = [values[bounds[i] : bounds[i + 1] + 1] for i in range(n_bins)]
+    with np.errstate(over="ignore"):  # uint8 bounds of fewer than 1 frame wrap, as in DAVIS
+        bins = [values[bounds[i] : bounds[i + 1] + 1] for i in range(n_bins)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", category=RuntimeWarning)
         decay = np.nanmean(bins[0]) - np.nanmean(bins[n_bins - 1])
@@ -871,10 +872,13 @@ def _evaluate(results_dir, davis_root, task, gt_set, sequences, resolution, thre
         names_iter = tqdm(names, desc=f"DAVIS {task} {gt_set}", unit="seq")
     else:
         names_iter = names
-    try:
-        from scipy.optimize import linear_sum_assignment
-    except ImportError as err:  # pragma: no cover - depends on the environment
-        raise ImportError("the DAVIS protocols need scipy: pip install segconsist[compat]") from err
+    if task == "unsupervised":
+        try:
+            from scipy.optimize import linear_sum_assignment
+        except ImportError as err:  # pragma: no cover - depends on the environment
+            raise ImportError(
+                "the unsupervised protocol needs scipy: pip install segconsist[compat]"
+            ) from err
     # With more than one thread, the next sequence is read while this one is counted.
     prefetch = ThreadPoolExecutor(max_workers=1) if threads > 1 else None
     pending = None
