@@ -14,7 +14,9 @@ Timed, from the PNGs to the metrics:
   of ``--repeat`` runs.
 
 The metrics are compared (they must agree to 1e-12) and the ratios printed with the
-machine's load before and after.
+machine's load. Each run's CPU time (user + system, all threads) is printed beside its
+wall time: on a shared machine the CPU time is what a run cost and the wall time what
+the scheduler gave it, so the one-thread ratio is also given on CPU time.
 
     python benches/bench_davis.py                   # the full set (a few minutes on 2 cores)
     python benches/bench_davis.py --quick           # 4 sequences × 20 frames, to try it out
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import sys
 import tempfile
@@ -41,6 +44,20 @@ from segconsist.compat import davis
 
 def load() -> str:
     return "load average " + ", ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def cpu_seconds() -> float:
+    """User + system time of this process, all threads."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def timed(fn):
+    """(wall seconds, CPU seconds, result): on a shared machine the CPU time is what a
+    run cost, the wall time what it got."""
+    c0, t0 = cpu_seconds(), time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, cpu_seconds() - c0, out
 
 
 def make(folder: Path, n_sequences: int, n_frames: int) -> tuple[Path, Path]:
@@ -78,34 +95,44 @@ def main(argv=None) -> int:
         ours = {}
         for threads in (1, 2):
             davis.evaluate_semisupervised(results, root, threads=threads)  # warm the file cache
-            times = []
-            for _ in range(args.repeat):
-                t0 = time.perf_counter()
-                out = davis.evaluate_semisupervised(results, root, threads=threads)
-                times.append(time.perf_counter() - t0)
-            ours[threads] = (statistics.median(times), out)
-            print(f"segconsist, {threads} thread(s): median {ours[threads][0]:.2f} s of {times}")
+            runs = [
+                timed(lambda t=threads: davis.evaluate_semisupervised(results, root, threads=t))
+                for _ in range(args.repeat)
+            ]
+            wall = statistics.median(r[0] for r in runs)
+            cpu = statistics.median(r[1] for r in runs)
+            ours[threads] = (wall, cpu, runs[-1][2])
+            print(
+                f"segconsist, {threads} thread(s): median wall {wall:.2f} s, CPU {cpu:.2f} s "
+                f"(walls {[round(r[0], 2) for r in runs]}), {load()}"
+            )
 
-        n_objects = len(ours[1][1].metrics["J"]["M"])
+        n_objects = len(ours[1][2].metrics["J"]["M"])
         print(f"{n_seq} sequences × {n_frames} frames of 480×854, {n_objects} objects")
-        t0 = time.perf_counter()
-        want = ref.evaluate(str(results), str(root), "semi-supervised")
-        t_ref = time.perf_counter() - t0
-        print(f"reference (official code path), one process: {t_ref:.1f} s")
+        t_ref, c_ref, want = timed(lambda: ref.evaluate(str(results), str(root), "semi-supervised"))
+        print(f"reference (official code path), one process: wall {t_ref:.1f} s, CPU {c_ref:.1f} s")
         print(f"after: {load()}")
 
     for m in "JF":
         for s in "MRD":
             for threads in (1, 2):
-                got = np.asarray(ours[threads][1].metrics[m][s])
+                got = np.asarray(ours[threads][2].metrics[m][s])
                 if not np.allclose(got, want[m][s], rtol=0, atol=1e-12, equal_nan=True):
                     print(f"MISMATCH in {m}-{s} ({threads} threads)")
                     return 1
     print("metrics equal to 1e-12")
-    t1, t2 = ours[1][0], ours[2][0]
-    print(f"\n| | time | vs reference |\n|---|---|---|\n| reference | {t_ref:.1f} s | 1× |")
-    print(f"| segconsist, 1 thread | {t1:.2f} s | {t_ref / t1:.1f}× |")
-    print(f"| segconsist, 2 threads | {t2:.2f} s | {t_ref / t2:.1f}× ({t1 / t2:.2f}× 1 thread) |")
+    (w1, c1, _), (w2, c2, _) = ours[1], ours[2]
+    print("\n| | wall | CPU | wall vs reference | CPU vs reference |")
+    print("|---|---:|---:|---:|---:|")
+    print(f"| reference (official code path) | {t_ref:.1f} s | {c_ref:.1f} s | 1× | 1× |")
+    print(
+        f"| segconsist, 1 thread | {w1:.2f} s | {c1:.2f} s | {t_ref / w1:.1f}× "
+        f"| {c_ref / c1:.1f}× |"
+    )
+    print(
+        f"| segconsist, 2 threads | {w2:.2f} s | {c2:.2f} s | {t_ref / w2:.1f}× "
+        f"({w1 / w2:.2f}× 1 thread) | – |"
+    )
     return 0
 
 
