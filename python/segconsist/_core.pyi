@@ -52,3 +52,15 @@ def decode_count(
 class TiffPages:
     def __init__(self, path: str, at: str) -> None: ...
     def read(self, page: int, at: str) -> np.ndarray: ...
+def boundary_counts(
+    dtype: str,
+    a: Sequence[np.ndarray],
+    b: Sequence[np.ndarray],
+    void: Sequence[np.ndarray] | None,
+    height: int,
+    width: int,
+    pairs_a: Sequence[int],
+    pairs_b: Sequence[int],
+    rows: Sequence[tuple[int, int, int]],
+    threads: int,
+) -> np.ndarray: ...
