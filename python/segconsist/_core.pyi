@@ -52,6 +52,7 @@ def decode_count(
 class TiffPages:
     def __init__(self, path: str, at: str) -> None: ...
     def read(self, page: int, at: str) -> np.ndarray: ...
+
 def boundary_counts(
     dtype: str,
     a: Sequence[np.ndarray],
