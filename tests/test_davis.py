@@ -360,15 +360,10 @@ def test_protocol_errors_name_sequence_frame_and_file(tmp_path):
 
 
 def _command(argv):
-    import argparse
+    """``segconsist davis ...`` through the command's own entry point."""
+    from segconsist import cli
 
-    from segconsist import _davis_command
-
-    parser = argparse.ArgumentParser(prog="segconsist")
-    _davis_command.add_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    assert args.handler is _davis_command.run
-    return _davis_command.run(args)
+    return cli.main(argv)
 
 
 def test_command_writes_the_official_csv_files(tmp_path, capsys):
@@ -406,8 +401,8 @@ def test_command_bad_input_is_one_message(tmp_path, capsys):
     assert not (results / "global_results-val.csv").exists()
     assert _command(["davis", str(results), "--davis-root", str(tmp_path / "no")]) == 1
     assert "DAVIS root not found" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        _command(["davis", str(results), "--davis-root", str(root), "--threads", "0"])
+    # a bad command line is exit status 2, as for the other commands
+    assert _command(["davis", str(results), "--davis-root", str(root), "--threads", "0"]) == 2
 
 
 def test_a_sequence_without_scored_frames_gives_nan(tmp_path):

@@ -3,7 +3,8 @@
 ``segconsist compare A B --out DIR`` parses its flags into the keywords of
 :func:`segconsist.compare` (the job, in :mod:`segconsist.harness`), prints the summary and maps
 exceptions to the exit status documented in ``--help``. ``segconsist demo`` calls the same
-function on the bundled CDnet highway sequence.
+function on the bundled CDnet highway sequence. ``segconsist davis`` is the DAVIS 2017
+evaluation of :mod:`segconsist.compat.davis` (its parser and runner are in ``_davis_command``).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from . import _davis_command
 from ._errors import ComparisonError, FrameReadError
 from ._journal import CHUNK_FRAMES
 from ._settings import DRAW_ORDERS, FORMATS, Settings
@@ -421,6 +423,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="only frame numbers START <= n < STOP",
     )
     _add_run_options(demo)
+    _davis_command.add_parser(commands)
     return parser
 
 
@@ -593,6 +596,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exit_:
         return int(exit_.code or 0)
+    if args.command == "davis":  # handles its own errors and interruption
+        return _davis_command.run(args)
     previous_handler = None
     if threading.current_thread() is threading.main_thread():
         previous_handler = signal.signal(signal.SIGTERM, _on_sigterm)
