@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import base64
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import segconsist
+from segconsist import cli
 from segconsist.calibrate import (
     COLUMNS,
     average_precision,
@@ -388,7 +393,10 @@ def test_tables_csv_figure_and_report_section(tmp_path):
     fragment = render_section(cal, tmp_path / "report")
     assert (tmp_path / "report" / "calibration-pr.png").stat().st_size > 1000
     assert fragment.startswith('<section class="calibration">')
-    assert 'src="calibration-pr.png"' in fragment and fragment.count("<table>") == 3
+    embedded = (tmp_path / "report" / "calibration-pr.png").read_bytes()
+    assert f'src="data:image/png;base64,{base64.b64encode(embedded).decode()}"' in fragment
+    assert fragment.count("<table>") == 3
+    assert not list((tmp_path / "report").glob("*.tmp*"))  # written under a temporary name
     assert "paper 0.33 / 5" in fragment and f"{cal.n_failures} are failures" in fragment
     review = cal.review_list()
     shown = fragment.split("<h3>Review list")[1]
@@ -411,3 +419,199 @@ def test_highway_demo_runs_and_finds_failures():
     # the best point by F1 is at least as good as the paper's, by construction
     assert cal.best.f1 >= max(p.f1 for p in cal.paper.values())
     assert (cal.summary["average_precision"] > cal.n_failures / cal.n_scored).all()
+
+
+# ------------------------------------------------------------------------------ in compare()
+
+needs_highway = pytest.mark.skipif(
+    not (HIGHWAY / "mog2").is_dir(), reason="no bundled highway data"
+)
+#: A few dozen highway frames where about 60 % of the steps fail (fast, and not trivial).
+FRAMES = (950, 990)
+TRUTH = dict(truth_foreground=(255,), ignore_truth=(85, 170))
+
+
+def highway_compare(out=None, **options):
+    truth = HIGHWAY / "groundtruth"
+    return segconsist.compare(
+        HIGHWAY / "mog2",
+        HIGHWAY / "motion",
+        out,
+        frames=FRAMES,
+        truth=truth,
+        truth_b=truth,
+        progress=False,
+        figures=False,
+        **TRUTH,
+        **options,
+    )
+
+
+def by_hand(with_b=True, **options):
+    """calibrate() on the same frames, with the consistency computed by hand too."""
+    from segconsist.io import open_frames
+
+    a = open_frames(HIGHWAY / "mog2").select(slice(*FRAMES))
+    b = open_frames(HIGHWAY / "motion").select(slice(*FRAMES))
+    c = segconsist.consistency(a, b, frame_numbers=a.numbers)
+    truth = HIGHWAY / "groundtruth"
+    truth_b = truth if with_b else None
+    return segconsist.calibrate(c, truth, a=a, b=b, truth_b=truth_b, **TRUTH, **options)
+
+
+def assert_same_calibration(left, right):
+    for name in ("curves", "summary", "missed"):
+        pd.testing.assert_frame_equal(getattr(left, name), getattr(right, name))
+    # the consistency's object ids keep A's dtype by hand and are int64 in compare()
+    pd.testing.assert_frame_equal(left.steps, right.steps, check_dtype=False)
+    assert left.best == right.best and left.paper == right.paper
+
+
+@needs_highway
+def test_compare_with_truth_equals_calibrate_by_hand(tmp_path):
+    c = highway_compare(tmp_path / "out")
+    cal = c.calibration
+    assert 100 < cal.n_scored and 0 < cal.n_failures < cal.n_scored
+    hand = by_hand()
+    assert_same_calibration(cal, hand)
+    # in memory: the same, and nothing written
+    assert_same_calibration(highway_compare().calibration, cal)
+    # the files: listed in the manifest, equal to write_csv's, and the report's section
+    manifest = json.loads((tmp_path / "out" / "segconsist-run.json").read_text())
+    names = [f"calibration_{n}.csv" for n in ("curves", "summary", "steps", "missed")]
+    assert set(names + ["calibration-pr.png"]) <= set(manifest["outputs"])
+    hand.write_csv(tmp_path / "hand")
+    for name in names:
+        assert (tmp_path / "out" / name).read_text() == (tmp_path / "hand" / name).read_text()
+    page = (tmp_path / "out" / "report.html").read_text()
+    section = page.index('<section class="calibration">')
+    assert page.index('id="summary"') < section < page.index('id="review"')
+    assert f"{cal.n_failures} are failures" in page
+    assert not list((tmp_path / "out").glob("*.tmp*"))
+
+
+CSVS = [f"calibration_{name}.csv" for name in ("curves", "summary", "steps", "missed")]
+
+
+def compare_args(out, *extra):
+    truth = str(HIGHWAY / "groundtruth")
+    return [
+        "compare",
+        str(HIGHWAY / "mog2"),
+        str(HIGHWAY / "motion"),
+        "--out",
+        str(out),
+        "--frames",
+        f"{FRAMES[0]}:{FRAMES[1]}",
+        "--truth",
+        truth,
+        "--truth-foreground",
+        "255",
+        "--ignore-truth",
+        "85",
+        "170",
+        "--object-figures",
+        "0",
+        "--review-crops",
+        "0",
+        "--quiet",
+        *extra,
+    ]
+
+
+@needs_highway
+def test_a_resumed_run_gives_the_same_calibration(tmp_path, capsys):
+    args = ["--truth-b", str(HIGHWAY / "groundtruth"), "--chunk-frames", "10"]
+    assert cli.main(compare_args(tmp_path / "whole", *args)) == 0
+    # Ctrl-C after the second of four chunks (tests/faults.py), in a process of its own
+    faults = Path(__file__).with_name("faults.py")
+    interrupted = tmp_path / "resumed"
+    done = subprocess.run(
+        [sys.executable, str(faults), "--stop-after", "2", "--", *compare_args(interrupted, *args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == cli.EXIT_INTERRUPTED, done.stderr
+    assert "Traceback" not in done.stderr
+    assert not any((interrupted / name).exists() for name in CSVS)
+    assert cli.main(compare_args(interrupted, *args)) == 0
+    for name in CSVS:
+        whole = (tmp_path / "whole" / name).read_text()
+        assert (interrupted / name).read_text() == whole, name
+    # a new failure_below only redoes the calibration: the stored chunks are kept
+    parts = sorted((interrupted / "parts").iterdir())
+    stamps = [path.stat().st_mtime_ns for path in parts]
+    assert cli.main(compare_args(interrupted, *args, "--failure-below", "0.3")) == 0
+    assert [path.stat().st_mtime_ns for path in sorted((interrupted / "parts").iterdir())] == stamps
+    hand = by_hand(failure_below=0.3)
+    steps = pd.read_csv(interrupted / "calibration_steps.csv")
+    assert int(steps["failure"].sum()) == hand.n_failures
+    manifest = json.loads((interrupted / "segconsist-run.json").read_text())
+    assert manifest["complete"] and set(CSVS) <= set(manifest["outputs"])
+
+
+@needs_highway
+def test_the_command_line_flags(tmp_path, capsys):
+    # without --truth-b only A's failures count, at the given --failure-below
+    out = tmp_path / "a-only"
+    assert cli.main(compare_args(out, "--failure-below", "0.4")) == 0
+    printed = capsys.readouterr().out
+    hand = by_hand(with_b=False, failure_below=0.4)
+    assert f"calibration against ground truth: {hand!r}" in printed
+    summary = pd.read_csv(out / "calibration_summary.csv")
+    np.testing.assert_allclose(summary["average_precision"], hand.summary["average_precision"])
+    steps = pd.read_csv(out / "calibration_steps.csv")
+    assert "truth_iou_b" not in steps.columns
+    # what needs --truth, and what is out of range
+    truth = str(HIGHWAY / "groundtruth")
+    plain = compare_args(tmp_path / "x")[:7]
+    for extra in (["--truth-b", truth], ["--failure-below", "0.3"], ["--ignore-truth", "85"]):
+        assert cli.main([*plain, *extra, "--quiet"]) == cli.EXIT_ERROR
+        assert f"{extra[0]} needs --truth" in capsys.readouterr().err
+    for bad in ("0", "1.5", "x"):
+        assert cli.main(compare_args(tmp_path / "y", "--failure-below", bad)) == cli.EXIT_USAGE
+        assert "--failure-below" in capsys.readouterr().err
+    # a truth folder that lacks compared frames names them
+    few = tmp_path / "few"
+    few.mkdir()
+    for number in FRAMES[0], FRAMES[0] + 1:
+        name = f"gt{number:06d}.png"
+        (few / name).write_bytes((HIGHWAY / "groundtruth" / name).read_bytes())
+    args = compare_args(tmp_path / "z")
+    args[args.index("--truth") + 1] = str(few)
+    assert cli.main(args) == cli.EXIT_ERROR
+    err = capsys.readouterr().err
+    assert f"--truth {few} has no frame {FRAMES[0] + 2}" in err and "in all" in err
+    assert not (tmp_path / "z").exists()  # refused before anything was written
+    # the help documents every flag
+    assert cli.main(["compare", "--help"]) == 0
+    text = capsys.readouterr().out
+    for flag in (
+        "--truth ",
+        "--truth-b",
+        "--truth-foreground",
+        "--ignore-truth",
+        "--failure-below",
+    ):
+        assert flag in text
+    assert "calibration_curves.csv" in text
+    assert cli.main(["demo", "--help"]) == 0
+    assert "--calibrate" in capsys.readouterr().out
+
+
+@needs_highway
+def test_demo_calibrate_writes_the_section_and_the_tables(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert (
+        cli.main(["demo", "--calibrate", "--frames", "950:975", "--out", str(out), "--quiet"]) == 0
+    )
+    printed = capsys.readouterr().out
+    assert "calibration against ground truth" in printed and "paper 0.33 / 5" in printed
+    for name in [*CSVS, "calibration-pr.png", "report.html"]:
+        assert (out / name).is_file(), name
+    page = (out / "report.html").read_text()
+    assert "Does low consistency find the failures?" in page
+    assert "MOG2" in page and "--truth-foreground 255 --ignore-truth 85 170" in page
+    summary = pd.read_csv(out / "calibration_summary.csv")
+    assert set(summary["column"]) == set(COLUMNS)

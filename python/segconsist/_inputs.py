@@ -31,6 +31,9 @@ class Inputs:
     shape: tuple[int, int]
     mask: np.ndarray | None
     speeds: Any  # pandas.DataFrame or None
+    # the ground truth of the calibration (FrameSources holding every compared frame)
+    truth: Any = None
+    truth_b: Any = None
 
 
 def _open_options(
@@ -168,7 +171,48 @@ def open_inputs(settings: Settings) -> Inputs:
         raise ComparisonError(str(error)) from None
     mask = None if settings.mask is None else _read_mask(settings.mask, shape)
     speeds = None if settings.speeds is None else _read_speeds(settings.speeds)
-    return Inputs(source_a, source_b, numbers, only_a, only_b, shape, mask, speeds)
+    inputs = Inputs(source_a, source_b, numbers, only_a, only_b, shape, mask, speeds)
+    inputs.truth = _open_truth(settings, "truth", numbers, shape)
+    inputs.truth_b = _open_truth(settings, "truth_b", numbers, shape)
+    return inputs
+
+
+def _open_truth(settings: Settings, name: str, numbers: np.ndarray, shape) -> Any:
+    """The truth of A (``truth``) or of B (``truth_b``) as a FrameSource, checked: it holds every
+    compared frame, of the frames' shape. A path is read as open_frames reads it (frame numbers
+    from the file names); an array or iterable of frames is numbered as that side's frames are."""
+    from .io import FrameSource, open_frames
+
+    value = getattr(settings, name)
+    if value is None:
+        return None
+    side = "a" if name == "truth" else "b"
+    where = f"--{name.replace('_', '-')} {os.fspath(value)}" if is_path(value) else name
+    try:
+        if is_path(value) or isinstance(value, FrameSource):
+            source = open_frames(value)
+        else:
+            offset = getattr(settings, f"offset_{side}")
+            source = open_frames(_frames_of(value, name), offset=offset)
+    except (ValueError, TypeError, OSError) as error:
+        raise ComparisonError(f"{where}: {error}") from None
+    missing = np.setdiff1d(numbers, source.numbers)
+    if missing.size:
+        shown = ", ".join(str(int(n)) for n in missing[:8])
+        more = f", ... ({missing.size} in all)" if missing.size > 8 else ""
+        raise ComparisonError(
+            f"{where} has no frame {shown}{more}: the truth must hold every frame compared "
+            "(compare only the frames it has with --frames / frames=)"
+        )
+    try:
+        frame = source.read(int(numbers[0]))  # a wrong dtype or shape fails before any work
+    except (ValueError, TypeError, OSError) as error:
+        raise ComparisonError(f"{where}: {error}") from None
+    if tuple(frame.shape) != tuple(shape):
+        raise ComparisonError(
+            f"{where}: its frames have shape {tuple(frame.shape)}, A's and B's {tuple(shape)}"
+        )
+    return source.select(list(numbers))
 
 
 def _described(value: Any) -> Any:
@@ -244,4 +288,12 @@ def final_key(settings: Settings, inputs: Inputs) -> str:
     )
     if not settings.figures:  # only then, so that the key of a run with figures is unchanged
         described["figures"] = False
+    if settings.truth is not None:  # likewise: the key of a run without truth is unchanged
+        from ._calibrating import described as truth_described
+
+        described["truth"] = dict(
+            truth_described(settings, inputs),
+            truth=_described(settings.truth),
+            truth_b=_described(settings.truth_b),
+        )
     return hashlib.sha256(json.dumps(described, sort_keys=True).encode()).hexdigest()

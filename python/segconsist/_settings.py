@@ -63,6 +63,12 @@ class Settings:
     review_crops: int = 40
     crops_per_stretch: int = 2
     object_figures: int = 200
+    # calibration of the flag against ground truth (does not touch the per-frame tables)
+    truth: Any = None
+    truth_b: Any = None
+    truth_foreground: tuple[int, ...] = ()
+    ignore_truth: tuple[int, ...] = ()
+    failure_below: float = 0.5
     # how to run
     threads: int | None = None
     scheduler: str | None = None  # a dask.distributed scheduler address
@@ -164,6 +170,7 @@ def check(settings: Settings) -> None:
             f"frames={s.frames!r}: expected (start, stop, step), each an integer or None",
         )
         _refuse(s.frames[2] is not None and s.frames[2] <= 0, "frames: the step must be positive")
+    _check_truth(s)
     progress = s.progress
     if not (progress is None or isinstance(progress, bool) or callable(progress)):
         raise TypeError(f"progress={progress!r}: expected None, True, False or a callable")
@@ -197,6 +204,31 @@ def check(settings: Settings) -> None:
             f"{flag}: A and B must be paths (the workers open them themselves)",
         )
         import_dask(flag)
+
+
+def _check_truth(s: Settings) -> None:
+    """The calibration's options: types, range, and what needs ``truth``."""
+    for name in ("truth_foreground", "ignore_truth"):
+        values = getattr(s, name)
+        if not all(_is_int(value) for value in values):
+            raise TypeError(f"{name}={values!r}: expected integers")
+    if not _is_number(s.failure_below):
+        raise TypeError(f"failure_below={s.failure_below!r}: expected a number")
+    _refuse(
+        not 0.0 < s.failure_below <= 1.0, f"failure_below={s.failure_below}: must lie in (0, 1]"
+    )
+    if s.truth is None:
+        given = [
+            flag
+            for flag, value in (
+                ("--truth-b", s.truth_b is not None),
+                ("--truth-foreground", bool(s.truth_foreground)),
+                ("--ignore-truth", bool(s.ignore_truth)),
+                ("--failure-below", s.failure_below != 0.5),
+            )
+            if value
+        ]
+        _refuse(bool(given), f"{', '.join(given)} needs --truth (the ground truth of A)")
 
 
 def import_dask(flag: str):
@@ -236,7 +268,7 @@ def python_call(settings: Settings) -> str:
         if item.name in ("a", "b", "out", "command", "progress"):
             continue
         value = getattr(settings, item.name)
-        if item.name in ("mask", "speeds"):
+        if item.name in ("mask", "speeds", "truth", "truth_b"):
             if value is not None:
                 parts.append(f"{item.name}={shown(value)!r}")
         elif value != getattr(defaults, item.name):

@@ -27,9 +27,7 @@ s_m in increasing order (each one a threshold at which more steps are flagged), 
 
 from __future__ import annotations
 
-import html
 import numbers
-import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,8 +35,9 @@ from typing import Any
 
 import numpy as np
 
+from ._calibration_report import plot_precision_recall, render_section
+from ._truth import IGNORED, truth_overlaps
 from .consistency import Consistency
-from .overlap import FrameOverlaps, overlap_frames
 
 __all__ = [
     "COLUMNS",
@@ -64,8 +63,6 @@ PAPER_THRESHOLD, PAPER_MIN_FRAMES = 0.33, 5
 DEFAULT_MIN_FRAMES = (1, 2, 3, 5, 8, 12)
 #: The default threshold grid (every value that occurs is added to it).
 DEFAULT_GRID = np.round(np.linspace(0.0, 1.0, 101), 2)
-#: The label that truth pixels to be ignored get when ``truth_foreground`` cuts truth into objects.
-_IGNORED = np.iinfo(np.uint32).max
 
 _CURVE_COLUMNS = (
     "column",
@@ -212,80 +209,6 @@ def _labels_list(values, name):
             raise TypeError(f"{name} must be integers, got {value!r}")
         out.append(int(value))
     return tuple(out)
-
-
-# --------------------------------------------------------------------------------------------
-# Reading the truth and computing its tables
-# --------------------------------------------------------------------------------------------
-
-
-def _frames_of(source, numbers, name):
-    """The frames of ``source`` for the consistency's frame numbers.
-
-    Paths and FrameSources are opened with :func:`segconsist.io.open_frames` and restricted to
-    the frame numbers; arrays and iterables are taken position by position.
-    """
-    from .io import FrameSource, open_frames
-
-    if isinstance(source, (str, os.PathLike)):
-        source = open_frames(source)
-    if isinstance(source, FrameSource):
-        missing = np.setdiff1d(numbers, source.numbers)
-        if missing.size:
-            shown = ", ".join(str(n) for n in missing[:8])
-            raise ValueError(
-                f"{name} ({source.name}) has no frame {shown}"
-                f"{' ...' if missing.size > 8 else ''}: it must hold every frame of the "
-                "consistency (were the consistency's frame_numbers= given, e.g. a.numbers?)"
-            )
-        return source.select(list(numbers))
-    return source
-
-
-def _cut_truth(frames, foreground, ignore, min_size):
-    """Truth frames as objects: connected components of the ``foreground`` values.
-
-    Pixels with an ``ignore`` value get the label ``_IGNORED``; everything else is background 0.
-    """
-    from .io import label_components
-
-    for frame in frames:
-        frame = np.asarray(frame)
-        labels = label_components(np.isin(frame, foreground), min_size=min_size, connectivity=2)
-        if ignore:
-            labels[np.isin(frame, ignore)] = _IGNORED
-        yield labels
-
-
-def _truth_overlaps(truth, frames_of_segmentation, numbers, *, who, options):
-    """The contingency tables of a segmentation (A or B) against truth, from any truth form."""
-    if isinstance(truth, FrameOverlaps):
-        if len(truth) != len(numbers):
-            raise ValueError(
-                f"the truth tables of {who} have {len(truth)} frames, the consistency has "
-                f"{len(numbers)}"
-            )
-        return truth
-    name = "a" if who == "A" else "b"
-    if frames_of_segmentation is None:
-        raise TypeError(
-            f"to compute the truth IoUs of {who}, pass {name}= (the frames of {who}), "
-            f"or pass its truth tables as a FrameOverlaps"
-        )
-    frames = _frames_of(frames_of_segmentation, numbers, name)
-    truth_frames = _frames_of(truth, numbers, "truth" if who == "A" else "truth_b")
-    ignore = options["ignore"]
-    if options["foreground"] is not None:
-        truth_frames = _cut_truth(truth_frames, options["foreground"], ignore, options["min_size"])
-        ignore = (int(_IGNORED),) if ignore else ()
-    if isinstance(frames, np.ndarray) != isinstance(truth_frames, np.ndarray):
-        frames, truth_frames = iter(frames), iter(truth_frames)
-    fo = overlap_frames(frames, truth_frames, ignore_b=ignore, threads=options["threads"])
-    if len(fo) != len(numbers):
-        raise ValueError(
-            f"{who} and its truth have {len(fo)} frames, the consistency has {len(numbers)}"
-        )
-    return fo
 
 
 def _common_keys(*arrays):
@@ -547,6 +470,8 @@ class Calibration:
         """Write ``calibration_curves.csv``, ``calibration_summary.csv``, ``calibration_steps.csv``
         and ``calibration_missed.csv`` into ``folder`` (each under a temporary name first, then
         renamed, so no half-written file is left); returns the paths by table name."""
+        from .report import atomic_path
+
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         written = {}
@@ -557,9 +482,8 @@ class Calibration:
             ("missed", self.missed),
         ):
             path = folder / f"calibration_{name}.csv"
-            tmp = path.with_name(path.name + ".tmp")
-            table.to_csv(tmp, index=False)
-            os.replace(tmp, path)
+            with atomic_path(path) as tmp:
+                table.to_csv(tmp, index=False)
             written[name] = path
         return written
 
@@ -855,12 +779,12 @@ def calibrate(
     options = dict(
         foreground=foreground, ignore=ignore, min_size=int(truth_min_size), threads=threads
     )
-    ignored = (int(_IGNORED),) if foreground is not None and ignore else ignore
-    fo_a = _truth_overlaps(truth, a, numbers_, who="A", options=options)
+    ignored = (IGNORED,) if foreground is not None and ignore else ignore
+    fo_a = truth_overlaps(truth, a, numbers_, who="A", options=options)
 
     fo_b = None
     if truth_b is not None:
-        fo_b = _truth_overlaps(truth_b, b, numbers_, who="B", options=options)
+        fo_b = truth_overlaps(truth_b, b, numbers_, who="B", options=options)
     steps = _truth_steps(
         consistency,
         positions,
@@ -984,238 +908,3 @@ def _missed(fo, numbers_, background_a, background_truth, ignored, failure_below
             "best_iou": merged["iou"].to_numpy(dtype=np.float64),
         }
     )
-
-
-# --------------------------------------------------------------------------------------------
-# The figure and the report section
-# --------------------------------------------------------------------------------------------
-
-_STYLES = {
-    "max_consistency": ("best segment", "-"),
-    "consistency_k2": ("best two", "--"),
-    "consistency_best_prefix": ("best prefix", ":"),
-    "consistency_best_union": ("exact best union", "-."),
-}
-
-
-def plot_precision_recall(calibration: Calibration, path=None, *, min_frames=None, ax=None):
-    """Precision against recall of the flag, one line per consistency column.
-
-    Each line runs over the thresholds at one run length: ``min_frames`` (default: the calibrated
-    best's). The calibrated best operating point is marked with a star, the paper's 0.33 over 5
-    frames (on the best segment) with a square.
-
-    Parameters
-    ----------
-    calibration : Calibration
-    path : str or path, optional
-        Where to save the figure (PNG at 150 dpi).
-    min_frames : int, optional
-        The run length of the lines.
-    ax : matplotlib Axes, optional
-        Draw into these axes instead of a new figure.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    try:
-        from matplotlib.figure import Figure
-    except ImportError as error:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "the calibration figure needs matplotlib: pip install 'segconsist[plot]'"
-        ) from error
-    best = calibration.best
-    if min_frames is None:
-        min_frames = best.min_frames if best else calibration.settings["min_frames"][0]
-    if ax is None:
-        fig = Figure(figsize=(5.5, 4.5))
-        ax = fig.subplots()
-    else:
-        fig = ax.figure
-    curves = calibration.curves
-    for column in calibration.settings["columns"]:
-        rows = curves[(curves["column"] == column) & (curves["min_frames"] == min_frames)]
-        label, style = _STYLES[column]
-        ap = calibration.average_precision(column, min_frames)
-        ax.plot(rows["recall"], rows["precision"], style, label=f"{label} (AP {ap:.2f})")
-    paper = calibration.paper.get("max_consistency")
-    if paper is not None:
-        ax.plot(
-            [paper.recall],
-            [paper.precision],
-            "s",
-            color="black",
-            mfc="none",
-            label=f"paper: 0.33 over 5 frames (F1 {paper.f1:.2f})",
-        )
-    if best is not None:
-        ax.plot(
-            [best.recall],
-            [best.precision],
-            "*",
-            color="crimson",
-            markersize=12,
-            label=f"best: {_STYLES[best.column][0]} > {best.threshold:.2f} over "
-            f"{best.min_frames} (F1 {best.f1:.2f})",
-        )
-    failures = calibration.n_failures
-    if calibration.n_scored:
-        base = failures / calibration.n_scored
-        ax.axhline(base, color="grey", lw=0.8, ls=":", label=f"flags at random ({base:.2f})")
-    ax.set_xlim(0, 1.02)
-    ax.set_ylim(0, 1.02)
-    ax.set_xlabel("recall (failures flagged)")
-    ax.set_ylabel("precision (flags that are failures)")
-    ax.set_title(f"flag vs truth IoU < {calibration.failure_below:g}, runs of {min_frames}")
-    ax.legend(loc="lower left", fontsize=7)
-    if path is not None:
-        fig.savefig(path, dpi=150, bbox_inches="tight")
-    return fig
-
-
-def _cell(value):
-    if isinstance(value, (float, np.floating)):
-        return "–" if np.isnan(value) else f"{value:.3f}"
-    return html.escape(str(value))
-
-
-def _html_table(header, rows):
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-    body = "".join("<tr>" + "".join(f"<td>{_cell(v)}</td>" for v in row) + "</tr>" for row in rows)
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
-
-
-def render_section(
-    calibration: Calibration, folder, *, figure="calibration-pr.png", review_rows=20
-) -> str:
-    """The report's calibration section as an HTML fragment; writes its figure into ``folder``.
-
-    The fragment (one ``<section>``) holds the precision-recall figure, the average precision and
-    best operating point per column, the confusion counts of the calibrated best and of the
-    paper's 0.33 over 5 frames, and the first ``review_rows`` stretches of the review list under
-    the calibrated point with their failure counts. The figure is referenced by its name relative
-    to ``folder``, so the fragment belongs in a page written there.
-    """
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    tmp = folder / (figure + ".tmp.png")
-    calibration.plot(tmp)
-    os.replace(tmp, folder / figure)
-    cal = calibration
-    best = cal.best
-    summary = cal.summary
-    per_column = []
-    for column in cal.settings["columns"]:
-        rows = summary[summary["column"] == column]
-        top = (
-            rows.iloc[int(np.nanargmax(rows["best_f1"].to_numpy()))]
-            if rows["best_f1"].notna().any()
-            else rows.iloc[0]
-        )
-        paper = cal.paper[column]
-        per_column.append(
-            [
-                _STYLES[column][0],
-                float(top["average_precision"]),
-                float(top["best_threshold"]),
-                int(top["min_frames"]),
-                float(top["best_precision"]),
-                float(top["best_recall"]),
-                float(top["best_f1"]),
-                paper.precision,
-                paper.recall,
-                paper.f1,
-            ]
-        )
-    points = [("calibrated best", best)] if best else []
-    points.append(
-        ("paper 0.33 / 5", cal.paper.get("max_consistency") or next(iter(cal.paper.values())))
-    )
-    confusion = [
-        [
-            name,
-            _STYLES[p.column][0],
-            p.threshold,
-            p.min_frames,
-            p.tp,
-            p.fp,
-            p.fn,
-            p.tn,
-            p.precision,
-            p.recall,
-            p.f1,
-        ]
-        for name, p in points
-    ]
-    parts = [
-        '<section class="calibration">',
-        "<h2>Does low consistency find the failures?</h2>",
-        f"<p>{cal.n_scored} tracking steps scored against ground truth; {cal.n_failures} are "
-        f"failures (truth IoU below {cal.failure_below:g}"
-        f"{' for A or for B' if cal.settings['with_truth_b'] else ' for A'}). "
-        f"{len(cal.missed)} truth objects are matched by no object of A and have no step to "
-        "flag.</p>",
-        f'<img src="{html.escape(figure)}" alt="precision-recall of the consistency flag">',
-        "<h3>Per consistency column</h3>",
-        _html_table(
-            [
-                "column",
-                "AP (at its best min frames)",
-                "best threshold",
-                "min frames",
-                "precision",
-                "recall",
-                "F1",
-                "paper precision",
-                "paper recall",
-                "paper F1",
-            ],
-            per_column,
-        ),
-        "<h3>Operating points</h3>",
-        _html_table(
-            [
-                "point",
-                "column",
-                "threshold",
-                "min frames",
-                "flagged failures (tp)",
-                "false alarms (fp)",
-                "missed failures (fn)",
-                "quiet and right (tn)",
-                "precision",
-                "recall",
-                "F1",
-            ],
-            confusion,
-        ),
-    ]
-    if best is not None:
-        review = cal.review_list().head(review_rows)
-        parts += [
-            f"<h3>Review list under the calibrated point ({html.escape(best.describe())})</h3>",
-            _html_table(
-                [
-                    "object",
-                    "first frame",
-                    "last frame",
-                    "frames",
-                    "mean consistency",
-                    "failures / scored",
-                ],
-                [
-                    [
-                        r.object,
-                        r.first_frame,
-                        r.last_frame,
-                        r.n_frames,
-                        r.mean_consistency,
-                        f"{r.n_failures} / {r.n_scored}",
-                    ]
-                    for r in review.itertuples()
-                ],
-            ),
-        ]
-    parts.append("</section>")
-    return "\n".join(parts)

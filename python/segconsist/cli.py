@@ -68,6 +68,13 @@ _positive_int = _int_at_least(1)
 _count_int = _int_at_least(0)
 
 
+def _failure(text: str) -> float:
+    value = _fraction(text)
+    if value == 0.0:
+        raise argparse.ArgumentTypeError("0 must not be used: no IoU is below it")
+    return value
+
+
 def _fraction(text: str) -> float:
     try:
         value = float(text)
@@ -113,6 +120,13 @@ resuming:
   holds a different comparison, or files segconsist did not write, is refused (--restart,
   --force).
 
+calibration (with --truth):
+  calibration_curves.csv     precision, recall, F1 and counts of the flag at every threshold
+  calibration_summary.csv    per column and min frames: average precision, best threshold
+  calibration_steps.csv      per (frame, object): truth IoU of A (and of B), failure
+  calibration_missed.csv     truth objects no object of A matches
+  calibration-pr.png         the precision-recall figure; report.html gains its section
+
 exit status: 0 done, 1 bad input or refused output folder (one message, no traceback),
 2 bad command line, 130 interrupted (the finished chunks are kept).
 
@@ -120,15 +134,26 @@ examples:
   segconsist compare results/tracker results/flow --out review/
   segconsist compare gt/ motion/ --out out/ --components --link --foreground-a 255 \\
       --ignore-a 85 170 --frames 470:1000
-  segconsist compare tracks.txt motion/ --out out/ --mot-origin 1"""
+  segconsist compare tracks.txt motion/ --out out/ --mot-origin 1
+  segconsist compare tracks/ motion/ --out out/ --truth gt/ --truth-b gt/ \\
+      --truth-foreground 255 --ignore-truth 85 170"""
 
 _DEMO_EPILOG = """\
 The demo compares the CDnet 2014 "highway" ground truth (A: the vehicles, value 255, as
 connected components linked over frames into persistent ids; 85 and 170 ignored, 50 shadow
 counted as background) with an optical-flow motion segmentation of the same 1231 frames
 (B: data/highway/motion, made by examples/make_demo_motion.py). It is exactly a
-`segconsist compare` command, printed at the start. Data: CDnet 2014 (changedetection.net),
-see data/highway/SOURCE.txt for the attribution and citation."""
+`segconsist compare` command, printed at the start.
+
+With --calibrate it is the second demo: A is an independent segmentation, background-
+subtraction tracks (OpenCV MOG2, linked over frames: data/highway/mog2, made by
+examples/make_demo_mog2.py), B the same motion segmentation, and the CDnet ground truth
+(vehicles 255 cut into connected components; 85 and 170 not scored) judges both: the report's
+calibration section says how many real failures the flag finds (recall), how many flags are
+false alarms (precision), and which threshold and run length serve best.
+
+Data: CDnet 2014 (changedetection.net), see data/highway/SOURCE.txt for the attribution and
+citation."""
 
 
 def _add_run_options(parser: argparse.ArgumentParser) -> None:
@@ -367,6 +392,47 @@ def build_parser() -> argparse.ArgumentParser:
         help="draw the curves of at most N objects, those present in most "
         "frames first (default 200)",
     )
+    truth = compare.add_argument_group(
+        "calibration against ground truth",
+        "Score the flag (a step not in a good stretch) against failures seen in ground truth: "
+        "precision, recall and the best threshold and run length (segconsist.calibrate).",
+    )
+    truth.add_argument(
+        "--truth",
+        metavar="DIR",
+        help="ground truth of A's objects (any form A may take but tracker output), holding "
+        "every frame compared; matched to A's objects by best IoU per frame",
+    )
+    truth.add_argument(
+        "--truth-b",
+        metavar="DIR",
+        help="ground truth to judge B's best segments by (usually the same as --truth); "
+        "without it only A's failures count",
+    )
+    truth.add_argument(
+        "--truth-foreground",
+        type=int,
+        nargs="+",
+        default=[],
+        metavar="V",
+        help="truth values that are objects, cut into connected components (default: the "
+        "truth's labels are the objects)",
+    )
+    truth.add_argument(
+        "--ignore-truth",
+        type=int,
+        nargs="+",
+        default=[],
+        metavar="V",
+        help="truth values whose pixels take part in no count (CDnet: 85 170)",
+    )
+    truth.add_argument(
+        "--failure-below",
+        type=_failure,
+        default=0.5,
+        metavar="X",
+        help="a step fails when its truth IoU is below X (default 0.5)",
+    )
     compare.add_argument(
         "--chunk-frames", type=_positive_int, default=CHUNK_FRAMES, help=argparse.SUPPRESS
     )
@@ -420,6 +486,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="START:STOP",
         help="only frame numbers START <= n < STOP",
     )
+    demo.add_argument(
+        "--calibrate",
+        action="store_true",
+        help="the second demo: MOG2 tracks (data/highway/mog2) against the motion "
+        "segmentation, both judged by the ground truth; the report answers how well the flag "
+        "finds their failures",
+    )
     _add_run_options(demo)
     return parser
 
@@ -466,7 +539,23 @@ DEMO_NOTES = [
 ]
 
 
-def _demo_data(explicit: Path | None) -> Path:
+#: The second demo (``demo --calibrate``): MOG2 tracks against the motion segmentation, judged by
+#: the ground truth.
+CALIBRATE_OPTIONS: dict[str, Any] = dict(truth_foreground=(255,), ignore_truth=(85, 170))
+CALIBRATE_TITLE = "segconsist demo: CDnet 2014 highway, MOG2 tracks against motion segmentation"
+CALIBRATE_NOTES = [
+    "A: background-subtraction tracks (OpenCV MOG2, cleaned and linked over frames into "
+    "persistent ids), made by examples/make_demo_mog2.py; it never saw the ground truth.",
+    DEMO_NOTES[1],
+    "Truth: the CDnet 2014 highway ground truth, its vehicles (255) cut into 8-connected "
+    "components, one truth object each, matched to A's tracks by best IoU per frame; 85 "
+    "(outside the region of interest) and 170 (unknown) are not scored. A step fails when A's "
+    "track or B's best segment for it covers its vehicle with IoU below 0.5.",
+    DEMO_NOTES[2],
+]
+
+
+def _demo_data(explicit: Path | None, need: Sequence[str] = ("groundtruth", "motion")) -> Path:
     candidates = []
     if explicit is not None:
         candidates.append(explicit)
@@ -477,11 +566,12 @@ def _demo_data(explicit: Path | None) -> Path:
         candidates.append(Path(__file__).resolve().parents[2] / "data" / "highway")
         candidates.append(Path.cwd() / "data" / "highway")
     for folder in candidates:
-        if (folder / "groundtruth").is_dir() and (folder / "motion").is_dir():
+        if all((folder / name).is_dir() for name in need):
             return folder
     tried = ", ".join(str(folder) for folder in candidates)
+    holding = " and ".join(f"{name}/" for name in need)
     raise ComparisonError(
-        f"cannot find the demo data (a folder with groundtruth/ and motion/; looked in {tried}); "
+        f"cannot find the demo data (a folder with {holding}; looked in {tried}); "
         "run from a clone of segconsist, or pass --data DIR or set SEGCONSIST_DEMO_DATA"
     )
 
@@ -491,6 +581,8 @@ def _flags(options: dict[str, Any]) -> list[str]:
     flags: list[str] = []
     for name, value in options.items():
         flag = "--" + name.replace("_", "-")
+        if value is None:
+            continue
         if value is True:
             flags.append(flag)
         elif name == "frames":
@@ -505,13 +597,20 @@ def _flags(options: dict[str, Any]) -> list[str]:
 
 
 def _demo_command(args: argparse.Namespace) -> Comparison:
-    data = _demo_data(args.data)
-    a, b = str(data / "groundtruth"), str(data / "motion")
-    options = dict(DEMO_OPTIONS, frames=args.frames, threads=args.threads)
+    if args.calibrate:
+        data = _demo_data(args.data, ("groundtruth", "motion", "mog2"))
+        a, b, truth = str(data / "mog2"), str(data / "motion"), str(data / "groundtruth")
+        options = dict(truth=truth, truth_b=truth, **CALIBRATE_OPTIONS)
+        title, notes = CALIBRATE_TITLE, CALIBRATE_NOTES
+    else:
+        data = _demo_data(args.data)
+        a, b = str(data / "groundtruth"), str(data / "motion")
+        options, title, notes = dict(DEMO_OPTIONS), DEMO_TITLE, DEMO_NOTES
+    options.update(frames=args.frames, threads=args.threads)
     run_flags = {name: getattr(args, name) for name in ("quiet", "restart", "force")}
     argv = ["compare", a, b, "--out", str(args.out), *_flags(options), *_flags(run_flags)]
     options.update(restart=args.restart, force=args.force)
-    options.update(command=shlex.join(["segconsist", *argv]), title=DEMO_TITLE, notes=DEMO_NOTES)
+    options.update(command=shlex.join(["segconsist", *argv]), title=title, notes=notes)
     say("the demo is this command:", quiet=args.quiet)
     say(f"  {options['command']}", quiet=args.quiet)
     return _run(a, b, args.out, options, quiet=args.quiet)
@@ -555,6 +654,12 @@ def _print_summary(comparison: Comparison) -> None:
         lines.append("A has no objects in these frames: nothing to review")
     else:
         lines.append("no critical stretches: the two segmentations agree everywhere")
+    calibration = comparison.calibration
+    if calibration is not None:
+        lines += ["", f"calibration against ground truth: {calibration!r}"]
+        lines += [f"  paper 0.33 / 5: {calibration.paper['max_consistency'].describe()}"]
+        if calibration.best is not None:
+            lines += [f"  best by F1: {calibration.best.describe()}"]
     lines.append(f"report: {settings.out / 'report.html'}")
     print("\n".join(lines), flush=True)
 

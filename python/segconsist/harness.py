@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from ._calibrating import calibration_of, write_calibration
 from ._edges import edge_coordinates
 from ._errors import ComparisonError, FrameReadError
 from ._inputs import Inputs, final_key, open_inputs, side_options, table_key
@@ -51,10 +52,6 @@ class Interrupted(KeyboardInterrupt):
     A ``KeyboardInterrupt``, so that it stops a caller as Ctrl-C does; its message says how
     many frames the output folder keeps and that calling again resumes.
     """
-
-
-# ----------------------------------------------------------------------------------------------
-# Settings
 
 
 # ----------------------------------------------------------------------------------------------
@@ -117,10 +114,6 @@ def _progress(total: int, initial: int, progress: Any):
     # disable=None: tqdm shows the bar only on a terminal
     disable = {None: None, True: False, False: True}[progress]
     return tqdm(disable=disable, file=sys.stderr, smoothing=0.1, **options, **_bar_width())
-
-
-# ----------------------------------------------------------------------------------------------
-# Opening the inputs
 
 
 # ----------------------------------------------------------------------------------------------
@@ -244,6 +237,7 @@ class Analysis:
     table: Any  # the per-(frame, object) table with categories
     summary: Any
     review: Any
+    calibration: Any = None  # against ground truth, with truth=
 
 
 def _analyse(settings: Settings, inputs: Inputs, tables: StoredTables) -> Analysis:
@@ -272,7 +266,8 @@ def _analyse(settings: Settings, inputs: Inputs, tables: StoredTables) -> Analys
     table["area_dropped"] = classes["area_dropped"].to_numpy()
     summary = result.summary(inputs.speeds, **options)
     review = result.review_list(**options)
-    return Analysis(result, table, summary, review)
+    calibration = calibration_of(settings, inputs, tables, result)
+    return Analysis(result, table, summary, review, calibration)
 
 
 class FrameReader:
@@ -320,7 +315,7 @@ def _run_info(settings: Settings, inputs: Inputs, created: str | None) -> dict[s
 
     numbers = inputs.numbers
     shown_a, shown_b = (shown(settings.a), shown(settings.b))
-    return {
+    info = {
         "title": settings.title or f"segconsist: {shown_a} against {shown_b}",
         "a": shown_a,
         "b": shown_b,
@@ -349,6 +344,9 @@ def _run_info(settings: Settings, inputs: Inputs, created: str | None) -> dict[s
             "mask": None if settings.mask is None else shown(settings.mask),
         },
     }
+    if settings.truth is not None:
+        info["options"].update(truth=shown(settings.truth), failure_below=settings.failure_below)
+    return info
 
 
 def _write_report(
@@ -364,7 +362,11 @@ def _write_report(
     say("writing tables, figures and the report", quiet=settings.quiet)
     path.mkdir(parents=True, exist_ok=True)
     figures = settings.figures
-    return report.write_outputs(
+    calibration, sections = [], []
+    if analysis.calibration is not None:
+        calibration, section = write_calibration(analysis.calibration, path)
+        sections.append(section)
+    return calibration + report.write_outputs(
         path,
         analysis=analysis,
         read_frames=FrameReader(settings, inputs, tables),
@@ -377,6 +379,7 @@ def _write_report(
         info=_run_info(settings, inputs, created),
         workers=_workers(settings.threads),
         quiet=settings.quiet,
+        sections=sections,
     )
 
 
@@ -431,6 +434,8 @@ class Comparison:
     paths : list of Path
         The files the comparison (or the last :meth:`report`) wrote, tables and report
         included; empty in memory.
+    calibration : Calibration or None
+        With ``truth``: the flag scored against the ground truth (:func:`segconsist.calibrate`).
     """
 
     consistency: Any
@@ -446,6 +451,7 @@ class Comparison:
     paths: list[Path]
     _inputs: Inputs = field(repr=False)
     _tables: StoredTables = field(repr=False)
+    calibration: Any = None
 
     def __repr__(self) -> str:
         where = "in memory" if self.out is None else f"in {self.out}"
@@ -476,7 +482,9 @@ class Comparison:
         target = Path(out) if out is not None else self.out
         if target is None:
             raise ComparisonError("this comparison was made in memory: pass report(out=DIR)")
-        analysis = Analysis(self.consistency, self.table, self.summary, self.review)
+        analysis = Analysis(
+            self.consistency, self.table, self.summary, self.review, self.calibration
+        )
         if self.out is not None and target.resolve() == Path(self.out).resolve():
             folder = OutputFolder(target)
             folder.check(table_key(settings, self._inputs)[0], restart=False, force=False)
@@ -666,6 +674,7 @@ def run(settings: Settings) -> Comparison:
         paths=[settings.out / name for name in written] if settings.out is not None else [],
         _inputs=inputs,
         _tables=tables,
+        calibration=analysis.calibration,
     )
 
 
@@ -703,6 +712,11 @@ def compare(
     review_crops: int = 40,
     crops_per_stretch: int = 2,
     object_figures: int = 200,
+    truth: Any = None,
+    truth_b: Any = None,
+    truth_foreground: Sequence[int] = (),
+    ignore_truth: Sequence[int] = (),
+    failure_below: float = 0.5,
     report: bool = True,
     figures: bool = True,
     threads: int | None = None,
@@ -786,6 +800,15 @@ def compare(
         ``crops_per_stretch`` worst frames each.
     object_figures : int, default 200
         Draw the curves of at most this many objects, those present in most frames first.
+    truth, truth_b : str, Path, array or FrameSource, optional
+        Ground truth of A's objects (and of B's segments; usually the same), holding every
+        frame compared: score the flag against it (:func:`segconsist.calibrate`) as
+        ``Comparison.calibration``, ``calibration_*.csv`` and a report section.
+    truth_foreground, ignore_truth : sequence of int
+        Truth values cut into connected components, one object each (default: the truth's
+        labels are the objects); truth values whose pixels take part in no count.
+    failure_below : float, default 0.5
+        A step fails when its truth IoU (A's, or B's with ``truth_b``) is below this.
     report : bool, default True
         With ``out``: write the tables, figures and ``report.html`` (False: only the journal
         and the stored tables; :meth:`Comparison.report` writes the rest later).
@@ -878,6 +901,11 @@ def compare(
         review_crops=review_crops,
         crops_per_stretch=crops_per_stretch,
         object_figures=object_figures,
+        truth=truth,
+        truth_b=truth_b,
+        truth_foreground=tuple(truth_foreground),
+        ignore_truth=tuple(ignore_truth),
+        failure_below=failure_below,
         threads=threads,
         scheduler=scheduler,
         dask=dask,

@@ -146,6 +146,7 @@ def write_outputs(
     info: dict[str, Any],
     workers: int = 1,
     quiet: bool = False,
+    sections: Sequence[str] = (),
 ) -> list[str]:
     """Write the tables, figures, crops and report of one comparison into ``folder``.
 
@@ -175,6 +176,8 @@ def write_outputs(
         Processes that draw the curves (matplotlib draws in one thread per process).
     quiet : bool, default False
         No progress bar.
+    sections : sequence of str
+        HTML sections the report shows after its summary (see :func:`render_html`).
 
     Returns
     -------
@@ -281,6 +284,7 @@ def write_outputs(
         folder=folder,
         threshold=threshold,
         min_frames=min_frames,
+        sections=sections,
     )
     write_bytes_atomically(folder / "report.html", page.encode("utf-8"))
     written.append("report.html")
@@ -625,8 +629,13 @@ def render_html(
     folder: Path,
     threshold: float,
     min_frames: int,
+    sections: Sequence[str] = (),
 ) -> str:
-    """The report as one HTML document (figures read from ``folder`` and embedded)."""
+    """The report as one HTML document (figures read from ``folder`` and embedded).
+
+    ``sections`` are HTML fragments inserted after the summary, in order (e.g. the calibration
+    against ground truth, :func:`segconsist.calibrate.render_section`).
+    """
     summary, review, table = analysis.summary, analysis.review, analysis.table
     objects = [obj for obj in summary.index if not isinstance(obj, str)]
     n_steps = summary.attrs.get("n_steps", int(len(table)))
@@ -671,6 +680,7 @@ def render_html(
             "(see the end of the report).</p>"
         )
     parts.append(_category_table(summary))
+    parts.extend(sections)
 
     parts.append('<h2 id="review">Review list</h2>')
     parts.append(
