@@ -612,6 +612,9 @@ def test_demo_calibrate_writes_the_section_and_the_tables(tmp_path, capsys):
         assert (out / name).is_file(), name
     page = (out / "report.html").read_text()
     assert "Does low consistency find the failures?" in page
-    assert "MOG2" in page and "--truth-foreground 255 --ignore-truth 85 170" in page
     summary = pd.read_csv(out / "calibration_summary.csv")
+    paper = summary[(summary["column"] == "max_consistency") & (summary["min_frames"] == 5)]
+    recall = float(paper["paper_recall"].iloc[0])  # the paper's point, in words too
+    assert "the flag finds" in page and f"(recall {recall:.3f})" in page
+    assert "MOG2" in page and "--truth-foreground 255 --ignore-truth 85 170" in page
     assert set(summary["column"]) == set(COLUMNS)

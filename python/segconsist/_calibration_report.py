@@ -111,6 +111,21 @@ def _html_table(header, rows):
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
+def _answer(points) -> str:
+    """The three questions answered in words, at each operating point."""
+    said = []
+    for name, p in points:
+        flags = p.tp + p.fp
+        runs = "in single frames" if p.min_frames == 1 else f"over {p.min_frames} frames"
+        said.append(
+            f"<b>{html.escape(name)}</b> ({html.escape(STYLES[p.column][0])} above "
+            f"{p.threshold:.3g} {runs}): the flag finds {p.tp} of the "
+            f"{p.tp + p.fn} failures (recall {_cell(p.recall)}), and {p.fp} of its {flags} "
+            f"flags are false alarms (precision {_cell(p.precision)})"
+        )
+    return f'<p class="answer">{"; ".join(said)}.</p>'
+
+
 def render_section(calibration: Any, folder, *, figure="calibration-pr.png", review_rows=20) -> str:
     """The report's calibration section as an HTML fragment; writes its figure into ``folder``.
 
@@ -181,6 +196,7 @@ def render_section(calibration: Any, folder, *, figure="calibration-pr.png", rev
         f"{' for A or for B' if cal.settings['with_truth_b'] else ' for A'}). "
         f"{len(cal.missed)} truth objects are matched by no object of A and have no step to "
         "flag.</p>",
+        _answer(points),
         f'<img src="data:image/png;base64,{picture}" '
         'alt="precision-recall of the consistency flag">',
         "<h3>Per consistency column</h3>",
