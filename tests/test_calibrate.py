@@ -618,3 +618,31 @@ def test_demo_calibrate_writes_the_section_and_the_tables(tmp_path, capsys):
     assert "the flag finds" in page and f"(recall {recall:.3f})" in page
     assert "MOG2" in page and "--truth-foreground 255 --ignore-truth 85 170" in page
     assert set(summary["column"]) == set(COLUMNS)
+
+
+def test_compare_with_truth_in_memory_and_its_errors():
+    a, b, truth = two_objects(12)
+    b[3:5] = 0  # B misses both objects in frames 3, 4
+    truth[8:10, 0:4, 0:4] = 0
+    truth[8:10, 0:4, 4:8] = 1  # A's object 1 is off its truth in frames 8, 9
+    c = segconsist.compare(a, b, truth=truth, truth_b=truth, progress=False, min_frames=2)
+    hand = segconsist.calibrate(c.consistency, truth, a=a, b=b, truth_b=truth)
+    assert_same_calibration(c.calibration, hand)
+    assert c.calibration.n_failures == 2 * 2 + 2  # B in frames 3, 4 (both), A in 8, 9
+    assert segconsist.compare(a, b, progress=False).calibration is None
+    # a truth array is numbered as A's frames are: with offset_a, and cut by frames=
+    shifted = segconsist.compare(
+        a, b, truth=truth, progress=False, offset_a=5, offset_b=5, frames=(7, 17)
+    )
+    part = segconsist.calibrate(shifted.consistency, truth[2:12], a=a[2:12])
+    assert_same_calibration(shifted.calibration, part)
+    with pytest.raises(segconsist.ComparisonError, match=r"truth: its frames have shape \(10, 6\)"):
+        segconsist.compare(a, b, truth=truth[:, :, :6], progress=False)
+    with pytest.raises(segconsist.ComparisonError, match="truth has no frame 10, 11"):
+        segconsist.compare(a, b, truth=truth[:10], progress=False)
+    with pytest.raises(segconsist.ComparisonError, match="--truth-foreground needs --truth"):
+        segconsist.compare(a, b, truth_foreground=(255,), progress=False)
+    with pytest.raises(segconsist.ComparisonError, match=r"failure_below=0: must lie in \(0, 1\]"):
+        segconsist.compare(a, b, truth=truth, failure_below=0, progress=False)
+    with pytest.raises(TypeError, match="ignore_truth"):
+        segconsist.compare(a, b, truth=truth, ignore_truth=("x",), progress=False)
