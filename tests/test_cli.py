@@ -591,6 +591,20 @@ def test_demo_on_a_slice_of_the_bundled_data(tmp_path):
     assert "CDnet 2014" in page and "Review list" in page
 
 
+def test_demo_without_frames_runs_every_frame_of_its_data(tmp_path):
+    # a demo data folder of a few frames, so that the whole-sequence path (no --frames) is cheap
+    data = tmp_path / "highway"
+    for name, prefix in (("groundtruth", "gt"), ("motion", "mo")):
+        (data / name).mkdir(parents=True)
+        for number in range(1500, 1506):
+            file = f"{prefix}{number:06d}.png"
+            (data / name / file).symlink_to(DEMO / name / file)
+    out = tmp_path / "demo"
+    done = run_process("demo", "--data", data, "--out", out, expect=0)
+    assert "compared 6 frames (1500–1505)" in done.stdout
+    assert sorted(set(read_table(out)["frame"])) == list(range(1500, 1506))
+
+
 # ----------------------------------------------------------------------------------------------
 # Scaling out with dask.distributed (--dask, --scheduler)
 
