@@ -48,7 +48,7 @@ def test_plot_series_png(scene, tmp_path):
     path = tmp_path / "series.png"
     fig = plot_series(c, 5, path=path)
     pixels = read_png(path)
-    assert pixels.shape[:2] == (350, 800)
+    assert pixels.shape[:2] == (420, 800)
     ax = fig.axes[0]
     # one curve (best segment) with a gap where the object is absent
     (line,) = [ln for ln in ax.get_lines() if ln.get_label() == "best segment"]
@@ -67,11 +67,41 @@ def test_plot_series_weak_curves_into_given_axes(scene, tmp_path):
     ax = fig.add_subplot()
     returned = plot_series(c, 5, weak=True, ax=ax, path=tmp_path / "weak.png")
     assert returned is fig
-    styles = {ln.get_label(): ln.get_linestyle() for ln in ax.get_lines()}
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    styles = {label: line.get_linestyle() for label, line in lines.items()}
     assert styles["best segment"] == "-" and styles["best two"] == "--"
     assert styles["best union of the k best"] == ":"
     assert styles["best union (exact)"] == "-."
     assert read_png(tmp_path / "weak.png").shape[:2] == (160, 400)
+    # the unions are drawn only where they differ from the best segment
+    best = np.asarray(lines["best segment"].get_ydata(), dtype=float)
+    union = np.asarray(lines["best union (exact)"].get_ydata(), dtype=float)
+    shown = ~np.isnan(union)
+    assert shown.any() and (~shown & ~np.isnan(best)).any()
+    assert (np.abs(union[shown] - best[shown]) > 0.01).all()
+
+
+def test_weak_figure_two_panels_and_a_reused_canvas(scene, tmp_path):
+    from segconsist.plot import BEST_TWO_NOTE, CurveCanvas
+
+    _, _, _, c = scene
+    fig = plot_series(c, 5, weak=True, path=tmp_path / "fresh.png")
+    main, lower = fig.axes[:2]
+    assert {ln.get_label() for ln in lower.get_lines()} >= {"best two"}
+    assert any(BEST_TWO_NOTE == text.get_text() for text in fig.texts)
+    # a canvas reused for another object first draws the same picture as a fresh one
+    canvas = CurveCanvas(c)
+    canvas.draw(8)
+    canvas.save(tmp_path / "other.png")
+    extent = canvas.draw(5)
+    canvas.save(tmp_path / "reused.png")
+    fresh, reused = read_png(tmp_path / "fresh.png"), read_png(tmp_path / "reused.png")
+    assert fresh.shape == reused.shape == (420, 800, 4)
+    assert np.array_equal(fresh, reused)
+    assert not np.array_equal(read_png(tmp_path / "other.png"), reused)
+    # the extents place frame numbers on the image: the plot's edges are its x limits
+    assert (extent["first"], extent["last"]) == main.get_xlim()
+    assert 0 < extent["left"] < extent["right"] < 1 and 0 < extent["top"] < extent["bottom"] < 1
 
 
 def test_plot_series_unknown_object(scene):
@@ -117,6 +147,23 @@ def test_plot_overlay_object_without_segment_and_errors(scene):
         plot_overlay(None, a, b, 5, frame=13)
     with pytest.raises(ValueError, match="frame="):
         plot_overlay(None, a[0], b[0], 5, frame=0)
+    with pytest.raises(ValueError, match="frame 30 is not in the stacks"):
+        plot_overlay(None, a, b, 5, frame=30)
+    with pytest.raises(ValueError, match="one number per frame"):
+        plot_overlay(None, a, b, 5, frame=4, frame_numbers=[1, 2])
+
+
+def test_plot_overlay_frame_is_a_frame_number(scene):
+    image, a, b, _ = scene
+    numbers = np.arange(100, 130)
+    fig = plot_overlay(image, a, b, 5, frame=104, frame_numbers=numbers)
+    assert fig.axes[0].get_title().startswith("frame 104, ")
+    same = plot_overlay(image, a, b, 5, frame=4)
+    assert np.array_equal(
+        fig.axes[0].get_images()[0].get_array(), same.axes[0].get_images()[0].get_array()
+    )
+    with pytest.raises(ValueError, match="frame 4 is not in the stacks .*100–129"):
+        plot_overlay(image, a, b, 5, frame=4, frame_numbers=numbers)
     with pytest.raises(ValueError, match="same 2-d shape"):
         plot_overlay(None, a, b, 5)
     with pytest.raises(ValueError, match="image has shape"):

@@ -126,12 +126,60 @@ def test_report_screenshot_is_not_blank(tmp_path, report_page):
     assert pixels[1200:].std() > 10
 
 
+# Run after the page's own script: move the first viewer's slider as a user would (set its value,
+# fire "input"), then press the arrow key on the viewer, and note what the page showed each time.
+_STEP_SCRIPT = """
+<script>
+window.addEventListener("load", function () {
+  var viewer = document.querySelector(".viewer[data-steps]");
+  var slider = viewer.querySelector("input[type=range]");
+  var seen = [];
+  function note() {
+    seen.push([viewer.getAttribute("data-frame"),
+               viewer.querySelector(".shown").textContent,
+               viewer.querySelector(".cursor").style.left,
+               viewer.querySelector(".tile").style.backgroundPosition].join("|"));
+  }
+  note();
+  slider.value = String(parseInt(slider.max, 10));
+  slider.dispatchEvent(new Event("input", {bubbles: true}));
+  note();
+  viewer.dispatchEvent(new KeyboardEvent("keydown", {key: "ArrowLeft", bubbles: true}));
+  note();
+  document.body.setAttribute("data-steps-seen", seen.join(";;"));
+});
+</script>
+"""
+
+
+def test_stepping_through_a_stretch_moves_the_frame_and_the_cursor(tmp_path, report_page):
+    html = report_page.read_text()
+    assert html.count('class="viewer"') >= 1 and "data:image/jpeg;base64," in html
+    page = report_page.with_name("stepped.html")
+    page.write_text(html.replace("</body>", _STEP_SCRIPT + "</body>"))
+    done = chromium(tmp_path, page, "--dump-dom")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert console_lines(done.stderr) == []
+    match = re.search(r'data-steps-seen="([^"]*)"', done.stdout)
+    assert match, done.stdout[:1000]
+    seen = [step.split("|") for step in match.group(1).split(";;")]
+    assert len(seen) == 3
+    (frame0, text0, left0, tile0), (frame1, text1, left1, tile1), (frame2, _, left2, _) = seen
+    # the slider moved to the stretch's last frame: another frame, caption, cursor and tile
+    assert frame1 != frame0 and text1.startswith(f"frame {frame1}:") and text0 != text1
+    assert left0.endswith("%") and left1.endswith("%")
+    assert float(left1[:-1]) > float(left0[:-1]) or int(frame1) < int(frame0)
+    assert tile1 != tile0
+    # the arrow key steps back one frame, and the cursor with it
+    assert int(frame2) < int(frame1) and float(left2[:-1]) < float(left1[:-1])
+
+
 def test_the_checks_catch_a_broken_page(tmp_path):
     page = tmp_path / "broken.html"
     page.write_text(
         '<!DOCTYPE html><html><body data-images="pending"><p>broken</p>'
         '<img src="data:image/png;base64,iVBORw0KGgoAAAAN"><img src="missing.png">'
-        f'<script>console.error("something failed");{report._STATUS_SCRIPT}</script>'
+        f'<script>console.error("something failed");{report.STATUS_SCRIPT}</script>'
         "</body></html>"
     )
     done = chromium(tmp_path, page, "--dump-dom")

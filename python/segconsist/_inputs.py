@@ -31,6 +31,7 @@ class Inputs:
     shape: tuple[int, int]
     mask: np.ndarray | None
     speeds: Any  # pandas.DataFrame or None
+    video: Any = None  # VideoFrames or None
 
 
 def _open_options(
@@ -168,7 +169,13 @@ def open_inputs(settings: Settings) -> Inputs:
         raise ComparisonError(str(error)) from None
     mask = None if settings.mask is None else _read_mask(settings.mask, shape)
     speeds = None if settings.speeds is None else _read_speeds(settings.speeds)
-    return Inputs(source_a, source_b, numbers, only_a, only_b, shape, mask, speeds)
+    video = None
+    if settings.video is not None:
+        from ._video import VideoFrames
+
+        video = VideoFrames(settings.video, shape)
+        video.check_first(numbers)
+    return Inputs(source_a, source_b, numbers, only_a, only_b, shape, mask, speeds, video)
 
 
 def _described(value: Any) -> Any:
@@ -244,4 +251,6 @@ def final_key(settings: Settings, inputs: Inputs) -> str:
     )
     if not settings.figures:  # only then, so that the key of a run with figures is unchanged
         described["figures"] = False
+    if settings.video is not None:  # likewise
+        described["video"] = str(Path(settings.video).resolve())
     return hashlib.sha256(json.dumps(described, sort_keys=True).encode()).hexdigest()

@@ -63,6 +63,8 @@ class Settings:
     review_crops: int = 40
     crops_per_stretch: int = 2
     object_figures: int = 200
+    # the report's crops over the original video (a folder of numbered frames)
+    video: Any = None
     # how to run
     threads: int | None = None
     scheduler: str | None = None  # a dask.distributed scheduler address
@@ -164,6 +166,8 @@ def check(settings: Settings) -> None:
             f"frames={s.frames!r}: expected (start, stop, step), each an integer or None",
         )
         _refuse(s.frames[2] is not None and s.frames[2] <= 0, "frames: the step must be positive")
+    if s.video is not None and not is_path(s.video):
+        raise TypeError(f"video={s.video!r}: expected the path of a folder of video frames")
     progress = s.progress
     if not (progress is None or isinstance(progress, bool) or callable(progress)):
         raise TypeError(f"progress={progress!r}: expected None, True, False or a callable")
@@ -236,7 +240,7 @@ def python_call(settings: Settings) -> str:
         if item.name in ("a", "b", "out", "command", "progress"):
             continue
         value = getattr(settings, item.name)
-        if item.name in ("mask", "speeds"):
+        if item.name in ("mask", "speeds", "video"):
             if value is not None:
                 parts.append(f"{item.name}={shown(value)!r}")
         elif value != getattr(defaults, item.name):

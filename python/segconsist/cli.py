@@ -367,6 +367,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="draw the curves of at most N objects, those present in most "
         "frames first (default 200)",
     )
+    analysis.add_argument(
+        "--video",
+        metavar="DIR",
+        help="the original video frames (JPEG, PNG or WebP, paired by the number in the file "
+        "name like the label frames): the report's crops are drawn over them (a frame "
+        "without one is drawn on grey)",
+    )
     compare.add_argument(
         "--chunk-frames", type=_positive_int, default=CHUNK_FRAMES, help=argparse.SUPPRESS
     )
@@ -493,7 +500,7 @@ def _flags(options: dict[str, Any]) -> list[str]:
         flag = "--" + name.replace("_", "-")
         if value is True:
             flags.append(flag)
-        elif name == "frames":
+        elif name == "frames" and value is not None:
             start, stop, step = value
             text = f"{'' if start is None else start}:{'' if stop is None else stop}"
             flags += [flag, text + ("" if step is None else f":{step}")]
@@ -508,6 +515,8 @@ def _demo_command(args: argparse.Namespace) -> Comparison:
     data = _demo_data(args.data)
     a, b = str(data / "groundtruth"), str(data / "motion")
     options = dict(DEMO_OPTIONS, frames=args.frames, threads=args.threads)
+    if (data / "input").is_dir():  # the video frames of the demo's range, for the crops
+        options["video"] = str(data / "input")
     run_flags = {name: getattr(args, name) for name in ("quiet", "restart", "force")}
     argv = ["compare", a, b, "--out", str(args.out), *_flags(options), *_flags(run_flags)]
     options.update(restart=args.restart, force=args.force)

@@ -97,10 +97,10 @@ class _CallbackBar:
         pass
 
 
-def _progress(total: int, initial: int, progress: Any):
+def _progress(total: int, initial: int, progress: Any, *, unit="frame", desc="comparing"):
     if callable(progress) and not isinstance(progress, bool):
         return _CallbackBar(progress, total, initial)
-    options: dict[str, Any] = dict(total=total, initial=initial, unit="frame", desc="comparing")
+    options: dict[str, Any] = dict(total=total, initial=initial, unit=unit, desc=desc)
     if progress is None and _in_notebook():
         try:
             from tqdm.notebook import tqdm as notebook_bar
@@ -347,6 +347,7 @@ def _run_info(settings: Settings, inputs: Inputs, created: str | None) -> dict[s
             "foreground A": list(settings.foreground_a),
             "min size": settings.min_size,
             "mask": None if settings.mask is None else shown(settings.mask),
+            "video": None if settings.video is None else shown(settings.video),
         },
     }
 
@@ -374,9 +375,11 @@ def _write_report(
         crops_per_stretch=settings.crops_per_stretch,
         object_figures=settings.object_figures if figures else 0,
         background_b=settings.background_b,
+        video=inputs.video,
         info=_run_info(settings, inputs, created),
         workers=_workers(settings.threads),
         quiet=settings.quiet,
+        progress=lambda total: _progress(total, 0, settings.progress, unit="item", desc="writing"),
     )
 
 
@@ -703,6 +706,7 @@ def compare(
     review_crops: int = 40,
     crops_per_stretch: int = 2,
     object_figures: int = 200,
+    video: str | os.PathLike | None = None,
     report: bool = True,
     figures: bool = True,
     threads: int | None = None,
@@ -786,6 +790,10 @@ def compare(
         ``crops_per_stretch`` worst frames each.
     object_figures : int, default 200
         Draw the curves of at most this many objects, those present in most frames first.
+    video : str or Path, optional
+        A folder of the original video frames (JPEG, PNG or WebP, paired by the number in the
+        file name like label frames): the report's crops are drawn over them. A frame without
+        a video frame is drawn on grey, and the report lists such frames.
     report : bool, default True
         With ``out``: write the tables, figures and ``report.html`` (False: only the journal
         and the stored tables; :meth:`Comparison.report` writes the rest later).
@@ -878,6 +886,7 @@ def compare(
         review_crops=review_crops,
         crops_per_stretch=crops_per_stretch,
         object_figures=object_figures,
+        video=video,
         threads=threads,
         scheduler=scheduler,
         dask=dask,

@@ -55,18 +55,18 @@ def _palette():
     return np.array(colormaps["tab20"].colors)[:, :3]
 
 
-def blend(picture, obj, seg_crop, segments, best, *, all_segments):
+def blend(picture, obj, seg_crop, segments, best, *, all_segments, alpha=ALPHA):
     """Paint a crop in place: A_i green, the best segment red, both blue; or every segment of
-    ``segments`` in its own colour of matplotlib's tab20 (``all_segments``)."""
+    ``segments`` in its own colour of matplotlib's tab20 (``all_segments``); at ``alpha``."""
     if all_segments:
         palette = _palette()
         for k, segment in enumerate(segments):
             where = seg_crop == segment
-            picture[where] = (1 - ALPHA) * picture[where] + ALPHA * palette[k % len(palette)]
+            picture[where] = (1 - alpha) * picture[where] + alpha * palette[k % len(palette)]
         return picture
     segment = (seg_crop == best) if best is not None else np.zeros_like(obj)
     for where, colour in ((obj & ~segment, GREEN), (segment & ~obj, RED), (obj & segment, BLUE)):
-        picture[where] = (1 - ALPHA) * picture[where] + ALPHA * colour
+        picture[where] = (1 - alpha) * picture[where] + alpha * colour
     return picture
 
 
@@ -84,6 +84,172 @@ def _save(fig, path):
     if path is not None:
         # no bbox_inches="tight": the PNG keeps the figure's exact pixel size
         fig.savefig(path, format="png", dpi=fig.dpi)
+
+
+#: What "best two" is, as the curve figure says it.
+BEST_TWO_NOTE = (
+    "best two: the union of the best segment and the second best; the second is often the "
+    "large stationary segment, which pulls this union far below the best segment"
+)
+# the weak curves are drawn only where they differ from the best segment by more than this
+_SAME = 0.01
+
+
+def _where_different(values, reference):
+    values = np.asarray(values, dtype=np.float64)
+    return np.where(np.abs(values - reference) > _SAME, values, np.nan)
+
+
+def _frames_and_gaps(consistency, rows, object):
+    """The object's frame numbers, and where to break its lines: after every jump in position
+    in the sequence (frames where the object is absent)."""
+    position = consistency._frame_index[consistency.table["object"].to_numpy() == object]
+    frames = rows["frame"].to_numpy().astype(np.float64)
+    return frames, np.flatnonzero(np.diff(position) > 1) + 1
+
+
+class CurveCanvas:
+    """One object's consistency curve drawn on one reused matplotlib figure (Agg canvas).
+
+    Building a figure, laying it out and drawing its legend costs far more than drawing the
+    curves: a canvas builds all of that once, with a fixed layout, and :meth:`draw` only sets
+    the line data, the axis limits, the title and the shaded good stretches. Two panels: the
+    best segment with the unions of segments drawn only where they rise above it (the weak
+    test), and a thin panel below with the union of the best two segments.
+
+    Parameters
+    ----------
+    consistency : Consistency
+    threshold, min_frames : float, int
+        The good-stretch test (the threshold line and the shading).
+    """
+
+    WIDTH, HEIGHT, DPI = 8.0, 4.2, 100
+    # the axes, as fractions of the figure (left, bottom, width, height): fixed, no tight layout
+    MAIN = (0.07, 0.40, 0.64, 0.52)
+    LOWER = (0.07, 0.12, 0.64, 0.17)
+
+    def __init__(self, consistency, *, threshold=0.33, min_frames=5):
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        self.consistency = consistency
+        self.threshold = threshold
+        stretches = consistency.good_stretches(threshold, min_frames=min_frames)
+        self._stretches = {
+            int(obj): list(zip(group["first_frame"], group["last_frame"]))
+            for obj, group in stretches.groupby("object", sort=False)
+        }
+        self.figure = fig = _figure((self.WIDTH, self.HEIGHT), self.DPI)
+        self.canvas = FigureCanvasAgg(fig)
+        self.main = main = fig.add_axes(self.MAIN)
+        self.lower = lower = fig.add_axes(self.LOWER, sharex=main)
+        self._shading: list = []
+        for ax in (main, lower):
+            ax.axhline(threshold, color="0.4", linestyle=(0, (4, 3)), linewidth=0.8)
+            ax.set_ylim(0.0, 1.02)
+        main.lines[0].set_label(f"threshold {threshold:g}")
+        (self.best,) = main.plot([], [], color="k", linewidth=1.4, label="best segment")
+        (self.union,) = main.plot(
+            [],
+            [],
+            color="tab:purple",
+            linestyle="-.",
+            linewidth=1.1,
+            label="best union, where higher",
+        )
+        (self.prefix,) = main.plot(
+            [],
+            [],
+            color="tab:red",
+            linestyle=":",
+            linewidth=1.4,
+            label="k best, where different",
+        )
+        (self.lower_best,) = lower.plot([], [], color="0.65", linewidth=0.8)
+        (self.two,) = lower.plot(
+            [], [], color="tab:blue", linestyle="--", linewidth=1.0, label="best two"
+        )
+        main.set_ylabel("consistency (IoU)")
+        main.tick_params(labelbottom=False)
+        lower.set_yticks([0.0, 0.5, 1.0])
+        lower.set_xlabel("frame")
+        lower.set_ylabel("best two", fontsize="small")
+        main.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
+        lower.legend(
+            handles=[self.two, self.lower_best],
+            labels=["best two", "best segment"],
+            loc="upper left",
+            bbox_to_anchor=(1.01, 1.25),
+            fontsize="x-small",
+            frameon=False,
+        )
+        fig.text(
+            0.735,
+            0.07,
+            BEST_TWO_NOTE,
+            fontsize="x-small",
+            color="0.3",
+            wrap=True,
+            va="bottom",
+            ha="left",
+        )
+        self.title = main.set_title("")
+
+    def _rows(self, object):
+        rows = self.consistency.series(object)
+        return rows, *_frames_and_gaps(self.consistency, rows, object)
+
+    def draw(self, object):
+        """Draw one object's curves; returns the axes' extents for a cursor (see below).
+
+        Returns
+        -------
+        dict
+            ``first``/``last``: the frame numbers at the plot's left and right edges;
+            ``left``/``right``/``top``/``bottom``: where the plotting area lies, as fractions
+            of the image's width and height from its top-left corner.
+        """
+        rows, frames, gap = self._rows(object)
+
+        def with_gaps(values):
+            return np.insert(np.asarray(values, dtype=np.float64), gap, np.nan)
+
+        x = with_gaps(frames)
+        best = rows["max_consistency"].to_numpy(dtype=np.float64)
+        union = rows["consistency_best_union"].to_numpy(dtype=np.float64)
+        prefix = rows["consistency_best_prefix"].to_numpy(dtype=np.float64)
+        self.best.set_data(x, with_gaps(best))
+        self.union.set_data(x, with_gaps(np.where(union > best + _SAME, union, np.nan)))
+        prefix_shown = np.where(
+            (np.abs(prefix - union) > _SAME) & (prefix > best + _SAME), prefix, np.nan
+        )
+        self.prefix.set_data(x, with_gaps(prefix_shown))
+        self.lower_best.set_data(x, with_gaps(best))
+        self.two.set_data(x, with_gaps(rows["consistency_k2"]))
+        for patch in self._shading:
+            patch.remove()
+        self._shading = [
+            ax.axvspan(first - 0.5, last + 0.5, color="tab:green", alpha=0.15, linewidth=0)
+            for first, last in self._stretches.get(int(object), [])
+            for ax in (self.main, self.lower)
+        ]
+        low, high = (frames.min() - 0.5, frames.max() + 0.5) if frames.size else (0.0, 1.0)
+        self.main.set_xlim(low, high)
+        self.title.set_text(f"object {object}")
+        left, bottom, width, height = self.MAIN
+        lower_bottom = self.LOWER[1]
+        return {
+            "first": float(low),
+            "last": float(high),
+            "left": left,
+            "right": left + width,
+            "top": 1.0 - (bottom + height),
+            "bottom": 1.0 - lower_bottom,
+        }
+
+    def save(self, path):
+        """Write the figure drawn last as PNG (the figure's exact pixel size)."""
+        self.canvas.print_png(path)
 
 
 def plot_series(
@@ -106,11 +272,14 @@ def plot_series(
     min_frames : int, optional
         Shortest good stretch that is shaded. Default 5.
     weak : bool, optional
-        Also draw the weak test as in figure 10: the best two segments (dashed), the best union
-        M_k of the k best (dotted), and the exact best union of any segments (dash-dot). The best
-        segment stays solid. Default False.
+        Also draw the weak test as in figure 10, each curve only where it differs from the
+        best segment (which stays solid black), so that the plot shows what the unions add:
+        the exact best union of any segments (dash-dot), the best union M_k of the k best
+        (dotted), and the best two segments (dashed; in a thin panel of its own below the
+        curve when the figure is drawn here, with a note on what it includes). Default False.
     ax : matplotlib.axes.Axes, optional
-        Draw into these axes; default a new 8 x 3.5 inch figure at 100 dpi (800 x 350 pixels).
+        Draw into these axes (one panel); default a new figure of 800 x 420 pixels at 100 dpi
+        (with ``weak``, the two panels of :class:`CurveCanvas`).
     path : str or path-like, optional
         Also save the figure there as PNG.
 
@@ -135,24 +304,28 @@ def plot_series(
     >>> c = segconsist.consistency(a, b)  # doctest: +SKIP
     >>> plot_series(c, 7, weak=True, path="object7.png")  # doctest: +SKIP
     """
+    if ax is None and weak:
+        canvas = CurveCanvas(consistency, threshold=threshold, min_frames=min_frames)
+        canvas.draw(object)
+        if path is not None:
+            canvas.save(path)
+        return canvas.figure
     rows = consistency.series(object)
     stretches = consistency.good_stretches(threshold, min_frames=min_frames)
     stretches = stretches[stretches["object"].to_numpy() == object]
     if ax is None:
-        fig = _figure((8, 3.5))
+        fig = _figure((CurveCanvas.WIDTH, CurveCanvas.HEIGHT))
         ax = fig.add_subplot()
     else:
         fig = ax.figure
 
-    # break the line where the object is absent: a NaN after every jump in frame position
-    position = consistency._frame_index[consistency.table["object"].to_numpy() == object]
-    frames = rows["frame"].to_numpy().astype(np.float64)
-    gap = np.flatnonzero(np.diff(position) > 1) + 1
+    frames, gap = _frames_and_gaps(consistency, rows, object)
 
     def with_gaps(values):
         return np.insert(np.asarray(values, dtype=np.float64), gap, np.nan)
 
     x = with_gaps(frames)
+    best = rows["max_consistency"].to_numpy(dtype=np.float64)
     for first, last in zip(stretches["first_frame"], stretches["last_frame"]):
         ax.axvspan(first - 0.5, last + 0.5, color="tab:green", alpha=0.15, linewidth=0)
     ax.axhline(
@@ -162,39 +335,21 @@ def plot_series(
         linewidth=0.8,
         label=f"threshold {threshold:g}",
     )
-    ax.plot(
-        x,
-        with_gaps(rows["max_consistency"]),
-        color="k",
-        linestyle="-",
-        linewidth=1.2,
-        label="best segment",
-    )
+    ax.plot(x, with_gaps(best), color="k", linestyle="-", linewidth=1.2, label="best segment")
     if weak:
-        ax.plot(
-            x,
-            with_gaps(rows["consistency_k2"]),
-            color="tab:blue",
-            linestyle="--",
-            linewidth=1.0,
-            label="best two",
-        )
-        ax.plot(
-            x,
-            with_gaps(rows["consistency_best_prefix"]),
-            color="tab:red",
-            linestyle=":",
-            linewidth=1.4,
-            label="best union of the k best",
-        )
-        ax.plot(
-            x,
-            with_gaps(rows["consistency_best_union"]),
-            color="tab:purple",
-            linestyle="-.",
-            linewidth=0.9,
-            label="best union (exact)",
-        )
+        for column, colour, style, width, label in (
+            ("consistency_k2", "tab:blue", "--", 1.0, "best two"),
+            ("consistency_best_prefix", "tab:red", ":", 1.4, "best union of the k best"),
+            ("consistency_best_union", "tab:purple", "-.", 0.9, "best union (exact)"),
+        ):
+            ax.plot(
+                x,
+                with_gaps(_where_different(rows[column], best)),
+                color=colour,
+                linestyle=style,
+                linewidth=width,
+                label=label,
+            )
     ax.set_ylim(0.0, 1.02)
     if frames.size:
         ax.set_xlim(frames.min() - 0.5, frames.max() + 0.5)
@@ -230,8 +385,36 @@ def _as_rgb(image, shape):
     return np.repeat(image[..., None], 3, axis=2) if image.ndim == 2 else image
 
 
+def _position_of(frame, frame_numbers, n_frames):
+    """The position in a stack of frame number ``frame``."""
+    numbers = np.arange(n_frames) if frame_numbers is None else np.asarray(frame_numbers)
+    if numbers.shape != (n_frames,):
+        raise ValueError(
+            f"frame_numbers must hold one number per frame of the stacks ({n_frames}); "
+            f"got shape {numbers.shape}"
+        )
+    where = np.flatnonzero(numbers == frame)
+    if not where.size:
+        span = f"{numbers.min()}–{numbers.max()}" if numbers.size else "none"
+        raise ValueError(
+            f"frame {frame} is not in the stacks (their frame numbers: {span}); frame= is a "
+            "frame number as in the table, not a position"
+        )
+    return int(where[0])
+
+
 def plot_overlay(
-    image, a, b, object, *, frame=None, all_segments=False, background_b=0, margin=16, path=None
+    image,
+    a,
+    b,
+    object,
+    *,
+    frame=None,
+    frame_numbers=None,
+    all_segments=False,
+    background_b=0,
+    margin=16,
+    path=None,
 ):
     """A crop around one object with the two segmentations overlaid (figures 2, 4 and 9).
 
@@ -249,7 +432,12 @@ def plot_overlay(
     object : int
         The label of A to show.
     frame : int, optional
-        Which frame of stacked ``image``/``a``/``b`` to show (a position 0..T-1).
+        With stacks: the frame to show, by its frame number as in ``Consistency.table``
+        (the stacks' positions are numbered 0..T-1 unless ``frame_numbers`` says otherwise,
+        as :func:`segconsist.consistency` numbers them).
+    frame_numbers : array_like of int, optional
+        The frame number of each position of the stacks (what ``frame_numbers=`` gave
+        :func:`segconsist.consistency`).
     all_segments : bool, optional
         Show every overlapping segment instead of the best one. Default False.
     background_b : int, optional
@@ -268,8 +456,8 @@ def plot_overlay(
     Raises
     ------
     ValueError
-        If the object is absent from the frame, the shapes do not match, or stacks are given
-        without ``frame``.
+        If the object is absent from the frame, the shapes do not match, stacks are given
+        without ``frame``, or ``frame`` is not one of the stacks' frame numbers.
     TypeError
         If ``margin`` or ``frame`` is not an integer.
     ImportError
@@ -287,7 +475,8 @@ def plot_overlay(
 
     Examples
     --------
-    >>> plot_overlay(video, a, b, 7, frame=120, path="object7_frame120.png")  # doctest: +SKIP
+    >>> c = segconsist.consistency(a, b, frame_numbers=numbers)  # doctest: +SKIP
+    >>> plot_overlay(video, a, b, 7, frame=470, frame_numbers=numbers)  # doctest: +SKIP
     """
     if isinstance(margin, (bool, np.bool_)) or not isinstance(
         margin, (numbers.Integral, np.integer)
@@ -301,17 +490,18 @@ def plot_overlay(
         if isinstance(frame, (bool, np.bool_)) or not isinstance(
             frame, (numbers.Integral, np.integer)
         ):
-            raise TypeError(f"frame must be an integer position, got {frame!r}")
+            raise TypeError(f"frame must be an integer frame number, got {frame!r}")
         if a.ndim != 3 or b.ndim != 3:
             raise ValueError(
                 f"frame= needs stacks shaped (T, H, W); got a {a.shape} and b {b.shape}"
             )
         stack_shape = a.shape
-        a, b = a[frame], b[frame]
+        position = _position_of(frame, frame_numbers, stack_shape[0])
+        a, b = a[position], b[position]
         if image is not None:
             image = np.asarray(image)
             if image.shape[: len(stack_shape)] == stack_shape:
-                image = image[frame]
+                image = image[position]
     if a.ndim != 2 or a.shape != b.shape:
         raise ValueError(
             f"a and b must be two frames of the same 2-d shape (or stacks with frame=); "

@@ -1,0 +1,269 @@
+"""The report's crops, drawn with numpy and Pillow: one object of A against B's segments.
+
+Colours as in :func:`segconsist.plot.plot_overlay`: A_i green, its best segment red, their
+intersection blue, over the video frame when there is one (else grey). The outlines of A_i and
+of the best segment are drawn over the fills, so a segment that lies inside the object still
+shows red. Every crop carries its legend in a band at the bottom; the frame-by-frame strips of
+the review (:class:`StripWriter`) are tiles of one JPEG image, shown a tile at a time.
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+from typing import Any
+
+import numpy as np
+
+from .plot import ALPHA, BLUE, GREEN, RED, best_segment, blend
+
+__all__ = ["overlay_crop", "StripWriter", "TILE"]
+
+#: The size (width, height) of one tile of a review strip, in pixels.
+TILE = (192, 144)
+_TILE_COLUMNS = 12
+# the largest segment of a "segments" crop (B's stationary, background-like segment)
+LARGEST = np.array([0.85, 0.72, 0.35])
+_OUTLINE_GREEN = np.array([0.0, 0.95, 0.0])
+_OUTLINE_RED = np.array([1.0, 0.1, 0.1])
+_VIDEO_ALPHA = 0.45  # the fills over a video frame: the vehicle must show through
+
+
+def _u8(colour: np.ndarray) -> tuple[int, int, int]:
+    r, g, b = (int(v * 255 + 0.5) for v in colour)
+    return (r, g, b)
+
+
+def _edge(mask: np.ndarray) -> np.ndarray:
+    """The pixels of ``mask`` with a 4-neighbour outside it."""
+    padded = np.pad(mask, 1)
+    inner = padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2] & padded[1:-1, 2:]
+    return mask & ~inner
+
+
+def _enlarge(values: np.ndarray, scale: int) -> np.ndarray:
+    return np.repeat(np.repeat(values, scale, axis=0), scale, axis=1) if scale > 1 else values
+
+
+def _base(video: np.ndarray | None, box: tuple[slice, slice], shape: tuple[int, int]):
+    """The crop's background in [0, 1]: the video frame, a little darkened, else grey."""
+    if video is None:
+        return np.full(shape + (3,), 0.5)
+    crop = np.asarray(video[box], dtype=np.float64) / 255.0
+    return crop * 0.8 + 0.05
+
+
+@functools.lru_cache(maxsize=1)
+def _font():
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=11)
+    except TypeError:  # Pillow < 10.1: the bitmap font
+        return ImageFont.load_default()
+
+
+def _with_legend(picture: np.ndarray, items: list[tuple[tuple[int, int, int], str]]):
+    """The picture with a white band below it naming each colour (rows as needed)."""
+    from PIL import Image, ImageDraw
+
+    font = _font()
+    width = max(picture.shape[1], 180)
+    measure = ImageDraw.Draw(Image.new("RGB", (1, 1)))
+    rows: list[list[tuple[tuple[int, int, int], str, int]]] = [[]]
+    x = 4
+    for colour, text in items:
+        size = 14 + int(measure.textlength(text, font=font)) + 10
+        if x + size > width and rows[-1]:
+            rows.append([])
+            x = 4
+        rows[-1].append((colour, text, x))
+        x += size
+    band = 15 * len(rows) + 3
+    image = Image.new("RGB", (width, picture.shape[0] + band), (255, 255, 255))
+    image.paste(Image.fromarray(picture), (0, 0))
+    draw = ImageDraw.Draw(image)
+    for k, row in enumerate(rows):
+        y = picture.shape[0] + 3 + 15 * k
+        for colour, text, x in row:
+            draw.rectangle((x, y + 1, x + 10, y + 11), fill=colour, outline=(60, 60, 60))
+            draw.text((x + 14, y), text, fill=(30, 30, 30), font=font)
+    return np.asarray(image)
+
+
+def _paint(
+    a: np.ndarray,
+    b: np.ndarray,
+    obj: int,
+    box: tuple[slice, slice],
+    *,
+    background_b: int,
+    all_segments: bool,
+    video: np.ndarray | None,
+    scale: int,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """The crop ``box`` of the frame, painted and enlarged ``scale`` times (uint8 RGB)."""
+    inside = a == obj
+    segments, best, best_iou = best_segment(inside, b, background_b=background_b)
+    best = None if best is None else int(best)
+    obj_crop = inside[box]
+    seg_crop = b[box]
+    picture = _base(video, box, obj_crop.shape)
+    about: dict[str, Any] = {"best_segment": best, "iou": best_iou, "n_segments": segments.size}
+    alpha = ALPHA if video is None else _VIDEO_ALPHA
+    if all_segments:
+        largest = None
+        if segments.size:
+            sizes = [np.count_nonzero(b == s) for s in segments]
+            largest = int(segments[int(np.argmax(sizes))])
+        others = [s for s in segments if s != largest]
+        blend(picture, obj_crop, seg_crop, others, None, all_segments=True, alpha=alpha)
+        if largest is not None:
+            where = seg_crop == largest
+            picture[where] = (1 - alpha) * picture[where] + alpha * LARGEST
+        about["largest_segment"] = largest
+    else:
+        blend(picture, obj_crop, seg_crop, segments, best, all_segments=False, alpha=alpha)
+    picture = _enlarge((np.clip(picture, 0, 1) * 255 + 0.5).astype(np.uint8), scale)
+    # outlines over the fills, at the enlarged size
+    if not all_segments and best is not None:
+        picture[_edge(_enlarge(seg_crop == best, scale))] = _u8(_OUTLINE_RED)
+    picture[_edge(_enlarge(obj_crop, scale))] = _u8(_OUTLINE_GREEN)
+    return picture, about
+
+
+def _legend_items(all_segments: bool, about: dict[str, Any]):
+    if not all_segments:
+        return [
+            (_u8(GREEN), "object (A)"),
+            (_u8(RED), "best segment (B)"),
+            (_u8(BLUE), "both"),
+        ]
+    items = [(_u8(_OUTLINE_GREEN), "object outline")]
+    if about.get("largest_segment") is not None:
+        items.append((_u8(LARGEST), f"segment {about['largest_segment']}: largest (stationary?)"))
+    items.append(((31, 119, 180), "other segments: a colour each"))
+    return items
+
+
+def overlay_crop(
+    a: np.ndarray,
+    b: np.ndarray,
+    obj: int,
+    *,
+    background_b: int = 0,
+    all_segments: bool = False,
+    video: np.ndarray | None = None,
+    margin: int = 16,
+    width: int = 260,
+    legend: bool = True,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """A crop around one object of A with B's segments, as an RGB image for the report.
+
+    The picture of :func:`segconsist.plot.plot_overlay` (which see) drawn without matplotlib:
+    on the video frame (``video``, RGB uint8 of the frames' size) or grey, A_i green, its best
+    segment red and their intersection blue, with both outlines drawn over the fills; or, with
+    ``all_segments``, every segment overlapping A_i in its own colour, the largest of them in
+    ochre (in a motion segmentation, the stationary background), and A_i's outline green.
+    Enlarged by a whole factor (nearest neighbour) to about ``width`` pixels, with a legend
+    band below (``legend``).
+
+    Returns
+    -------
+    picture : ndarray of uint8, (H, W, 3)
+    about : dict
+        ``best_segment`` (or None), ``iou``, ``n_segments`` (overlapping segments) and, with
+        ``all_segments``, ``largest_segment``: the table's rules (IoU over every pixel of the
+        frames given, ties to the lowest id).
+    """
+    inside = a == obj
+    rows, cols = np.flatnonzero(inside.any(axis=1)), np.flatnonzero(inside.any(axis=0))
+    if rows.size == 0:
+        raise ValueError(f"object {obj} is not in this frame")
+    r0, r1 = max(0, rows[0] - margin), min(a.shape[0], rows[-1] + margin + 1)
+    c0, c1 = max(0, cols[0] - margin), min(a.shape[1], cols[-1] + margin + 1)
+    scale = int(min(8, max(1, round(width / max(c1 - c0, 1)))))
+    picture, about = _paint(
+        a,
+        b,
+        obj,
+        (slice(r0, r1), slice(c0, c1)),
+        background_b=background_b,
+        all_segments=all_segments,
+        video=video,
+        scale=scale,
+    )
+    about["n_segments"] = int(about["n_segments"])
+    if legend:
+        picture = _with_legend(picture, _legend_items(all_segments, about))
+    return picture, about
+
+
+def _tile_box(a_shape: tuple[int, int], inside: np.ndarray, margin: int):
+    """The object's box with a margin, widened to the tile's shape and kept inside the frame."""
+    height, width = a_shape
+    rows, cols = np.flatnonzero(inside.any(axis=1)), np.flatnonzero(inside.any(axis=0))
+    r0, r1 = rows[0] - margin, rows[-1] + margin + 1
+    c0, c1 = cols[0] - margin, cols[-1] + margin + 1
+    aspect = TILE[0] / TILE[1]
+    h, w = r1 - r0, c1 - c0
+    if w < h * aspect:
+        w = int(round(h * aspect))
+    else:
+        h = int(round(w / aspect))
+    h, w = min(h, height), min(w, width)
+    centre_r, centre_c = (r0 + r1) // 2, (c0 + c1) // 2
+    top = int(np.clip(centre_r - h // 2, 0, height - h))
+    left = int(np.clip(centre_c - w // 2, 0, width - w))
+    return slice(top, top + h), slice(left, left + w)
+
+
+class StripWriter:
+    """The tiles of one critical stretch, one per frame, as one JPEG image (a grid of tiles).
+
+    The report shows one tile at a time with CSS ``background-position``: tile ``k`` lies at
+    column ``k % columns``, row ``k // columns``.
+    """
+
+    def __init__(self, frames: list[int], *, background_b: int, margin: int = 12):
+        self.frames = list(frames)
+        self.columns = min(_TILE_COLUMNS, max(1, len(self.frames)))
+        self.rows = -(-len(self.frames) // self.columns)
+        self.image = np.full((self.rows * TILE[1], self.columns * TILE[0], 3), 128, np.uint8)
+        self.position = {frame: k for k, frame in enumerate(self.frames)}
+        self.background_b = background_b
+        self.margin = margin
+        self.about: dict[int, dict[str, Any]] = {}
+
+    def add(self, number: int, a: np.ndarray, b: np.ndarray, obj: int, video) -> None:
+        from PIL import Image
+
+        inside = a == obj
+        k = self.position[number]
+        if not inside.any():
+            self.about[number] = {"best_segment": None, "iou": 0.0}
+            return
+        box = _tile_box(a.shape, inside, self.margin)
+        picture, about = _paint(
+            a,
+            b,
+            obj,
+            box,
+            background_b=self.background_b,
+            all_segments=False,
+            video=video,
+            scale=1,
+        )
+        tile = Image.fromarray(picture).resize(TILE, Image.Resampling.NEAREST)
+        row, column = divmod(k, self.columns)
+        self.image[
+            row * TILE[1] : (row + 1) * TILE[1], column * TILE[0] : (column + 1) * TILE[0]
+        ] = np.asarray(tile)
+        self.about[number] = {"best_segment": about["best_segment"], "iou": about["iou"]}
+
+    def encode(self, quality: int = 62) -> bytes:
+        from PIL import Image
+
+        buffer = io.BytesIO()
+        Image.fromarray(self.image).save(buffer, format="JPEG", quality=quality, optimize=True)
+        return buffer.getvalue()
