@@ -88,7 +88,7 @@ def test_weak_figure_two_panels_and_a_reused_canvas(scene, tmp_path):
     fig = plot_series(c, 5, weak=True, path=tmp_path / "fresh.png")
     main, lower = fig.axes[:2]
     assert {ln.get_label() for ln in lower.get_lines()} >= {"best two"}
-    assert any(BEST_TWO_NOTE == text.get_text() for text in fig.texts)
+    assert any(BEST_TWO_NOTE == " ".join(text.get_text().split()) for text in fig.texts)
     # a canvas reused for another object first draws the same picture as a fresh one
     canvas = CurveCanvas(c)
     canvas.draw(8)

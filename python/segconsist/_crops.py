@@ -101,11 +101,17 @@ def _paint(
     all_segments: bool,
     video: np.ndarray | None,
     scale: int,
+    best: Any = "find",
 ) -> tuple[np.ndarray, dict[str, Any]]:
-    """The crop ``box`` of the frame, painted and enlarged ``scale`` times (uint8 RGB)."""
+    """The crop ``box`` of the frame, painted and enlarged ``scale`` times (uint8 RGB).
+
+    ``best``: the best segment when the table already knows it (None: no segment)."""
     inside = a == obj
-    segments, best, best_iou = best_segment(inside, b, background_b=background_b)
-    best = None if best is None else int(best)
+    if isinstance(best, str):
+        segments, best, best_iou = best_segment(inside, b, background_b=background_b)
+        best = None if best is None else int(best)
+    else:
+        segments, best_iou = np.empty(0), float("nan")
     obj_crop = inside[box]
     seg_crop = b[box]
     picture = _base(video, box, obj_crop.shape)
@@ -235,13 +241,14 @@ class StripWriter:
         self.margin = margin
         self.about: dict[int, dict[str, Any]] = {}
 
-    def add(self, number: int, a: np.ndarray, b: np.ndarray, obj: int, video) -> None:
+    def add(self, number: int, a: np.ndarray, b: np.ndarray, obj: int, video, best) -> None:
+        """Draw the tile of frame ``number``; ``best`` is the table's best segment (or None)."""
         from PIL import Image
 
         inside = a == obj
         k = self.position[number]
         if not inside.any():
-            self.about[number] = {"best_segment": None, "iou": 0.0}
+            self.about[number] = {"best_segment": None}
             return
         box = _tile_box(a.shape, inside, self.margin)
         picture, about = _paint(
@@ -253,13 +260,14 @@ class StripWriter:
             all_segments=False,
             video=video,
             scale=1,
+            best=best,
         )
         tile = Image.fromarray(picture).resize(TILE, Image.Resampling.NEAREST)
         row, column = divmod(k, self.columns)
         self.image[
             row * TILE[1] : (row + 1) * TILE[1], column * TILE[0] : (column + 1) * TILE[0]
         ] = np.asarray(tile)
-        self.about[number] = {"best_segment": about["best_segment"], "iou": about["iou"]}
+        self.about[number] = {"best_segment": about["best_segment"]}
 
     def encode(self, quality: int = 62) -> bytes:
         from PIL import Image

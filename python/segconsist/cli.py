@@ -127,7 +127,8 @@ The demo compares the CDnet 2014 "highway" ground truth (A: the vehicles, value 
 connected components linked over frames into persistent ids; 85 and 170 ignored, 50 shadow
 counted as background) with an optical-flow motion segmentation of the same 1231 frames
 (B: data/highway/motion, made by examples/make_demo_motion.py). It is exactly a
-`segconsist compare` command, printed at the start. Data: CDnet 2014 (changedetection.net),
+`segconsist compare` command, printed at the start; the crops are drawn over the video
+frames of data/highway/input (--video). Data: CDnet 2014 (changedetection.net),
 see data/highway/SOURCE.txt for the attribution and citation."""
 
 

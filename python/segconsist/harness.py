@@ -813,7 +813,8 @@ def compare(
     progress : bool or callable, optional
         None: a progress bar on a terminal or in a notebook, and progress messages on standard
         error. False: neither. True: the bar even when standard error is not a terminal. A
-        callable is called as ``progress(done, total)`` (frames) instead.
+        callable is called as ``progress(done, total)`` instead: over the frames, then over
+        the figures, crops and files of the report (a new ``total``).
     title : str, optional
         The report's title.
     notes : sequence of str

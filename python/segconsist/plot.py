@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import numbers
+import textwrap
 
 import numpy as np
 
@@ -186,10 +187,9 @@ class CurveCanvas:
         fig.text(
             0.735,
             0.07,
-            BEST_TWO_NOTE,
+            textwrap.fill(BEST_TWO_NOTE, 44),  # wrapped here: wrap=True lays out on every draw
             fontsize="x-small",
             color="0.3",
-            wrap=True,
             va="bottom",
             ha="left",
         )

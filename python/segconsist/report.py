@@ -176,6 +176,8 @@ def write_outputs(
     list of str
         The files written, relative to ``folder``.
     """
+    import pandas as pd
+
     folder = Path(folder)
     written: list[str] = []
     consistency = analysis.consistency
@@ -190,7 +192,7 @@ def write_outputs(
     rows_by_object = {int(obj): rows for obj, rows in table.groupby("object", sort=False)}
     crops: dict[int, list[dict[str, Any]]] = {}
     by_frame: dict[int, list[tuple[int, bool, str, dict[str, Any]]]] = {}
-    strips: dict[int, tuple[int, StripWriter, Any]] = {}
+    strips: dict[int, tuple[int, StripWriter, Any, dict[int, int | None]]] = {}
     strip_frames: dict[int, list[int]] = {}
     for k in range(min(review_crops, len(review))):
         stretch = row_of(review, k)
@@ -208,7 +210,12 @@ def write_outputs(
                 entries.append(entry)
                 by_frame.setdefault(number, []).append((obj, all_segments, name, entry))
         if numbers.size:
-            strips[k] = (obj, StripWriter(numbers.tolist(), background_b=background_b), inside)
+            best = {
+                int(n): (None if pd.isna(s) else int(s))
+                for n, s in zip(numbers.tolist(), inside["best_segment"].tolist())
+            }
+            writer = StripWriter(numbers.tolist(), background_b=background_b)
+            strips[k] = (obj, writer, inside, best)
             for number in numbers.tolist():
                 strip_frames.setdefault(int(number), []).append(k)
 
@@ -251,7 +258,7 @@ def write_outputs(
                 "summary.csv", lambda tmp: analysis.summary.to_csv(tmp, index_label="object")
             )
             drawn: dict[str, dict[str, Any]] = {}
-            remaining = {k: len(writer.frames) for k, (_, writer, _) in strips.items()}
+            remaining = {k: len(strip[1].frames) for k, strip in strips.items()}
             wanted = sorted(set(by_frame) | set(strip_frames))
             for number, a, b in read_frames(wanted):
                 frame_video = None if video is None else video.read(number)
@@ -273,8 +280,8 @@ def write_outputs(
                     entry.update(drawn[name])
                     bar.update(1)
                 for k in strip_frames.get(number, []):
-                    obj, writer, _ = strips[k]
-                    writer.add(number, a, b, obj, frame_video)
+                    obj, writer, _, best = strips[k]
+                    writer.add(number, a, b, obj, frame_video, best[int(number)])
                     remaining[k] -= 1
                     if not remaining[k]:  # the stretch is complete: encode it, free the tiles
                         encoded[k] = _finish_strip(writer, strips[k][2], no_video)
