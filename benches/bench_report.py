@@ -5,6 +5,9 @@ segmentation, the options of ``segconsist demo``), then times :meth:`Comparison.
 step the command announces as "writing tables, figures and the report") ``--repeat`` times
 into fresh folders and prints the median, the report's size and the machine's load.
 
+Also times the curves alone, one process: a new matplotlib figure per object (laid out and
+saved as ``plot_series(..., ax=...)`` does) against one reused :class:`CurveCanvas`.
+
     python benches/bench_report.py [--repeat 3] [--threads 2] [--no-video]
 """
 
@@ -30,6 +33,29 @@ from segconsist.cli import DEMO_OPTIONS  # noqa: E402
 DATA = HERE.parent / "data" / "highway"
 
 
+def time_curves(consistency, root: Path) -> None:
+    from matplotlib.figure import Figure
+
+    from segconsist.plot import CurveCanvas, plot_series
+
+    objects = [int(obj) for obj in consistency.objects]
+    start = time.perf_counter()
+    for obj in objects:
+        ax = Figure(figsize=(CurveCanvas.WIDTH, CurveCanvas.HEIGHT)).add_subplot()
+        plot_series(consistency, obj, weak=True, ax=ax, path=root / "fresh.png")
+    fresh = time.perf_counter() - start
+    start = time.perf_counter()
+    canvas = CurveCanvas(consistency)
+    for obj in objects:
+        canvas.draw(obj)
+        canvas.save(root / "reused.png")
+    reused = time.perf_counter() - start
+    print(
+        f"{len(objects)} curves, one process: a figure each {fresh:.2f} s, one reused canvas "
+        f"{reused:.2f} s ({fresh / reused:.1f}x)"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
@@ -46,6 +72,7 @@ def main() -> None:
             DATA / "groundtruth", DATA / "motion", out=root / "run", figures=False, **options
         )
         print(f"comparison (no figures): {time.perf_counter() - start:.1f} s")
+        time_curves(comparison.consistency, root)
         times = []
         for k in range(args.repeat):
             start = time.perf_counter()

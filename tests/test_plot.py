@@ -89,6 +89,10 @@ def test_weak_figure_two_panels_and_a_reused_canvas(scene, tmp_path):
     main, lower = fig.axes[:2]
     assert {ln.get_label() for ln in lower.get_lines()} >= {"best two"}
     assert any(BEST_TWO_NOTE == " ".join(text.get_text().split()) for text in fig.texts)
+    # the returned figure draws its curves anew (savefig skips animated artists)
+    fig.savefig(tmp_path / "again.png", format="png", dpi=fig.dpi)
+    again = read_png(tmp_path / "again.png")[..., :3]
+    assert np.abs(again - read_png(tmp_path / "fresh.png")[..., :3]).mean() < 0.01
     # a canvas reused for another object first draws the same picture as a fresh one
     canvas = CurveCanvas(c)
     canvas.draw(8)
@@ -96,7 +100,7 @@ def test_weak_figure_two_panels_and_a_reused_canvas(scene, tmp_path):
     extent = canvas.draw(5)
     canvas.save(tmp_path / "reused.png")
     fresh, reused = read_png(tmp_path / "fresh.png"), read_png(tmp_path / "reused.png")
-    assert fresh.shape == reused.shape == (420, 800, 4)
+    assert fresh.shape[:2] == reused.shape[:2] == (420, 800)
     assert np.array_equal(fresh, reused)
     assert not np.array_equal(read_png(tmp_path / "other.png"), reused)
     # the extents place frame numbers on the image: the plot's edges are its x limits

@@ -29,9 +29,9 @@ def colour_count(picture, colour):
 
 
 def test_a_segment_inside_the_object_still_shows_red_and_every_crop_has_a_legend():
-    a = np.zeros((40, 40), np.uint16)
+    a = np.zeros((80, 80), np.uint16)
     a[10:30, 10:30] = 1
-    b = np.ones((40, 40), np.uint16)  # 1: the large stationary segment
+    b = np.ones((80, 80), np.uint16)  # 1: the large stationary segment, 15 times the object
     b[14:26, 14:26] = 2  # inside the object: the intersection is all of it
     picture, about = report.overlay_crop(a, b, 1, margin=4, width=112)
     assert about["best_segment"] == 2 and about["n_segments"] == 2
@@ -47,6 +47,9 @@ def test_a_segment_inside_the_object_still_shows_red_and_every_crop_has_a_legend
     assert plain.shape[0] == crop_rows
     segments, about = report.overlay_crop(a, b, 1, margin=4, width=112, all_segments=True)
     assert about["largest_segment"] == 1  # the stationary segment, named in the legend
+    small = b[:40, :40].copy()  # segment 1 is now 3.6 times the object: not background-like
+    _, about = report.overlay_crop(a[:40, :40], small, 1, all_segments=True)
+    assert about["largest_segment"] is None
     ochre = np.array([0.85, 0.72, 0.35])
     assert segments.shape[0] > crop_rows
     # the largest segment is painted in its own colour (ochre over grey)

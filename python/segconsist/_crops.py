@@ -26,6 +26,8 @@ _TILE_COLUMNS = 12
 LARGEST = np.array([0.85, 0.72, 0.35])
 _OUTLINE_GREEN = np.array([0.0, 0.95, 0.0])
 _OUTLINE_RED = np.array([1.0, 0.1, 0.1])
+#: A segment this many times the object's area is drawn as the background-like one.
+BACKGROUND_LIKE = 5
 _VIDEO_ALPHA = 0.45  # the fills over a video frame: the vehicle must show through
 
 
@@ -120,8 +122,10 @@ def _paint(
     if all_segments:
         largest = None
         if segments.size:
+            # the background-like segment: the largest, when it dwarfs the object
             sizes = [np.count_nonzero(b == s) for s in segments]
-            largest = int(segments[int(np.argmax(sizes))])
+            if max(sizes) >= BACKGROUND_LIKE * np.count_nonzero(inside):
+                largest = int(segments[int(np.argmax(sizes))])
         others = [s for s in segments if s != largest]
         blend(picture, obj_crop, seg_crop, others, None, all_segments=True, alpha=alpha)
         if largest is not None:
@@ -147,7 +151,8 @@ def _legend_items(all_segments: bool, about: dict[str, Any]):
         ]
     items = [(_u8(_OUTLINE_GREEN), "object outline")]
     if about.get("largest_segment") is not None:
-        items.append((_u8(LARGEST), f"segment {about['largest_segment']}: largest (stationary?)"))
+        segment = about["largest_segment"]
+        items.append((_u8(LARGEST), f"segment {segment}: large, background-like"))
     items.append(((31, 119, 180), "other segments: a colour each"))
     return items
 
@@ -170,7 +175,8 @@ def overlay_crop(
     on the video frame (``video``, RGB uint8 of the frames' size) or grey, A_i green, its best
     segment red and their intersection blue, with both outlines drawn over the fills; or, with
     ``all_segments``, every segment overlapping A_i in its own colour, the largest of them in
-    ochre (in a motion segmentation, the stationary background), and A_i's outline green.
+    ochre when it is at least ``BACKGROUND_LIKE`` times the object's area (in a motion
+    segmentation, the stationary background), and A_i's outline green.
     Enlarged by a whole factor (nearest neighbour) to about ``width`` pixels, with a legend
     band below (``legend``).
 

@@ -326,7 +326,7 @@ def _crop_caption(entry: dict[str, Any]) -> str:
     else:
         what = plural(int(entry.get("n_segments", 0)), "overlapping segment")
         if entry.get("largest_segment") is not None:
-            what += f" (the largest, {entry['largest_segment']}, in ochre)"
+            what += f" ({entry['largest_segment']}, large and background-like, in ochre)"
     if entry.get("no_video"):
         what += "; no video frame"
     return what
@@ -428,10 +428,10 @@ def render_html(
         '<span style="color:#0a0">green</span>, its best segment of B in '
         '<span style="color:#d00">red</span>, their intersection in '
         '<span style="color:#04f">blue</span>, outlines over the fills; beside it, every '
-        "segment that overlaps the object, the largest in ochre. Curves: the best segment "
-        "(solid black); the unions of segments only where they rise above it; below, the union "
-        "of the best two (which often includes the stationary segment, hence lower); green "
-        "shading marks good stretches.</p>"
+        "segment that overlaps the object, a large background-like one in ochre. Curves: the "
+        "best segment (solid black); the unions of segments only where they rise above it; "
+        "below, the union of the best two (which often includes the stationary segment, hence "
+        "lower); green shading marks good stretches.</p>"
     )
     if not objects:
         parts.append("<p>A has no objects in these frames: there is nothing to review.</p>")

@@ -187,13 +187,31 @@ class CurveCanvas:
         fig.text(
             0.735,
             0.07,
-            textwrap.fill(BEST_TWO_NOTE, 44),  # wrapped here: wrap=True lays out on every draw
+            textwrap.fill(BEST_TWO_NOTE, 40),  # wrapped here: wrap=True lays out on every draw
             fontsize="x-small",
             color="0.3",
             va="bottom",
             ha="left",
         )
         self.title = main.set_title("")
+        # Blitting: what is the same for every object (the legends, the note, the y axes, the
+        # frames of the axes) is drawn once; draw() paints the rest over a copy of it.
+        self._dynamic = [
+            main.lines[0],
+            lower.lines[0],
+            self.best,
+            self.union,
+            self.prefix,
+            self.lower_best,
+            self.two,
+            main.xaxis,
+            lower.xaxis,
+            self.title,
+        ]
+        for artist in self._dynamic:
+            artist.set_animated(True)
+        self.canvas.draw()
+        self._background = self.canvas.copy_from_bbox(fig.bbox)
 
     def _rows(self, object):
         rows = self.consistency.series(object)
@@ -229,13 +247,18 @@ class CurveCanvas:
         for patch in self._shading:
             patch.remove()
         self._shading = [
-            ax.axvspan(first - 0.5, last + 0.5, color="tab:green", alpha=0.15, linewidth=0)
+            ax.axvspan(
+                first - 0.5, last + 0.5, color="tab:green", alpha=0.15, linewidth=0, animated=True
+            )
             for first, last in self._stretches.get(int(object), [])
             for ax in (self.main, self.lower)
         ]
         low, high = (frames.min() - 0.5, frames.max() + 0.5) if frames.size else (0.0, 1.0)
         self.main.set_xlim(low, high)
         self.title.set_text(f"object {object}")
+        self.canvas.restore_region(self._background)
+        for artist in self._shading + self._dynamic:
+            self.figure.draw_artist(artist)
         left, bottom, width, height = self.MAIN
         lower_bottom = self.LOWER[1]
         return {
@@ -247,9 +270,19 @@ class CurveCanvas:
             "bottom": 1.0 - lower_bottom,
         }
 
+    def release(self):
+        """Make every artist an ordinary one again, so that drawing the figure anew (in a
+        notebook, ``savefig``) shows the curves; the canvas is not drawn on after that."""
+        for artist in self._shading + self._dynamic:
+            artist.set_animated(False)
+        return self.figure
+
     def save(self, path):
-        """Write the figure drawn last as PNG (the figure's exact pixel size)."""
-        self.canvas.print_png(path)
+        """Write the figure drawn last as an RGB PNG (the figure's exact pixel size)."""
+        from PIL import Image
+
+        pixels = np.asarray(self.canvas.buffer_rgba())[..., :3]
+        Image.fromarray(pixels).save(path, format="PNG")
 
 
 def plot_series(
@@ -309,7 +342,7 @@ def plot_series(
         canvas.draw(object)
         if path is not None:
             canvas.save(path)
-        return canvas.figure
+        return canvas.release()
     rows = consistency.series(object)
     stretches = consistency.good_stretches(threshold, min_frames=min_frames)
     stretches = stretches[stretches["object"].to_numpy() == object]
