@@ -27,7 +27,7 @@ _SLOW_CURVE: dict = {}
 def slow_curve(job):
     """report._draw_curve after a pause (module level: the curve workers unpickle it)."""
     time.sleep(_SLOW_CURVE["delay"])
-    _SLOW_CURVE["draw"](job)
+    return _SLOW_CURVE["draw"](job)
 
 
 def install(*, stop_after=None, crash_after=None, chunk_delay=None, curve_delay=None) -> None:

@@ -153,7 +153,9 @@ def _legend_items(all_segments: bool, about: dict[str, Any]):
     if about.get("largest_segment") is not None:
         segment = about["largest_segment"]
         items.append((_u8(LARGEST), f"segment {segment}: large, background-like"))
-    items.append(((31, 119, 180), "other segments: a colour each"))
+    others = int(about["n_segments"]) - (about.get("largest_segment") is not None)
+    if others:
+        items.append(((31, 119, 180), "other segments: a colour each"))
     return items
 
 
