@@ -34,6 +34,7 @@ class Inputs:
     # the ground truth of the calibration (FrameSources holding every compared frame)
     truth: Any = None
     truth_b: Any = None
+    video: Any = None  # VideoFrames or None
 
 
 def _open_options(
@@ -174,6 +175,11 @@ def open_inputs(settings: Settings) -> Inputs:
     inputs = Inputs(source_a, source_b, numbers, only_a, only_b, shape, mask, speeds)
     inputs.truth = _open_truth(settings, "truth", numbers, shape)
     inputs.truth_b = _open_truth(settings, "truth_b", numbers, shape)
+    if settings.video is not None:
+        from ._video import VideoFrames
+
+        inputs.video = VideoFrames(settings.video, shape)
+        inputs.video.check_first(numbers)
     return inputs
 
 
@@ -296,4 +302,6 @@ def final_key(settings: Settings, inputs: Inputs) -> str:
             truth=_described(settings.truth),
             truth_b=_described(settings.truth_b),
         )
+    if settings.video is not None:  # likewise
+        described["video"] = str(Path(settings.video).resolve())
     return hashlib.sha256(json.dumps(described, sort_keys=True).encode()).hexdigest()

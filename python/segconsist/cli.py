@@ -145,7 +145,8 @@ The demo compares the CDnet 2014 "highway" ground truth (A: the vehicles, value 
 connected components linked over frames into persistent ids; 85 and 170 ignored, 50 shadow
 counted as background) with an optical-flow motion segmentation of the same 1231 frames
 (B: data/highway/motion, made by examples/make_demo_motion.py). It is exactly a
-`segconsist compare` command, printed at the start.
+`segconsist compare` command, printed at the start; the crops are drawn over the video
+frames of data/highway/input (--video).
 
 With --calibrate it is the second demo: A is an independent segmentation, background-
 subtraction tracks (OpenCV MOG2, linked over frames: data/highway/mog2, made by
@@ -394,6 +395,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="draw the curves of at most N objects, those present in most "
         "frames first (default 200)",
     )
+    analysis.add_argument(
+        "--video",
+        metavar="DIR",
+        help="the original video frames (JPEG, PNG or WebP, paired by the number in the file "
+        "name like the label frames): the report's crops are drawn over them (a frame "
+        "without one is drawn on grey)",
+    )
     truth = compare.add_argument_group(
         "calibration against ground truth",
         "Score the flag (a step not in a good stretch) against failures seen in ground truth: "
@@ -588,7 +596,7 @@ def _flags(options: dict[str, Any]) -> list[str]:
             continue
         if value is True:
             flags.append(flag)
-        elif name == "frames":
+        elif name == "frames" and value is not None:
             start, stop, step = value
             text = f"{'' if start is None else start}:{'' if stop is None else stop}"
             flags += [flag, text + ("" if step is None else f":{step}")]
@@ -610,6 +618,8 @@ def _demo_command(args: argparse.Namespace) -> Comparison:
         a, b = str(data / "groundtruth"), str(data / "motion")
         options, title, notes = dict(DEMO_OPTIONS), DEMO_TITLE, DEMO_NOTES
     options.update(frames=args.frames, threads=args.threads)
+    if (data / "input").is_dir():  # the video frames of the demo's range, for the crops
+        options["video"] = str(data / "input")
     run_flags = {name: getattr(args, name) for name in ("quiet", "restart", "force")}
     argv = ["compare", a, b, "--out", str(args.out), *_flags(options), *_flags(run_flags)]
     options.update(restart=args.restart, force=args.force)

@@ -94,10 +94,10 @@ class _CallbackBar:
         pass
 
 
-def _progress(total: int, initial: int, progress: Any):
+def _progress(total: int, initial: int, progress: Any, *, unit="frame", desc="comparing"):
     if callable(progress) and not isinstance(progress, bool):
         return _CallbackBar(progress, total, initial)
-    options: dict[str, Any] = dict(total=total, initial=initial, unit="frame", desc="comparing")
+    options: dict[str, Any] = dict(total=total, initial=initial, unit=unit, desc=desc)
     if progress is None and _in_notebook():
         try:
             from tqdm.notebook import tqdm as notebook_bar
@@ -342,6 +342,7 @@ def _run_info(settings: Settings, inputs: Inputs, created: str | None) -> dict[s
             "foreground A": list(settings.foreground_a),
             "min size": settings.min_size,
             "mask": None if settings.mask is None else shown(settings.mask),
+            "video": None if settings.video is None else shown(settings.video),
         },
     }
     if settings.truth is not None:
@@ -376,10 +377,12 @@ def _write_report(
         crops_per_stretch=settings.crops_per_stretch,
         object_figures=settings.object_figures if figures else 0,
         background_b=settings.background_b,
+        video=inputs.video,
         info=_run_info(settings, inputs, created),
         workers=_workers(settings.threads),
         quiet=settings.quiet,
         sections=sections,
+        progress=lambda total: _progress(total, 0, settings.progress, unit="item", desc="writing"),
     )
 
 
@@ -717,6 +720,7 @@ def compare(
     truth_foreground: Sequence[int] = (),
     ignore_truth: Sequence[int] = (),
     failure_below: float = 0.5,
+    video: str | os.PathLike | None = None,
     report: bool = True,
     figures: bool = True,
     threads: int | None = None,
@@ -809,6 +813,10 @@ def compare(
         labels are the objects); truth values whose pixels take part in no count.
     failure_below : float, default 0.5
         A step fails when its truth IoU (A's, or B's with ``truth_b``) is below this.
+    video : str or Path, optional
+        A folder of the original video frames (JPEG, PNG or WebP, paired by the number in the
+        file name like label frames): the report's crops are drawn over them. A frame without
+        a video frame is drawn on grey, and the report lists such frames.
     report : bool, default True
         With ``out``: write the tables, figures and ``report.html`` (False: only the journal
         and the stored tables; :meth:`Comparison.report` writes the rest later).
@@ -828,7 +836,8 @@ def compare(
     progress : bool or callable, optional
         None: a progress bar on a terminal or in a notebook, and progress messages on standard
         error. False: neither. True: the bar even when standard error is not a terminal. A
-        callable is called as ``progress(done, total)`` (frames) instead.
+        callable is called as ``progress(done, total)`` instead: over the frames, then over
+        the figures, crops and files of the report (a new ``total``).
     title : str, optional
         The report's title.
     notes : sequence of str
@@ -906,6 +915,7 @@ def compare(
         truth_foreground=tuple(truth_foreground),
         ignore_truth=tuple(ignore_truth),
         failure_below=failure_below,
+        video=video,
         threads=threads,
         scheduler=scheduler,
         dask=dask,
