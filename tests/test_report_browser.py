@@ -30,7 +30,9 @@ BROWSER = next(
     (shutil.which(name) for name in ("chromium", "chromium-browser") if shutil.which(name)), None
 )
 pytestmark = pytest.mark.skipif(
-    BROWSER is None, reason="chromium is not on PATH (apt-get install chromium; .ci/run does)"
+    BROWSER is None,
+    reason="browser tests need Chromium, and neither chromium nor chromium-browser is on PATH: "
+    "apt-get install chromium (as .ci/run does)",
 )
 
 
