@@ -201,6 +201,7 @@ fn py_contingency_frames<'py>(
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(py_contingency_frames, m)?)?;
     crate::py_decode::register(m)?;
+    crate::py_boundary::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
