@@ -118,20 +118,6 @@ def test_every_fence_has_a_known_language():
     assert "segconsist demo" in COMMANDS
 
 
-def _awaits_frame_numbers(error: BaseException) -> bool:
-    """The README already uses plot_overlay's ``frame_numbers=``, which lands with the report
-    work of issue 11; until then that one TypeError is expected, any other failure is not."""
-    import inspect
-
-    from segconsist.plot import plot_overlay
-
-    return (
-        isinstance(error, TypeError)
-        and "frame_numbers" in str(error)
-        and "frame_numbers" not in inspect.signature(plot_overlay).parameters
-    )
-
-
 def _readme_line(error: BaseException, block: Block) -> int:
     lines = [f.lineno for f in traceback.extract_tb(error.__traceback__) if f.filename == "README"]
     return lines[-1] if lines else block.line
@@ -154,11 +140,6 @@ def test_python_blocks_run(section, workdir):
             raise AssertionError(f"README.md line {_readme_line(error, block)}: {error}") from error
         except Exception as error:
             line = _readme_line(error, block)
-            if _awaits_frame_numbers(error):
-                pytest.xfail(
-                    f"README.md line {line}: plot_overlay(frame_numbers=) is not merged yet "
-                    "(issue 11: frame= the frame number of the table); this passes once it is"
-                )
             raise AssertionError(
                 f"README.md line {line} (section {section!r}, block at line {block.line}) "
                 f"failed: {type(error).__name__}: {error}\n    {readme_lines[line - 1].strip()}"
