@@ -90,7 +90,8 @@ class EdgeRecorder:
     """Hands the frames of A on to the kernel and notes their edge labels as they pass.
 
     Lets :func:`consistency` read an iterable of frames (and of masks) only once. A frame and its
-    mask may reach the kernel in either order; whichever comes second completes the record.
+    mask may reach the kernel in either order; whichever comes second completes the record. The
+    first is copied while it waits: a reader may refill its buffer for the next frame.
     """
 
     def __init__(self, background, mask):
@@ -112,7 +113,7 @@ class EdgeRecorder:
                 if t in self._waiting_masks:
                     self._record(t, frame, self._waiting_masks.pop(t))
                 else:
-                    self._waiting_frames[t] = frame
+                    self._waiting_frames[t] = frame.copy()
             elif self._mask is not None and np.ndim(self._mask) == frame.ndim + 1:
                 self._record(t, frame, self._mask[t] if t < len(self._mask) else None)
             else:
@@ -124,7 +125,7 @@ class EdgeRecorder:
             if t in self._waiting_frames:
                 self._record(t, self._waiting_frames.pop(t), mask)
             else:
-                self._waiting_masks[t] = mask
+                self._waiting_masks[t] = np.array(mask, dtype=bool)
             yield mask
 
     def _record(self, t, frame, mask, shared=False):

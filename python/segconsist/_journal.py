@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from ._arrays import join_labels, label_dtype
 from ._errors import ComparisonError
 from .overlap import FrameOverlaps
 from .report import atomic_path, write_bytes_atomically
@@ -151,20 +152,21 @@ class FrameTables:
     def add(self, number: int, table, touching: np.ndarray, mapping) -> None:
         c = self.columns
         self.numbers.append(int(number))
-        c["labels_a"].append(np.asarray(table.labels_a, dtype=np.int64))
+        # Labels keep their own dtype: uint64 ids above 2**63 - 1 have no int64 form.
+        c["labels_a"].append(np.asarray(table.labels_a))
         c["areas_a"].append(np.asarray(table.areas_a, dtype=np.int64))
         c["touching"].append(np.asarray(touching, dtype=bool))
-        c["labels_b"].append(np.asarray(table.labels_b, dtype=np.int64))
+        c["labels_b"].append(np.asarray(table.labels_b))
         c["areas_b"].append(np.asarray(table.areas_b, dtype=np.int64))
-        c["pairs_a"].append(np.asarray(table.pairs_a, dtype=np.int64))
-        c["pairs_b"].append(np.asarray(table.pairs_b, dtype=np.int64))
+        c["pairs_a"].append(np.asarray(table.pairs_a))
+        c["pairs_b"].append(np.asarray(table.pairs_b))
         c["intersections"].append(np.asarray(table.intersections, dtype=np.int64))
         c["index_a"].append(np.asarray(table.index_a, dtype=np.int64) + self._base_a)
         c["index_b"].append(np.asarray(table.index_b, dtype=np.int64) + self._base_b)
         if mapping is None:
             mapping = (np.zeros(0, np.int64), np.zeros(0, np.int64))
         keys, ids = mapping
-        c["map_keys"].append(np.asarray(keys, dtype=np.int64))
+        c["map_keys"].append(np.asarray(keys))  # A's raw labels when linking labels
         c["map_ids"].append(np.asarray(ids, dtype=np.int64))
         self.counts["a"].append(len(table.labels_a))
         self.counts["b"].append(len(table.labels_b))
@@ -177,11 +179,39 @@ class FrameTables:
         """The chunk as stored: frame numbers, the columns, and per-frame offsets."""
         out = {"numbers": np.array(self.numbers, dtype=np.int64)}
         for name, parts in self.columns.items():
+            if name in _LABEL_FIELDS:
+                continue
             empty = np.zeros(0, bool if name == "touching" else np.int64)
             out[name] = np.concatenate(parts) if parts else empty
+        for name, dtype in _label_dtypes([self.columns]).items():
+            out[name] = join_labels(self.columns[name], dtype)
         for name, counts in self.counts.items():
             out[f"offsets_{name}"] = np.concatenate([[0], np.cumsum(counts, dtype=np.int64)])
         return out
+
+
+#: The columns that hold labels, by what they hold (the columns of one share a dtype).
+_LABEL_SIDES = {
+    "the object ids of A": ("labels_a", "pairs_a"),
+    "the segment labels of B": ("labels_b", "pairs_b"),
+    "the labels of A that were linked": ("map_keys",),
+}
+_LABEL_FIELDS = tuple(name for names in _LABEL_SIDES.values() for name in names)
+
+
+def _label_dtypes(chunks: Sequence[dict[str, Any]]) -> dict[str, np.dtype]:
+    """Per label column of some chunks (each column an array, or a list of the frames' arrays):
+    one integer dtype per side that holds every label of that side exactly."""
+    dtypes = {}
+    for what, names in _LABEL_SIDES.items():
+        parts = [
+            part
+            for chunk in chunks
+            for name in names
+            for part in (chunk[name] if isinstance(chunk[name], list) else [chunk[name]])
+        ]
+        dtypes.update(dict.fromkeys(names, label_dtype(parts, what)))
+    return dtypes
 
 
 @dataclass
@@ -199,6 +229,14 @@ class StoredTables:
     def from_chunks(cls, chunks: Sequence[dict[str, np.ndarray]]) -> StoredTables:
         """Join the arrays of consecutive chunks (at least one), as :meth:`FrameTables.arrays`
         gives them."""
+        dtypes = _label_dtypes(chunks)
+        chunks = [
+            {
+                **chunk,
+                **{name: chunk[name].astype(dtype, copy=False) for name, dtype in dtypes.items()},
+            }
+            for chunk in chunks
+        ]
         overlaps = FrameOverlaps.concatenate(
             [
                 FrameOverlaps(

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _table1
+from ._arrays import is_stack, need_pandas
 from ._checks import check_count, check_label, check_nonnegative, check_threshold
 from ._edges import (
     EdgeRecorder,
@@ -52,13 +53,7 @@ _VALUE_COLUMNS = (
 
 
 def _pandas():
-    try:
-        import pandas
-    except ImportError as error:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "segconsist's consistency tables need pandas: pip install 'segconsist[pandas]'"
-        ) from error
-    return pandas
+    return need_pandas("segconsist's consistency tables need pandas")
 
 
 # --------------------------------------------------------------------------------------------
@@ -115,16 +110,6 @@ def border_labels(frame, *, mask=None, background=0):
         raise ValueError("frame must have at least one dimension, got a scalar")
     values = frame[edge_coordinates(frame.shape, mask)]
     return np.unique(values[values != background])
-
-
-def _is_stack(x):
-    # the same notion of "a stack" as overlap_frames: array-like and sliceable, not a list
-    return (
-        not isinstance(x, (list, tuple))
-        and hasattr(x, "shape")
-        and hasattr(x, "dtype")
-        and hasattr(x, "__getitem__")
-    )
 
 
 def _windows(stack, window_bytes=64 << 20):
@@ -345,7 +330,7 @@ def consistency(
     background_a = check_label(background_a, "background_a")
     background_b = check_label(background_b, "background_b")
     options = dict(ignore_a=ignore_a, ignore_b=ignore_b, threads=threads)
-    if isinstance(a, np.ndarray) and _is_stack(b):
+    if isinstance(a, np.ndarray) and is_stack(b):
         # the kernel validates shapes, dtypes and the mask first; then one gather reads the
         # edge pixels of every frame
         fo = overlap_frames(a, b, mask=mask, **options)
@@ -356,10 +341,10 @@ def consistency(
     else:
         # streams, and stacks that are not in memory: the frames pass the recorder on their way
         # to the kernel, so each is read once
-        recorder = EdgeRecorder(background_a, mask if mask is None or _is_stack(mask) else None)
-        masks_follow = mask is not None and not _is_stack(mask)
-        frames_a = _windows(a) if _is_stack(a) else a
-        if _is_stack(a) and _is_stack(b):
+        recorder = EdgeRecorder(background_a, mask if mask is None or is_stack(mask) else None)
+        masks_follow = mask is not None and not is_stack(mask)
+        frames_a = _windows(a) if is_stack(a) else a
+        if is_stack(a) and is_stack(b):
             b = _windows(b)
         fo = overlap_frames(
             recorder.frames_of(frames_a, masks_follow=masks_follow),

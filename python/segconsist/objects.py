@@ -383,7 +383,8 @@ class ObjectsOfA:
         keys, first = np.unique(instances.ravel(), return_index=True)
         ids = linked.ravel()[first].astype(np.int64)
         keep = keys != 0
-        return self._mark_ignored(linked, ignored), (keys[keep].astype(np.int64), ids[keep])
+        # keys keep A's dtype: a uint64 label above 2**63 - 1 has no int64 form
+        return self._mark_ignored(linked, ignored), (keys[keep], ids[keep])
 
     def objects(self, raw: np.ndarray) -> np.ndarray:
         """A frame's objects without the link mapping (a plain function of the frame for the
