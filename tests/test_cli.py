@@ -479,7 +479,7 @@ def test_one_run_at_a_time_per_folder(tmp_path, folders):
     out = tmp_path / "out"
     out.mkdir()
     with open(out / LOCK, "a") as handle:
-        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.lockf(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         done = run_process("compare", a_folder, b_folder, "--out", out, expect=1)
     assert "another segconsist run is writing to this folder" in done.stderr
     run_process("compare", a_folder, b_folder, "--out", out, *FAST, expect=0)

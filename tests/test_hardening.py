@@ -4,6 +4,13 @@ workers, the size of the drawing pool, huge windows, and the messages of bad inp
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -14,7 +21,11 @@ pytest.importorskip("tqdm")
 tifffile = pytest.importorskip("tifffile")
 
 import segconsist  # noqa: E402
+from jobdata import outputs_equal, traffic, write_folder  # noqa: E402
 from segconsist import cli  # noqa: E402
+from segconsist.overlap import usable_cores  # noqa: E402
+
+FAULTS = os.path.join(os.path.dirname(__file__), "faults.py")
 
 # ----------------------------------------------------------------------------------------------
 # uint64 labels of 2**63 and more keep their ids in every table
@@ -167,3 +178,186 @@ def test_consistency_of_readers_that_refill_one_buffer(with_masks):
     got = segconsist.consistency(_refilling(list(a)), _refilling(list(b)), mask=mask_stream).table
     pd.testing.assert_frame_equal(got, want)
     assert got["touches_border"].any() and not got["touches_border"].all()
+
+
+# ----------------------------------------------------------------------------------------------
+# kill -9 while the report is drawn: the lock dies with its owner, and so do the workers
+
+
+def _processes_naming(text: str) -> list[int]:
+    """Live processes whose command line contains ``text`` (forked workers share their parent's
+    command line)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if text in cmdline and state != "Z":
+            found.append(int(entry.name))
+    return found
+
+
+def _compare_command(a_folder, b_folder, out, *, faults=()):
+    args = ["compare", str(a_folder), str(b_folder), "--out", str(out), "--threads", "2"]
+    args += ["--review-crops", "2", "--crops-per-stretch", "1"]
+    if faults:
+        return [sys.executable, FAULTS, *faults, "--", *args]
+    return [sys.executable, "-m", "segconsist", *args]
+
+
+@pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="lists processes in /proc")
+@pytest.mark.skipif(usable_cores() < 2, reason="the curves are drawn in workers on 2+ cores")
+def test_kill_9_while_drawing_leaves_no_lock_and_no_workers(tmp_path):
+    a, b = traffic(n_frames=12)
+    a_folder = write_folder(tmp_path / "a", a, "png16")
+    b_folder = write_folder(tmp_path / "b", b, "png16")
+    reference = tmp_path / "reference"
+    subprocess.run(
+        _compare_command(a_folder, b_folder, reference),
+        check=True,
+        timeout=300,
+        capture_output=True,
+    )
+
+    out = tmp_path / "killed"
+    process = subprocess.Popen(
+        _compare_command(a_folder, b_folder, out, faults=["--curve-delay", "5"]),
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        for line in process.stderr:
+            if "writing tables, figures and the report" in line:
+                break
+        deadline = time.monotonic() + 60
+        workers: list[int] = []
+        while not workers and time.monotonic() < deadline:  # each curve waits 5 s first
+            time.sleep(0.2)
+            workers = [pid for pid in _processes_naming(str(out)) if pid != process.pid]
+        assert workers, "the curves were not drawn in worker processes"
+        time.sleep(0.5)
+        process.kill()
+        process.wait(timeout=30)
+        deadline = time.monotonic() + 10
+        while _processes_naming(str(out)) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _processes_naming(str(out)) == [], "workers outlived the killed run"
+    finally:
+        for pid in _processes_naming(str(out)):
+            os.kill(pid, signal.SIGKILL)
+        process.stderr.close()
+
+    rerun = subprocess.run(
+        _compare_command(a_folder, b_folder, out), capture_output=True, text=True, timeout=300
+    )
+    assert "another segconsist run" not in rerun.stderr
+    assert rerun.returncode == 0, rerun.stderr
+    assert "resuming" not in rerun.stderr  # every chunk was kept: only the report is drawn
+    outputs_equal(reference, out)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="fork")
+def test_the_folder_lock_dies_with_its_owner_not_with_its_children(tmp_path):
+    # The owner forks a child that lives on, then dies by SIGKILL: the folder is free at once.
+    script = f"""
+import os, signal, sys, time
+from pathlib import Path
+from segconsist._journal import OutputFolder
+folder = OutputFolder(Path({str(tmp_path / "out")!r}))
+folder.lock()
+child = os.fork()
+if child == 0:
+    time.sleep(60)
+    os._exit(0)
+Path({str(tmp_path / "child")!r}).write_text(str(child))
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+    done = subprocess.run([sys.executable, "-c", script], stdin=subprocess.DEVNULL, timeout=60)
+    assert done.returncode == -signal.SIGKILL
+    child = int((tmp_path / "child").read_text())
+    try:
+        os.kill(child, 0)  # the child still lives
+        from segconsist._journal import OutputFolder
+
+        folder = OutputFolder(tmp_path / "out")
+        folder.lock()
+        with pytest.raises(segconsist.ComparisonError, match="another segconsist run"):
+            OutputFolder(tmp_path / "out").lock()  # two calls of one process are kept apart too
+        folder.unlock()
+        again = OutputFolder(tmp_path / "out")
+        again.lock()
+        again.unlock()
+    finally:
+        os.kill(child, signal.SIGKILL)
+
+
+# ----------------------------------------------------------------------------------------------
+# --threads N: as many drawing processes as there is work and cores, never more
+
+
+def test_the_drawing_pool_is_sized_by_the_work_and_the_cores(tmp_path, monkeypatch):
+    import concurrent.futures
+
+    sizes = []
+    pool = concurrent.futures.ProcessPoolExecutor
+
+    def recording_pool(*args, **kwargs):
+        sizes.append(kwargs["max_workers"])
+        return pool(*args, **kwargs)
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", recording_pool)
+    a, b = traffic(n_frames=8)  # three objects: three curves
+    options = dict(progress=False, review_crops=1, crops_per_stretch=1)
+    segconsist.compare(a, b, out=tmp_path / "three", threads=24, **options)
+    assert len(sizes) <= 1 and all(2 <= size <= min(3, usable_cores()) for size in sizes)
+    if usable_cores() >= 2:
+        assert sizes, "three curves on several cores are drawn in worker processes"
+    sizes.clear()
+    segconsist.compare(a, b, out=tmp_path / "one", threads=24, object_figures=1, **options)
+    assert sizes == []  # one curve: drawn here, no process forked
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+@pytest.mark.parametrize("prctl", [True, False])
+def test_a_drawing_worker_ends_when_its_parent_is_killed(tmp_path, prctl):
+    # Without prctl (not Linux) a thread watches the parent instead.
+    script = f"""
+import ctypes, os, signal, time
+from pathlib import Path
+from segconsist import report
+if not {prctl!r}:
+    def no_libc(*args, **kwargs):
+        raise OSError("no prctl here")
+    ctypes.CDLL = no_libc
+parent = os.getpid()
+child = os.fork()
+if child == 0:
+    report._start_worker(None, False, parent)
+    time.sleep(60)
+    os._exit(0)
+Path({str(tmp_path / "child")!r}).write_text(str(child))
+time.sleep(0.5)
+os.kill(parent, signal.SIGKILL)
+"""
+    done = subprocess.run([sys.executable, "-c", script], stdin=subprocess.DEVNULL, timeout=60)
+    assert done.returncode == -signal.SIGKILL
+    child = int((tmp_path / "child").read_text())
+    deadline = time.monotonic() + 10
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    if _alive(child):
+        os.kill(child, signal.SIGKILL)
+        pytest.fail("the worker outlived its parent")

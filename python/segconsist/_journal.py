@@ -275,6 +275,23 @@ class StoredTables:
 # ----------------------------------------------------------------------------------------------
 # The folder
 
+#: The folder locks this process holds: lock file -> descriptor. A POSIX record lock belongs to
+#: its process and is never inherited by fork, so a killed run's drawing workers cannot keep it;
+#: but it does not keep two calls of one process apart, which this table does.
+_HELD_LOCKS: dict[str, int] = {}
+
+
+def _close_held_locks() -> None:
+    # In a forked child: its copies of the descriptors (it holds no lock through them).
+    for descriptor in _HELD_LOCKS.values():
+        with contextlib.suppress(OSError):
+            os.close(descriptor)
+    _HELD_LOCKS.clear()
+
+
+if hasattr(os, "register_at_fork"):  # not on Windows, which has no fork
+    os.register_at_fork(after_in_child=_close_held_locks)
+
 
 class OutputFolder:
     """DIR, its manifest (the journal of finished chunks) and the lock that keeps runs apart."""
@@ -329,26 +346,40 @@ class OutputFolder:
         return "resume"
 
     def lock(self) -> None:
+        """Take the folder's lock: an OS lock on ``.segconsist.lock`` held by this process only.
+
+        It ends with the process however that ends (kill -9 included), and no forked child
+        (the drawing workers) holds it.
+        """
         self.path.mkdir(parents=True, exist_ok=True)
-        handle = open(self.path / LOCK, "a+")
+        name = os.path.realpath(self.path / LOCK)
+        busy = ComparisonError(
+            f"--out {self.path}: another segconsist run is writing to this folder"
+        )
+        if name in _HELD_LOCKS:
+            raise busy
         try:
             import fcntl
-        except ImportError:  # pragma: no cover - not POSIX
-            self._lock = handle
-            return
-        try:
-            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            raise ComparisonError(
-                f"--out {self.path}: another segconsist run is writing to this folder"
-            ) from None
-        self._lock = handle
+        except ImportError:  # pragma: no cover - not POSIX: runs are kept apart in-process only
+            fcntl = None
+        descriptor = os.open(name, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+        if fcntl is not None:
+            try:
+                fcntl.lockf(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                os.close(descriptor)
+                raise busy from None
+        _HELD_LOCKS[name] = descriptor
+        self._lock = (name, descriptor, os.getpid())
 
     def unlock(self) -> None:
-        if self._lock is not None:
-            self._lock.close()
-            self._lock = None
+        if self._lock is None:
+            return
+        name, descriptor, owner = self._lock
+        self._lock = None
+        if owner == os.getpid():  # in a forked child the descriptor was closed at the fork
+            del _HELD_LOCKS[name]
+            os.close(descriptor)
 
     def clear(self) -> None:
         """Remove what segconsist wrote here before (never anything else)."""

@@ -172,7 +172,8 @@ def write_outputs(
     info : dict
         About the run, for the report: title, a, b, command, version, frames, notes, ...
     workers : int, default 1
-        Processes that draw the curves (matplotlib draws in one thread per process).
+        At most this many processes draw the curves (matplotlib draws in one thread per
+        process); never more than the usable cores or the curves to draw.
     quiet : bool, default False
         No progress bar.
 
@@ -238,7 +239,7 @@ def write_outputs(
     total = len(curve_jobs) + sum(len(drawn) for drawn in by_frame.values())
     bar = _progress(total, "figures", quiet)
     try:
-        with _CurvePainter(consistency, workers=workers) as painter:
+        with _CurvePainter(consistency, workers=workers, jobs=len(curve_jobs)) as painter:
             for obj, name in curve_jobs:
                 painter.submit((str(folder / name), obj, threshold, min_frames), bar)
             # While the workers draw: the tables, then the crops.
@@ -293,7 +294,7 @@ def write_outputs(
 _worker_consistency: Any = None
 
 
-def _start_worker(consistency: Any, in_process: bool = False) -> None:
+def _start_worker(consistency: Any, in_process: bool = False, parent: int | None = None) -> None:
     global _worker_consistency
     _worker_consistency = consistency
     if not in_process:
@@ -303,6 +304,40 @@ def _start_worker(consistency: Any, in_process: bool = False) -> None:
         # it as KeyboardInterrupt would print a traceback. A handler inherited by fork goes too.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        _die_with_parent(parent)
+
+
+def _die_with_parent(parent: int | None) -> None:
+    """End this worker when the process that forked it ends, even by SIGKILL.
+
+    A killed parent never shuts its pool down, and a worker waiting for its next job would
+    wait forever. Linux kills the worker itself (``PR_SET_PDEATHSIG``); elsewhere a thread
+    watches for the worker being handed to another parent.
+    """
+    import signal
+
+    if parent is None:
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        watched = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux
+        watched = False
+    if os.getppid() != parent:  # the parent died before the watch began
+        os._exit(1)
+    if watched:
+        return
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="segconsist-parent-watch", daemon=True).start()
 
 
 def _draw_curve(job: tuple[str, int, float, int]) -> None:
@@ -332,14 +367,21 @@ def _warm_up_matplotlib() -> None:
 
 
 class _CurvePainter:
-    """Draws curves in a pool of forked processes (a few jobs in flight), or here."""
+    """Draws curves in a pool of forked processes (a few jobs in flight), or here.
 
-    def __init__(self, consistency: Any, *, workers: int):
+    At most ``workers`` processes, never more than the usable cores or the ``jobs`` to draw;
+    with one, the curves are drawn in this process.
+    """
+
+    def __init__(self, consistency: Any, *, workers: int, jobs: int):
         import multiprocessing
+
+        from .overlap import usable_cores
 
         self.consistency = consistency
         self.pool = None
         self.pending: dict[Any, Any] = {}
+        workers = min(workers, usable_cores(), jobs)
         if workers > 1 and "fork" in multiprocessing.get_all_start_methods():
             import concurrent.futures
 
@@ -349,7 +391,7 @@ class _CurvePainter:
                 max_workers=workers,
                 mp_context=multiprocessing.get_context("fork"),
                 initializer=_start_worker,
-                initargs=(consistency,),
+                initargs=(consistency, False, os.getpid()),
             )
         else:
             _start_worker(consistency, in_process=True)
