@@ -361,3 +361,69 @@ os.kill(parent, signal.SIGKILL)
     if _alive(child):
         os.kill(child, signal.SIGKILL)
         pytest.fail("the worker outlived its parent")
+
+
+# ----------------------------------------------------------------------------------------------
+# classify(window=W): the cost does not grow with W
+
+
+def _classify_scene(seed=0, n_frames=30):
+    """Objects that come and go (gaps in their tracks), with speeds, some missing."""
+    rng = np.random.default_rng(seed)
+    a = np.zeros((n_frames, 12, 12), np.uint8)
+    b = rng.integers(0, 3, a.shape).astype(np.uint8)
+    rows = []
+    for t in range(n_frames):
+        for obj in range(1, 4):
+            if rng.random() < 0.8:
+                size = int(rng.integers(1, 4))
+                top = 3 * obj - 2
+                a[t, top : top + size, 1 : 1 + size + obj] = obj
+                speed = float(rng.choice([0.0, 0.2, 0.6, 1.5, np.nan]))
+                rows.append({"frame": t, "object": obj, "speed": speed})
+    return segconsist.consistency(a, b), pd.DataFrame(rows)
+
+
+def _naive_categories(c, speeds, window, standing_speed=0.5, change=0.25, area_drop=0.3):
+    """Table 1's speed change and area drop, one row at a time over its window of frames."""
+    table = c.table
+    speed = table.merge(speeds, how="left", on=["frame", "object"])["speed"].to_numpy()
+    frames, objects = table["frame"].to_numpy(), table["object"].to_numpy()
+    area = table["area"].to_numpy().astype(float)
+    half = window // 2
+    speed_change, dropped = [], []
+    for i in range(len(table)):
+        same = objects == objects[i]
+        near = same & (np.abs(frames - frames[i]) <= half)
+        before = same & (frames < frames[i]) & (frames >= frames[i] - window)
+        values = speed[near][~np.isnan(speed[near])]
+        own = speed[i]
+        speed_change.append(np.nan if np.isnan(own) else values.max() - values.min())
+        reference = area[before].max() if before.any() else -np.inf
+        dropped.append(area[i] < (1 - area_drop) * reference)
+    return np.array(speed_change), np.array(dropped)
+
+
+@pytest.mark.parametrize("window", [1, 2, 3, 4, 7, 9, 16, 61, 10**7])
+def test_classify_windows_match_a_row_by_row_reference(window):
+    c, speeds = _classify_scene()
+    classes = c.classify(speeds, window=window)
+    speed_change, dropped = _naive_categories(c, speeds, window)
+    np.testing.assert_allclose(classes["speed_change"].to_numpy(), speed_change, equal_nan=True)
+    assert classes["area_dropped"].tolist() == dropped.tolist()
+
+
+def test_classify_with_a_window_of_ten_million_frames_completes():
+    script = """
+import numpy as np, segconsist
+a = np.zeros((8, 6, 6), np.uint8); a[:, 1:3, 1:3] = 1; a[:, 3:5, 3:5] = 2; a[::3, 0, 0] = 3
+c = segconsist.consistency(a, a)
+speeds = {1: 0.2, 2: 1.0, 3: 0.0}
+huge = c.classify(speeds, window=10**7)
+print(len(c.table), huge.equals(c.classify(speeds, window=17)), len(c.summary(window=10**7)))
+"""
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["19", "True", "6"]

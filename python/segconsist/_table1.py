@@ -102,15 +102,42 @@ def _speed_from_mapping(table, speed):
     return pd.concat(parts, ignore_index=True)
 
 
-def _neighbours(objects, frame_index, offset, reach):
-    """Rows ``offset`` positions away that hold the same object within ``reach`` frames."""
+def _window_rows(objects, frame_index, before, after):
+    """Per row, the rows [start, stop) of the same object whose frames lie within ``before``
+    frames before it and ``after`` frames after it (rows sorted by object, then frame)."""
     n = objects.size
-    rows = np.arange(max(0, -offset), min(n, n - offset))
-    other = rows + offset
-    same = (objects[other] == objects[rows]) & (
-        np.abs(frame_index[other] - frame_index[rows]) <= reach
-    )
-    return other[same], rows[same]
+    group = np.zeros(n, dtype=np.int64)
+    if n:
+        group[1:] = np.cumsum(objects[1:] != objects[:-1])
+    span = np.int64(frame_index.max() + 1) if n else np.int64(1)
+    # one sorted key per row; a window never reaches past its object's frames [0, span)
+    key = group * span + frame_index
+    first = group * span + np.maximum(frame_index - min(before, int(span)), 0)
+    last = group * span + np.minimum(frame_index + min(after, int(span)), span - 1)
+    return np.searchsorted(key, first, "left"), np.searchsorted(key, last, "right")
+
+
+def _window_reduce(values, starts, stops, ufunc, empty):
+    """``ufunc.reduce(values[start:stop])`` for every window (``empty`` where it is empty).
+
+    A sparse table of reductions over runs of 2**k rows answers every window with two of them,
+    so the cost is O(n log n) whatever the windows' length (``ufunc`` must be idempotent:
+    max, min, fmax, fmin).
+    """
+    out = np.full(values.size, empty, dtype=np.float64)
+    lengths = stops - starts
+    rows = np.flatnonzero(lengths > 0)
+    if rows.size == 0:
+        return out
+    level = np.floor(np.log2(lengths[rows])).astype(np.int64)
+    runs = values.astype(np.float64)
+    for k in range(int(level.max()) + 1):
+        if k:
+            step = 1 << (k - 1)
+            runs = ufunc(runs[:-step], runs[step:])  # runs[i]: rows i .. i + 2**k - 1
+        at = rows[level == k]
+        out[at] = ufunc(runs[starts[at]], runs[stops[at] - (1 << k)])
+    return out
 
 
 def categories(
@@ -129,23 +156,16 @@ def categories(
     speed_s = speeds[order]
     area_s = table["area"].to_numpy()[order].astype(np.float64)
 
-    # Windows over the rows of one object: rows are sorted by (object, frame) and frames are
-    # unique per object, so every frame within h frames lies within h rows.
+    # Windows over the rows of one object (sorted by object, then frame): the centred window
+    # of the speed change, and the preceding `window` frames of the area drop.
     half = window // 2
-    high = speed_s.copy()
-    low = speed_s.copy()
-    for offset in range(-half, half + 1):
-        if offset == 0:
-            continue
-        other, same = _neighbours(objects, frame_index, offset, half)
-        high[same] = np.fmax(high[same], speed_s[other])
-        low[same] = np.fmin(low[same], speed_s[other])
+    starts, stops = _window_rows(objects, frame_index, half, half)
+    high = _window_reduce(speed_s, starts, stops, np.fmax, np.nan)
+    low = _window_reduce(speed_s, starts, stops, np.fmin, np.nan)
     speed_change = np.where(np.isnan(speed_s), np.nan, high - low)
 
-    reference = np.full(n, -np.inf)
-    for lag in range(1, window + 1):
-        other, same = _neighbours(objects, frame_index, -lag, window)
-        reference[same] = np.maximum(reference[same], area_s[other])
+    starts, _ = _window_rows(objects, frame_index, window, 0)
+    reference = _window_reduce(area_s, starts, np.arange(n), np.maximum, -np.inf)
     dropped_s = area_s < (1.0 - area_drop) * reference
 
     slow_s = speed_s < standing_speed
