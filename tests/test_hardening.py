@@ -427,3 +427,85 @@ print(len(c.table), huge.equals(c.classify(speeds, window=17)), len(c.summary(wi
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["19", "True", "6"]
+
+
+# ----------------------------------------------------------------------------------------------
+# Messages that say what is wrong; nothing accepted silently
+
+
+def test_an_empty_stack_gives_an_empty_result():
+    empty = np.zeros((0, 4, 5), np.uint16)
+    for mask in (None, np.ones((4, 5), bool), np.ones((0, 4, 5), bool)):
+        c = segconsist.consistency(empty, empty, mask=mask)
+        assert len(c.table) == 0 and c.n_frames == 0
+        assert c.summary().loc["total", "n_frames"] == 0
+    da = pytest.importorskip("dask.array")
+    on_dask = pytest.importorskip("segconsist.dask")
+    lazy = da.from_array(empty)
+    assert len(on_dask.consistency(lazy, lazy).table) == 0
+
+
+def _one_object():
+    a = np.zeros((3, 4, 4), np.uint8)
+    a[:, 1:3, 1:3] = 1
+    return segconsist.consistency(a, a)
+
+
+@pytest.mark.parametrize(
+    "speed, message",
+    [
+        ({1: None}, r"object 1: .*a number.*got None"),
+        ({1: "abc"}, r"object 1: .*a number.*got 'abc'"),
+        ({1: [0.1, "x", 0.2]}, r"object 1: .*numbers.*'x'"),
+        ({1: -1.0}, r"object 1 at frame 0: -1\.0.*not negative"),
+    ],
+)
+def test_speeds_that_are_not_speeds_are_named(speed, message):
+    c = _one_object()
+    with pytest.raises((TypeError, ValueError), match=message):
+        c.classify(speed)
+
+
+def test_speed_tables_with_bad_frames_or_no_match_are_refused_or_warned():
+    c = _one_object()
+    fractional = pd.DataFrame({"frame": [0.9], "object": [1], "speed": [0.1]})
+    with pytest.raises(ValueError, match=r"whole frame numbers.*0\.9"):
+        c.classify(fractional)
+    text = pd.DataFrame({"frame": [0], "object": [1], "speed": ["fast"]})
+    with pytest.raises(TypeError, match=r"object 1 at frame 0.*'fast'"):
+        c.classify(text)
+    elsewhere = pd.DataFrame({"frame": [7, 8], "object": [5, 1], "speed": [0.1, 0.2]})
+    with pytest.warns(UserWarning, match=r"none of the 2 speeds.*frames 0 to 2.*objects 1"):
+        c.classify(elsewhere)
+    integral = pd.DataFrame({"frame": [0.0, 1.0], "object": [1, 1], "speed": [0.1, 0.2]})
+    assert c.classify(integral)["speed"].tolist()[:2] == [0.1, 0.2]
+
+
+def test_frame_numbers_beyond_int64_are_refused():
+    a = np.zeros((3, 4, 4), np.uint8)
+    with pytest.raises(ValueError, match=r"frame_numbers.*18446744073709551615"):
+        segconsist.consistency(a, a, frame_numbers=np.array([0, 1, 2**64 - 1], np.uint64))
+    with pytest.raises(ValueError, match=r"frame_numbers.*18446744073709551615"):
+        segconsist.consistency(a, a, frame_numbers=[0, 1, 2**64 - 1])
+
+
+def test_disk_full_names_the_file_being_written(tmp_path, monkeypatch, capsys):
+    import errno
+
+    from segconsist import _journal
+
+    def full(path, arrays):
+        with open(path, "wb") as handle:
+            handle.write(b"PK")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(_journal, "save_arrays", full)
+    a, b = traffic(n_frames=4)
+    a_folder = write_folder(tmp_path / "a", a, "png16")
+    b_folder = write_folder(tmp_path / "b", b, "png16")
+    out = tmp_path / "out"
+    assert cli.main(["compare", str(a_folder), str(b_folder), "--out", str(out), "--quiet"]) == 1
+    message = capsys.readouterr().err
+    assert "No space left on device" in message
+    assert str(out / "parts" / "part-000000.npz") in message
+    assert not list((out / "parts").glob("*.tmp-*"))

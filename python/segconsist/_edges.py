@@ -50,12 +50,17 @@ def edge_coordinates(frame_shape, mask):
     return np.nonzero(valid & ~interior(valid, lead=0))
 
 
+def _per_frame(stack):
+    """A (T, ...) array as (T, pixels); reshape(T, -1) cannot tell the pixels when T is 0."""
+    return stack.reshape(stack.shape[0], int(np.prod(stack.shape[1:], dtype=np.int64)))
+
+
 def stack_edge_labels(a, mask, background):
     """(frame index, label) of every edge pixel of a (T, ...) stack that is not background.
 
     Reads only the edge pixels (a few thousand per frame) of all frames at once.
     """
-    n_frames, frame_shape = a.shape[0], a.shape[1:]
+    frame_shape = a.shape[1:]
     if mask is not None and np.ndim(mask) == a.ndim:
         # a mask per frame: its edge differs per frame, found in one pass over the boolean mask
         # (never over the labels)
@@ -73,12 +78,12 @@ def stack_edge_labels(a, mask, background):
             for end in (0, -1):
                 index = [slice(None)] * a.ndim
                 index[axis] = end
-                faces.append(a[tuple(index)].reshape(n_frames, -1))
+                faces.append(_per_frame(a[tuple(index)]))
         values = np.concatenate(faces, axis=1)
     else:
         coordinates = edge_coordinates(frame_shape, mask)
         if a.flags.c_contiguous:
-            flat = a.reshape(n_frames, -1)
+            flat = _per_frame(a)
             values = np.take(flat, np.ravel_multi_index(coordinates, frame_shape), axis=1)
         else:
             values = a[(slice(None), *coordinates)]
@@ -159,7 +164,7 @@ def border_edge_labels(block, block_id, block_counts):
             if on_border and block.shape[axis]:
                 index = [slice(None)] * block.ndim
                 index[axis] = end
-                faces.append(block[tuple(index)].reshape(block.shape[0], -1))
+                faces.append(_per_frame(block[tuple(index)]))
     if not faces:
         return np.zeros(0, np.int64), block.reshape(-1)[:0]
     values = np.concatenate(faces, axis=1)

@@ -47,10 +47,14 @@ def speed_per_row(table, speed):
             "speed must be None, a DataFrame (frame, object, speed), a Series indexed by "
             f"(frame, object), or a mapping object -> speeds; got {type(speed).__name__}"
         )
-    try:
-        values = np.asarray(long["speed"], dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"speeds must be numbers, got dtype {long['speed'].dtype}") from None
+    values = _numbers(long)
+    negative = np.flatnonzero(values < 0)
+    if negative.size:
+        raise ValueError(
+            f"speed of {_where(long, negative[0])}: {values[negative[0]].item()!r} pixels per "
+            "frame; a speed is a magnitude, not negative (give the norm of a velocity)"
+        )
+    frame_numbers = _frame_numbers(long["frame"])
     if long.duplicated(["frame", "object"]).any():
         raise ValueError("speed gives more than one value for some (frame, object)")
     keys = pd.DataFrame(
@@ -61,13 +65,77 @@ def speed_per_row(table, speed):
     )
     long = pd.DataFrame(
         {
-            "frame": np.asarray(long["frame"]).astype(np.int64),
+            "frame": frame_numbers,
             "object": np.asarray(long["object"]).astype(np.int64),
             "speed": values,
         }
     )
     merged = keys.merge(long, how="left", on=["frame", "object"])
+    if len(long) and not keys.merge(long, on=["frame", "object"]).shape[0]:
+        import warnings
+
+        frames = table["frame"].to_numpy()
+        shown = ", ".join(str(obj) for obj in np.unique(table["object"].to_numpy())[:5])
+        span = f"frames {frames.min()} to {frames.max()}" if frames.size else "no frames"
+        warnings.warn(
+            f"none of the {len(long)} speeds matches a (frame, object) of the table ({span}, "
+            f"objects {shown}{', ...' if table['object'].nunique() > 5 else ''}): check the "
+            "frame numbers and object ids of the speeds",
+            UserWarning,
+            stacklevel=4,
+        )
     return merged["speed"].to_numpy(dtype=np.float64, na_value=np.nan)
+
+
+def _where(long, k):
+    return f"object {long['object'].iloc[k]} at frame {long['frame'].iloc[k]}"
+
+
+def _numbers(long):
+    """The speeds as float64, or a TypeError naming the first entry that is not a number."""
+    column = long["speed"]
+    try:
+        return np.asarray(column, dtype=np.float64)
+    except (TypeError, ValueError):
+        pass
+    for k, value in enumerate(column):
+        try:
+            float(value)
+        except (TypeError, ValueError):
+            raise TypeError(
+                f"speed of {_where(long, k)}: speeds must be numbers, got {value!r}"
+            ) from None
+    raise TypeError(f"speeds must be numbers, got dtype {column.dtype}")  # pragma: no cover
+
+
+def _frame_numbers(frames):
+    """The speeds' frame numbers as int64: whole numbers only (3.0 is frame 3, 0.9 is no frame)."""
+    frames = np.asarray(frames)
+    if frames.dtype.kind in "iub":
+        return frames.astype(np.int64)
+    try:
+        as_float = frames.astype(np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"speed frame numbers must be integers, got dtype {frames.dtype}") from None
+    bad = np.flatnonzero(~np.isfinite(as_float) | (as_float != np.round(as_float)))
+    if bad.size:
+        raise ValueError(
+            f"speed frame numbers must be whole frame numbers, got {frames[bad[0]].item()!r}"
+        )
+    return as_float.astype(np.int64)
+
+
+def _one(obj, value) -> float:
+    """One speed for a whole track."""
+    try:
+        if not isinstance(value, (str, bytes)):
+            return float(value)
+    except (TypeError, ValueError):
+        pass
+    raise TypeError(
+        f"speed for object {obj!r}: expected a number (one speed for the whole track), a "
+        f"Series or dict keyed by frame, or one value per frame; got {value!r}"
+    )
 
 
 def _speed_from_mapping(table, speed):
@@ -84,10 +152,16 @@ def _speed_from_mapping(table, speed):
         elif np.ndim(values) == 0:
             # one speed for the whole track (e.g. a parked car)
             own = frames[objects == obj]
-            part = pd.DataFrame({"frame": own, "speed": np.full(own.size, float(values))})
+            part = pd.DataFrame({"frame": own, "speed": np.full(own.size, _one(obj, values))})
         else:
             own = frames[objects == obj]
-            values = np.asarray(values, dtype=np.float64)
+            try:
+                values = np.asarray(values, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise TypeError(
+                    f"speed for object {obj!r}: expected numbers, one per frame of the object, "
+                    f"got {list(values)[:5]!r}"
+                ) from None
             if values.shape != own.shape:
                 raise ValueError(
                     f"speed for object {obj!r} has {values.size} values, the object is "

@@ -21,7 +21,13 @@ import numpy as np
 
 from . import _table1
 from ._arrays import is_stack, need_pandas
-from ._checks import check_count, check_label, check_nonnegative, check_threshold
+from ._checks import (
+    check_count,
+    check_frame_numbers,
+    check_label,
+    check_nonnegative,
+    check_threshold,
+)
 from ._edges import (
     EdgeRecorder,
     border_touch_rows,
@@ -135,20 +141,6 @@ def _frame_count(fo):
 # --------------------------------------------------------------------------------------------
 
 
-def _frame_numbers_argument(frame_numbers, n_frames):
-    if frame_numbers is None:
-        return np.arange(n_frames, dtype=np.int64)
-    numbers_ = np.asarray(frame_numbers)
-    if numbers_.ndim != 1 or numbers_.shape[0] != n_frames:
-        raise ValueError(
-            f"frame_numbers must be one number per frame: got shape {numbers_.shape}, "
-            f"expected ({n_frames},)"
-        )
-    if numbers_.size and not np.issubdtype(numbers_.dtype, np.integer):
-        raise TypeError(f"frame_numbers must be integers, got dtype {numbers_.dtype}")
-    return numbers_.astype(np.int64)
-
-
 def consistency_from_overlaps(
     frame_overlaps,
     *,
@@ -224,7 +216,7 @@ def consistency_from_overlaps(
     background_a = check_label(background_a, "background_a")
     background_b = check_label(background_b, "background_b")
     n_frames = _frame_count(frame_overlaps)
-    frame_numbers = _frame_numbers_argument(frame_numbers, n_frames)
+    frame_numbers = check_frame_numbers(frame_numbers, n_frames)
     touching = border_touch_rows(border_touch, frame_overlaps, n_frames)
     return _result(frame_overlaps, background_a, background_b, frame_numbers, touching, frame_shape)
 
@@ -288,7 +280,8 @@ def consistency(
     Returns
     -------
     Consistency
-        Its :attr:`~Consistency.table` has one row per (frame, object).
+        Its :attr:`~Consistency.table` has one row per (frame, object); empty for no frames
+        (a (0, ...) stack or empty iterables).
 
     Raises
     ------
@@ -356,7 +349,7 @@ def consistency(
         frame_shape = recorder.frame_shape
     n_frames = _frame_count(fo)
     touching = touching_rows(np.asarray(fo.labels_a), np.asarray(fo.label_frames_a), frames, labels)
-    frame_numbers = _frame_numbers_argument(frame_numbers, n_frames)
+    frame_numbers = check_frame_numbers(frame_numbers, n_frames)
     return _result(fo, background_a, background_b, frame_numbers, touching, frame_shape)
 
 
