@@ -47,10 +47,14 @@ def speed_per_row(table, speed):
             "speed must be None, a DataFrame (frame, object, speed), a Series indexed by "
             f"(frame, object), or a mapping object -> speeds; got {type(speed).__name__}"
         )
-    try:
-        values = np.asarray(long["speed"], dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"speeds must be numbers, got dtype {long['speed'].dtype}") from None
+    values = _numbers(long)
+    negative = np.flatnonzero(values < 0)
+    if negative.size:
+        raise ValueError(
+            f"speed of {_where(long, negative[0])}: {values[negative[0]].item()!r} pixels per "
+            "frame; a speed is a magnitude, not negative (give the norm of a velocity)"
+        )
+    frame_numbers = _frame_numbers(long["frame"])
     if long.duplicated(["frame", "object"]).any():
         raise ValueError("speed gives more than one value for some (frame, object)")
     keys = pd.DataFrame(
@@ -61,13 +65,77 @@ def speed_per_row(table, speed):
     )
     long = pd.DataFrame(
         {
-            "frame": np.asarray(long["frame"]).astype(np.int64),
+            "frame": frame_numbers,
             "object": np.asarray(long["object"]).astype(np.int64),
             "speed": values,
         }
     )
     merged = keys.merge(long, how="left", on=["frame", "object"])
+    if len(long) and not keys.merge(long, on=["frame", "object"]).shape[0]:
+        import warnings
+
+        frames = table["frame"].to_numpy()
+        shown = ", ".join(str(obj) for obj in np.unique(table["object"].to_numpy())[:5])
+        span = f"frames {frames.min()} to {frames.max()}" if frames.size else "no frames"
+        warnings.warn(
+            f"none of the {len(long)} speeds matches a (frame, object) of the table ({span}, "
+            f"objects {shown}{', ...' if table['object'].nunique() > 5 else ''}): check the "
+            "frame numbers and object ids of the speeds",
+            UserWarning,
+            stacklevel=4,
+        )
     return merged["speed"].to_numpy(dtype=np.float64, na_value=np.nan)
+
+
+def _where(long, k):
+    return f"object {long['object'].iloc[k]} at frame {long['frame'].iloc[k]}"
+
+
+def _numbers(long):
+    """The speeds as float64, or a TypeError naming the first entry that is not a number."""
+    column = long["speed"]
+    try:
+        return np.asarray(column, dtype=np.float64)
+    except (TypeError, ValueError):
+        pass
+    for k, value in enumerate(column):
+        try:
+            float(value)
+        except (TypeError, ValueError):
+            raise TypeError(
+                f"speed of {_where(long, k)}: speeds must be numbers, got {value!r}"
+            ) from None
+    raise TypeError(f"speeds must be numbers, got dtype {column.dtype}")  # pragma: no cover
+
+
+def _frame_numbers(frames):
+    """The speeds' frame numbers as int64: whole numbers only (3.0 is frame 3, 0.9 is no frame)."""
+    frames = np.asarray(frames)
+    if frames.dtype.kind in "iub":
+        return frames.astype(np.int64)
+    try:
+        as_float = frames.astype(np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"speed frame numbers must be integers, got dtype {frames.dtype}") from None
+    bad = np.flatnonzero(~np.isfinite(as_float) | (as_float != np.round(as_float)))
+    if bad.size:
+        raise ValueError(
+            f"speed frame numbers must be whole frame numbers, got {frames[bad[0]].item()!r}"
+        )
+    return as_float.astype(np.int64)
+
+
+def _one(obj, value) -> float:
+    """One speed for a whole track."""
+    try:
+        if not isinstance(value, (str, bytes)):
+            return float(value)
+    except (TypeError, ValueError):
+        pass
+    raise TypeError(
+        f"speed for object {obj!r}: expected a number (one speed for the whole track), a "
+        f"Series or dict keyed by frame, or one value per frame; got {value!r}"
+    )
 
 
 def _speed_from_mapping(table, speed):
@@ -84,10 +152,16 @@ def _speed_from_mapping(table, speed):
         elif np.ndim(values) == 0:
             # one speed for the whole track (e.g. a parked car)
             own = frames[objects == obj]
-            part = pd.DataFrame({"frame": own, "speed": np.full(own.size, float(values))})
+            part = pd.DataFrame({"frame": own, "speed": np.full(own.size, _one(obj, values))})
         else:
             own = frames[objects == obj]
-            values = np.asarray(values, dtype=np.float64)
+            try:
+                values = np.asarray(values, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise TypeError(
+                    f"speed for object {obj!r}: expected numbers, one per frame of the object, "
+                    f"got {list(values)[:5]!r}"
+                ) from None
             if values.shape != own.shape:
                 raise ValueError(
                     f"speed for object {obj!r} has {values.size} values, the object is "
@@ -102,15 +176,42 @@ def _speed_from_mapping(table, speed):
     return pd.concat(parts, ignore_index=True)
 
 
-def _neighbours(objects, frame_index, offset, reach):
-    """Rows ``offset`` positions away that hold the same object within ``reach`` frames."""
+def _window_rows(objects, frame_index, before, after):
+    """Per row, the rows [start, stop) of the same object whose frames lie within ``before``
+    frames before it and ``after`` frames after it (rows sorted by object, then frame)."""
     n = objects.size
-    rows = np.arange(max(0, -offset), min(n, n - offset))
-    other = rows + offset
-    same = (objects[other] == objects[rows]) & (
-        np.abs(frame_index[other] - frame_index[rows]) <= reach
-    )
-    return other[same], rows[same]
+    group = np.zeros(n, dtype=np.int64)
+    if n:
+        group[1:] = np.cumsum(objects[1:] != objects[:-1])
+    span = np.int64(frame_index.max() + 1) if n else np.int64(1)
+    # one sorted key per row; a window never reaches past its object's frames [0, span)
+    key = group * span + frame_index
+    first = group * span + np.maximum(frame_index - min(before, int(span)), 0)
+    last = group * span + np.minimum(frame_index + min(after, int(span)), span - 1)
+    return np.searchsorted(key, first, "left"), np.searchsorted(key, last, "right")
+
+
+def _window_reduce(values, starts, stops, ufunc, empty):
+    """``ufunc.reduce(values[start:stop])`` for every window (``empty`` where it is empty).
+
+    A sparse table of reductions over runs of 2**k rows answers every window with two of them,
+    so the cost is O(n log n) whatever the windows' length (``ufunc`` must be idempotent:
+    max, min, fmax, fmin).
+    """
+    out = np.full(values.size, empty, dtype=np.float64)
+    lengths = stops - starts
+    rows = np.flatnonzero(lengths > 0)
+    if rows.size == 0:
+        return out
+    level = np.floor(np.log2(lengths[rows])).astype(np.int64)
+    runs = values.astype(np.float64)
+    for k in range(int(level.max()) + 1):
+        if k:
+            step = 1 << (k - 1)
+            runs = ufunc(runs[:-step], runs[step:])  # runs[i]: rows i .. i + 2**k - 1
+        at = rows[level == k]
+        out[at] = ufunc(runs[starts[at]], runs[stops[at] - (1 << k)])
+    return out
 
 
 def categories(
@@ -129,23 +230,16 @@ def categories(
     speed_s = speeds[order]
     area_s = table["area"].to_numpy()[order].astype(np.float64)
 
-    # Windows over the rows of one object: rows are sorted by (object, frame) and frames are
-    # unique per object, so every frame within h frames lies within h rows.
+    # Windows over the rows of one object (sorted by object, then frame): the centred window
+    # of the speed change, and the preceding `window` frames of the area drop.
     half = window // 2
-    high = speed_s.copy()
-    low = speed_s.copy()
-    for offset in range(-half, half + 1):
-        if offset == 0:
-            continue
-        other, same = _neighbours(objects, frame_index, offset, half)
-        high[same] = np.fmax(high[same], speed_s[other])
-        low[same] = np.fmin(low[same], speed_s[other])
+    starts, stops = _window_rows(objects, frame_index, half, half)
+    high = _window_reduce(speed_s, starts, stops, np.fmax, np.nan)
+    low = _window_reduce(speed_s, starts, stops, np.fmin, np.nan)
     speed_change = np.where(np.isnan(speed_s), np.nan, high - low)
 
-    reference = np.full(n, -np.inf)
-    for lag in range(1, window + 1):
-        other, same = _neighbours(objects, frame_index, -lag, window)
-        reference[same] = np.maximum(reference[same], area_s[other])
+    starts, _ = _window_rows(objects, frame_index, window, 0)
+    reference = _window_reduce(area_s, starts, np.arange(n), np.maximum, -np.inf)
     dropped_s = area_s < (1.0 - area_drop) * reference
 
     slow_s = speed_s < standing_speed

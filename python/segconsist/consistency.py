@@ -20,7 +20,14 @@ from __future__ import annotations
 import numpy as np
 
 from . import _table1
-from ._checks import check_count, check_label, check_nonnegative, check_threshold
+from ._arrays import is_stack, need_pandas
+from ._checks import (
+    check_count,
+    check_frame_numbers,
+    check_label,
+    check_nonnegative,
+    check_threshold,
+)
 from ._edges import (
     EdgeRecorder,
     border_touch_rows,
@@ -52,13 +59,7 @@ _VALUE_COLUMNS = (
 
 
 def _pandas():
-    try:
-        import pandas
-    except ImportError as error:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "segconsist's consistency tables need pandas: pip install 'segconsist[pandas]'"
-        ) from error
-    return pandas
+    return need_pandas("segconsist's consistency tables need pandas")
 
 
 # --------------------------------------------------------------------------------------------
@@ -117,16 +118,6 @@ def border_labels(frame, *, mask=None, background=0):
     return np.unique(values[values != background])
 
 
-def _is_stack(x):
-    # the same notion of "a stack" as overlap_frames: array-like and sliceable, not a list
-    return (
-        not isinstance(x, (list, tuple))
-        and hasattr(x, "shape")
-        and hasattr(x, "dtype")
-        and hasattr(x, "__getitem__")
-    )
-
-
 def _windows(stack, window_bytes=64 << 20):
     """The frames of a stack that is not in memory (zarr, HDF5), read a window at a time."""
     shape = tuple(stack.shape)
@@ -148,20 +139,6 @@ def _frame_count(fo):
 # --------------------------------------------------------------------------------------------
 # Public constructors
 # --------------------------------------------------------------------------------------------
-
-
-def _frame_numbers_argument(frame_numbers, n_frames):
-    if frame_numbers is None:
-        return np.arange(n_frames, dtype=np.int64)
-    numbers_ = np.asarray(frame_numbers)
-    if numbers_.ndim != 1 or numbers_.shape[0] != n_frames:
-        raise ValueError(
-            f"frame_numbers must be one number per frame: got shape {numbers_.shape}, "
-            f"expected ({n_frames},)"
-        )
-    if numbers_.size and not np.issubdtype(numbers_.dtype, np.integer):
-        raise TypeError(f"frame_numbers must be integers, got dtype {numbers_.dtype}")
-    return numbers_.astype(np.int64)
 
 
 def consistency_from_overlaps(
@@ -239,7 +216,7 @@ def consistency_from_overlaps(
     background_a = check_label(background_a, "background_a")
     background_b = check_label(background_b, "background_b")
     n_frames = _frame_count(frame_overlaps)
-    frame_numbers = _frame_numbers_argument(frame_numbers, n_frames)
+    frame_numbers = check_frame_numbers(frame_numbers, n_frames)
     touching = border_touch_rows(border_touch, frame_overlaps, n_frames)
     return _result(frame_overlaps, background_a, background_b, frame_numbers, touching, frame_shape)
 
@@ -303,7 +280,8 @@ def consistency(
     Returns
     -------
     Consistency
-        Its :attr:`~Consistency.table` has one row per (frame, object).
+        Its :attr:`~Consistency.table` has one row per (frame, object); empty for no frames
+        (a (0, ...) stack or empty iterables).
 
     Raises
     ------
@@ -345,7 +323,7 @@ def consistency(
     background_a = check_label(background_a, "background_a")
     background_b = check_label(background_b, "background_b")
     options = dict(ignore_a=ignore_a, ignore_b=ignore_b, threads=threads)
-    if isinstance(a, np.ndarray) and _is_stack(b):
+    if isinstance(a, np.ndarray) and is_stack(b):
         # the kernel validates shapes, dtypes and the mask first; then one gather reads the
         # edge pixels of every frame
         fo = overlap_frames(a, b, mask=mask, **options)
@@ -356,10 +334,10 @@ def consistency(
     else:
         # streams, and stacks that are not in memory: the frames pass the recorder on their way
         # to the kernel, so each is read once
-        recorder = EdgeRecorder(background_a, mask if mask is None or _is_stack(mask) else None)
-        masks_follow = mask is not None and not _is_stack(mask)
-        frames_a = _windows(a) if _is_stack(a) else a
-        if _is_stack(a) and _is_stack(b):
+        recorder = EdgeRecorder(background_a, mask if mask is None or is_stack(mask) else None)
+        masks_follow = mask is not None and not is_stack(mask)
+        frames_a = _windows(a) if is_stack(a) else a
+        if is_stack(a) and is_stack(b):
             b = _windows(b)
         fo = overlap_frames(
             recorder.frames_of(frames_a, masks_follow=masks_follow),
@@ -371,7 +349,7 @@ def consistency(
         frame_shape = recorder.frame_shape
     n_frames = _frame_count(fo)
     touching = touching_rows(np.asarray(fo.labels_a), np.asarray(fo.label_frames_a), frames, labels)
-    frame_numbers = _frame_numbers_argument(frame_numbers, n_frames)
+    frame_numbers = check_frame_numbers(frame_numbers, n_frames)
     return _result(fo, background_a, background_b, frame_numbers, touching, frame_shape)
 
 

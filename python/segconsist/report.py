@@ -51,11 +51,17 @@ def atomic_path(path: Path, *, durable: bool = True) -> Iterator[Path]:
     path = Path(path)
     tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
     try:
-        yield tmp
-        if durable:
-            with open(tmp, "rb+") as handle:
-                os.fsync(handle.fileno())
-        os.replace(tmp, path)
+        try:
+            yield tmp
+            if durable:
+                with open(tmp, "rb+") as handle:
+                    os.fsync(handle.fileno())
+            os.replace(tmp, path)
+        except OSError as error:
+            if error.filename is not None or error.errno is None:
+                raise
+            # a failed write (disk full) names no file: name the one being written
+            raise OSError(error.errno, error.strerror, str(path)) from error
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
@@ -160,7 +166,8 @@ def write_outputs(
     info : dict
         About the run, for the report: title, a, b, command, version, frames, notes, ...
     workers : int, default 1
-        Processes that draw the curves (matplotlib draws in one thread per process).
+        At most this many processes draw the curves (matplotlib draws in one thread per
+        process); never more than the usable cores or the curves to draw.
     quiet : bool, default False
         No progress bar (when ``progress`` is not given).
     video : VideoFrames, optional
@@ -354,7 +361,13 @@ _worker_canvas: Any = None
 POOL_MIN_CURVES = 12
 
 
-def _start_worker(consistency: Any, threshold: float, min_frames: int, in_process=False) -> None:
+def _start_worker(
+    consistency: Any,
+    threshold: float,
+    min_frames: int,
+    in_process: bool = False,
+    parent: int | None = None,
+) -> None:
     global _worker_canvas
     from .plot import CurveCanvas
 
@@ -366,6 +379,40 @@ def _start_worker(consistency: Any, threshold: float, min_frames: int, in_proces
         # it as KeyboardInterrupt would print a traceback. A handler inherited by fork goes too.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        _die_with_parent(parent)
+
+
+def _die_with_parent(parent: int | None) -> None:
+    """End this worker when the process that forked it ends, even by SIGKILL.
+
+    A killed parent never shuts its pool down, and a worker waiting for its next job would
+    wait forever. Linux kills the worker itself (``PR_SET_PDEATHSIG``); elsewhere a thread
+    watches for the worker being handed to another parent.
+    """
+    import signal
+
+    if parent is None:
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        watched = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux
+        watched = False
+    if os.getppid() != parent:  # the parent died before the watch began
+        os._exit(1)
+    if watched:
+        return
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="segconsist-parent-watch", daemon=True).start()
 
 
 def _draw_curve(job: tuple[str, int]) -> tuple[int, dict[str, float]]:
@@ -388,18 +435,26 @@ def _warm_up_matplotlib() -> None:
 
 
 class _CurvePainter:
-    """Draws curves in a pool of forked processes (a few jobs in flight), or here."""
+    """Draws curves in a pool of forked processes (a few jobs in flight), or here.
+
+    At most ``workers`` processes, never more than the usable cores or the ``jobs`` to draw,
+    and a pool only for ``POOL_MIN_CURVES`` curves or more; else the curves are drawn in this
+    process.
+    """
 
     def __init__(
         self, consistency: Any, *, threshold: float, min_frames: int, workers: int, jobs: int
     ):
         import multiprocessing
 
+        from .overlap import usable_cores
+
         self.pool = None
         self.pending: dict[Any, Any] = {}
         self.extents: dict[int, dict[str, float]] = {}
         self.setup = (consistency, threshold, min_frames)
         self.started = False
+        workers = min(workers, usable_cores(), jobs)
         use_pool = workers > 1 and jobs >= POOL_MIN_CURVES
         if use_pool and "fork" in multiprocessing.get_all_start_methods():
             import concurrent.futures
@@ -410,7 +465,7 @@ class _CurvePainter:
                 max_workers=workers,
                 mp_context=multiprocessing.get_context("fork"),
                 initializer=_start_worker,
-                initargs=self.setup,
+                initargs=(*self.setup, False, os.getpid()),
             )
 
     def _collect(self, future: Any) -> None:
