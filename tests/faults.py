@@ -8,7 +8,9 @@ process only:
 - ``--crash-after N``: SIGKILL after the N+1-th chunk's temporary file is written, before it
   is renamed into place (so N chunks are whole);
 - ``--chunk-delay S``: sleep S seconds after each chunk (time for a test to send a signal);
-- ``--curve-delay S``: sleep S seconds before drawing each consistency curve.
+- ``--curve-delay S``: sleep S seconds before drawing each consistency curve;
+- ``--pool-min-curves N``: draw the curves in worker processes from N curves on (the job
+  forks workers only for many curves, more than a small test makes).
 
 The production code has no hooks for these; the tests reach the same points by patching.
 """
@@ -30,7 +32,9 @@ def slow_curve(job):
     return _SLOW_CURVE["draw"](job)
 
 
-def install(*, stop_after=None, crash_after=None, chunk_delay=None, curve_delay=None) -> None:
+def install(
+    *, stop_after=None, crash_after=None, chunk_delay=None, curve_delay=None, pool_min_curves=None
+) -> None:
     """Patch segconsist's journal (and report) in this process."""
     from segconsist import _journal, report
 
@@ -58,6 +62,8 @@ def install(*, stop_after=None, crash_after=None, chunk_delay=None, curve_delay=
     if curve_delay:
         _SLOW_CURVE.update(delay=curve_delay, draw=draw_curve)
         report._draw_curve = slow_curve
+    if pool_min_curves is not None:
+        report.POOL_MIN_CURVES = pool_min_curves
 
 
 def main(argv: list[str]) -> int:
@@ -67,6 +73,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--crash-after", type=int)
     parser.add_argument("--chunk-delay", type=float)
     parser.add_argument("--curve-delay", type=float)
+    parser.add_argument("--pool-min-curves", type=int)
     faults = parser.parse_args(argv[:split])
     install(**vars(faults))
     from segconsist import cli

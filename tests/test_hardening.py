@@ -22,7 +22,7 @@ tifffile = pytest.importorskip("tifffile")
 
 import segconsist  # noqa: E402
 from jobdata import outputs_equal, traffic, write_folder  # noqa: E402
-from segconsist import cli  # noqa: E402
+from segconsist import cli, report  # noqa: E402
 from segconsist.overlap import usable_cores  # noqa: E402
 
 FAULTS = os.path.join(os.path.dirname(__file__), "faults.py")
@@ -225,7 +225,9 @@ def test_kill_9_while_drawing_leaves_no_lock_and_no_workers(tmp_path):
 
     out = tmp_path / "killed"
     process = subprocess.Popen(
-        _compare_command(a_folder, b_folder, out, faults=["--curve-delay", "5"]),
+        _compare_command(
+            a_folder, b_folder, out, faults=["--curve-delay", "5", "--pool-min-curves", "1"]
+        ),
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
@@ -311,6 +313,7 @@ def test_the_drawing_pool_is_sized_by_the_work_and_the_cores(tmp_path, monkeypat
         return pool(*args, **kwargs)
 
     monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", recording_pool)
+    monkeypatch.setattr(report, "POOL_MIN_CURVES", 2)  # a pool pays only for many curves
     a, b = traffic(n_frames=8)  # three objects: three curves
     options = dict(progress=False, review_crops=1, crops_per_stretch=1)
     segconsist.compare(a, b, out=tmp_path / "three", threads=24, **options)
