@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from ._arrays import need_pandas
 from ._calibration_report import plot_precision_recall, render_section
 from ._truth import IGNORED, truth_overlaps
 from .consistency import Consistency
@@ -80,13 +81,7 @@ _CURVE_COLUMNS = (
 
 
 def _pandas():
-    try:
-        import pandas
-    except ImportError as error:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "calibration tables need pandas: pip install 'segconsist[pandas]'"
-        ) from error
-    return pandas
+    return need_pandas("calibration tables need pandas")
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from . import _core
+from ._arrays import is_stack, need_pandas
 
 __all__ = ["Overlap", "FrameOverlaps", "overlap", "overlap_frames"]
 
@@ -44,11 +45,7 @@ WINDOW_BYTES = 64 << 20
 
 
 def _pandas():
-    try:
-        import pandas
-    except ImportError as err:  # pragma: no cover - depends on the environment
-        raise ImportError("to_pandas() needs pandas: pip install 'segconsist[pandas]'") from err
-    return pandas
+    return need_pandas("to_pandas() needs pandas")
 
 
 class Overlap:
@@ -573,15 +570,6 @@ def _check_pair(a: np.ndarray, b: np.ndarray, where: str) -> None:
         raise ValueError(f"{where}shapes differ: a has shape {a.shape}, b has shape {b.shape}")
 
 
-def _is_stack(x) -> bool:
-    return (
-        not isinstance(x, (list, tuple))
-        and hasattr(x, "shape")
-        and hasattr(x, "dtype")
-        and hasattr(x, "__getitem__")
-    )
-
-
 def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None) -> FrameOverlaps:
     """Contingency tables of every frame pair of two stacks or two streams of frames.
 
@@ -634,13 +622,13 @@ def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None) -
     threads = _threads(threads)
     ignore_a, ignore_b = _ignore_list(ignore_a, "ignore_a"), _ignore_list(ignore_b, "ignore_b")
     # Per-frame masks from an iterator cannot be sliced like a stack: stream the stacks.
-    mask_streams = mask is not None and not _is_stack(mask) and not isinstance(mask, (list, tuple))
-    if _is_stack(a) and _is_stack(b) and not mask_streams:
+    mask_streams = mask is not None and not is_stack(mask) and not isinstance(mask, (list, tuple))
+    if is_stack(a) and is_stack(b) and not mask_streams:
         return _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads)
-    if _is_stack(a) or _is_stack(b):
+    if is_stack(a) or is_stack(b):
         # A stack next to an iterable (or a mask iterator): iterate the stack's frames too.
-        a = _StackFrames(a) if _is_stack(a) else a
-        b = _StackFrames(b) if _is_stack(b) else b
+        a = _StackFrames(a) if is_stack(a) else a
+        b = _StackFrames(b) if is_stack(b) else b
     return _overlap_streams(a, b, ignore_a, ignore_b, mask, threads)
 
 
@@ -757,7 +745,7 @@ GATHER_BELOW_BYTES = 64 << 10
 
 def _held_safely(x) -> bool:
     """Frames of `x` stay valid after the next frame is read (all of them exist at once)."""
-    return isinstance(x, (list, tuple, _StackFrames)) or _is_stack(x)
+    return isinstance(x, (list, tuple, _StackFrames)) or is_stack(x)
 
 
 def _own(arr: np.ndarray, source: np.ndarray) -> np.ndarray:
@@ -780,7 +768,7 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads, single=False) -> F
     # dimensions and is a stack of masks when it has one more; decided at frame 0.
     shared_mask = None
     masks_iter = None
-    mask_is_array = mask is not None and _is_stack(mask)
+    mask_is_array = mask is not None and is_stack(mask)
     if mask is not None and not mask_is_array:
         if not isinstance(mask, Iterable):
             raise TypeError(
