@@ -7,7 +7,6 @@
 use numpy::{Element, PyArray1, PyReadonlyArrayDyn};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyTuple;
 
 use crate::parallel::{contingency_frames, FramePair};
 use crate::table::{Contingency, Label};
@@ -74,7 +73,7 @@ fn run<'py, T: Label + Element + for<'a> FromPyObject<'a, 'py>>(
     ignore_a: Vec<T>,
     ignore_b: Vec<T>,
     threads: usize,
-) -> PyResult<Bound<'py, PyTuple>> {
+) -> PyResult<FrameTables> {
     let a: Vec<PyReadonlyArrayDyn<'py, T>> = a.extract()?;
     let b: Vec<PyReadonlyArrayDyn<'py, T>> = b.extract()?;
     let masks: Option<Vec<PyReadonlyArrayDyn<'py, bool>>> =
@@ -104,14 +103,56 @@ fn run<'py, T: Label + Element + for<'a> FromPyObject<'a, 'py>>(
     ignore_a.sort_unstable();
     ignore_b.sort_unstable();
     let tables = py.detach(|| contingency_frames(&pairs, &ignore_a, &ignore_b, threads));
-    to_python(py, tables)
+    Ok(to_python(py, tables))
+}
+
+/// The tables of every frame of one kernel call, as flat numpy arrays: `P` pairs,
+/// `A` labels of A and `B` labels of B over `T` frames. Pairs, labels and indices
+/// are frame after frame; indices are global (into the concatenated labels).
+#[pyclass(frozen, get_all, module = "segconsist._core")]
+pub struct FrameTables {
+    /// (P,) label dtype: the A label of each pair, sorted by (a, b) within a frame.
+    pairs_a: Py<PyAny>,
+    /// (P,) label dtype: the B label of each pair.
+    pairs_b: Py<PyAny>,
+    /// (P,) int64: pixels of each pair.
+    intersections: Py<PyAny>,
+    /// (P,) int64: position of each pair's A label in `labels_a`.
+    index_a: Py<PyAny>,
+    /// (P,) int64: position of each pair's B label in `labels_b`.
+    index_b: Py<PyAny>,
+    /// (T + 1,) int64: frame t's pairs are `pair_offsets[t]..pair_offsets[t + 1]`.
+    pair_offsets: Py<PyAny>,
+    /// (A,) label dtype: each frame's sorted labels of A.
+    labels_a: Py<PyAny>,
+    /// (A,) int64: pixels of each label of A.
+    areas_a: Py<PyAny>,
+    /// (T + 1,) int64: offsets of each frame's labels in `labels_a`.
+    label_offsets_a: Py<PyAny>,
+    /// (B,) label dtype: each frame's sorted labels of B.
+    labels_b: Py<PyAny>,
+    /// (B,) int64: pixels of each label of B.
+    areas_b: Py<PyAny>,
+    /// (T + 1,) int64: offsets of each frame's labels in `labels_b`.
+    label_offsets_b: Py<PyAny>,
+}
+
+#[pymethods]
+impl FrameTables {
+    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
+        let len = |x: &Py<PyAny>| x.bind(py).len();
+        Ok(format!(
+            "FrameTables({} frames, {} pairs, {} labels of A, {} of B)",
+            len(&self.pair_offsets)? - 1,
+            len(&self.intersections)?,
+            len(&self.labels_a)?,
+            len(&self.labels_b)?
+        ))
+    }
 }
 
 /// Concatenate per-frame tables into flat arrays with offsets, indices global.
-fn to_python<'py, T: Label + Element>(
-    py: Python<'py>,
-    tables: Vec<Contingency<T>>,
-) -> PyResult<Bound<'py, PyTuple>> {
+fn to_python<T: Label + Element>(py: Python<'_>, tables: Vec<Contingency<T>>) -> FrameTables {
     let n_pairs: usize = tables.iter().map(|t| t.counts.len()).sum();
     let n_a: usize = tables.iter().map(|t| t.labels_a.len()).sum();
     let n_b: usize = tables.iter().map(|t| t.labels_b.len()).sum();
@@ -142,30 +183,30 @@ fn to_python<'py, T: Label + Element>(
         off_a.push(labels_a.len() as i64);
         off_b.push(labels_b.len() as i64);
     }
-    PyTuple::new(
-        py,
-        [
-            PyArray1::from_vec(py, pairs_a).into_any(),
-            PyArray1::from_vec(py, pairs_b).into_any(),
-            PyArray1::from_vec(py, counts).into_any(),
-            PyArray1::from_vec(py, index_a).into_any(),
-            PyArray1::from_vec(py, index_b).into_any(),
-            PyArray1::from_vec(py, pair_offsets).into_any(),
-            PyArray1::from_vec(py, labels_a).into_any(),
-            PyArray1::from_vec(py, areas_a).into_any(),
-            PyArray1::from_vec(py, off_a).into_any(),
-            PyArray1::from_vec(py, labels_b).into_any(),
-            PyArray1::from_vec(py, areas_b).into_any(),
-            PyArray1::from_vec(py, off_b).into_any(),
-        ],
-    )
+    fn array<E: Element>(py: Python<'_>, v: Vec<E>) -> Py<PyAny> {
+        PyArray1::from_vec(py, v).into_any().unbind()
+    }
+    FrameTables {
+        pairs_a: array(py, pairs_a),
+        pairs_b: array(py, pairs_b),
+        intersections: array(py, counts),
+        index_a: array(py, index_a),
+        index_b: array(py, index_b),
+        pair_offsets: array(py, pair_offsets),
+        labels_a: array(py, labels_a),
+        areas_a: array(py, areas_a),
+        label_offsets_a: array(py, off_a),
+        labels_b: array(py, labels_b),
+        areas_b: array(py, areas_b),
+        label_offsets_b: array(py, off_b),
+    }
 }
 
 /// contingency_frames(dtype, a, b, frames_per_item, frame_len, masks, ignore_a, ignore_b, threads)
 ///
 /// Tables of every frame pair. `a` and `b` are lists of C-contiguous arrays of the
 /// label dtype named by `dtype` ("u8", "i16", ...); item i holds frames_per_item[i]
-/// frames of frame_len pixels. Returns a 12-tuple of flat arrays (see overlap.py).
+/// frames of frame_len pixels. Returns the tables of all frames as a `FrameTables`.
 #[pyfunction]
 #[pyo3(name = "contingency_frames")]
 #[allow(clippy::too_many_arguments)]
@@ -180,7 +221,7 @@ fn py_contingency_frames<'py>(
     ignore_a: &Bound<'py, PyAny>,
     ignore_b: &Bound<'py, PyAny>,
     threads: usize,
-) -> PyResult<Bound<'py, PyTuple>> {
+) -> PyResult<FrameTables> {
     if threads == 0 {
         return Err(Error::Value("threads must be at least 1".into()).into());
     }
@@ -200,6 +241,7 @@ fn py_contingency_frames<'py>(
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(py_contingency_frames, m)?)?;
+    m.add_class::<FrameTables>()?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

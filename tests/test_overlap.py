@@ -1260,7 +1260,7 @@ def _core_call(**overrides):
 def test_core_never_panics_on_inconsistent_arguments():
     """The binding trusts the wrapper, but a wrong call is still an exception, not a panic."""
     a = np.zeros(6, np.uint16)
-    assert _core_call()[2].tolist() == [6]
+    assert _core_call().intersections.tolist() == [6]
     cases = [
         (TypeError, {"dtype": "f32"}),
         (ValueError, {"threads": 0}),
@@ -1360,9 +1360,9 @@ def test_kernel_direct_call_on_a_large_table():
     assert len(want) > 3000
     for threads in (1, 2):
         raw = _core_call(dtype="u32", a=[a], b=[b], frame_len=a.size, threads=threads)
-        np.testing.assert_array_equal(raw[0], want.pairs_a)
-        np.testing.assert_array_equal(raw[1], want.pairs_b)
-        np.testing.assert_array_equal(raw[2], want.intersections)
+        np.testing.assert_array_equal(raw.pairs_a, want.pairs_a)
+        np.testing.assert_array_equal(raw.pairs_b, want.pairs_b)
+        np.testing.assert_array_equal(raw.intersections, want.intersections)
 
 
 # ------------------------------------------------------------------------------ real data

@@ -31,6 +31,8 @@ def _stub_names(tree: ast.Module) -> dict[str, ast.AST]:
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
             names[node.name] = node
         elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            if ast.unparse(node.annotation) == "TypeAlias":
+                continue  # a name for annotations only, not in the module
             names[node.target.id] = node
         elif isinstance(node, ast.Assign):
             for target in node.targets:
@@ -123,30 +125,117 @@ def test_function_signatures_match_the_text_signature():
         assert stub_defaults == module_defaults, f"{node.name}: defaults differ"
 
 
-def test_contingency_frames_returns_what_the_stub_says():
-    node = _stub_names(_stub_module())["contingency_frames"]
-    returns = node.returns
-    assert isinstance(returns, ast.Subscript) and ast.unparse(returns.value) == "tuple"
-    elements = returns.slice.elts if isinstance(returns.slice, ast.Tuple) else [returns.slice]
-    a = np.array([1, 1, 2, 2, 3, 0], np.uint16)
-    # called by keyword with the stub's own parameter names (an unknown one would raise)
+def _aliases(tree: ast.Module) -> dict[str, str]:
+    """The stub's type aliases: name -> the annotation they stand for."""
+    return {
+        node.target.id: ast.unparse(node.value)
+        for node in tree.body
+        if isinstance(node, ast.AnnAssign)
+        and ast.unparse(node.annotation) == "TypeAlias"
+        and isinstance(node.target, ast.Name)
+    }
+
+
+def _class_fields(node: ast.ClassDef) -> dict[str, tuple[str, str]]:
+    """name -> (annotation, the docstring that follows it) of each annotated attribute."""
+    fields = {}
+    body = node.body
+    for k, item in enumerate(body):
+        if isinstance(item, ast.AnnAssign) and isinstance(item.target, ast.Name):
+            doc = ""
+            if k + 1 < len(body) and isinstance(body[k + 1], ast.Expr):
+                value = body[k + 1].value
+                if isinstance(value, ast.Constant) and isinstance(value.value, str):
+                    doc = value.value
+            fields[item.target.id] = (ast.unparse(item.annotation), doc)
+    return fields
+
+
+def _kernel_call(node: ast.FunctionDef, a, b, frames, frame_len, masks=None):
+    """Call contingency_frames by keyword with the stub's own parameter names (an unknown one
+    would raise)."""
     kwargs = {
-        "dtype": "u16",
+        "dtype": {np.dtype(np.uint16): "u16", np.dtype(np.int64): "i64"}[a.dtype],
         "a": [a],
-        "b": [a],
-        "frames_per_item": [1],
-        "frame_len": 6,
-        "masks": None,
+        "b": [b],
+        "frames_per_item": [frames],
+        "frame_len": frame_len,
+        "masks": masks,
         "ignore_a": [],
         "ignore_b": [],
         "threads": 1,
     }
-    stub_params = [p for p, _ in _stub_parameters(node)]
-    out = _core.contingency_frames(**{p: kwargs[p] for p in stub_params})
-    assert isinstance(out, tuple) and len(out) == len(elements)
-    assert all(ast.unparse(e) == "np.ndarray" for e in elements)
-    assert all(isinstance(x, np.ndarray) for x in out)
-    assert out[2].tolist() == [1, 2, 2, 1]  # intersections of (0,0) (1,1) (2,2) (3,3)
+    return _core.contingency_frames(**{p: kwargs[p] for p, _ in _stub_parameters(node)})
+
+
+def test_contingency_frames_returns_what_the_stub_says():
+    tree = _stub_module()
+    names = _stub_names(tree)
+    node = names["contingency_frames"]
+    assert ast.unparse(node.returns) == "FrameTables"
+    a = np.array([1, 1, 2, 2, 3, 0], np.uint16)
+    out = _kernel_call(node, a, a, 1, 6)
+    assert type(out) is _core.FrameTables
+    assert out.intersections.tolist() == [1, 2, 2, 1]  # intersections of (0,0) (1,1) (2,2) (3,3)
+    assert "FrameTables(1 frames, 4 pairs" in repr(out)
+
+
+def test_frame_tables_fields_are_the_stubs_with_their_dtypes_and_shapes():
+    """Every field of the compiled FrameTables is declared in the stub with a docstring that
+    gives its shape, and a real result has the dtype and the shape the stub says."""
+    tree = _stub_module()
+    names = _stub_names(tree)
+    aliases = _aliases(tree)
+    assert set(aliases) == {"Labels", "Int64s"}
+    fields = _class_fields(names["FrameTables"])
+    compiled = {n for n in dir(_core.FrameTables) if not n.startswith("_")}
+    assert set(fields) == compiled
+    assert len(fields) == 12
+    # overlap.py reads the kernel's result by FrameOverlaps' column names
+    assert set(fields) == set(importlib.import_module("segconsist.overlap")._COLUMNS)
+    # two frames of 2 x 3 pixels, int64 labels (some negative), with a mask
+    a = np.array([[[5, 5, -1], [5, 7, 7]], [[0, 0, 0], [0, 0, 3]]], np.int64)
+    b = np.array([[[2, 2, 2], [9, 9, 2]], [[4, 4, 1], [1, 1, 1]]], np.int64)
+    mask = np.ones((2, 2, 3), bool)
+    mask[1, 0, 0] = False
+    node = names["contingency_frames"]
+    out = _kernel_call(node, a.reshape(-1), b.reshape(-1), 2, 6, [mask.reshape(-1)])
+    sizes = {
+        "P": len(out.intersections),
+        "T": 2,
+        "A": len(out.labels_a),
+        "B": len(out.labels_b),
+    }
+    assert sizes == {"P": 8, "T": 2, "A": 5, "B": 4}
+    for name, (annotation, doc) in fields.items():
+        value = getattr(out, name)
+        assert isinstance(value, np.ndarray), name
+        assert annotation in aliases, f"{name}: annotate with Labels or Int64s, not {annotation}"
+        want_dtype = np.dtype(np.int64)  # Int64s, and the labels of this int64 call
+        assert value.dtype == want_dtype, name
+        match = re.match(r"\(([A-Z](?: \+ 1)?),\) (labels|int64): \S", doc)
+        assert match, f"{name}: the docstring must start with its shape and dtype: {doc!r}"
+        shape, kind = match.groups()
+        assert kind == ("labels" if annotation == "Labels" else "int64"), name
+        assert value.shape == (eval(shape, {}, sizes),), name
+    # the content the docstrings describe, for frame 1 (index and offsets are global)
+    p0, p1 = out.pair_offsets[1:3]
+    a0, a1 = out.label_offsets_a[1:3]
+    assert out.labels_a[a0:a1].tolist() == [0, 3]
+    assert out.areas_a[a0:a1].tolist() == [4, 1]
+    assert out.labels_a[out.index_a[p0:p1]].tolist() == out.pairs_a[p0:p1].tolist()
+    assert out.labels_b[out.index_b].tolist() == out.pairs_b.tolist()
+    assert list(zip(out.pairs_a[p0:p1], out.pairs_b[p0:p1], out.intersections[p0:p1])) == [
+        (0, 1, 3),
+        (0, 4, 1),
+        (3, 1, 1),
+    ]
+    # the label dtype follows the call's dtype code
+    u = np.array([1, 2, 2], np.uint16)
+    out16 = _kernel_call(node, u, u, 1, 3)
+    for name, (annotation, _) in fields.items():
+        want = np.uint16 if annotation == "Labels" else np.int64
+        assert getattr(out16, name).dtype == want, name
 
 
 # ------------------------------------------------------------------------- public names

@@ -1,9 +1,51 @@
 # Type stub of the compiled module; tests/test_stub.py checks it against the module.
+#
+# Shapes in the docstrings: one call counts T frames into P pairs, A labels of A and B labels
+# of B in all. "labels" is the label dtype the call was made with (its `dtype` code).
 from collections.abc import Sequence
+from typing import TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 
 __version__: str
+
+#: A 1-d array of the call's label dtype (uint8 ... int64, as named by `dtype`).
+Labels: TypeAlias = npt.NDArray[np.integer]
+#: A 1-d array of counts, indices or offsets.
+Int64s: TypeAlias = npt.NDArray[np.int64]
+
+class FrameTables:
+    """The contingency tables of every frame of one call, as flat 1-d arrays.
+
+    Within a frame, pairs are sorted by (a, b) and labels ascending; frame after frame.
+    Indices are global: they point into the concatenated labels of all frames.
+    """
+
+    pairs_a: Labels
+    """(P,) labels: the A label of each pair."""
+    pairs_b: Labels
+    """(P,) labels: the B label of each pair."""
+    intersections: Int64s
+    """(P,) int64: the pixels of each pair."""
+    index_a: Int64s
+    """(P,) int64: the position of each pair's A label in labels_a."""
+    index_b: Int64s
+    """(P,) int64: the position of each pair's B label in labels_b."""
+    pair_offsets: Int64s
+    """(T + 1,) int64: frame t's pairs are pair_offsets[t]:pair_offsets[t + 1]."""
+    labels_a: Labels
+    """(A,) labels: each frame's sorted distinct labels of A."""
+    areas_a: Int64s
+    """(A,) int64: the pixels of each label of A."""
+    label_offsets_a: Int64s
+    """(T + 1,) int64: frame t's labels of A are label_offsets_a[t]:label_offsets_a[t + 1]."""
+    labels_b: Labels
+    """(B,) labels: each frame's sorted distinct labels of B."""
+    areas_b: Int64s
+    """(B,) int64: the pixels of each label of B."""
+    label_offsets_b: Int64s
+    """(T + 1,) int64: frame t's labels of B are label_offsets_b[t]:label_offsets_b[t + 1]."""
 
 def contingency_frames(
     dtype: str,
@@ -15,17 +57,10 @@ def contingency_frames(
     ignore_a: Sequence[int],
     ignore_b: Sequence[int],
     threads: int,
-) -> tuple[
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-]: ...
+) -> FrameTables:
+    """The tables of every frame pair.
+
+    `a` and `b` are lists of C-contiguous arrays of the label dtype named by `dtype` ("u8",
+    "i16", ...); item i holds frames_per_item[i] frames of frame_len pixels. `masks` is None,
+    one bool frame shared by all frames, or bool arrays laid out like `a`.
+    """

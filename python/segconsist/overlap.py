@@ -12,6 +12,7 @@ in Rust (``segconsist._core``) with the GIL released.
 
 from __future__ import annotations
 
+import inspect
 import itertools
 import numbers
 import os
@@ -384,48 +385,54 @@ def _count(dtype, a_items, b_items, frames_per_item, frame_len, masks, ignore_a,
     )
 
 
+#: The columns of a FrameOverlaps, which the kernel's ``FrameTables`` names alike.
+_COLUMNS = tuple(inspect.signature(FrameOverlaps.__init__).parameters)[1:]
+
+
 class _Assembler:
     """Concatenates the flat tables of successive kernel calls into one FrameOverlaps."""
 
     def __init__(self):
         self.parts = []
 
-    def add(self, raw, dtype_a, dtype_b):
-        raw = list(raw)
-        raw[0] = raw[0].astype(dtype_a, copy=False)
-        raw[6] = raw[6].astype(dtype_a, copy=False)
-        raw[1] = raw[1].astype(dtype_b, copy=False)
-        raw[9] = raw[9].astype(dtype_b, copy=False)
-        self.parts.append(raw)
+    def add(self, tables, dtype_a, dtype_b):
+        columns = {name: getattr(tables, name) for name in _COLUMNS}
+        # Labels come back in the kernel's dtype: give each side its own again.
+        for name in ("pairs_a", "labels_a"):
+            columns[name] = columns[name].astype(dtype_a, copy=False)
+        for name in ("pairs_b", "labels_b"):
+            columns[name] = columns[name].astype(dtype_b, copy=False)
+        self.parts.append(columns)
 
     def result(self, dtype_a, dtype_b) -> FrameOverlaps:
         if not self.parts:
-            empty_a, empty_b = np.zeros(0, dtype_a), np.zeros(0, dtype_b)
-            i64 = np.zeros(0, np.int64)
-            zero = np.zeros(1, np.int64)
-            return FrameOverlaps(
-                empty_a, empty_b, i64, i64, i64, zero, empty_a, i64, zero, empty_b, i64, zero
-            )
+            empty = {"a": np.zeros(0, dtype_a), "b": np.zeros(0, dtype_b)}
+            columns = {name: np.zeros(0, np.int64) for name in _COLUMNS}
+            columns.update(pairs_a=empty["a"], labels_a=empty["a"])
+            columns.update(pairs_b=empty["b"], labels_b=empty["b"])
+            for name in ("pair_offsets", "label_offsets_a", "label_offsets_b"):
+                columns[name] = np.zeros(1, np.int64)
+            return FrameOverlaps(**columns)
         if len(self.parts) == 1:
-            return FrameOverlaps(*self.parts[0])
-        cols = {k: [] for k in range(12)}
+            return FrameOverlaps(**self.parts[0])
+        cols = {name: [] for name in _COLUMNS}
         base_pairs = base_a = base_b = 0
         for k, p in enumerate(self.parts):
-            for c in (0, 1, 2, 7, 10):
-                cols[c].append(p[c])
-            cols[6].append(p[6])
-            cols[9].append(p[9])
-            cols[3].append(p[3] + base_a)
-            cols[4].append(p[4] + base_b)
+            for name in ("pairs_a", "pairs_b", "intersections", "labels_a", "areas_a"):
+                cols[name].append(p[name])
+            cols["labels_b"].append(p["labels_b"])
+            cols["areas_b"].append(p["areas_b"])
+            cols["index_a"].append(p["index_a"] + base_a)
+            cols["index_b"].append(p["index_b"] + base_b)
             # Offsets: each part starts at 0; drop that 0 after the first part.
             start = 0 if k == 0 else 1
-            cols[5].append(p[5][start:] + base_pairs)
-            cols[8].append(p[8][start:] + base_a)
-            cols[11].append(p[11][start:] + base_b)
-            base_pairs += len(p[2])
-            base_a += len(p[6])
-            base_b += len(p[9])
-        return FrameOverlaps(*(np.concatenate(cols[k]) for k in range(12)))
+            cols["pair_offsets"].append(p["pair_offsets"][start:] + base_pairs)
+            cols["label_offsets_a"].append(p["label_offsets_a"][start:] + base_a)
+            cols["label_offsets_b"].append(p["label_offsets_b"][start:] + base_b)
+            base_pairs += len(p["intersections"])
+            base_a += len(p["labels_a"])
+            base_b += len(p["labels_b"])
+        return FrameOverlaps(**{name: np.concatenate(cols[name]) for name in _COLUMNS})
 
 
 def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1) -> Overlap:
@@ -611,7 +618,7 @@ def _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
             masks = [np.ascontiguousarray(shared_mask)]
         else:
             masks = None
-        raw = _count(
+        tables = _count(
             dtype,
             [wa],
             [wb],
@@ -622,7 +629,7 @@ def _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
             _ignore_values(ignore_b, dtype),
             threads,
         )
-        assembler.add(raw, out_a, out_b)
+        assembler.add(tables, out_a, out_b)
     return assembler.result(out_a, out_b)
 
 
@@ -675,7 +682,7 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
             frame_len = int(group[0][0].size)
             # Masks go frame by frame: each frame's layout was chosen with its mask.
             masks = [w[2] for w in group] if group[0][2] is not None else None
-            raw = _count(
+            tables = _count(
                 dtype,
                 [w[0] for w in group],
                 [w[1] for w in group],
@@ -686,7 +693,7 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
                 _ignore_values(ignore_b, dtype),
                 threads,
             )
-            assembler.add(raw, group[0][3], group[0][4])
+            assembler.add(tables, group[0][3], group[0][4])
         window = []
         window_bytes = 0
 
