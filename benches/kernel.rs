@@ -111,7 +111,7 @@ fn bench(c: &mut Criterion) {
         .map(|(a, b)| FramePair { a, b, mask: None })
         .collect();
     g.bench_function("two_threads", |bench| {
-        bench.iter(|| black_box(contingency_frames(&pairs, &[], &[], 2)))
+        bench.iter(|| black_box(contingency_frames(&pairs, &[], &[], 2, &mut || false).unwrap()))
     });
     g.bench_function("read_both", |bench| {
         bench.iter(|| {

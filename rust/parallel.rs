@@ -1,17 +1,24 @@
-//! Many frames, or blocks of one large image, over rayon.
+//! Many frames, or blocks of one large image, over a few threads.
 //!
 //! The contingency table is additive: tables of disjoint pixel blocks sum to the
-//! table of the whole. So a frame set is cut into work units (whole frames when
-//! there are enough of them to keep every thread busy, otherwise blocks of each
-//! frame), each unit is counted into a table reused by the worker, and the partial
-//! tables of one frame are merged when it is finished. Results come out in frame
-//! order, so they never depend on scheduling.
+//! table of the whole. So a frame set is cut into work units (whole frames, or
+//! blocks of a frame when there are fewer frames than workers, and never more than
+//! `MAX_UNIT` pixels so that an interruption is seen soon), workers take units in
+//! order from a shared counter, each counts into its own table and hands back the
+//! partial table of a frame when it moves on to another. The partial tables of a
+//! frame are merged when it is finished, and results come out in frame order, so
+//! they never depend on scheduling.
+//!
+//! The calling thread is one of the workers: it also polls `interrupted` between
+//! units and stops every worker when that says so. The number of workers follows the
+//! work (`MIN_WORK` pixels each at least), not only `threads`, so that small inputs
+//! do not pay for waking threads they cannot use.
 
 use std::any::Any;
+use std::fmt;
 use std::ops::Range;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
-
-use rayon::prelude::*;
 
 use crate::table::{count_pairs, finish, Contingency, Footprint, Label, PairTable};
 
@@ -26,24 +33,72 @@ pub struct FramePair<'a, T> {
 /// The (label in A, label in B, count) triples of one frame or block, unsorted.
 type RawTable<T> = Vec<(T, T, u64)>;
 
-/// Below this many pixels a block is not worth its own task.
-const MIN_BLOCK: usize = 1 << 16;
+/// The most threads one call may ask for. More than the cores cannot make a call faster,
+/// and every thread costs memory (its stack) whether it finds work or not.
+pub const MAX_THREADS: usize = 1024;
 
-fn units(frames: &[FramePair<'_, impl Sized>], threads: usize) -> Vec<(usize, Range<usize>)> {
-    let want = 2 * threads;
+/// Below this many pixels a block of a frame is not worth its own unit.
+const MIN_BLOCK: usize = 1 << 16;
+/// No unit is longer than this, so that workers see an interruption within a few
+/// milliseconds (a unit of the slowest input, random noise, takes ~20 ms).
+const MAX_UNIT: usize = 1 << 20;
+/// Pixels of work that pay for one more worker (waking a thread and merging its table).
+const MIN_WORK: usize = 1 << 17;
+
+/// Why a call gave no tables.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Error {
+    /// `threads` is 0 or above `MAX_THREADS`.
+    Threads(usize),
+    /// The worker threads could not be started (the system refused a thread).
+    Spawn { threads: usize, reason: String },
+    /// `interrupted` said so; no table is returned.
+    Interrupted,
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::Threads(n) => write!(
+                f,
+                "threads must be between 1 and {MAX_THREADS}, got {n} (more threads than cores \
+                 cannot make the count faster)"
+            ),
+            Error::Spawn { threads, reason } => {
+                write!(f, "cannot start {threads} worker threads: {reason}")
+            }
+            Error::Interrupted => write!(f, "interrupted"),
+        }
+    }
+}
+
+impl std::error::Error for Error {}
+
+/// A work unit: a block of one frame.
+struct Unit {
+    frame: usize,
+    range: Range<usize>,
+}
+
+/// The units of `frames` for `workers` workers, in frame order.
+fn units(frames: &[FramePair<'_, impl Sized>], workers: usize) -> Vec<Unit> {
+    // A few units per worker keep them all busy to the end when units differ in speed.
+    let want = 4 * workers;
     let mut out = Vec::new();
     for (f, fr) in frames.iter().enumerate() {
         let n = fr.a.len();
-        let pieces = if threads == 1 || frames.len() >= want {
-            1
-        } else {
-            want.div_ceil(frames.len()).min(n / MIN_BLOCK).max(1)
-        };
-        let step = n.div_ceil(pieces).max(1);
+        let mut pieces = n.div_ceil(MAX_UNIT);
+        if workers > 1 && frames.len() < want {
+            pieces = pieces.max(want.div_ceil(frames.len()).min(n / MIN_BLOCK));
+        }
+        let step = n.div_ceil(pieces.max(1)).max(1);
         let mut start = 0;
         loop {
             let end = (start + step).min(n);
-            out.push((f, start..end));
+            out.push(Unit {
+                frame: f,
+                range: start..end,
+            });
             start = end;
             if start >= n {
                 break;
@@ -53,57 +108,148 @@ fn units(frames: &[FramePair<'_, impl Sized>], threads: usize) -> Vec<(usize, Ra
     out
 }
 
-/// Tables of every frame pair, in frame order.
+/// Workers worth starting for `pixels` of work in `jobs` units, at most `threads`.
+fn workers_for(pixels: usize, jobs: usize, threads: usize) -> usize {
+    threads.min(jobs).min(pixels / MIN_WORK).max(1)
+}
+
+/// Tables of every frame pair, in frame order, with up to `threads` workers (the
+/// calling thread is one of them). `interrupted` is called on the calling thread
+/// between units; when it returns true the call stops and returns `Error::Interrupted`.
 pub fn contingency_frames<T: Label>(
     frames: &[FramePair<'_, T>],
     ignore_a: &[T],
     ignore_b: &[T],
     threads: usize,
-) -> Vec<Contingency<T>> {
-    let threads = threads.max(1);
-    let work = units(frames, threads);
-    let count_unit = |table: &mut Pooled<T::Table>, (f, r): &(usize, Range<usize>)| {
-        let table = table.get();
-        let fr = &frames[*f];
-        count_pairs(
-            &fr.a[r.clone()],
-            &fr.b[r.clone()],
-            fr.mask.map(|m| &m[r.clone()]),
-            table,
-        );
-        let mut raw = Vec::new();
-        table.drain_into(&mut raw);
-        (*f, raw)
-    };
-    if threads == 1 {
-        let mut table = Pooled::take();
-        let mut out: Vec<Vec<(T, T, u64)>> = vec![Vec::new(); frames.len()];
-        for u in &work {
-            let (f, raw) = count_unit(&mut table, u);
-            out[f].extend(raw);
-        }
-        return out
-            .into_iter()
-            .map(|raw| finish(raw, ignore_a, ignore_b))
-            .collect();
+    interrupted: &mut dyn FnMut() -> bool,
+) -> Result<Vec<Contingency<T>>, Error> {
+    if threads == 0 || threads > MAX_THREADS {
+        return Err(Error::Threads(threads));
     }
-    pool(threads).install(|| {
-        let raws: Vec<(usize, RawTable<T>)> =
-            work.par_iter().map_init(Pooled::take, count_unit).collect();
-        // Units are in frame order: gather each frame's partial tables.
-        let mut per_frame: Vec<Vec<(T, T, u64)>> = (0..frames.len()).map(|_| Vec::new()).collect();
-        for (f, raw) in raws {
-            if per_frame[f].is_empty() {
-                per_frame[f] = raw;
-            } else {
-                per_frame[f].extend(raw);
+    let pixels: usize = frames.iter().map(|f| f.a.len()).sum();
+    let workers = workers_for(pixels, units(frames, threads).len(), threads);
+    let work = units(frames, workers);
+    // The calling thread is a worker too: the pool supplies the others.
+    let pool = if workers > 1 {
+        Some(pool(workers - 1)?)
+    } else {
+        None
+    };
+    let pool = pool.as_deref().map(|p| (p, workers - 1));
+
+    // Count: each worker keeps one table and hands back a frame's partial table when
+    // its next unit belongs to another frame (or at the end).
+    let partials: Vec<Vec<(usize, RawTable<T>)>> = jobs(
+        work.len(),
+        pool,
+        interrupted,
+        || (Pooled::<T::Table>::take(), None::<usize>, Vec::new()),
+        |(table, frame, done), j| {
+            let u = &work[j];
+            if *frame != Some(u.frame) {
+                if let Some(f) = frame.replace(u.frame) {
+                    done.push((f, drain(table.get())));
+                }
             }
+            let fr = &frames[u.frame];
+            let r = u.range.clone();
+            count_pairs(
+                &fr.a[r.clone()],
+                &fr.b[r.clone()],
+                fr.mask.map(|m| &m[r]),
+                table.get(),
+            );
+        },
+        |(mut table, frame, mut done)| {
+            // Also after an interruption: a pooled table must go back empty.
+            let last = drain(table.get());
+            if let Some(f) = frame {
+                done.push((f, last));
+            }
+            done
+        },
+    )?;
+    let per_frame: Vec<Mutex<RawTable<T>>> =
+        (0..frames.len()).map(|_| Mutex::new(Vec::new())).collect();
+    for (f, raw) in partials.into_iter().flatten() {
+        let mut slot = per_frame[f].lock().unwrap_or_else(|e| e.into_inner());
+        if slot.is_empty() {
+            *slot = raw;
+        } else {
+            slot.extend(raw);
         }
-        per_frame
-            .into_par_iter()
-            .map(|raw| finish(raw, ignore_a, ignore_b))
-            .collect()
-    })
+    }
+
+    // Finish every frame: sort, sum duplicates from the partial tables, marginals.
+    let finished: Vec<Vec<(usize, Contingency<T>)>> = jobs(
+        frames.len(),
+        pool,
+        interrupted,
+        Vec::new,
+        |out, f| {
+            let raw = std::mem::take(&mut *per_frame[f].lock().unwrap_or_else(|e| e.into_inner()));
+            out.push((f, finish(raw, ignore_a, ignore_b)));
+        },
+        |out| out,
+    )?;
+    let mut tables: Vec<Option<Contingency<T>>> = (0..frames.len()).map(|_| None).collect();
+    for (f, c) in finished.into_iter().flatten() {
+        tables[f] = Some(c);
+    }
+    Ok(tables.into_iter().map(Option::unwrap_or_default).collect())
+}
+
+fn drain<T, P: PairTable<T>>(table: &mut P) -> RawTable<T> {
+    let mut raw = Vec::new();
+    table.drain_into(&mut raw);
+    raw
+}
+
+/// Run jobs `0..n` on the calling thread and, with `(pool, k)`, on `k` threads of
+/// the pool too. Each worker builds its state with `init`, runs `step` on the jobs it
+/// takes (in increasing order) and ends with `end`; the results come back one per
+/// worker. The calling thread asks `interrupted` before each of its jobs; once it
+/// says so, every worker stops taking jobs and the call returns `Error::Interrupted`.
+fn jobs<S, R: Send>(
+    n: usize,
+    pool: Option<(&rayon::ThreadPool, usize)>,
+    interrupted: &mut dyn FnMut() -> bool,
+    init: impl Fn() -> S + Sync,
+    step: impl Fn(&mut S, usize) + Sync,
+    end: impl Fn(S) -> R + Sync,
+) -> Result<Vec<R>, Error> {
+    let next = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let results: Mutex<Vec<R>> = Mutex::new(Vec::new());
+    let work = |check: &mut dyn FnMut() -> bool| {
+        let mut state = init();
+        while !stop.load(Ordering::Relaxed) {
+            if check() {
+                stop.store(true, Ordering::Relaxed);
+                break;
+            }
+            let j = next.fetch_add(1, Ordering::Relaxed);
+            if j >= n {
+                break;
+            }
+            step(&mut state, j);
+        }
+        let r = end(state);
+        results.lock().unwrap_or_else(|e| e.into_inner()).push(r);
+    };
+    match pool {
+        None => work(interrupted),
+        Some((pool, helpers)) => pool.in_place_scope(|s| {
+            for _ in 0..helpers {
+                s.spawn(|_| work(&mut || false));
+            }
+            work(interrupted);
+        }),
+    }
+    if stop.load(Ordering::Relaxed) {
+        return Err(Error::Interrupted);
+    }
+    Ok(results.into_inner().unwrap_or_else(|e| e.into_inner()))
 }
 
 /// Tables kept between calls. A grown table's memory has already been touched, and
@@ -159,31 +305,54 @@ impl<P: PairTableAny> Drop for Pooled<P> {
     }
 }
 
-/// A rayon pool per thread count, built on first use and rebuilt in a forked child
-/// (a pool's threads do not survive `fork`).
-fn pool(threads: usize) -> Arc<rayon::ThreadPool> {
-    static POOLS: Mutex<Vec<(u32, usize, Arc<rayon::ThreadPool>)>> = Mutex::new(Vec::new());
+/// The one pool of worker threads, grown when a call needs more threads than it has
+/// (the smaller pool's threads then exit) and rebuilt in a forked child (a pool's
+/// threads do not survive `fork`). So the threads alive never exceed the most any
+/// call used, whatever the sequence of `threads` values.
+fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, Error> {
+    static POOL: Mutex<Option<(u32, Arc<rayon::ThreadPool>)>> = Mutex::new(None);
     let pid = std::process::id();
-    let mut pools = POOLS.lock().unwrap_or_else(|e| e.into_inner());
-    pools.retain(|(p, _, _)| *p == pid);
-    if let Some((_, _, p)) = pools.iter().find(|(_, n, _)| *n == threads) {
-        return p.clone();
+    let mut kept = POOL.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((p, pool)) = kept.as_ref() {
+        if *p == pid && pool.current_num_threads() >= threads {
+            return Ok(pool.clone());
+        }
     }
-    let p = Arc::new(
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .thread_name(|i| format!("segconsist-{i}"))
-            .build()
-            .expect("cannot start worker threads"),
-    );
-    pools.push((pid, threads, p.clone()));
-    p
+    // Drop the old pool first, so that its threads and the new ones never add up.
+    let size = threads.max(kept.as_ref().map_or(0, |(p, pool)| {
+        if *p == pid {
+            pool.current_num_threads()
+        } else {
+            0
+        }
+    }));
+    *kept = None;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(size)
+        .thread_name(|i| format!("segconsist-{i}"))
+        .build()
+        .map_err(|e| Error::Spawn {
+            threads: size,
+            reason: e.to_string(),
+        })?;
+    let pool = Arc::new(pool);
+    *kept = Some((pid, pool.clone()));
+    Ok(pool)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::table::contingency;
+
+    fn count<T: Label>(
+        frames: &[FramePair<'_, T>],
+        ignore_a: &[T],
+        ignore_b: &[T],
+        threads: usize,
+    ) -> Vec<Contingency<T>> {
+        contingency_frames(frames, ignore_a, ignore_b, threads, &mut || false).unwrap()
+    }
 
     #[test]
     fn split_and_parallel_equal_single_thread() {
@@ -199,7 +368,7 @@ mod tests {
         }];
         let want = contingency(&a, &b, Some(&m), &[0], &[]);
         for threads in [1, 2, 3, 8] {
-            let got = contingency_frames(&one, &[0], &[], threads);
+            let got = count(&one, &[0], &[], threads);
             assert_eq!(got, vec![want.clone()], "threads={threads}");
         }
         let many: Vec<_> = (0..9)
@@ -209,8 +378,8 @@ mod tests {
                 mask: None,
             })
             .collect();
-        let serial = contingency_frames(&many, &[], &[], 1);
-        assert_eq!(contingency_frames(&many, &[], &[], 2), serial);
+        let serial = count(&many, &[], &[], 1);
+        assert_eq!(count(&many, &[], &[], 2), serial);
         assert_eq!(serial[3], contingency(&a[3..], &b[3..], None, &[], &[]));
         // Unmasked, split into blocks.
         let rows = [FramePair {
@@ -220,10 +389,7 @@ mod tests {
         }];
         let want = contingency(rows[0].a, rows[0].b, None, &[], &[]);
         for threads in [1, 2, 3] {
-            assert_eq!(
-                contingency_frames(&rows, &[], &[], threads),
-                vec![want.clone()]
-            );
+            assert_eq!(count(&rows, &[], &[], threads), vec![want.clone()]);
         }
     }
 
@@ -235,10 +401,89 @@ mod tests {
             b: &e[..],
             mask: None,
         }; 3];
-        let got = contingency_frames(&frames, &[], &[], 2);
+        let got = count(&frames, &[], &[], 2);
         assert_eq!(got.len(), 3);
         assert!(got
             .iter()
             .all(|c| c.counts.is_empty() && c.labels_a.is_empty()));
+    }
+
+    #[test]
+    fn threads_out_of_bounds_is_an_error_not_a_panic() {
+        let a = [1u16, 2, 3];
+        let one = [FramePair {
+            a: &a,
+            b: &a,
+            mask: None,
+        }];
+        for threads in [0, MAX_THREADS + 1, usize::MAX] {
+            let got = contingency_frames(&one, &[], &[], threads, &mut || false);
+            assert_eq!(got, Err(Error::Threads(threads)));
+            assert!(got.unwrap_err().to_string().contains("1024"));
+        }
+        assert!(contingency_frames(&one, &[], &[], MAX_THREADS, &mut || false).is_ok());
+    }
+
+    #[test]
+    fn workers_follow_the_work() {
+        // One small frame: one worker whatever `threads`; a large one: up to `threads`.
+        assert_eq!(workers_for(1000, 1, 64), 1);
+        assert_eq!(workers_for(3 * MIN_WORK, 12, 2), 2);
+        assert_eq!(workers_for(3 * MIN_WORK, 12, 8), 3);
+        assert_eq!(workers_for(100 * MIN_WORK, 2, 8), 2);
+        let frame = vec![0u8; 5 * MAX_UNIT + 7];
+        let fr = [FramePair {
+            a: &frame,
+            b: &frame,
+            mask: None,
+        }];
+        // never more than MAX_UNIT pixels per unit, even on one thread
+        let u = units(&fr, 1);
+        assert_eq!(u.len(), 6);
+        assert!(u.iter().all(|u| u.range.len() <= MAX_UNIT));
+        assert_eq!(u.last().unwrap().range.end, frame.len());
+    }
+
+    #[test]
+    fn an_interruption_stops_every_worker_and_gives_no_tables() {
+        let n = 4 * MAX_UNIT;
+        let a: Vec<u32> = (0..n).map(|i| (i / 7) as u32).collect();
+        let frames: Vec<_> = (0..6)
+            .map(|_| FramePair {
+                a: &a,
+                b: &a,
+                mask: None,
+            })
+            .collect();
+        for threads in [1, 2, 3] {
+            let mut calls = 0;
+            let got = contingency_frames(&frames, &[], &[], threads, &mut || {
+                calls += 1;
+                calls > 3
+            });
+            assert_eq!(got, Err(Error::Interrupted), "threads={threads}");
+            assert_eq!(calls, 4, "the caller stops at the first yes");
+            // The pooled tables went back empty: the next call is right.
+            let small = [frames[0]];
+            assert_eq!(
+                count(&small[..], &[], &[], threads),
+                vec![contingency(&a, &a, None, &[], &[])]
+            );
+        }
+    }
+
+    #[test]
+    fn pool_threads_stay_bounded_by_the_largest_call() {
+        let a = vec![3u16; 64 * MIN_WORK];
+        let one = [FramePair {
+            a: &a,
+            b: &a,
+            mask: None,
+        }];
+        for threads in 2..=12 {
+            count(&one, &[], &[], threads);
+            let size = pool(1).unwrap().current_num_threads();
+            assert!(size <= 11, "threads={threads}: a pool of {size}");
+        }
     }
 }

@@ -5,11 +5,16 @@
 //! Whatever still goes wrong becomes a Python exception, never a panic.
 
 use numpy::{Element, PyArray1, PyReadonlyArrayDyn};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-use crate::parallel::{contingency_frames, FramePair};
+use std::time::{Duration, Instant};
+
+use crate::parallel::{contingency_frames, Error as KernelError, FramePair, MAX_THREADS};
 use crate::table::{Contingency, Label};
+
+/// How often a long call looks at Python's signals.
+const SIGNAL_EVERY: Duration = Duration::from_millis(20);
 
 /// Everything that can go wrong at the boundary, mapped to Python once.
 enum Error {
@@ -102,8 +107,33 @@ fn run<'py, T: Label + Element + for<'a> FromPyObject<'a, 'py>>(
     let (mut ignore_a, mut ignore_b) = (ignore_a, ignore_b);
     ignore_a.sort_unstable();
     ignore_b.sort_unstable();
-    let tables = py.detach(|| contingency_frames(&pairs, &ignore_a, &ignore_b, threads));
-    Ok(to_python(py, tables))
+    // Ctrl-C (or any signal handler that raises) stops the call: the calling worker
+    // looks at Python's signals between units, at most every few milliseconds.
+    let mut signal: Option<PyErr> = None;
+    let mut last_check = Instant::now();
+    let mut interrupted = || {
+        if last_check.elapsed() < SIGNAL_EVERY {
+            return false;
+        }
+        last_check = Instant::now();
+        match Python::attach(|py| py.check_signals()) {
+            Ok(()) => false,
+            Err(e) => {
+                signal = Some(e);
+                true
+            }
+        }
+    };
+    let tables =
+        py.detach(|| contingency_frames(&pairs, &ignore_a, &ignore_b, threads, &mut interrupted));
+    match tables {
+        Ok(tables) => Ok(to_python(py, tables)),
+        Err(KernelError::Interrupted) => {
+            Err(signal.unwrap_or_else(|| PyKeyboardInterrupt::new_err("interrupted")))
+        }
+        Err(e @ KernelError::Threads(_)) => Err(PyValueError::new_err(e.to_string())),
+        Err(e @ KernelError::Spawn { .. }) => Err(PyRuntimeError::new_err(e.to_string())),
+    }
 }
 
 /// The tables of every frame of one kernel call, as flat numpy arrays: `P` pairs,
@@ -222,8 +252,10 @@ fn py_contingency_frames<'py>(
     ignore_b: &Bound<'py, PyAny>,
     threads: usize,
 ) -> PyResult<FrameTables> {
-    if threads == 0 {
-        return Err(Error::Value("threads must be at least 1".into()).into());
+    if threads == 0 || threads > MAX_THREADS {
+        return Err(PyValueError::new_err(
+            KernelError::Threads(threads).to_string(),
+        ));
     }
     macro_rules! dispatch {
         ($($name:literal => $t:ty),*) => {
@@ -243,5 +275,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(py_contingency_frames, m)?)?;
     m.add_class::<FrameTables>()?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("MAX_THREADS", MAX_THREADS)?;
     Ok(())
 }

@@ -225,11 +225,65 @@ struct Slot<T> {
     n: u64,
 }
 
+/// A random 64-bit value, different at every call (std's hasher keys come from the
+/// operating system's random source).
+pub fn random_u64() -> u64 {
+    use std::hash::BuildHasher;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static CALLS: AtomicU64 = AtomicU64::new(0);
+    std::collections::hash_map::RandomState::new().hash_one(CALLS.fetch_add(1, Ordering::Relaxed))
+}
+
+/// The key of the pair hash: drawn at random once per process, and again by a
+/// table that sees a long probe sequence.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct HashKey(u64, u64);
+
+impl HashKey {
+    pub fn random() -> Self {
+        HashKey(random_u64(), random_u64() | 1)
+    }
+
+    /// The key of this process.
+    pub fn process() -> Self {
+        static KEY: std::sync::OnceLock<HashKey> = std::sync::OnceLock::new();
+        *KEY.get_or_init(HashKey::random)
+    }
+
+    /// A keyed mix of a pair: the 128-bit product of both halves, each xored with
+    /// its secret word, folded to 64 bits. Without the key, ids that collide cannot
+    /// be chosen (the mix of two known words is a plain multiply, which crafted ids
+    /// like `b = a * K ^ c` defeat).
+    #[inline(always)]
+    pub fn pair(self, a: u64, b: u64) -> u64 {
+        fold_mul(a ^ self.0, b ^ self.1)
+    }
+
+    /// The keyed mix of one value.
+    #[inline(always)]
+    pub fn one(self, x: u64) -> u64 {
+        fold_mul(x ^ self.0, self.1)
+    }
+}
+
+#[inline(always)]
+fn fold_mul(x: u64, y: u64) -> u64 {
+    let p = (x as u128) * (y as u128);
+    (p as u64) ^ ((p >> 64) as u64)
+}
+
+/// A probe sequence this long at a load of one half at most is a sign of ids chosen to
+/// collide (with random keys its chance is below 2^-40 per insert): draw a new key.
+const LONG_PROBE: usize = 96;
+
 /// Open-addressing (linear probing) table keyed by the label pair.
 pub struct HashTable<T> {
     slots: Vec<Slot<T>>,
     used: Vec<u32>,
     shift: u32,
+    key: HashKey,
+    /// New keys drawn since the table last grew.
+    rekeys: u32,
 }
 
 const MIN_BITS: u32 = 8;
@@ -240,6 +294,8 @@ impl<T: Label> Default for HashTable<T> {
             slots: vec![Slot::default(); 1 << MIN_BITS],
             used: Vec::new(),
             shift: 64 - MIN_BITS,
+            key: HashKey::process(),
+            rekeys: 0,
         }
     }
 }
@@ -247,25 +303,18 @@ impl<T: Label> Default for HashTable<T> {
 impl<T: Label> HashTable<T> {
     #[inline(always)]
     fn home(&self, a: T, b: T) -> usize {
-        // Multiplicative hashing of both halves; the top bits index the table.
-        let h = (a.bits().wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ b.bits())
-            .wrapping_mul(0xD6E8_FEB8_6659_FD93);
-        (h >> self.shift) as usize
+        (self.key.pair(a.bits(), b.bits()) >> self.shift) as usize
     }
 
+    /// Rebuild the table with `bits` index bits (and the current key).
     #[cold]
-    fn grow(&mut self) {
-        let bits = 64 - self.shift + 1;
+    fn rebuild(&mut self, bits: u32) {
         let old = std::mem::replace(&mut self.slots, vec![Slot::default(); 1 << bits]);
         self.shift = 64 - bits;
         let mask = self.slots.len() - 1;
         for entry in self.used.iter_mut() {
             let s = old[*entry as usize];
-            let mut i = {
-                let h = (s.a.bits().wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ s.b.bits())
-                    .wrapping_mul(0xD6E8_FEB8_6659_FD93);
-                (h >> (64 - bits)) as usize
-            };
+            let mut i = (self.key.pair(s.a.bits(), s.b.bits()) >> self.shift) as usize;
             while self.slots[i].n != 0 {
                 i = (i + 1) & mask;
             }
@@ -273,13 +322,53 @@ impl<T: Label> HashTable<T> {
             *entry = i as u32;
         }
     }
+
+    #[cold]
+    fn grow(&mut self) {
+        self.rekeys = 0;
+        self.rebuild(64 - self.shift + 1);
+    }
+
+    /// A long probe sequence: rehash with a new random key, or grow if new keys have
+    /// not helped (a key that yields long probes by chance is drawn again and again only
+    /// with vanishing probability; growing bounds the work even then).
+    #[cold]
+    fn long_probe(&mut self) {
+        if self.rekeys < 4 {
+            self.rekeys += 1;
+            self.key = HashKey::random();
+            self.rebuild(64 - self.shift);
+        } else {
+            self.grow();
+        }
+    }
+
+    /// The key in use (it changes when a long probe sequence is seen).
+    pub fn key(&self) -> HashKey {
+        self.key
+    }
+
+    /// The longest probe sequence a lookup of any stored pair takes now.
+    pub fn longest_probe(&self) -> usize {
+        let mask = self.slots.len() - 1;
+        self.used
+            .iter()
+            .map(|&i| {
+                let s = &self.slots[i as usize];
+                let home = self.home(s.a, s.b);
+                ((i as usize).wrapping_sub(home) & mask) + 1
+            })
+            .max()
+            .unwrap_or(0)
+    }
 }
 
 impl<T: Label> PairTable<T> for HashTable<T> {
     #[inline(always)]
     fn add(&mut self, a: T, b: T, n: u64) {
         let mask = self.slots.len() - 1;
-        let mut i = self.home(a, b);
+        let home = self.home(a, b);
+        let mut i = home;
         loop {
             let s = &mut self.slots[i];
             if s.n == 0 {
@@ -288,11 +377,16 @@ impl<T: Label> PairTable<T> for HashTable<T> {
                 // Keep the load at or below one half so probes stay short.
                 if self.used.len() * 2 > self.slots.len() {
                     self.grow();
+                } else if (i.wrapping_sub(home) & mask) >= LONG_PROBE {
+                    self.long_probe();
                 }
                 return;
             }
             if s.a == a && s.b == b {
                 s.n += n;
+                if (i.wrapping_sub(home) & mask) >= LONG_PROBE {
+                    self.long_probe();
+                }
                 return;
             }
             i = (i + 1) & mask;
@@ -634,6 +728,7 @@ struct LabelIndex<'a, T> {
     labels: &'a [T],
     slots: Vec<u32>,
     shift: u32,
+    key: HashKey,
 }
 
 impl<'a, T: Label> LabelIndex<'a, T> {
@@ -646,6 +741,7 @@ impl<'a, T: Label> LabelIndex<'a, T> {
             labels,
             slots: vec![u32::MAX; 1 << bits],
             shift: 64 - bits,
+            key: HashKey::process(),
         };
         let mask = index.slots.len() - 1;
         for (k, &x) in labels.iter().enumerate() {
@@ -660,7 +756,7 @@ impl<'a, T: Label> LabelIndex<'a, T> {
 
     #[inline(always)]
     fn home(&self, x: T) -> usize {
-        (x.bits().wrapping_mul(0x9E37_79B9_7F4A_7C15) >> self.shift) as usize
+        (self.key.one(x.bits()) >> self.shift) as usize
     }
 
     /// The position of `x`, which must be one of the labels.
@@ -833,5 +929,95 @@ mod tests {
         assert_eq!(c.labels_b, vec![-1, 1]);
         assert_eq!(c.pairs_a, vec![-3, -3, 0, 5]);
         assert_eq!(c.pairs_b, vec![-1, 1, 1, 1]);
+    }
+
+    #[test]
+    fn crafted_ids_do_not_make_long_probes() {
+        // b = a * K ^ c sent every pair of the former unkeyed mix, (a * K ^ b) * K2, to
+        // one slot: 160,000 pixels took 20 s.
+        let a: Vec<u64> = (1..=160_000).collect();
+        let b: Vec<u64> = a
+            .iter()
+            .map(|&x| x.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 12345)
+            .collect();
+        let old_home = |x: u64, y: u64| (x.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ y) >> 40;
+        assert!(a
+            .iter()
+            .zip(&b)
+            .all(|(&x, &y)| old_home(x, y) == old_home(1, b[0])));
+        let mut t = HashTable::<u64>::default();
+        for (&x, &y) in a.iter().zip(&b) {
+            t.add(x, y, 1);
+        }
+        assert!(t.longest_probe() < LONG_PROBE, "{}", t.longest_probe());
+        // Labels chosen to collide under the former one-value mix x * K of the B index.
+        let k_inv = {
+            // the inverse of K modulo 2^64, by Newton's iteration
+            let k: u64 = 0x9E37_79B9_7F4A_7C15;
+            let mut x = k;
+            for _ in 0..6 {
+                x = x.wrapping_mul(2u64.wrapping_sub(k.wrapping_mul(x)));
+            }
+            assert_eq!(x.wrapping_mul(k), 1);
+            x
+        };
+        let b2: Vec<u64> = (0..50_000u64).map(|i| i.wrapping_mul(k_inv)).collect();
+        let a2 = vec![7u64; b2.len()];
+        check(&a2, &b2, None);
+        let c = contingency(&a2, &b2, None, &[], &[]);
+        assert_eq!(c.labels_b.len(), 50_000);
+    }
+
+    #[test]
+    fn a_long_probe_sequence_draws_a_new_key() {
+        // Pairs that share one home under the table's key, found by trying random pairs:
+        // as an adversary who knew the key would choose them.
+        let mut t = HashTable::<u32>::default();
+        let mut rng = StdRng::seed_from_u64(11);
+        let target = t.home(0, 0);
+        let mut colliding = Vec::new();
+        while colliding.len() < 120 {
+            let (x, y) = (rng.gen::<u32>(), rng.gen::<u32>());
+            if t.home(x, y) == target {
+                colliding.push((x, y));
+            }
+        }
+        let key = t.key();
+        for &(x, y) in &colliding {
+            t.add(x, y, 2);
+        }
+        assert_ne!(
+            t.key(),
+            key,
+            "a probe sequence of {LONG_PROBE} must change the key"
+        );
+        assert!(t.longest_probe() < LONG_PROBE);
+        let mut out = Vec::new();
+        t.drain_into(&mut out);
+        out.sort_unstable();
+        colliding.sort_unstable();
+        colliding.dedup();
+        assert_eq!(out.len(), colliding.len());
+        assert!(out
+            .iter()
+            .zip(&colliding)
+            .all(|(o, c)| (o.0, o.1) == *c && o.2 == 2));
+    }
+
+    #[test]
+    fn probes_stay_short_on_ordinary_ids() {
+        for ids in [
+            (0..100_000u64).collect::<Vec<_>>(),
+            (0..100_000u64).map(|i| i << 32).collect(),
+            (0..100_000u64).map(|i| i * 4096).collect(),
+        ] {
+            let mut t = HashTable::<u64>::default();
+            for (k, &x) in ids.iter().enumerate() {
+                t.add(x, ids[(k * 7) % ids.len()], 1);
+                t.add(x, 0, 1);
+            }
+            assert!(t.longest_probe() < 64, "{}", t.longest_probe());
+            assert_eq!(t.rekeys, 0);
+        }
     }
 }

@@ -9,6 +9,9 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+#: The most threads a call accepts (a ValueError above it); a call starts no more threads than
+#: its work can use.
+MAX_THREADS: int
 
 #: A 1-d array of the call's label dtype (uint8 ... int64, as named by `dtype`).
 Labels: TypeAlias = npt.NDArray[np.integer]

@@ -451,7 +451,8 @@ def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1) -> Overlap:
     mask : array_like of bool, optional
         Same shape as ``a``; pixels where it is False are left out of every count.
     threads : int, optional
-        Worker threads for this one image (it is cut into blocks). Default 1.
+        Worker threads for this one image (it is cut into blocks). Default 1. At most
+        1024 (a ValueError above); a call starts no more threads than its pixels can use.
 
     Returns
     -------
@@ -524,7 +525,8 @@ def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None) -
     threads : int, optional
         Worker threads; default all the cores this process may use. Frames are spread
         over threads, and a frame is cut into blocks when there are fewer frames than
-        threads.
+        threads. At most 1024 (a ValueError above); a call starts no more threads than
+        its pixels can use.
 
     Returns
     -------
