@@ -16,6 +16,8 @@
 
 use std::hash::Hash;
 
+pub use crate::finish::{finish, Contingency};
+
 /// A label type the kernel can count: the eight integer widths, signed or not.
 pub trait Label:
     Copy + Ord + Eq + Hash + Send + Sync + Default + std::fmt::Debug + 'static
@@ -24,6 +26,12 @@ pub trait Label:
     type Table: PairTable<Self> + Footprint + 'static;
     /// The bit pattern, zero-extended; only used for hashing.
     fn bits(self) -> u64;
+    /// Bytes of the type (1, 2, 4 or 8).
+    const BYTES: usize;
+    /// An unsigned key that sorts like the label (the sign bit flipped for signed types).
+    fn key(self) -> u64;
+    /// The label of a key made by `key`.
+    fn from_key(k: u64) -> Self;
     /// Write to `starts` the index of every pixel that starts a run of equal
     /// (a, b), beginning with 0, then `a.len()`; return the number of runs.
     /// `starts` must hold `a.len() + STARTS_SLACK` entries.
@@ -76,30 +84,47 @@ macro_rules! avx2_starts {
             let (pa, pb) = (a.as_ptr(), b.as_ptr());
             *sp = 0;
             let (mut k, mut i) = (1usize, 1usize);
-            // SAFETY: loads stay within [i - 1, i + E) with i + E <= n; stores stay
-            // below k + E <= i + E <= n + STARTS_SLACK, as k never exceeds i.
-            while i + E <= n {
+            // The bits of the run starts among the E pixels from `at`.
+            let mask_at = |at: usize| -> u32 {
                 let ea = $cmp(
-                    _mm256_loadu_si256(pa.add(i) as *const __m256i),
-                    _mm256_loadu_si256(pa.add(i - 1) as *const __m256i),
+                    _mm256_loadu_si256(pa.add(at) as *const __m256i),
+                    _mm256_loadu_si256(pa.add(at - 1) as *const __m256i),
                 );
                 let eb = $cmp(
-                    _mm256_loadu_si256(pb.add(i) as *const __m256i),
-                    _mm256_loadu_si256(pb.add(i - 1) as *const __m256i),
+                    _mm256_loadu_si256(pb.add(at) as *const __m256i),
+                    _mm256_loadu_si256(pb.add(at - 1) as *const __m256i),
                 );
-                let mut m = !(_mm256_movemask_epi8(_mm256_and_si256(ea, eb)) as u32) & $low;
+                !(_mm256_movemask_epi8(_mm256_and_si256(ea, eb)) as u32) & $low
+            };
+            // Write the starts of mask `m` of the pixels from `at`: four unconditionally,
+            // so that the common case has no data-dependent branch.
+            let emit = |mut m: u32, at: usize, k: &mut usize| {
                 let c = m.count_ones() as usize;
                 for j in 0..4 {
-                    *sp.add(k + j) = i as u32 + (m.trailing_zeros() >> SHIFT);
+                    *sp.add(*k + j) = at as u32 + (m.trailing_zeros() >> SHIFT);
                     m &= m.wrapping_sub(1);
                 }
                 let mut j = 4;
                 while m != 0 {
-                    *sp.add(k + j) = i as u32 + (m.trailing_zeros() >> SHIFT);
+                    *sp.add(*k + j) = at as u32 + (m.trailing_zeros() >> SHIFT);
                     m &= m - 1;
                     j += 1;
                 }
-                k += c;
+                *k += c;
+            };
+            // SAFETY: loads stay within [i - 1, i + 2E) with i + 2E <= n; stores stay
+            // below k + E <= at + E <= n + STARTS_SLACK, as k never exceeds at.
+            while i + 2 * E <= n {
+                let (m0, m1) = (mask_at(i), mask_at(i + E));
+                // Long runs (most pixels of most images) skip 64 bytes at a time.
+                if (m0 | m1) != 0 {
+                    emit(m0, i, &mut k);
+                    emit(m1, i + E, &mut k);
+                }
+                i += 2 * E;
+            }
+            if i + E <= n {
+                emit(mask_at(i), i, &mut k);
                 i += E;
             }
             find_starts_scalar(a, b, starts, i, k)
@@ -430,6 +455,16 @@ macro_rules! label_impl {
             fn bits(self) -> u64 {
                 self as $unsigned as u64
             }
+            const BYTES: usize = std::mem::size_of::<$t>();
+            #[inline(always)]
+            fn key(self) -> u64 {
+                // MIN maps to 0: the order of the key is the order of the label.
+                (self as $unsigned ^ (<$t>::MIN as $unsigned)) as u64
+            }
+            #[inline(always)]
+            fn from_key(k: u64) -> Self {
+                (k as $unsigned ^ (<$t>::MIN as $unsigned)) as $t
+            }
             #[inline(always)]
             fn find_starts(a: &[Self], b: &[Self], starts: &mut [u32], avx2: bool) -> usize {
                 #[cfg(target_arch = "x86_64")]
@@ -640,6 +675,7 @@ fn count_blocks<T: Label, P: PairTable<T>>(a: &[T], b: &[T], table: &mut P) {
 ///
 /// # Panics
 /// If the lengths differ: the bindings check shapes before calling.
+#[inline(never)]
 pub fn count_pairs<T: Label, P: PairTable<T>>(
     a: &[T],
     b: &[T],
@@ -652,124 +688,6 @@ pub fn count_pairs<T: Label, P: PairTable<T>>(
         Some(m) => {
             assert_eq!(m.len(), a.len(), "mask of a different length");
             count_impl(a, b, Some(m), table)
-        }
-    }
-}
-
-/// The finished table of one image pair: pairs sorted by (a, b), and the marginals.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Contingency<T> {
-    pub pairs_a: Vec<T>,
-    pub pairs_b: Vec<T>,
-    pub counts: Vec<u64>,
-    /// Position of each pair's labels in `labels_a` / `labels_b`.
-    pub index_a: Vec<u32>,
-    pub index_b: Vec<u32>,
-    pub labels_a: Vec<T>,
-    pub areas_a: Vec<u64>,
-    pub labels_b: Vec<T>,
-    pub areas_b: Vec<u64>,
-}
-
-/// Sort raw (a, b, n) triples, sum duplicates (from merged partial tables), drop
-/// ignored labels and derive both marginals. `ignore_a` / `ignore_b` must be sorted.
-pub fn finish<T: Label>(
-    mut raw: Vec<(T, T, u64)>,
-    ignore_a: &[T],
-    ignore_b: &[T],
-) -> Contingency<T> {
-    if !ignore_a.is_empty() || !ignore_b.is_empty() {
-        raw.retain(|&(a, b, _)| {
-            ignore_a.binary_search(&a).is_err() && ignore_b.binary_search(&b).is_err()
-        });
-    }
-    raw.sort_unstable_by_key(|x| (x.0, x.1));
-    let mut out = Contingency::default();
-    out.pairs_a.reserve(raw.len());
-    out.pairs_b.reserve(raw.len());
-    out.counts.reserve(raw.len());
-    for (a, b, n) in raw {
-        if out.pairs_a.last() == Some(&a) && out.pairs_b.last() == Some(&b) {
-            *out.counts.last_mut().unwrap() += n;
-        } else {
-            out.pairs_a.push(a);
-            out.pairs_b.push(b);
-            out.counts.push(n);
-        }
-    }
-    // A's marginal follows the sort order directly.
-    out.index_a.reserve(out.pairs_a.len());
-    for (&a, &n) in out.pairs_a.iter().zip(&out.counts) {
-        if out.labels_a.last() == Some(&a) {
-            *out.areas_a.last_mut().unwrap() += n;
-        } else {
-            out.labels_a.push(a);
-            out.areas_a.push(n);
-        }
-        out.index_a.push((out.labels_a.len() - 1) as u32);
-    }
-    // B's marginal needs B's own order: sort the distinct labels, then find each
-    // pair's label through a hash index (a binary search per pair costs more once
-    // there are many labels).
-    out.labels_b = out.pairs_b.clone();
-    out.labels_b.sort_unstable();
-    out.labels_b.dedup();
-    out.areas_b = vec![0; out.labels_b.len()];
-    let index = LabelIndex::new(&out.labels_b);
-    out.index_b = out.pairs_b.iter().map(|&b| index.get(b)).collect();
-    for (&i, &n) in out.index_b.iter().zip(&out.counts) {
-        out.areas_b[i as usize] += n;
-    }
-    out
-}
-
-/// Position of each label in a sorted list of distinct labels, by open addressing.
-struct LabelIndex<'a, T> {
-    labels: &'a [T],
-    slots: Vec<u32>,
-    shift: u32,
-    key: HashKey,
-}
-
-impl<'a, T: Label> LabelIndex<'a, T> {
-    fn new(labels: &'a [T]) -> Self {
-        let bits = (labels.len() * 2)
-            .next_power_of_two()
-            .trailing_zeros()
-            .max(4);
-        let mut index = LabelIndex {
-            labels,
-            slots: vec![u32::MAX; 1 << bits],
-            shift: 64 - bits,
-            key: HashKey::process(),
-        };
-        let mask = index.slots.len() - 1;
-        for (k, &x) in labels.iter().enumerate() {
-            let mut i = index.home(x);
-            while index.slots[i] != u32::MAX {
-                i = (i + 1) & mask;
-            }
-            index.slots[i] = k as u32;
-        }
-        index
-    }
-
-    #[inline(always)]
-    fn home(&self, x: T) -> usize {
-        (self.key.one(x.bits()) >> self.shift) as usize
-    }
-
-    /// The position of `x`, which must be one of the labels.
-    #[inline(always)]
-    fn get(&self, x: T) -> u32 {
-        let mask = self.slots.len() - 1;
-        let mut i = self.home(x);
-        loop {
-            let k = self.slots[i];
-            if self.labels[k as usize] == x {
-                return k;
-            }
-            i = (i + 1) & mask;
         }
     }
 }

@@ -192,3 +192,68 @@ def test_ctrl_c_stops_a_long_kernel_call(threads):
 def test_the_documented_thread_bound_is_the_kernels():
     for function in (segconsist.overlap, segconsist.overlap_frames):
         assert f"At most {_core.MAX_THREADS} (a ValueError" in " ".join(function.__doc__.split())
+
+
+# ------------------------------------------------------------- every path, every dtype
+
+INT_DTYPES = [np.uint8, np.int8, np.uint16, np.int16, np.uint32, np.int32, np.uint64, np.int64]
+
+
+def _labels_of(dtype, rng, n):
+    """`n` distinct labels of `dtype` (fewer for 8 bits), the extremes included."""
+    if dtype == np.bool_:
+        return np.array([False, True])
+    info = np.iinfo(dtype)
+    values = rng.integers(int(info.min), int(info.max), size=4 * n, dtype=dtype, endpoint=True)
+    values = np.unique(np.concatenate([values, np.array([info.min, info.max, 0], dtype)]))
+    return rng.permutation(values)[:n]
+
+
+def _image(rng, shape, labels, run):
+    """Piecewise-constant rows: runs of about `run` pixels."""
+    n = int(np.prod(shape))
+    lengths = rng.integers(1, 2 * run, size=2 * (n // run) + 16)  # about 2 n pixels
+    while lengths.sum() < n:
+        lengths = np.concatenate([lengths, lengths])
+    values = labels[rng.integers(0, len(labels), size=lengths.size)]
+    return np.repeat(values, lengths)[:n].reshape(shape)
+
+
+LAYOUTS = {
+    "C": lambda x: x,
+    "F": np.asfortranarray,
+    "strided": lambda x: np.repeat(x, 2, axis=1)[:, ::2],
+    "reversed": lambda x: x[::-1, ::-1],
+}
+
+
+@pytest.mark.parametrize("layout", list(LAYOUTS))
+@pytest.mark.parametrize("dtype", INT_DTYPES + [np.bool_], ids=lambda d: np.dtype(d).name)
+def test_every_kernel_path_gives_the_reference(dtype, layout):
+    """Few pairs (the standard sort) and thousands (the radix sort of pairs and of B's
+    labels, the prefetching table), runs of one pixel to hundreds (the 64-byte skip of long
+    runs and its tail), one thread or two over blocks of one image, with and without a mask."""
+    rng = np.random.default_rng(np.dtype(dtype).num * 7 + len(layout))
+    for n_labels, run, shape in [(3, 300, (64, 333)), (60, 3, (130, 1021)), (3000, 2, (97, 2000))]:
+        labels = _labels_of(dtype, rng, n_labels)
+        a = LAYOUTS[layout](_image(rng, shape, labels, run))
+        b = LAYOUTS[layout](_image(rng, shape, labels[::-1], run + 1))
+        mask = LAYOUTS[layout](_image(rng, shape, np.array([True, False]), 50))
+        for threads in (1, 2):
+            assert_reference(overlap(a, b, threads=threads), a, b)
+            assert_reference(overlap(a, b, mask=mask, threads=threads), a, b, mask=mask)
+        ignore = [labels[0], labels[-1]]
+        assert_reference(overlap(a, b, ignore_a=ignore), a, b, ignore_a=ignore)
+
+
+@pytest.mark.parametrize("dtype", INT_DTYPES, ids=lambda d: np.dtype(d).name)
+def test_random_noise_labels_give_the_reference(dtype):
+    """Every pixel its own pair: the most pairs per pixel the table and the sort see."""
+    rng = np.random.default_rng(5)
+    info = np.iinfo(dtype)
+    a = rng.integers(int(info.min), int(info.max), (300, 300), dtype=dtype, endpoint=True)
+    b = rng.integers(int(info.min), int(info.max), (300, 300), dtype=dtype, endpoint=True)
+    for threads in (1, 2):
+        assert_reference(overlap(a, b, threads=threads), a, b)
+    frames = segconsist.overlap_frames(np.stack([a, b]), np.stack([b, a]), threads=2)
+    assert_reference(frames[1], b, a)
