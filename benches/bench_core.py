@@ -1,10 +1,11 @@
 """segconsist's contingency-table kernel against the peers a user would otherwise use, in one run.
 
-Three deterministic inputs, the ones of the core issue's "Speed it must reach":
+Four deterministic inputs, the ones of the kernel issues' targets:
 
 1. traffic-like frames: 200 x 576x768 uint16 stacks (benches/synthetic.py);
 2. many labels: 20 x 1024x1024 uint32 frames, ~3,000 cell-like instances in each image;
-3. huge ids: one 128x512x512 uint64 volume, ~50,000 supervoxels with random 40-bit ids in A and B.
+3. huge ids: one 128x512x512 uint64 volume, ~50,000 supervoxels with random 40-bit ids in A and B;
+4. random noise: one 2048x2048 uint32 pair of uniform random labels, every pixel a new pair.
 
 Each method is warmed up once (numba compiles then), then timed ``--repeats`` times; the table shows
 the median as Mpx/s (pixels of one image per second) and as ratios to the read limit and to
@@ -49,6 +50,7 @@ TARGETS = {  # from the issue: single thread unless said otherwise
     "traffic": 2100.0,
     "many": 700.0,
     "huge": 300.0,
+    "noise": 50.0,
 }
 TARGET_READ_FRACTION = 0.75
 TARGET_TWO_THREADS = 1.7
@@ -302,8 +304,13 @@ def skip_reason(label, a, b):
     return None
 
 
-def run_read_limit(a, b, per_frame):
+def run_read_limit_numba(a, b, per_frame):
     return _numba_kernels()["xor_sum"](a.reshape(-1), b.reshape(-1))
+
+
+def run_read_limit(a, b, per_frame):
+    """The plain streaming read: numpy's OR-reduction over both arrays viewed as uint64."""
+    return [np.bitwise_or.reduce(x.reshape(-1).view(np.uint64)) for x in (a, b)]
 
 
 def run_segconsist(a, b, per_frame, threads):
@@ -312,6 +319,13 @@ def run_segconsist(a, b, per_frame, threads):
     if per_frame:
         return segconsist.overlap_frames(a, b, threads=threads)
     return segconsist.overlap(a, b, threads=threads)
+
+
+def run_segconsist_per_frame(a, b, per_frame, threads):
+    """A user's loop: one overlap() call per frame (per slice of a volume)."""
+    import segconsist
+
+    return [segconsist.overlap(x, y, threads=threads) for x, y in zip(a, b)]
 
 
 def table_numba_dense(a, b):
@@ -394,8 +408,12 @@ PER_IMAGE = {
 def method_runner(name, threads):
     if name == "read limit":
         return run_read_limit
+    if name == "read limit (numba loop)":
+        return run_read_limit_numba
     if name == "segconsist":
         return lambda a, b, per_frame: run_segconsist(a, b, per_frame, threads)
+    if name == "segconsist per frame":
+        return lambda a, b, per_frame: run_segconsist_per_frame(a, b, per_frame, threads)
     return per_image(PER_IMAGE[name])
 
 
@@ -562,13 +580,19 @@ def run_case(name, title, a, b, per_frame, repeats, out):
         (Path(tmp) / "meta.json").write_text(json.dumps({"per_frame": per_frame}))
         first_a, first_b = (a[0], b[0]) if per_frame else (a, b)
 
+        entries.append({"label": "read limit", "threads": 1, "run": run_read_limit, "extra": None})
         try:
             _numba_kernels()
             entries.append(
-                {"label": "read limit", "threads": 1, "run": run_read_limit, "extra": None}
+                {
+                    "label": "read limit (numba loop)",
+                    "threads": 1,
+                    "run": run_read_limit_numba,
+                    "extra": None,
+                }
             )
         except ImportError as err:
-            notes.append(f"read limit: skipped, numba is not installed ({err})")
+            notes.append(f"read limit (numba loop): skipped, numba is not installed ({err})")
 
         import segconsist
 
@@ -586,6 +610,15 @@ def run_case(name, title, a, b, per_frame, repeats, out):
                     "threads": threads,
                     "run": method_runner("segconsist", threads),
                     "extra": extra,
+                }
+            )
+        for threads in (1, 2):
+            entries.append(
+                {
+                    "label": "segconsist per frame",
+                    "threads": threads,
+                    "run": method_runner("segconsist per frame", threads),
+                    "extra": None,
                 }
             )
 
@@ -706,14 +739,25 @@ def summary(results):
                 f"| {name}, 1 thread, vs this run's read limit | {ours / read:.2f} × read limit "
                 f"| ≥ {TARGET_READ_FRACTION} × read limit = {wanted:,.0f} Mpx/s | {met} |"
             )
-        two = rates[("segconsist", 2)] / ours
-        if name == "traffic":
-            met = "yes" if two >= TARGET_TWO_THREADS else f"no: {two:.2f} vs {TARGET_TWO_THREADS}"
+        numba = rates.get(("read limit (numba loop)", 1))
+        if numba:
             print(
-                f"| {name}, 2 threads / 1 thread | {two:.2f}× | ≥ {TARGET_TWO_THREADS}× | {met} |"
+                f"| {name}, 1 thread, vs the numba read loop | {ours / numba:.2f} × {numba:,.0f} "
+                "Mpx/s | (the loop is slower than the streaming read: it flatters) | – |"
             )
-        else:
-            print(f"| {name}, 2 threads / 1 thread | {two:.2f}× | (no target) | – |")
+        per_frame = rates[("segconsist per frame", 1)]
+        print(
+            f"| {name}, 1 thread, one overlap() per frame | {per_frame:,.0f} Mpx/s"
+            + (f" ({per_frame / read:.2f} of the read limit)" if read else "")
+            + f" | ≥ {target:,.0f} Mpx/s | {'yes' if per_frame >= target else 'no'} |"
+        )
+        for how, label in (("one call", "segconsist"), ("per frame", "segconsist per frame")):
+            two = rates[(label, 2)] / rates[(label, 1)]
+            met = "yes" if two >= TARGET_TWO_THREADS else f"no: {two:.2f}"
+            print(
+                f"| {name}, {how}, 2 threads / 1 thread | {two:.2f}× "
+                f"| ≥ {TARGET_TWO_THREADS}× and never < 1 | {met} |"
+            )
         if name == "huge":
             for threads in (1, 2):
                 extra = next(r[5] for r in rows if r[0] == "segconsist" and r[1] == threads)
@@ -745,7 +789,9 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per method (default 5)")
     parser.add_argument("--quick", action="store_true", help="smaller inputs, for a smoke test")
-    parser.add_argument("--only", default="traffic,many,huge", help="comma-separated cases to run")
+    parser.add_argument(
+        "--only", default="traffic,many,huge,noise", help="comma-separated cases to run"
+    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     parser.add_argument("--worker-dir", help=argparse.SUPPRESS)
     parser.add_argument("--worker-threads", type=int, default=1, help=argparse.SUPPRESS)
@@ -762,8 +808,13 @@ def main(argv=None):
     print("# segconsist core benchmark" + quick)
     print(machine_info())
     print(
-        "read limit: a numba loop (one thread) summing a ^ b over both arrays, i.e. reading each "
-        "once."
+        "read limit: np.bitwise_or.reduce over both arrays viewed as uint64 (a plain streaming "
+        "read of each once);"
+    )
+    print("read limit (numba loop): a numba loop summing a ^ b over both, slower, for comparison.")
+    print(
+        "segconsist: one call (overlap_frames on stacks, overlap on the volume); segconsist per "
+        "frame: one overlap() per frame or slice."
     )
     print(
         "Mpx/s: pixels of one image per second, median of the timed runs after one warm-up run. "
@@ -819,6 +870,13 @@ def main(argv=None):
             f"{len(np.unique(b)):,} in B, ids < 2^40 (generated in {took:.1f} s)"
         )
         run_case("huge", title, a, b, False, args.repeats, results)
+        del a, b
+    if "noise" in cases:
+        size = 512 if args.quick else 2048
+        rng = np.random.default_rng(0)
+        a, b = (rng.integers(0, 2**32, (1, size, size), dtype=np.uint32) for _ in range(2))
+        title = f"random noise: one {size}² uint32 pair, every pixel a new pair"
+        run_case("noise", title, a, b, True, args.repeats, results)
         del a, b
     summary(results)
     return 0

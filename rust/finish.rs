@@ -2,8 +2,8 @@
 //! duplicates summed (partial tables of blocks repeat pairs), and both marginals.
 //!
 //! Sorting is most of this work once there are many pairs, so pairs are sorted as
-//! fixed-width unsigned keys by a least-significant-digit radix sort, byte by byte,
-//! skipping every byte that is the same in all keys (the high bytes of small labels):
+//! fixed-width unsigned keys by a least-significant-digit radix sort, a byte at a
+//! time, skipping every byte that is the same in all keys (the high bytes of small labels):
 //! a few linear passes instead of a comparison sort's log2(P) rounds of branches.
 //! Small tables, where the passes' fixed cost dominates, use the standard sort.
 
@@ -64,40 +64,52 @@ impl PairKey {
         }
     }
 
+    /// Digit `d` of the key, least significant first: `DIGITS_64` digits of `lo`, then of `hi`.
     #[inline(always)]
-    fn byte(&self, d: usize) -> usize {
-        if d < 8 {
-            (self.lo >> (8 * d)) as u8 as usize
+    fn digit(&self, d: usize) -> usize {
+        if d < DIGITS_64 {
+            digit(self.lo, d)
         } else {
-            (self.hi >> (8 * (d - 8))) as u8 as usize
+            digit(self.hi, d - DIGITS_64)
         }
     }
 }
 
-/// Sort `v` by the `bytes` low bytes of its key, least significant first (stable
-/// passes, so the result is sorted by the whole key). Passes over a byte that every
+/// Bits of one radix digit: 256 buckets, few enough write streams for the TLB and L1
+/// (11 bits, 2,048 streams, made a pass over 4 M pairs 1.5-2 times slower here).
+const DIGIT_BITS: usize = 8;
+/// Digits of a 64-bit key.
+const DIGITS_64: usize = 64_usize.div_ceil(DIGIT_BITS);
+
+#[inline(always)]
+fn digit(key: u64, d: usize) -> usize {
+    ((key >> (DIGIT_BITS * d)) & ((1 << DIGIT_BITS) - 1)) as usize
+}
+
+/// Sort `v` by the `digits` low digits of its key, least significant first (stable
+/// passes, so the result is sorted by the whole key). Passes over a digit that every
 /// key shares are skipped. `tmp` is scratch space, left with unspecified content.
 #[inline(never)]
 fn radix_sort<I: Copy>(
     v: &mut Vec<I>,
     tmp: &mut Vec<I>,
-    bytes: usize,
-    byte: impl Fn(&I, usize) -> usize,
+    digits: usize,
+    digit: impl Fn(&I, usize) -> usize,
 ) {
     let n = v.len();
-    let mut hist = vec![[0usize; 256]; bytes];
+    let mut hist = vec![[0usize; 1 << DIGIT_BITS]; digits];
     for x in v.iter() {
         for (d, h) in hist.iter_mut().enumerate() {
-            h[byte(x, d)] += 1;
+            h[digit(x, d)] += 1;
         }
     }
     tmp.clear();
     tmp.reserve(n);
     for (d, h) in hist.iter().enumerate() {
         if h.contains(&n) {
-            continue; // every key has the same byte here
+            continue; // every key has the same digit here
         }
-        let mut next = [0usize; 256];
+        let mut next = [0usize; 1 << DIGIT_BITS];
         let mut sum = 0;
         for (slot, &c) in next.iter_mut().zip(h.iter()) {
             *slot = sum;
@@ -105,7 +117,7 @@ fn radix_sort<I: Copy>(
         }
         let out = tmp.as_mut_ptr();
         for x in v.iter() {
-            let k = byte(x, d);
+            let k = digit(x, d);
             // SAFETY: `next[k]` runs over the positions of bucket k, which the
             // histogram sized; together the buckets cover 0..n exactly once, and
             // `tmp` has capacity n.
@@ -133,18 +145,14 @@ pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -
     if items.len() < RADIX_FROM {
         items.sort_unstable_by_key(|x| x.0);
     } else {
-        let bytes = if T::BYTES <= 4 { 2 * T::BYTES } else { 16 };
-        // Keys of 32-bit and narrower labels hold a in their upper half: sort the
-        // bytes of b (the low T::BYTES) and of a (from byte 4).
-        let map = |d: usize| {
-            if T::BYTES <= 4 && d >= T::BYTES {
-                d - T::BYTES + 4
-            } else {
-                d
-            }
+        // Keys of 32-bit and narrower labels are one 64-bit word (`lo`).
+        let digits = if T::BYTES <= 4 {
+            DIGITS_64
+        } else {
+            2 * DIGITS_64
         };
         let mut tmp = Vec::new();
-        radix_sort(&mut items, &mut tmp, bytes, |x, d| x.0.byte(map(d)));
+        radix_sort(&mut items, &mut tmp, digits, |x, d| x.0.digit(d));
     }
     let mut out = Contingency::default();
     let mut keys: Vec<PairKey> = Vec::with_capacity(items.len());
@@ -187,9 +195,7 @@ pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -
         by_b.sort_unstable();
     } else {
         let mut tmp = Vec::new();
-        radix_sort(&mut by_b, &mut tmp, T::BYTES, |x, d| {
-            (x.0 >> (8 * d)) as u8 as usize
-        });
+        radix_sort(&mut by_b, &mut tmp, DIGITS_64, |x, d| digit(x.0, d));
     }
     out.index_b = vec![0; p];
     let mut last = None;

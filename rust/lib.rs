@@ -8,5 +8,8 @@ pub mod finish;
 pub mod parallel;
 pub mod table;
 
+#[cfg(test)]
+mod proptests;
+
 #[cfg(feature = "python")]
 mod py;

@@ -176,7 +176,9 @@ impl Footprint for DenseTable {
 
 impl<T> Footprint for HashTable<T> {
     fn bytes(&self) -> usize {
-        self.slots.capacity() * std::mem::size_of::<Slot<T>>() + self.used.capacity() * 4
+        self.slots.capacity() * std::mem::size_of::<Slot<T>>()
+            + self.used.capacity() * 4
+            + self.appended.capacity() * std::mem::size_of::<(T, T, u64)>()
     }
 }
 
@@ -309,9 +311,19 @@ pub struct HashTable<T> {
     key: HashKey,
     /// New keys drawn since the table last grew.
     rekeys: u32,
+    /// Runs added since the last drain.
+    runs: usize,
+    /// Set once nearly every run has been a new pair in a table past `APPEND_FROM`
+    /// (random noise): hashing then only scatters misses over a growing table, so
+    /// runs are appended to `appended` as they come and the sort of the finished
+    /// table sums the repeats.
+    append: bool,
+    appended: Vec<(T, T, u64)>,
 }
 
 const MIN_BITS: u32 = 8;
+/// Distinct pairs (a table of 8 MiB or more) before runs may be appended instead.
+const APPEND_FROM: usize = 1 << 18;
 
 impl<T: Label> Default for HashTable<T> {
     fn default() -> Self {
@@ -321,6 +333,9 @@ impl<T: Label> Default for HashTable<T> {
             shift: 64 - MIN_BITS,
             key: HashKey::process(),
             rekeys: 0,
+            runs: 0,
+            append: false,
+            appended: Vec::new(),
         }
     }
 }
@@ -391,6 +406,11 @@ impl<T: Label> HashTable<T> {
 impl<T: Label> PairTable<T> for HashTable<T> {
     #[inline(always)]
     fn add(&mut self, a: T, b: T, n: u64) {
+        if self.append {
+            self.appended.push((a, b, n));
+            return;
+        }
+        self.runs += 1;
         let mask = self.slots.len() - 1;
         let home = self.home(a, b);
         let mut i = home;
@@ -399,6 +419,9 @@ impl<T: Label> PairTable<T> for HashTable<T> {
             if s.n == 0 {
                 *s = Slot { a, b, n };
                 self.used.push(i as u32);
+                if self.used.len() >= APPEND_FROM && self.used.len() * 4 > self.runs * 3 {
+                    self.append = true;
+                }
                 // Keep the load at or below one half so probes stay short.
                 if self.used.len() * 2 > self.slots.len() {
                     self.grow();
@@ -438,12 +461,15 @@ impl<T: Label> PairTable<T> for HashTable<T> {
     }
 
     fn drain_into(&mut self, out: &mut Vec<(T, T, u64)>) {
-        out.reserve(self.used.len());
+        out.reserve(self.used.len() + self.appended.len());
         for &i in &self.used {
             let s = std::mem::take(&mut self.slots[i as usize]);
             out.push((s.a, s.b, s.n));
         }
         self.used.clear();
+        out.append(&mut self.appended);
+        self.append = false;
+        self.runs = 0;
     }
 }
 
@@ -937,5 +963,37 @@ mod tests {
             assert!(t.longest_probe() < 64, "{}", t.longest_probe());
             assert_eq!(t.rekeys, 0);
         }
+    }
+
+    #[test]
+    fn noise_switches_to_appending_runs_and_counts_the_same() {
+        let mut rng = StdRng::seed_from_u64(9);
+        let n = 3 * APPEND_FROM;
+        // noise, then a few pairs again and again: both before and after the switch
+        let mut a: Vec<u32> = (0..n).map(|_| rng.gen()).collect();
+        let mut b: Vec<u32> = (0..n).map(|_| rng.gen()).collect();
+        a.extend((0..50_000).map(|i| (i % 3) as u32));
+        b.extend((0..50_000).map(|i| (i % 5) as u32));
+        a.extend_from_within(..1000);
+        b.extend_from_within(..1000);
+        let mut t = HashTable::<u32>::default();
+        count_pairs(&a, &b, None, &mut t);
+        assert!(t.append && !t.appended.is_empty());
+        assert!(t.used.len() < n, "the table stopped growing");
+        let mut raw = Vec::new();
+        t.drain_into(&mut raw);
+        assert!(!t.append && t.appended.is_empty() && t.runs == 0);
+        let got = finish(raw, &[], &[]);
+        let want = naive(&a, &b, None);
+        assert_eq!(got.counts.len(), want.len());
+        assert!(got
+            .pairs_a
+            .iter()
+            .zip(&got.pairs_b)
+            .zip(&got.counts)
+            .all(|((&x, &y), &c)| want[&(x, y)] == c));
+        // a pooled table is used again from the start: it hashes again
+        t.add(1, 2, 3);
+        assert!(!t.append);
     }
 }
