@@ -486,4 +486,33 @@ mod tests {
             assert!(size <= 11, "threads={threads}: a pool of {size}");
         }
     }
+
+    #[test]
+    fn helpers_take_jobs_beside_the_caller() {
+        // Jobs long enough that a helper wakes before the caller has taken them all.
+        let p = pool(2).unwrap();
+        let ids = Mutex::new(std::collections::BTreeSet::new());
+        let got = jobs(
+            40,
+            Some((&p, 2)),
+            &mut || false,
+            || (),
+            |_, _| {
+                ids.lock()
+                    .unwrap()
+                    .insert(format!("{:?}", std::thread::current().id()));
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            },
+            |_| 1,
+        )
+        .unwrap();
+        assert_eq!(got.iter().sum::<i32>(), 3, "one result per worker");
+        assert_eq!(
+            ids.lock().unwrap().len(),
+            3,
+            "the caller and both helpers took jobs"
+        );
+        // 40 jobs of 5 ms on three workers: well under the 200 ms of one
+        assert!(started.elapsed() < std::time::Duration::from_millis(190));
+    }
 }
