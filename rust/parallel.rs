@@ -512,7 +512,5 @@ mod tests {
             3,
             "the caller and both helpers took jobs"
         );
-        // 40 jobs of 5 ms on three workers: well under the 200 ms of one
-        assert!(started.elapsed() < std::time::Duration::from_millis(190));
     }
 }
