@@ -949,13 +949,17 @@ fn count_as<T: Cast + Into<i64>>(
         b,
         mask: options.mask,
     }];
+    // One thread and never interrupted: the call cannot fail (the caller's pool gives the
+    // parallelism, one pair per worker).
     let table = contingency_frames(
         &frame,
         &ignore(options.ignore_a),
         &ignore(options.ignore_b),
         1,
+        &mut || false,
     )
-    .pop()
+    .ok()
+    .and_then(|mut tables| tables.pop())
     .unwrap_or_default();
     widen(table)
 }

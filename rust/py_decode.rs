@@ -92,7 +92,7 @@ fn to_numpy<'py>(py: Python<'py>, pixels: Pixels, dims: &[usize]) -> PyResult<Bo
 /// decode_count(paths_a, wheres_a, paths_b, wheres_b, ignore_a, ignore_b, mask, threads)
 ///
 /// Decode frame files pair by pair and count each pair's contingency table; no frame reaches
-/// Python. Returns (the kernel's 12-tuple with labels as int64, dtype code of A, of B).
+/// Python. Returns (the kernel's FrameTables with labels as int64, dtype code of A, of B).
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
 fn decode_count<'py>(
@@ -126,7 +126,7 @@ fn decode_count<'py>(
     let counted = py
         .detach(|| count_files(&a, &b, &options))
         .map_err(py_error)?;
-    let tables = to_python(py, counted.tables)?;
+    let tables = Bound::new(py, to_python(py, counted.tables))?;
     PyTuple::new(
         py,
         [

@@ -16,6 +16,8 @@
 
 use std::hash::Hash;
 
+pub use crate::finish::{finish, Contingency};
+
 /// A label type the kernel can count: the eight integer widths, signed or not.
 pub trait Label:
     Copy + Ord + Eq + Hash + Send + Sync + Default + std::fmt::Debug + 'static
@@ -24,6 +26,12 @@ pub trait Label:
     type Table: PairTable<Self> + Footprint + 'static;
     /// The bit pattern, zero-extended; only used for hashing.
     fn bits(self) -> u64;
+    /// Bytes of the type (1, 2, 4 or 8).
+    const BYTES: usize;
+    /// An unsigned key that sorts like the label (the sign bit flipped for signed types).
+    fn key(self) -> u64;
+    /// The label of a key made by `key`.
+    fn from_key(k: u64) -> Self;
     /// Write to `starts` the index of every pixel that starts a run of equal
     /// (a, b), beginning with 0, then `a.len()`; return the number of runs.
     /// `starts` must hold `a.len() + STARTS_SLACK` entries.
@@ -76,30 +84,47 @@ macro_rules! avx2_starts {
             let (pa, pb) = (a.as_ptr(), b.as_ptr());
             *sp = 0;
             let (mut k, mut i) = (1usize, 1usize);
-            // SAFETY: loads stay within [i - 1, i + E) with i + E <= n; stores stay
-            // below k + E <= i + E <= n + STARTS_SLACK, as k never exceeds i.
-            while i + E <= n {
+            // The bits of the run starts among the E pixels from `at`.
+            let mask_at = |at: usize| -> u32 {
                 let ea = $cmp(
-                    _mm256_loadu_si256(pa.add(i) as *const __m256i),
-                    _mm256_loadu_si256(pa.add(i - 1) as *const __m256i),
+                    _mm256_loadu_si256(pa.add(at) as *const __m256i),
+                    _mm256_loadu_si256(pa.add(at - 1) as *const __m256i),
                 );
                 let eb = $cmp(
-                    _mm256_loadu_si256(pb.add(i) as *const __m256i),
-                    _mm256_loadu_si256(pb.add(i - 1) as *const __m256i),
+                    _mm256_loadu_si256(pb.add(at) as *const __m256i),
+                    _mm256_loadu_si256(pb.add(at - 1) as *const __m256i),
                 );
-                let mut m = !(_mm256_movemask_epi8(_mm256_and_si256(ea, eb)) as u32) & $low;
+                !(_mm256_movemask_epi8(_mm256_and_si256(ea, eb)) as u32) & $low
+            };
+            // Write the starts of mask `m` of the pixels from `at`: four unconditionally,
+            // so that the common case has no data-dependent branch.
+            let emit = |mut m: u32, at: usize, k: &mut usize| {
                 let c = m.count_ones() as usize;
                 for j in 0..4 {
-                    *sp.add(k + j) = i as u32 + (m.trailing_zeros() >> SHIFT);
+                    *sp.add(*k + j) = at as u32 + (m.trailing_zeros() >> SHIFT);
                     m &= m.wrapping_sub(1);
                 }
                 let mut j = 4;
                 while m != 0 {
-                    *sp.add(k + j) = i as u32 + (m.trailing_zeros() >> SHIFT);
+                    *sp.add(*k + j) = at as u32 + (m.trailing_zeros() >> SHIFT);
                     m &= m - 1;
                     j += 1;
                 }
-                k += c;
+                *k += c;
+            };
+            // SAFETY: loads stay within [i - 1, i + 2E) with i + 2E <= n; stores stay
+            // below k + E <= at + E <= n + STARTS_SLACK, as k never exceeds at.
+            while i + 2 * E <= n {
+                let (m0, m1) = (mask_at(i), mask_at(i + E));
+                // Long runs (most pixels of most images) skip 64 bytes at a time.
+                if (m0 | m1) != 0 {
+                    emit(m0, i, &mut k);
+                    emit(m1, i + E, &mut k);
+                }
+                i += 2 * E;
+            }
+            if i + E <= n {
+                emit(mask_at(i), i, &mut k);
                 i += E;
             }
             find_starts_scalar(a, b, starts, i, k)
@@ -151,7 +176,9 @@ impl Footprint for DenseTable {
 
 impl<T> Footprint for HashTable<T> {
     fn bytes(&self) -> usize {
-        self.slots.capacity() * std::mem::size_of::<Slot<T>>() + self.used.capacity() * 4
+        self.slots.capacity() * std::mem::size_of::<Slot<T>>()
+            + self.used.capacity() * 4
+            + self.appended.capacity() * std::mem::size_of::<(T, T, u64)>()
     }
 }
 
@@ -225,14 +252,78 @@ struct Slot<T> {
     n: u64,
 }
 
+/// A random 64-bit value, different at every call (std's hasher keys come from the
+/// operating system's random source).
+pub fn random_u64() -> u64 {
+    use std::hash::BuildHasher;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static CALLS: AtomicU64 = AtomicU64::new(0);
+    std::collections::hash_map::RandomState::new().hash_one(CALLS.fetch_add(1, Ordering::Relaxed))
+}
+
+/// The key of the pair hash: drawn at random once per process, and again by a
+/// table that sees a long probe sequence.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct HashKey(u64, u64);
+
+impl HashKey {
+    pub fn random() -> Self {
+        HashKey(random_u64(), random_u64() | 1)
+    }
+
+    /// The key of this process.
+    pub fn process() -> Self {
+        static KEY: std::sync::OnceLock<HashKey> = std::sync::OnceLock::new();
+        *KEY.get_or_init(HashKey::random)
+    }
+
+    /// A keyed mix of a pair: the 128-bit product of both halves, each xored with
+    /// its secret word, folded to 64 bits. Without the key, ids that collide cannot
+    /// be chosen (the mix of two known words is a plain multiply, which crafted ids
+    /// like `b = a * K ^ c` defeat).
+    #[inline(always)]
+    pub fn pair(self, a: u64, b: u64) -> u64 {
+        fold_mul(a ^ self.0, b ^ self.1)
+    }
+
+    /// The keyed mix of one value.
+    #[inline(always)]
+    pub fn one(self, x: u64) -> u64 {
+        fold_mul(x ^ self.0, self.1)
+    }
+}
+
+#[inline(always)]
+fn fold_mul(x: u64, y: u64) -> u64 {
+    let p = (x as u128) * (y as u128);
+    (p as u64) ^ ((p >> 64) as u64)
+}
+
+/// A probe sequence this long at a load of one half at most is a sign of ids chosen to
+/// collide (with random keys its chance is below 2^-40 per insert): draw a new key.
+const LONG_PROBE: usize = 96;
+
 /// Open-addressing (linear probing) table keyed by the label pair.
 pub struct HashTable<T> {
     slots: Vec<Slot<T>>,
     used: Vec<u32>,
     shift: u32,
+    key: HashKey,
+    /// New keys drawn since the table last grew.
+    rekeys: u32,
+    /// Runs added since the last drain.
+    runs: usize,
+    /// Set once nearly every run has been a new pair in a table past `APPEND_FROM`
+    /// (random noise): hashing then only scatters misses over a growing table, so
+    /// runs are appended to `appended` as they come and the sort of the finished
+    /// table sums the repeats.
+    append: bool,
+    appended: Vec<(T, T, u64)>,
 }
 
 const MIN_BITS: u32 = 8;
+/// Distinct pairs (a table of 8 MiB or more) before runs may be appended instead.
+const APPEND_FROM: usize = 1 << 18;
 
 impl<T: Label> Default for HashTable<T> {
     fn default() -> Self {
@@ -240,6 +331,11 @@ impl<T: Label> Default for HashTable<T> {
             slots: vec![Slot::default(); 1 << MIN_BITS],
             used: Vec::new(),
             shift: 64 - MIN_BITS,
+            key: HashKey::process(),
+            rekeys: 0,
+            runs: 0,
+            append: false,
+            appended: Vec::new(),
         }
     }
 }
@@ -247,25 +343,18 @@ impl<T: Label> Default for HashTable<T> {
 impl<T: Label> HashTable<T> {
     #[inline(always)]
     fn home(&self, a: T, b: T) -> usize {
-        // Multiplicative hashing of both halves; the top bits index the table.
-        let h = (a.bits().wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ b.bits())
-            .wrapping_mul(0xD6E8_FEB8_6659_FD93);
-        (h >> self.shift) as usize
+        (self.key.pair(a.bits(), b.bits()) >> self.shift) as usize
     }
 
+    /// Rebuild the table with `bits` index bits (and the current key).
     #[cold]
-    fn grow(&mut self) {
-        let bits = 64 - self.shift + 1;
+    fn rebuild(&mut self, bits: u32) {
         let old = std::mem::replace(&mut self.slots, vec![Slot::default(); 1 << bits]);
         self.shift = 64 - bits;
         let mask = self.slots.len() - 1;
         for entry in self.used.iter_mut() {
             let s = old[*entry as usize];
-            let mut i = {
-                let h = (s.a.bits().wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ s.b.bits())
-                    .wrapping_mul(0xD6E8_FEB8_6659_FD93);
-                (h >> (64 - bits)) as usize
-            };
+            let mut i = (self.key.pair(s.a.bits(), s.b.bits()) >> self.shift) as usize;
             while self.slots[i].n != 0 {
                 i = (i + 1) & mask;
             }
@@ -273,26 +362,79 @@ impl<T: Label> HashTable<T> {
             *entry = i as u32;
         }
     }
+
+    #[cold]
+    fn grow(&mut self) {
+        self.rekeys = 0;
+        self.rebuild(64 - self.shift + 1);
+    }
+
+    /// A long probe sequence: rehash with a new random key, or grow if new keys have
+    /// not helped (a key that yields long probes by chance is drawn again and again only
+    /// with vanishing probability; growing bounds the work even then).
+    #[cold]
+    fn long_probe(&mut self) {
+        if self.rekeys < 4 {
+            self.rekeys += 1;
+            self.key = HashKey::random();
+            self.rebuild(64 - self.shift);
+        } else {
+            self.grow();
+        }
+    }
+
+    /// The key in use (it changes when a long probe sequence is seen).
+    pub fn key(&self) -> HashKey {
+        self.key
+    }
+
+    /// The longest probe sequence a lookup of any stored pair takes now.
+    pub fn longest_probe(&self) -> usize {
+        let mask = self.slots.len() - 1;
+        self.used
+            .iter()
+            .map(|&i| {
+                let s = &self.slots[i as usize];
+                let home = self.home(s.a, s.b);
+                ((i as usize).wrapping_sub(home) & mask) + 1
+            })
+            .max()
+            .unwrap_or(0)
+    }
 }
 
 impl<T: Label> PairTable<T> for HashTable<T> {
     #[inline(always)]
     fn add(&mut self, a: T, b: T, n: u64) {
+        if self.append {
+            self.appended.push((a, b, n));
+            return;
+        }
+        self.runs += 1;
         let mask = self.slots.len() - 1;
-        let mut i = self.home(a, b);
+        let home = self.home(a, b);
+        let mut i = home;
         loop {
             let s = &mut self.slots[i];
             if s.n == 0 {
                 *s = Slot { a, b, n };
                 self.used.push(i as u32);
+                if self.used.len() >= APPEND_FROM && self.used.len() * 4 > self.runs * 3 {
+                    self.append = true;
+                }
                 // Keep the load at or below one half so probes stay short.
                 if self.used.len() * 2 > self.slots.len() {
                     self.grow();
+                } else if (i.wrapping_sub(home) & mask) >= LONG_PROBE {
+                    self.long_probe();
                 }
                 return;
             }
             if s.a == a && s.b == b {
                 s.n += n;
+                if (i.wrapping_sub(home) & mask) >= LONG_PROBE {
+                    self.long_probe();
+                }
                 return;
             }
             i = (i + 1) & mask;
@@ -319,12 +461,15 @@ impl<T: Label> PairTable<T> for HashTable<T> {
     }
 
     fn drain_into(&mut self, out: &mut Vec<(T, T, u64)>) {
-        out.reserve(self.used.len());
+        out.reserve(self.used.len() + self.appended.len());
         for &i in &self.used {
             let s = std::mem::take(&mut self.slots[i as usize]);
             out.push((s.a, s.b, s.n));
         }
         self.used.clear();
+        out.append(&mut self.appended);
+        self.append = false;
+        self.runs = 0;
     }
 }
 
@@ -335,6 +480,16 @@ macro_rules! label_impl {
             #[inline(always)]
             fn bits(self) -> u64 {
                 self as $unsigned as u64
+            }
+            const BYTES: usize = std::mem::size_of::<$t>();
+            #[inline(always)]
+            fn key(self) -> u64 {
+                // MIN maps to 0: the order of the key is the order of the label.
+                (self as $unsigned ^ (<$t>::MIN as $unsigned)) as u64
+            }
+            #[inline(always)]
+            fn from_key(k: u64) -> Self {
+                (k as $unsigned ^ (<$t>::MIN as $unsigned)) as $t
             }
             #[inline(always)]
             fn find_starts(a: &[Self], b: &[Self], starts: &mut [u32], avx2: bool) -> usize {
@@ -546,6 +701,7 @@ fn count_blocks<T: Label, P: PairTable<T>>(a: &[T], b: &[T], table: &mut P) {
 ///
 /// # Panics
 /// If the lengths differ: the bindings check shapes before calling.
+#[inline(never)]
 pub fn count_pairs<T: Label, P: PairTable<T>>(
     a: &[T],
     b: &[T],
@@ -558,122 +714,6 @@ pub fn count_pairs<T: Label, P: PairTable<T>>(
         Some(m) => {
             assert_eq!(m.len(), a.len(), "mask of a different length");
             count_impl(a, b, Some(m), table)
-        }
-    }
-}
-
-/// The finished table of one image pair: pairs sorted by (a, b), and the marginals.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Contingency<T> {
-    pub pairs_a: Vec<T>,
-    pub pairs_b: Vec<T>,
-    pub counts: Vec<u64>,
-    /// Position of each pair's labels in `labels_a` / `labels_b`.
-    pub index_a: Vec<u32>,
-    pub index_b: Vec<u32>,
-    pub labels_a: Vec<T>,
-    pub areas_a: Vec<u64>,
-    pub labels_b: Vec<T>,
-    pub areas_b: Vec<u64>,
-}
-
-/// Sort raw (a, b, n) triples, sum duplicates (from merged partial tables), drop
-/// ignored labels and derive both marginals. `ignore_a` / `ignore_b` must be sorted.
-pub fn finish<T: Label>(
-    mut raw: Vec<(T, T, u64)>,
-    ignore_a: &[T],
-    ignore_b: &[T],
-) -> Contingency<T> {
-    if !ignore_a.is_empty() || !ignore_b.is_empty() {
-        raw.retain(|&(a, b, _)| {
-            ignore_a.binary_search(&a).is_err() && ignore_b.binary_search(&b).is_err()
-        });
-    }
-    raw.sort_unstable_by_key(|x| (x.0, x.1));
-    let mut out = Contingency::default();
-    out.pairs_a.reserve(raw.len());
-    out.pairs_b.reserve(raw.len());
-    out.counts.reserve(raw.len());
-    for (a, b, n) in raw {
-        if out.pairs_a.last() == Some(&a) && out.pairs_b.last() == Some(&b) {
-            *out.counts.last_mut().unwrap() += n;
-        } else {
-            out.pairs_a.push(a);
-            out.pairs_b.push(b);
-            out.counts.push(n);
-        }
-    }
-    // A's marginal follows the sort order directly.
-    out.index_a.reserve(out.pairs_a.len());
-    for (&a, &n) in out.pairs_a.iter().zip(&out.counts) {
-        if out.labels_a.last() == Some(&a) {
-            *out.areas_a.last_mut().unwrap() += n;
-        } else {
-            out.labels_a.push(a);
-            out.areas_a.push(n);
-        }
-        out.index_a.push((out.labels_a.len() - 1) as u32);
-    }
-    // B's marginal needs B's own order: sort the distinct labels, then find each
-    // pair's label through a hash index (a binary search per pair costs more once
-    // there are many labels).
-    out.labels_b = out.pairs_b.clone();
-    out.labels_b.sort_unstable();
-    out.labels_b.dedup();
-    out.areas_b = vec![0; out.labels_b.len()];
-    let index = LabelIndex::new(&out.labels_b);
-    out.index_b = out.pairs_b.iter().map(|&b| index.get(b)).collect();
-    for (&i, &n) in out.index_b.iter().zip(&out.counts) {
-        out.areas_b[i as usize] += n;
-    }
-    out
-}
-
-/// Position of each label in a sorted list of distinct labels, by open addressing.
-struct LabelIndex<'a, T> {
-    labels: &'a [T],
-    slots: Vec<u32>,
-    shift: u32,
-}
-
-impl<'a, T: Label> LabelIndex<'a, T> {
-    fn new(labels: &'a [T]) -> Self {
-        let bits = (labels.len() * 2)
-            .next_power_of_two()
-            .trailing_zeros()
-            .max(4);
-        let mut index = LabelIndex {
-            labels,
-            slots: vec![u32::MAX; 1 << bits],
-            shift: 64 - bits,
-        };
-        let mask = index.slots.len() - 1;
-        for (k, &x) in labels.iter().enumerate() {
-            let mut i = index.home(x);
-            while index.slots[i] != u32::MAX {
-                i = (i + 1) & mask;
-            }
-            index.slots[i] = k as u32;
-        }
-        index
-    }
-
-    #[inline(always)]
-    fn home(&self, x: T) -> usize {
-        (x.bits().wrapping_mul(0x9E37_79B9_7F4A_7C15) >> self.shift) as usize
-    }
-
-    /// The position of `x`, which must be one of the labels.
-    #[inline(always)]
-    fn get(&self, x: T) -> u32 {
-        let mask = self.slots.len() - 1;
-        let mut i = self.home(x);
-        loop {
-            let k = self.slots[i];
-            if self.labels[k as usize] == x {
-                return k;
-            }
-            i = (i + 1) & mask;
         }
     }
 }
@@ -833,5 +873,127 @@ mod tests {
         assert_eq!(c.labels_b, vec![-1, 1]);
         assert_eq!(c.pairs_a, vec![-3, -3, 0, 5]);
         assert_eq!(c.pairs_b, vec![-1, 1, 1, 1]);
+    }
+
+    #[test]
+    fn crafted_ids_do_not_make_long_probes() {
+        // b = a * K ^ c sent every pair of the former unkeyed mix, (a * K ^ b) * K2, to
+        // one slot: 160,000 pixels took 20 s.
+        let a: Vec<u64> = (1..=160_000).collect();
+        let b: Vec<u64> = a
+            .iter()
+            .map(|&x| x.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 12345)
+            .collect();
+        let old_home = |x: u64, y: u64| (x.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ y) >> 40;
+        assert!(a
+            .iter()
+            .zip(&b)
+            .all(|(&x, &y)| old_home(x, y) == old_home(1, b[0])));
+        let mut t = HashTable::<u64>::default();
+        for (&x, &y) in a.iter().zip(&b) {
+            t.add(x, y, 1);
+        }
+        assert!(t.longest_probe() < LONG_PROBE, "{}", t.longest_probe());
+        // Labels chosen to collide under the former one-value mix x * K of the B index.
+        let k_inv = {
+            // the inverse of K modulo 2^64, by Newton's iteration
+            let k: u64 = 0x9E37_79B9_7F4A_7C15;
+            let mut x = k;
+            for _ in 0..6 {
+                x = x.wrapping_mul(2u64.wrapping_sub(k.wrapping_mul(x)));
+            }
+            assert_eq!(x.wrapping_mul(k), 1);
+            x
+        };
+        let b2: Vec<u64> = (0..50_000u64).map(|i| i.wrapping_mul(k_inv)).collect();
+        let a2 = vec![7u64; b2.len()];
+        check(&a2, &b2, None);
+        let c = contingency(&a2, &b2, None, &[], &[]);
+        assert_eq!(c.labels_b.len(), 50_000);
+    }
+
+    #[test]
+    fn a_long_probe_sequence_draws_a_new_key() {
+        // Pairs that share one home under the table's key, found by trying random pairs:
+        // as an adversary who knew the key would choose them.
+        let mut t = HashTable::<u32>::default();
+        let mut rng = StdRng::seed_from_u64(11);
+        let target = t.home(0, 0);
+        let mut colliding = Vec::new();
+        while colliding.len() < 120 {
+            let (x, y) = (rng.gen::<u32>(), rng.gen::<u32>());
+            if t.home(x, y) == target {
+                colliding.push((x, y));
+            }
+        }
+        let key = t.key();
+        for &(x, y) in &colliding {
+            t.add(x, y, 2);
+        }
+        assert_ne!(
+            t.key(),
+            key,
+            "a probe sequence of {LONG_PROBE} must change the key"
+        );
+        assert!(t.longest_probe() < LONG_PROBE);
+        let mut out = Vec::new();
+        t.drain_into(&mut out);
+        out.sort_unstable();
+        colliding.sort_unstable();
+        colliding.dedup();
+        assert_eq!(out.len(), colliding.len());
+        assert!(out
+            .iter()
+            .zip(&colliding)
+            .all(|(o, c)| (o.0, o.1) == *c && o.2 == 2));
+    }
+
+    #[test]
+    fn probes_stay_short_on_ordinary_ids() {
+        for ids in [
+            (0..100_000u64).collect::<Vec<_>>(),
+            (0..100_000u64).map(|i| i << 32).collect(),
+            (0..100_000u64).map(|i| i * 4096).collect(),
+        ] {
+            let mut t = HashTable::<u64>::default();
+            for (k, &x) in ids.iter().enumerate() {
+                t.add(x, ids[(k * 7) % ids.len()], 1);
+                t.add(x, 0, 1);
+            }
+            assert!(t.longest_probe() < 64, "{}", t.longest_probe());
+            assert_eq!(t.rekeys, 0);
+        }
+    }
+
+    #[test]
+    fn noise_switches_to_appending_runs_and_counts_the_same() {
+        let mut rng = StdRng::seed_from_u64(9);
+        let n = 3 * APPEND_FROM;
+        // noise, then a few pairs again and again: both before and after the switch
+        let mut a: Vec<u32> = (0..n).map(|_| rng.gen()).collect();
+        let mut b: Vec<u32> = (0..n).map(|_| rng.gen()).collect();
+        a.extend((0..50_000).map(|i| (i % 3) as u32));
+        b.extend((0..50_000).map(|i| (i % 5) as u32));
+        a.extend_from_within(..1000);
+        b.extend_from_within(..1000);
+        let mut t = HashTable::<u32>::default();
+        count_pairs(&a, &b, None, &mut t);
+        assert!(t.append && !t.appended.is_empty());
+        assert!(t.used.len() < n, "the table stopped growing");
+        let mut raw = Vec::new();
+        t.drain_into(&mut raw);
+        assert!(!t.append && t.appended.is_empty() && t.runs == 0);
+        let got = finish(raw, &[], &[]);
+        let want = naive(&a, &b, None);
+        assert_eq!(got.counts.len(), want.len());
+        assert!(got
+            .pairs_a
+            .iter()
+            .zip(&got.pairs_b)
+            .zip(&got.counts)
+            .all(|((&x, &y), &c)| want[&(x, y)] == c));
+        // a pooled table is used again from the start: it hashes again
+        t.add(1, 2, 3);
+        assert!(!t.append);
     }
 }

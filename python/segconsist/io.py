@@ -498,11 +498,13 @@ def count_files(
             mask=mask,
             threads=threads,
         )
-    raw = list(raw)
     dtype_a, dtype_b = _DTYPE_CODES[code_a], _DTYPE_CODES[code_b]
-    for column, dtype in ((0, dtype_a), (6, dtype_a), (1, dtype_b), (9, dtype_b)):
-        raw[column] = raw[column].astype(dtype)
-    return FrameOverlaps(*raw)
+    columns = {name: getattr(raw, name) for name in FrameOverlaps.COLUMNS}
+    for name, dtype in (("pairs_a", dtype_a), ("labels_a", dtype_a)):
+        columns[name] = columns[name].astype(dtype)
+    for name, dtype in (("pairs_b", dtype_b), ("labels_b", dtype_b)):
+        columns[name] = columns[name].astype(dtype)
+    return FrameOverlaps(**columns)
 
 
 _DTYPE_CODES = {

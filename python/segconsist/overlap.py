@@ -200,6 +200,9 @@ class FrameOverlaps(Sequence):
         Frame index of every entry of ``labels_a`` / ``labels_b``.
     """
 
+    #: The columns of the flat tables, in the order of the constructor's parameters.
+    COLUMNS: tuple[str, ...] = _COLUMNS
+
     def __init__(
         self,
         pairs_a,
@@ -481,29 +484,32 @@ def _count(dtype, a_items, b_items, frames_per_item, frame_len, masks, ignore_a,
     )
 
 
+#: The columns of a FrameOverlaps, which the kernel's ``FrameTables`` names alike.
 class _Assembler:
     """Concatenates the flat tables of successive kernel calls into one FrameOverlaps."""
 
     def __init__(self):
         self.parts = []
 
-    def add(self, raw, dtype_a, dtype_b):
-        raw = list(raw)
-        raw[0] = raw[0].astype(dtype_a, copy=False)
-        raw[6] = raw[6].astype(dtype_a, copy=False)
-        raw[1] = raw[1].astype(dtype_b, copy=False)
-        raw[9] = raw[9].astype(dtype_b, copy=False)
-        self.parts.append(raw)
+    def add(self, tables, dtype_a, dtype_b):
+        columns = {name: getattr(tables, name) for name in _COLUMNS}
+        # Labels come back in the kernel's dtype: give each side its own again.
+        for name in ("pairs_a", "labels_a"):
+            columns[name] = columns[name].astype(dtype_a, copy=False)
+        for name in ("pairs_b", "labels_b"):
+            columns[name] = columns[name].astype(dtype_b, copy=False)
+        self.parts.append(columns)
 
     def result(self, dtype_a, dtype_b) -> FrameOverlaps:
         if not self.parts:
-            empty_a, empty_b = np.zeros(0, dtype_a), np.zeros(0, dtype_b)
-            i64 = np.zeros(0, np.int64)
-            zero = np.zeros(1, np.int64)
-            return FrameOverlaps(
-                empty_a, empty_b, i64, i64, i64, zero, empty_a, i64, zero, empty_b, i64, zero
-            )
-        return FrameOverlaps.concatenate([FrameOverlaps(*part) for part in self.parts])
+            empty = {"a": np.zeros(0, dtype_a), "b": np.zeros(0, dtype_b)}
+            columns = {name: np.zeros(0, np.int64) for name in _COLUMNS}
+            columns.update(pairs_a=empty["a"], labels_a=empty["a"])
+            columns.update(pairs_b=empty["b"], labels_b=empty["b"])
+            for name in ("pair_offsets", "label_offsets_a", "label_offsets_b"):
+                columns[name] = np.zeros(1, np.int64)
+            return FrameOverlaps(**columns)
+        return FrameOverlaps.concatenate([FrameOverlaps(**part) for part in self.parts])
 
 
 def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1) -> Overlap:
@@ -522,7 +528,8 @@ def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1) -> Overlap:
     mask : array_like of bool, optional
         Same shape as ``a``; pixels where it is False are left out of every count.
     threads : int, optional
-        Worker threads for this one image (it is cut into blocks). Default 1.
+        Worker threads for this one image (it is cut into blocks). Default 1. At most
+        1024 (a ValueError above); a call starts no more threads than its pixels can use.
 
     Returns
     -------
@@ -592,7 +599,8 @@ def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None) -
     threads : int, optional
         Worker threads; default all the cores this process may use. Frames are spread
         over threads, and a frame is cut into blocks when there are fewer frames than
-        threads.
+        threads. At most 1024 (a ValueError above); a call starts no more threads than
+        its pixels can use.
 
     Returns
     -------
@@ -700,7 +708,7 @@ def _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
             masks = [np.ascontiguousarray(shared_mask)]
         else:
             masks = None
-        raw = _count(
+        tables = _count(
             dtype,
             [wa],
             [wb],
@@ -711,7 +719,7 @@ def _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
             _ignore_values(ignore_b, dtype),
             threads,
         )
-        assembler.add(raw, out_a, out_b)
+        assembler.add(tables, out_a, out_b)
     return assembler.result(out_a, out_b)
 
 
@@ -810,7 +818,7 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads, single=False) -> F
             else:
                 items_a, items_b = [w[0] for w in group], [w[1] for w in group]
                 frames_per_item = [1] * len(group)
-            raw = _count(
+            tables = _count(
                 dtype,
                 items_a,
                 items_b,
@@ -821,7 +829,7 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads, single=False) -> F
                 _ignore_values(ignore_b, dtype),
                 threads,
             )
-            assembler.add(raw, group[0][3], group[0][4])
+            assembler.add(tables, group[0][3], group[0][4])
         window = []
         window_bytes = 0
 
