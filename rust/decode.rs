@@ -796,6 +796,11 @@ pub struct CountOptions<'a> {
     /// One mask for every frame (pixels where false are not counted).
     pub mask: Option<&'a [bool]>,
     pub threads: usize,
+    /// The (height, width) every frame must have; without it, that of the first frame of A.
+    pub shape: Option<(usize, usize)>,
+    /// Pixels (flat indices into a frame) on the edge of the view: with them, each table's
+    /// labels of A found at one of them are marked in [`Counted::touching`].
+    pub edge: Option<&'a [usize]>,
 }
 
 /// The tables of a run of frame pairs, labels widened to i64, with the dtype of each side
@@ -805,11 +810,15 @@ pub struct Counted {
     pub tables: Vec<Contingency<i64>>,
     pub kind_a: Kind,
     pub kind_b: Kind,
+    /// With [`CountOptions::edge`], per table: for each of its labels of A, whether the
+    /// label is at an edge pixel of the frame (else empty).
+    pub touching: Vec<Vec<bool>>,
 }
 
 /// Decode frame pairs `(a[k], b[k])` and count each into its contingency table: each pair is
 /// decoded and counted by one worker, and only tables are kept. All frames of A must have
-/// A[0]'s shape and B[k] the shape of A[k]; the first error in pair order is returned.
+/// `options.shape` (or A[0]'s shape) and B[k] the shape of A[k]; the first error in pair
+/// order is returned.
 pub fn count_files(
     a: &[Item],
     b: &[Item],
@@ -822,21 +831,34 @@ pub fn count_files(
         });
     }
     let threads = options.threads.max(1);
+    // A reader per side, so that pages of two TIFF stacks do not reopen each other's file.
     let new_state = || {
         (
-            Reader::default(),
+            (Reader::default(), Reader::default()),
             Pixels::U8(Vec::new()),
             Pixels::U8(Vec::new()),
         )
     };
-    let pair = |(reader, pa, pb): &mut (Reader, Pixels, Pixels),
+    let pair = |((reader_a, reader_b), pa, pb): &mut ((Reader, Reader), Pixels, Pixels),
                 k: usize,
                 first: Option<(usize, usize)>| {
-        let da = reader.read(&a[k], pa)?;
-        if let Some(f) = first {
+        let da = reader_a.read(&a[k], pa)?;
+        if let Some(want) = options.shape {
+            if da != want {
+                return Err(DecodeError {
+                    unsupported: false,
+                    message: format!(
+                        "{} has shape {}; expected {}",
+                        a[k].at,
+                        shape(da),
+                        shape(want)
+                    ),
+                });
+            }
+        } else if let Some(f) = first {
             check_shape(da, &a[k], f, &a[0])?;
         }
-        let db = reader.read(&b[k], pb)?;
+        let db = reader_b.read(&b[k], pb)?;
         if da != db {
             return Err(DecodeError {
                 unsupported: false,
@@ -865,31 +887,65 @@ pub fn count_files(
             }
         }
         let kinds = (pa.kind(), pb.kind());
-        Ok((count_pair(pa, pb, options), kinds, da))
+        let table = count_pair(pa, pb, options);
+        let touching = match options.edge {
+            Some(edge) => edge_labels(pa, edge, &table.labels_a).ok_or_else(|| DecodeError {
+                unsupported: false,
+                message: format!(
+                    "{}: an edge pixel lies outside the frame {}",
+                    a[k].at,
+                    shape(da)
+                ),
+            })?,
+            None => Vec::new(),
+        };
+        Ok(((table, touching), kinds, da))
     };
     let mut out = Vec::with_capacity(a.len());
+    let mut touching = Vec::new();
     let (mut kind_a, mut kind_b) = (None::<Kind>, None::<Kind>);
     let mut first = None;
     if !a.is_empty() {
         // Pair 0 first: its A frame is the shape every other frame is checked against.
-        let (table, kinds, dims) = pair(&mut new_state(), 0, None)?;
+        let ((table, on_edge), kinds, dims) = pair(&mut new_state(), 0, None)?;
         out.push(table);
+        touching.push(on_edge);
         (kind_a, kind_b) = (Some(kinds.0), Some(kinds.1));
         first = Some(dims);
     }
     let rest = run_parallel(a.len().saturating_sub(1), threads, new_state, |r, k| {
         pair(r, k + 1, first).map(|(t, kinds, _)| (t, kinds))
     })?;
-    for (table, (ka, kb)) in first_error(rest)? {
+    for ((table, on_edge), (ka, kb)) in first_error(rest)? {
         out.push(table);
+        touching.push(on_edge);
         kind_a = kind_a.map(|k| k.promote(ka));
         kind_b = kind_b.map(|k| k.promote(kb));
+    }
+    if options.edge.is_none() {
+        touching.clear();
     }
     Ok(Counted {
         tables: out,
         kind_a: kind_a.unwrap_or(Kind::U8),
         kind_b: kind_b.unwrap_or(Kind::U8),
+        touching,
     })
+}
+
+/// For each of `labels` (sorted), whether it is the label of A at one of the `edge` pixels;
+/// None if an edge pixel lies outside the frame.
+fn edge_labels(a: &Pixels, edge: &[usize], labels: &[i64]) -> Option<Vec<bool>> {
+    fn mark<T: Copy + Into<i64>>(a: &[T], edge: &[usize], labels: &[i64]) -> Option<Vec<bool>> {
+        let mut on_edge = vec![false; labels.len()];
+        for &i in edge {
+            if let Ok(k) = labels.binary_search(&(*a.get(i)?).into()) {
+                on_edge[k] = true;
+            }
+        }
+        Some(on_edge)
+    }
+    with_pixels!(a, v => mark(v, edge, labels))
 }
 
 /// The table of one pair, counted in the kind that holds both frames' labels.
@@ -1241,7 +1297,10 @@ mod tests {
         let mut a_items = Vec::new();
         let mut b_items = Vec::new();
         let mut want = Vec::new();
+        let mut want_edge: Vec<Vec<bool>> = Vec::new();
         let mask: Vec<bool> = (0..w * h).map(|i| i % 11 != 0).collect();
+        // the first row and the top of the last column
+        let edge: Vec<usize> = (0..w).chain((1..4).map(|r| r * w + w - 1)).collect();
         for k in 0..6usize {
             let a: Vec<u16> = (0..w * h)
                 .map(|i| ((i / 9 + k) % 40) as u16 * 300)
@@ -1257,8 +1316,10 @@ mod tests {
                 format!("b{k}"),
             ));
             let b16: Vec<u16> = b.iter().map(|&v| v as u16).collect();
-            let t = contingency(&a, &b16, Some(&mask), &[0, 300], &[5]);
-            want.push(widen(t));
+            let t = widen(contingency(&a, &b16, Some(&mask), &[0, 300], &[5]));
+            let at_edge: Vec<i64> = edge.iter().map(|&i| a[i] as i64).collect();
+            want_edge.push(t.labels_a.iter().map(|l| at_edge.contains(l)).collect());
+            want.push(t);
         }
         for threads in [1, 2, 3] {
             let options = CountOptions {
@@ -1266,11 +1327,47 @@ mod tests {
                 ignore_b: &[5],
                 mask: Some(&mask),
                 threads,
+                ..Default::default()
             };
             let got = count_files(&a_items, &b_items, &options).unwrap();
             assert_eq!(got.tables, want, "threads={threads}");
             assert_eq!((got.kind_a, got.kind_b), (Kind::U16, Kind::U8));
+            assert!(got.touching.is_empty());
+            let options = CountOptions {
+                edge: Some(&edge),
+                shape: Some((h, w)),
+                ..options
+            };
+            let got = count_files(&a_items, &b_items, &options).unwrap();
+            assert_eq!(got.tables, want, "threads={threads}");
+            assert_eq!(got.touching, want_edge, "threads={threads}");
+            assert!(got.touching.iter().flatten().any(|&t| t));
+            assert!(got.touching.iter().flatten().any(|&t| !t));
         }
+        // Another expected shape, or an edge pixel outside the frame, is an error.
+        let err = count_files(
+            &a_items,
+            &b_items,
+            &CountOptions {
+                shape: Some((w, h)),
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert_eq!(err.message, "a0 has shape (48, 64); expected (64, 48)");
+        let err = count_files(
+            &a_items,
+            &b_items,
+            &CountOptions {
+                edge: Some(&[w * h]),
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert_eq!(
+            err.message,
+            "a0: an edge pixel lies outside the frame (48, 64)"
+        );
         // A frame of A of another size is named, with the first frame of A.
         let odd = file(
             "odd.png",

@@ -89,26 +89,38 @@ fn to_numpy<'py>(py: Python<'py>, pixels: Pixels, dims: &[usize]) -> PyResult<Bo
     })
 }
 
-/// decode_count(paths_a, wheres_a, paths_b, wheres_b, ignore_a, ignore_b, mask, threads)
+/// decode_count(paths_a, pages_a, wheres_a, paths_b, pages_b, wheres_b, ignore_a, ignore_b,
+///              mask, threads, shape=None, edge=None)
 ///
-/// Decode frame files pair by pair and count each pair's contingency table; no frame reaches
-/// Python. Returns (the kernel's 12-tuple with labels as int64, dtype code of A, of B).
+/// Decode frame files (page None) or pages of TIFF stacks pair by pair and count each pair's
+/// contingency table; no frame reaches Python. Every frame must have `shape` (height, width)
+/// if given. Returns (the kernel's
+/// 12-tuple with labels as int64, dtype code of A, of B, touching): with `edge` (flat pixel
+/// indices), `touching` is a bool array along the concatenated labels of A, true where the
+/// label is at an edge pixel of its frame; else None.
 #[pyfunction]
+#[pyo3(signature = (
+    paths_a, pages_a, wheres_a, paths_b, pages_b, wheres_b, ignore_a, ignore_b, mask, threads,
+    shape=None, edge=None
+))]
 #[allow(clippy::too_many_arguments)]
 fn decode_count<'py>(
     py: Python<'py>,
     paths_a: Vec<PathBuf>,
+    pages_a: Vec<Option<usize>>,
     wheres_a: Vec<String>,
     paths_b: Vec<PathBuf>,
+    pages_b: Vec<Option<usize>>,
     wheres_b: Vec<String>,
     ignore_a: Vec<i64>,
     ignore_b: Vec<i64>,
     mask: Option<PyReadonlyArrayDyn<'py, bool>>,
     threads: usize,
+    shape: Option<(usize, usize)>,
+    edge: Option<Vec<usize>>,
 ) -> PyResult<Bound<'py, PyTuple>> {
-    let (na, nb) = (paths_a.len(), paths_b.len());
-    let a = items(paths_a, vec![None; na], wheres_a)?;
-    let b = items(paths_b, vec![None; nb], wheres_b)?;
+    let a = items(paths_a, pages_a, wheres_a)?;
+    let b = items(paths_b, pages_b, wheres_b)?;
     let threads = threads_arg(threads)?;
     let mask = match &mask {
         Some(m) if !m.is_c_contiguous() => {
@@ -122,10 +134,19 @@ fn decode_count<'py>(
         ignore_b: &ignore_b,
         mask,
         threads,
+        shape,
+        edge: edge.as_deref(),
     };
     let counted = py
         .detach(|| count_files(&a, &b, &options))
         .map_err(py_error)?;
+    let touching = match edge {
+        Some(_) => {
+            let flat: Vec<bool> = counted.touching.into_iter().flatten().collect();
+            PyArray1::from_vec(py, flat).into_any()
+        }
+        None => py.None().into_bound(py),
+    };
     let tables = to_python(py, counted.tables)?;
     PyTuple::new(
         py,
@@ -133,6 +154,7 @@ fn decode_count<'py>(
             tables.into_any(),
             counted.kind_a.code().into_pyobject(py)?.into_any(),
             counted.kind_b.code().into_pyobject(py)?.into_any(),
+            touching,
         ],
     )
 }

@@ -15,8 +15,8 @@ PIL = pytest.importorskip("PIL")
 tifffile = pytest.importorskip("tifffile")
 from PIL import Image
 
-from segconsist import io as frame_io
 from segconsist import objects
+from segconsist._decoding import pillow_labels
 from segconsist.io import (
     ComponentLinker,
     FrameReadError,
@@ -135,7 +135,7 @@ def test_pillow_16_bit_modes_become_native_uint16():
     little = Image.fromarray(frame)
     wide = Image.fromarray(frame.astype(np.int32))  # older Pillow opens 16-bit PNG as 'I'
     for image in (big, little, wide):
-        got = frame_io._pillow_labels(image, "test")
+        got = pillow_labels(image, "test")
         assert got.dtype == np.uint16 and got.dtype.isnative, image.mode
         np.testing.assert_array_equal(got, frame)
 

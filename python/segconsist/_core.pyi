@@ -40,14 +40,18 @@ def decode_frames(
 ) -> np.ndarray: ...
 def decode_count(
     paths_a: Sequence[str],
+    pages_a: Sequence[int | None],
     wheres_a: Sequence[str],
     paths_b: Sequence[str],
+    pages_b: Sequence[int | None],
     wheres_b: Sequence[str],
     ignore_a: Sequence[int],
     ignore_b: Sequence[int],
     mask: np.ndarray | None,
     threads: int,
-) -> tuple[tuple[np.ndarray, ...], str, str]: ...
+    shape: tuple[int, int] | None = None,
+    edge: Sequence[int] | None = None,
+) -> tuple[tuple[np.ndarray, ...], str, str, np.ndarray | None]: ...
 
 class TiffPages:
     def __init__(self, path: str, at: str) -> None: ...

@@ -84,10 +84,14 @@ def _frames_of(value: Any, side: str) -> Any:
 
 
 def _open_source(settings: Settings, side: str, shape=None):
-    from .io import open_frames
+    from .io import FrameSource, open_frames
 
     value = _frames_of(getattr(settings, side), side)
-    source = open_frames(value, **side_options(settings, side, shape))
+    options = side_options(settings, side, shape)
+    source = open_frames(value, **options)
+    if source.decoder not in (None, settings.decoder) and not isinstance(value, FrameSource):
+        # who decodes applies to folders and TIFF files only, which the source knows
+        source = open_frames(value, decoder=settings.decoder, **options)
     if settings.frames is not None:
         source = source.select(slice(*settings.frames))
     return source

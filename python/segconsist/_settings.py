@@ -23,6 +23,7 @@ FORMATS = ("folder", "tiff", "npy", "npz", "zarr", "mot", "polygons")
 
 
 DRAW_ORDERS = ("file", "smaller", "bottom")
+DECODERS = ("auto", "rust", "pillow")
 
 
 @dataclass
@@ -75,6 +76,8 @@ class Settings:
     command: str | None = None
     title: str | None = None
     notes: list[str] = field(default_factory=list)
+    # who decodes PNG and TIFF files (segconsist.io.open_frames's decoder=)
+    decoder: str = "auto"
 
     @property
     def mode(self) -> str:
@@ -156,6 +159,7 @@ def check(settings: Settings) -> None:
         ("draw_order", s.draw_order, DRAW_ORDERS),
         ("connectivity", s.connectivity, (1, 2)),
         ("mot_origin", s.mot_origin, (0, 1)),
+        ("decoder", s.decoder, DECODERS),
     ):
         _refuse(value not in allowed, f"{name}={value!r}: expected one of {allowed}")
     if s.frames is not None:

@@ -34,6 +34,9 @@ class FrameSource:
         ``"polygons"``.
     name : str
         The path (or ``"array"``) used in messages.
+    decoder : str or None
+        Folders and TIFF files: who decodes PNG and TIFF (``"auto"``, ``"rust"`` or
+        ``"pillow"``, as in :func:`open_frames`); None for other sources.
 
     Notes
     -----
@@ -44,6 +47,7 @@ class FrameSource:
     """
 
     format = "?"
+    decoder: str | None = None
 
     def __init__(self, numbers: Sequence[int], *, name: str, offset: int = 0):
         numbers = np.asarray(numbers, dtype=np.int64) + np.int64(offset)
@@ -125,6 +129,12 @@ class FrameSource:
     def describe(self, number: int) -> str:
         """Name frame ``number`` for a message: its file and number."""
         return f"{self.name}, frame {number}"
+
+    def decode_items(self, numbers: Iterable[int]) -> list[tuple[str, int | None, str]] | None:
+        """What the Rust decoder reads for frames ``numbers``: ``(file, TIFF page or None,
+        name for messages)`` each; None when it reads no frame of this source (arrays, zarr,
+        tracker output, ``decoder="pillow"``)."""
+        return None
 
     def select(self, frames: slice | range | Iterable[int] | None) -> FrameSource:
         """A source with only some of these frames (see ``frames`` in :func:`open_frames`)."""

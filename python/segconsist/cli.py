@@ -23,7 +23,7 @@ import numpy as np
 
 from ._errors import ComparisonError, FrameReadError
 from ._journal import CHUNK_FRAMES
-from ._settings import DRAW_ORDERS, FORMATS, Settings
+from ._settings import DECODERS, DRAW_ORDERS, FORMATS, Settings
 from .harness import Comparison, Interrupted, compare, say
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -138,6 +138,14 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         type=_positive_int,
         metavar="N",
         help="threads for decoding frames (default: every core)",
+    )
+    run.add_argument(
+        "--decoder",
+        choices=DECODERS,
+        default="auto",
+        help="who decodes PNG and TIFF files: segconsist's Rust decoder, with Pillow and "
+        "tifffile for what it does not read (auto, the default), only it (rust), or Pillow "
+        "and tifffile (pillow); the results are the same",
     )
     run.add_argument(
         "--quiet",
@@ -508,6 +516,8 @@ def _demo_command(args: argparse.Namespace) -> Comparison:
     data = _demo_data(args.data)
     a, b = str(data / "groundtruth"), str(data / "motion")
     options = dict(DEMO_OPTIONS, frames=args.frames, threads=args.threads)
+    if args.decoder != "auto":
+        options["decoder"] = args.decoder
     run_flags = {name: getattr(args, name) for name in ("quiet", "restart", "force")}
     argv = ["compare", a, b, "--out", str(args.out), *_flags(options), *_flags(run_flags)]
     options.update(restart=args.restart, force=args.force)

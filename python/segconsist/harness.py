@@ -23,26 +23,20 @@ from typing import Any
 
 import numpy as np
 
-from ._edges import edge_coordinates
 from ._errors import ComparisonError, FrameReadError
-from ._inputs import Inputs, final_key, open_inputs, side_options, table_key
+from ._inputs import Inputs, final_key, open_inputs, table_key
 from ._journal import (
     CHUNK_FRAMES,
-    FrameTables,
     OutputFolder,
     StoredTables,
     chunk_identities,
     chunks_of,
     now,
 )
-from ._settings import Settings, check, import_dask, is_path, python_call, replaced, shown
-from .overlap import overlap, usable_cores
+from ._scoring import score_chunks, workers
+from ._settings import Settings, check, is_path, python_call, replaced, shown
 
 __all__ = ["Comparison", "ComparisonError", "Interrupted", "Settings", "compare"]
-
-#: The dask tasks leave this label out of A's edge labels: no frame holds it (it lies outside
-#: every integer dtype), so the edge labels, and what touches the edge, are the local path's.
-_NO_LABEL = 2**64
 
 
 class Interrupted(KeyboardInterrupt):
@@ -124,114 +118,7 @@ def _progress(total: int, initial: int, progress: Any):
 
 
 # ----------------------------------------------------------------------------------------------
-# Computing the per-frame tables
-
-
-class Scorer:
-    """The per-frame work: objects of A, the contingency table, which objects touch the edge."""
-
-    def __init__(self, settings: Settings, inputs: Inputs):
-        self.objects = settings.objects_of_a()
-        self.mask = inputs.mask
-        self.ignore_b = list(settings.ignore_b)
-        # The edge of the view is the same in every frame: find its pixels once.
-        self.edge = edge_coordinates(inputs.shape, inputs.mask)
-
-    def __call__(self, number: int, raw_a: np.ndarray, frame_b: np.ndarray, tables: FrameTables):
-        objects, mapping = self.objects(raw_a)
-        table = overlap(
-            objects,
-            frame_b,
-            ignore_a=self.objects.ignore_labels,
-            ignore_b=self.ignore_b,
-            mask=self.mask,
-            threads=1,
-        )
-        on_edge = np.unique(objects[self.edge])
-        touching = np.isin(np.asarray(table.labels_a), on_edge)
-        tables.add(number, table, touching, mapping)
-
-
-def _workers(threads: int | None) -> int:
-    return usable_cores() if threads is None else threads
-
-
-def _score_chunks(
-    settings: Settings,
-    inputs: Inputs,
-    chunks: Sequence[np.ndarray],
-    todo: Sequence[int],
-    bar,
-    finished: Callable[[int, dict[str, np.ndarray]], None],
-    restore: Callable[[int], dict[str, np.ndarray]] | None = None,
-) -> None:
-    """Score the frames of the chunks in ``todo`` (in order) and hand each chunk's arrays to
-    ``finished(index, arrays)`` as it ends. ``restore(index)`` gives a stored chunk, from whose
-    state the linker continues when the chunk before ``index`` was not computed here."""
-    if settings.dask or settings.scheduler is not None:
-        _score_on_dask(settings, inputs, chunks, todo, bar, finished)
-        return
-    from .io import read_pairs
-
-    scorer = Scorer(settings, inputs)
-    wanted = np.concatenate([chunks[index] for index in todo])
-    threads = _workers(settings.threads)
-    # a deep read-ahead, so that decoding goes on while a chunk is written
-    pairs = read_pairs(
-        inputs.source_a, inputs.source_b, wanted, threads=threads, window=16 * threads
-    )
-    with contextlib.closing(pairs):
-        computed = None  # the chunk scored last: the linker continues from it
-        for index in todo:
-            if scorer.objects.linker is not None and index > 0 and computed != index - 1:
-                scorer.objects.restore(restore(index - 1))
-            tables = FrameTables()
-            for number in chunks[index]:
-                got, frame_a, frame_b = next(pairs)
-                if got != number:  # read_pairs yields in the order asked
-                    raise RuntimeError(f"read frame {got} where {number} was expected")
-                scorer(got, frame_a, frame_b, tables)
-                bar.update(1)
-            arrays = tables.arrays()
-            arrays.update(scorer.objects.state())
-            finished(index, arrays)
-            computed = index
-
-
-def _score_on_dask(settings, inputs, chunks, todo, bar, finished) -> None:
-    """The chunks in todo as dask.distributed tasks (one per chunk), handed on as they arrive."""
-    flag = "--dask" if settings.dask else "--scheduler"
-    iter_overlaps_from_sources = import_dask(flag)
-    objects = settings.objects_of_a()
-    # The workers open the sources themselves, from absolute paths and the same keywords;
-    # `frames` needs no selection there, the chunks name the frames.
-    parts = iter_overlaps_from_sources(
-        str(Path(settings.a).resolve()),
-        str(Path(settings.b).resolve()),
-        [chunks[index] for index in todo],
-        open_a=side_options(settings, "a", shape=tuple(inputs.source_b.shape)),
-        open_b=side_options(settings, "b"),
-        ignore_a=objects.ignore_labels,
-        ignore_b=list(settings.ignore_b),
-        mask=inputs.mask,
-        background_a=_NO_LABEL,
-        objects_a=None if settings.mode == "labels" else objects.objects,
-        scheduler=settings.scheduler,
-        local=settings.dask,
-        workers=settings.threads,
-    )
-    with contextlib.closing(parts):
-        for index, part in zip(todo, parts):
-            expected = [int(number) for number in chunks[index]]
-            if list(part.numbers) != expected:
-                raise RuntimeError(f"dask returned frames {part.numbers[:3]}... for chunk {index}")
-            tables = FrameTables()
-            for t, number in enumerate(part.numbers):
-                table = part.frame_overlaps[t]
-                touching = np.isin(np.asarray(table.labels_a), part.border_labels[t])
-                tables.add(number, table, touching, None)
-                bar.update(1)
-            finished(index, tables.arrays())
+# Computing the per-frame tables: segconsist._scoring
 
 
 # ----------------------------------------------------------------------------------------------
@@ -375,7 +262,7 @@ def _write_report(
         object_figures=settings.object_figures if figures else 0,
         background_b=settings.background_b,
         info=_run_info(settings, inputs, created),
-        workers=_workers(settings.threads),
+        workers=workers(settings.threads),
         quiet=settings.quiet,
     )
 
@@ -519,7 +406,7 @@ def _in_memory(settings: Settings, inputs: Inputs) -> StoredTables:
     scored: list[dict[str, np.ndarray]] = []
     bar = _progress(len(inputs.numbers), 0, settings.progress)
     try:
-        _score_chunks(
+        score_chunks(
             settings,
             inputs,
             chunks,
@@ -610,7 +497,7 @@ def _compute_missing(settings, inputs, folder: OutputFolder, attempt, chunks, id
         )
     bar = _progress(len(inputs.numbers), frames_done, settings.progress)
     try:
-        _score_chunks(
+        score_chunks(
             settings,
             inputs,
             chunks,
@@ -715,6 +602,7 @@ def compare(
     notes: Sequence[str] = (),
     command: str | None = None,
     chunk_frames: int = CHUNK_FRAMES,
+    decoder: str = "auto",
 ) -> Comparison:
     """Compare segmentation A (objects) with segmentation B (segments), frame by frame.
 
@@ -814,6 +702,12 @@ def compare(
         The command recorded in the manifest and the report (default: this call).
     chunk_frames : int, default 100
         Frames per stored chunk of the journal.
+    decoder : {"auto", "rust", "pillow"}, default "auto"
+        Who decodes A's and B's PNG and TIFF files: segconsist's Rust decoder, with Pillow and
+        tifffile for what it does not read (``"auto"``), only it (``"rust"``), or Pillow and
+        tifffile (``"pillow"``); the results are the same. With the Rust decoder, plain
+        labels in files are decoded and counted a chunk at a time without a Python object
+        per frame (see :func:`segconsist.io.open_frames`).
 
     Returns
     -------
@@ -889,5 +783,6 @@ def compare(
         command=command,
         title=title,
         notes=list(notes),
+        decoder=decoder,
     )
     return run(settings)

@@ -22,7 +22,6 @@ file and the frame.
 
 from __future__ import annotations
 
-import collections
 import concurrent.futures
 import contextlib
 import os
@@ -34,6 +33,17 @@ from typing import Any
 
 import numpy as np
 
+from ._decoding import (
+    LAST_DIGITS,
+    count_files,
+    decode_threads,
+    probe_image_file,
+    read_ahead,
+    read_image_file,
+    reraise_fatal,
+    rust_decode,
+    tiff_page_labels,
+)
 from ._errors import FrameReadError
 from ._source import FrameSource
 from ._source import as_labels as _as_labels
@@ -44,7 +54,6 @@ from ._tracker import open_tracker
 
 # Foreground masks to objects live in segconsist.objects; the names stay importable here.
 from .objects import ComponentLinker, label_components, link_components
-from .overlap import usable_cores
 
 __all__ = [
     "ComponentLinker",
@@ -62,7 +71,6 @@ __all__ = [
 #: Suffixes read as one frame per file inside a folder.
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
 _LOSSY_SUFFIXES = (".jpg", ".jpeg", ".webp")
-_LAST_DIGITS = re.compile(r"(\d+)(?!.*\d)")
 # "stack.npz:name" or "volume.zarr:group/array"; greedy so that a drive letter or an earlier
 # ".zarr" in a parent folder's name does not end the path early.
 _NAMED_MEMBER = re.compile(r"^(?P<path>.+\.(?:npz|zarr))[:](?P<name>[^:]+)$", re.IGNORECASE)
@@ -84,7 +92,7 @@ class _FolderSource(FrameSource):
     def __init__(self, folder: Path, files: dict, *, offset: int, decoder: str = "auto"):
         self._folder = folder
         self._files = {number + offset: path for number, path in files.items()}
-        self._decoder = decoder
+        self.decoder = decoder
         super().__init__(sorted(files), name=str(folder), offset=offset)
 
     def path(self, number: int) -> Path | None:
@@ -95,13 +103,15 @@ class _FolderSource(FrameSource):
         return f"{path} (frame {number})" if path is not None else super().describe(number)
 
     def _read(self, number: int) -> np.ndarray:
-        return _read_image_file(self._files[number], number, self._decoder)
+        return read_image_file(self._files[number], number, self.decoder)
 
-    def _decode_items(self, numbers: Sequence[int]) -> list[tuple[str, int | None, str]]:
-        return [(str(self._files[n]), None, self.describe(n)) for n in numbers]
+    def decode_items(self, numbers: Iterable[int]) -> list[tuple[str, int | None, str]] | None:
+        if self.decoder == "pillow":
+            return None
+        return [(str(self._files[int(n)]), None, self.describe(n)) for n in numbers]
 
     def _probe_first(self):
-        return _probe_image_file(self._files[int(self._numbers[0])], int(self._numbers[0]))
+        return probe_image_file(self._files[int(self._numbers[0])], int(self._numbers[0]))
 
 
 def _scan_folder(folder: Path, pattern: str | None) -> dict:
@@ -129,7 +139,7 @@ def _scan_folder(folder: Path, pattern: str | None) -> dict:
     unnumbered = []
     for name in images:
         # The last run of digits: "cam2_frame_0012.png" is frame 12, not camera 2.
-        match = _LAST_DIGITS.search(name.stem if name.suffix else name.name)
+        match = LAST_DIGITS.search(name.stem if name.suffix else name.name)
         if match is None:
             unnumbered.append(name.name)
             continue
@@ -146,201 +156,6 @@ def _scan_folder(folder: Path, pattern: str | None) -> dict:
             "last run of digits in a file name; pass pattern= to leave other files out)"
         )
     return {number: folder / name for number, name in by_number.items()}
-
-
-def _read_image_file(path: Path, number: int, decoder: str = "auto") -> np.ndarray:
-    if decoder != "pillow":
-        frame = _rust_decode([(str(path), None, f"{path} (frame {number})")], 1, decoder)
-        if frame is not None:
-            return frame[0]
-    if path.suffix.lower() == ".png":
-        return _read_png(path, number)
-    return _read_tiff_file(path, number)
-
-
-def _rust_decode(items: list, threads: int, decoder: str) -> np.ndarray | None:
-    """Decode ``(path, page or None, name for messages)`` items in Rust into a (T, H, W) stack.
-
-    None when the Rust decoder does not handle a file (float or colour TIFF, say) and
-    ``decoder`` is ``"auto"``: the caller then reads with Pillow or tifffile.
-    """
-    from . import _core
-
-    paths, pages, wheres = zip(*items) if items else ((), (), ())
-    try:
-        return _core.decode_frames(list(paths), list(pages), list(wheres), threads)
-    except NotImplementedError as error:
-        if decoder == "rust":
-            raise FrameReadError(
-                f"{error} (decoder='rust'; Pillow or tifffile may read it)"
-            ) from None
-        return None
-    except ValueError as error:
-        raise FrameReadError(str(error)) from None
-
-
-def _probe_image_file(path: Path, number: int):
-    where = f"{path} (frame {number})"
-    if path.suffix.lower() == ".png":
-        from PIL import Image
-
-        try:
-            with Image.open(path, formats=("PNG",)) as image:
-                width, height = image.size
-                return (height, width), _PILLOW_DTYPES.get(image.mode)
-        except Exception as error:
-            _reraise_fatal(error)
-            raise FrameReadError(f"{where}: cannot read the PNG header ({error})") from error
-    import tifffile
-
-    try:
-        with tifffile.TiffFile(path) as tiff:
-            page = tiff.pages[0]
-            shape = tuple(size for size, axis in zip(page.shape, page.axes) if axis != "S")
-            return shape[:2] if len(shape) >= 2 else shape, page.dtype
-    except Exception as error:
-        _reraise_fatal(error)
-        raise FrameReadError(f"{where}: cannot read the TIFF header ({error})") from error
-
-
-def _reraise_fatal(error: BaseException) -> None:
-    # Decoders raise a zoo of types for bad data (OSError, SyntaxError, ValueError, zlib.error,
-    # struct.error, ...); all of them mean "this file is unreadable", except running out of memory.
-    if isinstance(error, (FrameReadError, MemoryError)):
-        raise error
-
-
-_PILLOW_DTYPES = {
-    "1": np.dtype(np.uint8),
-    "L": np.dtype(np.uint8),
-    "P": np.dtype(np.uint8),
-    "LA": np.dtype(np.uint8),
-    "RGB": np.dtype(np.uint8),
-    "RGBA": np.dtype(np.uint8),
-    "I;16": np.dtype(np.uint16),
-    "I;16L": np.dtype(np.uint16),
-    "I;16B": np.dtype(np.uint16),
-    "I;16N": np.dtype(np.uint16),
-    "I": np.dtype(np.uint16),
-    "F": np.dtype(np.float32),
-}
-
-
-def _read_png(path: Path, number: int) -> np.ndarray:
-    from PIL import Image
-
-    where = f"{path} (frame {number})"
-    try:
-        with Image.open(path, formats=("PNG",)) as image:
-            rawmode = _pillow_rawmode(image)
-            # Pillow reduces 16-bit colour PNGs to 8 bits per channel: labels would be lost.
-            if image.mode in ("LA", "RGB", "RGBA") and rawmode.endswith(";16B"):
-                # Pillow opens 16-bit grey with alpha as RGBA: tell it by the raw mode.
-                kind = "grey with alpha" if rawmode.startswith("LA") else "RGB"
-                raise FrameReadError(
-                    f"{where}: 16-bit {kind} where labels are expected; save labels as one "
-                    "grey channel"
-                )
-            image.load()
-            labels = _pillow_labels(image, where)
-            # Pillow stretches 2- and 4-bit grey to 0-255 (label 1 becomes 85 or 17); undo it,
-            # exactly, since the stretch multiplies by 85 or 17.
-            stretch = _LOW_BIT_STRETCH.get(rawmode)
-            return labels // stretch if stretch else labels
-    except Exception as error:
-        _reraise_fatal(error)
-        raise FrameReadError(f"{where}: cannot read the PNG file ({error})") from error
-
-
-_LOW_BIT_STRETCH = {"L;2": 85, "L;4": 17}
-
-
-def _pillow_rawmode(image: Any) -> str:
-    try:
-        args = image.tile[0][-1]
-        return args if isinstance(args, str) else str(args[0])
-    except (IndexError, TypeError, AttributeError):
-        return ""
-
-
-def _pillow_labels(image: Any, where: str) -> np.ndarray:
-    """A decoded Pillow image as a 2-D label array."""
-    mode = image.mode
-    if mode in ("L", "P"):
-        # np.asarray of a palette image gives the palette indices, which are the labels.
-        return np.asarray(image)
-    if mode == "1":
-        return np.asarray(image).astype(np.uint8)
-    if mode.startswith("I;16"):
-        return _as_labels(np.asarray(image), where)
-    if mode == "I":
-        # Older Pillow opens 16-bit grey PNG as 32-bit 'I'; PNG holds at most 16 unsigned bits.
-        labels = np.asarray(image)
-        if labels.size and (labels.min() < 0 or labels.max() > 0xFFFF):
-            return labels
-        return labels.astype(np.uint16)
-    if mode == "F":
-        raise FrameReadError(f"{where}: float image where integer labels are expected")
-    if mode in ("LA", "RGB", "RGBA"):
-        return _grey_from_colour(np.asarray(image), has_alpha=mode in ("LA", "RGBA"), where=where)
-    raise FrameReadError(f"{where}: image mode {mode!r} cannot hold labels")
-
-
-def _grey_from_colour(pixels: np.ndarray, *, has_alpha: bool, where: str) -> np.ndarray:
-    """Labels from a (H, W, C) image whose colour channels are all equal; alpha is ignored."""
-    channels = pixels[..., :-1] if has_alpha else pixels
-    grey = channels[..., 0]
-    for channel in range(1, channels.shape[-1]):
-        if not np.array_equal(channels[..., channel], grey):
-            raise FrameReadError(
-                f"{where}: RGB where labels are expected (the colour channels differ); save "
-                "labels as a grey or palette image"
-            )
-    return np.ascontiguousarray(grey)
-
-
-def _read_tiff_file(path: Path, number: int) -> np.ndarray:
-    import tifffile
-
-    where = f"{path} (frame {number})"
-    try:
-        with tifffile.TiffFile(path) as tiff:
-            pages = len(tiff.pages)
-            if pages != 1:
-                raise FrameReadError(
-                    f"{where}: has {pages} pages; a folder holds one frame per file (open a "
-                    "multi-page TIFF by its file name)"
-                )
-            return _tiff_page_labels(tiff.pages[0], where)
-    except Exception as error:
-        _reraise_fatal(error)
-        raise FrameReadError(f"{where}: cannot read the TIFF file ({error})") from error
-
-
-def _tiff_page_labels(page: Any, where: str) -> np.ndarray:
-    pixels = page.asarray()
-    axes = getattr(page, "axes", "")
-    if "S" in axes and pixels.ndim == 3:
-        pixels = np.moveaxis(pixels, axes.index("S"), -1)
-        has_alpha = bool(getattr(page, "extrasamples", ())) or pixels.shape[-1] in (2, 4)
-        if pixels.dtype.kind == "f":
-            raise FrameReadError(
-                f"{where}: float image ({pixels.dtype}) where integer labels are expected"
-            )
-        return _grey_from_colour(pixels, has_alpha=has_alpha, where=where)
-    return pixels
-
-
-def _decode_threads(threads: int | None) -> int:
-    if threads is None:
-        try:
-            return max(1, len(os.sched_getaffinity(0)))
-        except AttributeError:  # not on Linux
-            return max(1, os.cpu_count() or 1)
-    threads = int(threads)
-    if threads < 1:
-        raise ValueError(f"threads={threads}: expected 1 or more")
-    return threads
 
 
 def read_frames(
@@ -382,150 +197,19 @@ def read_frames(
     >>> stack.shape, stack.dtype  # doctest: +SKIP
     ((10, 240, 320), dtype('uint8'))
     """
-    threads = _decode_threads(threads)
+    threads = decode_threads(threads)
     if isinstance(path, FrameSource):
         source = open_frames(path, frames=frames)
     else:
         source = open_frames(path, frames=frames, decoder=decoder)
     numbers = [int(number) for number in source.numbers]
-    choose = getattr(source, "_decoder", "pillow")
-    if choose != "pillow" and hasattr(source, "_decode_items"):
-        stack = _rust_decode(source._decode_items(numbers), threads, choose)
+    items = source.decode_items(numbers)
+    if items is not None:
+        stack = rust_decode(items, threads, source.decoder)
         if stack is not None:
             return stack
     with concurrent.futures.ThreadPoolExecutor(threads) as pool:
         return np.stack(list(pool.map(source.read, numbers)))
-
-
-def count_files(
-    paths_a: Sequence[Any],
-    paths_b: Sequence[Any],
-    *,
-    numbers: Sequence[int] | None = None,
-    ignore_a: Iterable[int] = (),
-    ignore_b: Iterable[int] = (),
-    mask: np.ndarray | None = None,
-    threads: int | None = None,
-):
-    """Decode frame files pair by pair and count their contingency tables, in one call.
-
-    Equal to ``overlap_frames(read_frames(A), read_frames(B), ...)`` for the same files, but
-    no frame is kept: each pair is decoded and counted by one worker thread, in Rust, and
-    only its table comes back. Files the Rust decoder does not read (float or colour TIFF)
-    are read with Pillow or tifffile and counted by :func:`segconsist.overlap_frames`.
-
-    Parameters
-    ----------
-    paths_a, paths_b : sequences of str or path
-        Equally many PNG or single-page TIFF files; ``paths_a[k]`` is paired with
-        ``paths_b[k]``.
-    numbers : sequence of int, optional
-        The frame number of each pair, for messages; by default the last run of digits in
-        the file name of A, as in a folder source.
-    ignore_a, ignore_b : iterable of int, optional
-        Labels left out of every count, as in :func:`segconsist.overlap_frames`.
-    mask : ndarray of bool, optional
-        One frame-shaped mask for every pair.
-    threads : int, optional
-        Worker threads; default every core this process may use.
-
-    Returns
-    -------
-    FrameOverlaps
-        One table per pair, in order; label columns in the dtype that holds every frame's.
-
-    Raises
-    ------
-    FrameReadError
-        For the first pair (in order) with a missing, truncated or corrupt file, an image that
-        cannot hold labels, a frame of A whose shape differs from the first frame of A, a
-        frame of B whose shape differs from its frame of A, or a mask of another shape; the
-        message names the file and the frame.
-    """
-    from .overlap import FrameOverlaps, overlap_frames
-
-    paths_a = [Path(path) for path in paths_a]
-    paths_b = [Path(path) for path in paths_b]
-    if len(paths_a) != len(paths_b):
-        raise ValueError(f"{len(paths_a)} files of A but {len(paths_b)} of B")
-    if numbers is None:
-        numbers = [_file_number(path, k) for k, path in enumerate(paths_a)]
-    numbers = [int(number) for number in numbers]
-    if len(numbers) != len(paths_a):
-        raise ValueError(f"{len(numbers)} numbers for {len(paths_a)} pairs of files")
-    threads = _decode_threads(threads)
-    ignores = [
-        _int64_labels(values, name)
-        for values, name in ((ignore_a, "ignore_a"), (ignore_b, "ignore_b"))
-    ]
-    if mask is not None:
-        mask = np.ascontiguousarray(mask)
-        if mask.dtype != np.bool_:
-            raise TypeError(f"mask must be a bool array, got dtype {mask.dtype}")
-    wheres = [
-        [f"{path} (frame {number})" for path, number in zip(paths, numbers)]
-        for paths in (paths_a, paths_b)
-    ]
-    from . import _core
-
-    try:
-        raw, code_a, code_b = _core.decode_count(
-            [str(p) for p in paths_a],
-            wheres[0],
-            [str(p) for p in paths_b],
-            wheres[1],
-            *ignores,
-            mask,
-            threads,
-        )
-    except ValueError as error:
-        raise FrameReadError(str(error)) from None
-    except NotImplementedError:
-        # Some file needs Pillow or tifffile: read this run of pairs the way the sources do.
-        def read(k: int) -> tuple[np.ndarray, np.ndarray]:
-            return (
-                _read_image_file(paths_a[k], numbers[k]),
-                _read_image_file(paths_b[k], numbers[k]),
-            )
-
-        with concurrent.futures.ThreadPoolExecutor(threads) as pool:
-            pairs = list(pool.map(read, range(len(paths_a))))
-        return overlap_frames(
-            [a for a, _ in pairs],
-            [b for _, b in pairs],
-            ignore_a=ignores[0],
-            ignore_b=ignores[1],
-            mask=mask,
-            threads=threads,
-        )
-    raw = list(raw)
-    dtype_a, dtype_b = _DTYPE_CODES[code_a], _DTYPE_CODES[code_b]
-    for column, dtype in ((0, dtype_a), (6, dtype_a), (1, dtype_b), (9, dtype_b)):
-        raw[column] = raw[column].astype(dtype)
-    return FrameOverlaps(*raw)
-
-
-_DTYPE_CODES = {
-    f"{kind}{bits}": np.dtype(f"{kind}{bits // 8}") for kind in "ui" for bits in (8, 16, 32, 64)
-}
-
-
-def _file_number(path: Path, position: int) -> int:
-    match = _LAST_DIGITS.search(path.stem)
-    return int(match.group(1)) if match else position
-
-
-def _int64_labels(values: Any, name: str) -> list[int]:
-    """Ignore values as ints an int64 holds (larger ones can be in no decoded frame)."""
-    if isinstance(values, (int, np.integer)):
-        values = [values]
-    out = []
-    for value in values:
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise TypeError(f"{name} must hold integer labels, got {value!r}")
-        if -(2**63) <= int(value) < 2**63:
-            out.append(int(value))
-    return out
 
 
 # -- stacks ------------------------------------------------------------------------------------
@@ -578,7 +262,7 @@ class _ArraySource(FrameSource):
             frame = self._array[...] if self._single else self._array[index]
             return np.array(frame) if self._copy else np.asarray(frame)
         except Exception as error:
-            _reraise_fatal(error)
+            reraise_fatal(error)
             raise FrameReadError(f"{self.describe(number)}: cannot read ({error})") from error
 
     def _probe_first(self):
@@ -594,12 +278,12 @@ class _TiffStackSource(FrameSource):
         import tifffile
 
         self._file = path
-        self._decoder = decoder
+        self.decoder = decoder
         try:
             with tifffile.TiffFile(path) as tiff:
                 count = len(tiff.pages)
         except Exception as error:
-            _reraise_fatal(error)
+            reraise_fatal(error)
             raise FrameReadError(f"{path}: cannot read the TIFF file ({error})") from error
         if count == 0:
             raise FrameReadError(f"{path}: the TIFF file has no pages")
@@ -637,23 +321,25 @@ class _TiffStackSource(FrameSource):
                 self._handles.append(tiff)
         return tiff
 
-    def _decode_items(self, numbers: Sequence[int]) -> list[tuple[str, int | None, str]]:
-        return [(str(self._file), n - self._offset, self.describe(n)) for n in numbers]
+    def decode_items(self, numbers: Iterable[int]) -> list[tuple[str, int | None, str]] | None:
+        if self.decoder == "pillow":
+            return None
+        return [(str(self._file), int(n) - self._offset, self.describe(n)) for n in numbers]
 
     def _read(self, number: int) -> np.ndarray:
         where = self.describe(number)
-        if self._decoder != "pillow":
+        if self.decoder != "pillow":
             try:
                 return self._rust_handle().read(number - self._offset, where)
             except NotImplementedError as error:
-                if self._decoder == "rust":
+                if self.decoder == "rust":
                     raise FrameReadError(f"{error} (decoder='rust')") from None
             except ValueError as error:
                 raise FrameReadError(str(error)) from None
         try:
-            return _tiff_page_labels(self._handle().pages[number - self._offset], where)
+            return tiff_page_labels(self._handle().pages[number - self._offset], where)
         except Exception as error:
-            _reraise_fatal(error)
+            reraise_fatal(error)
             raise FrameReadError(f"{where}: cannot read ({error})") from error
 
     def _probe_first(self):
@@ -687,7 +373,7 @@ def _open_npy(path: Path, *, offset: int) -> FrameSource:
     try:
         array = np.load(path, mmap_mode="r", allow_pickle=False)
     except Exception as error:
-        _reraise_fatal(error)
+        reraise_fatal(error)
         raise FrameReadError(f"{path}: cannot read the .npy file ({error})") from error
     return _ArraySource(
         array, name=str(path), format="npy", path=path, offset=offset, copy_frames=True
@@ -711,7 +397,7 @@ def _open_npz(path: Path, member: str | None, *, offset: int) -> FrameSource:
                 )
             array = archive[member]
     except Exception as error:
-        _reraise_fatal(error)
+        reraise_fatal(error)
         raise FrameReadError(f"{path}: cannot read the .npz file ({error})") from error
     return _ArraySource(array, name=f"{path}:{member}", format="npz", path=path, offset=offset)
 
@@ -745,7 +431,7 @@ def _open_zarr(path: Path, member: str | None, *, offset: int) -> FrameSource:
             node = node[arrays[0]]
             name = f"{path}:{arrays[0]}" if member is None else f"{name}/{arrays[0]}"
     except Exception as error:
-        _reraise_fatal(error)
+        reraise_fatal(error)
         raise FrameReadError(f"{name}: cannot open the zarr array ({error})") from error
     return _ArraySource(node, name=name, format="zarr", path=path, offset=offset)
 
@@ -1120,11 +806,7 @@ def read_pairs(
     """
     # Checked here, not at the first next(), so that a bad option fails where it is given.
     source_a, source_b = _as_source(source_a), _as_source(source_b)
-    if threads is None:
-        threads = usable_cores()
-    threads = int(threads)
-    if threads < 1:
-        raise ValueError(f"threads={threads}: expected 1 or more")
+    threads = decode_threads(threads)
     window = 4 * threads if window is None else int(window)
     if window < 1:
         raise ValueError(f"window={window}: expected 1 or more")
@@ -1135,19 +817,7 @@ def read_pairs(
 
 
 def _read_pairs_threaded(source_a, source_b, numbers, *, threads, window):
-    pool = concurrent.futures.ThreadPoolExecutor(
-        max_workers=threads, thread_name_prefix="segconsist-read"
-    )
-    pending: collections.deque = collections.deque()
-    try:
-        for number in numbers:
-            pending.append(pool.submit(_read_pair, source_a, source_b, number))
-            if len(pending) >= window:
-                yield pending.popleft().result()
-        while pending:
-            yield pending.popleft().result()
-    finally:
-        # Reached on exhaustion, on an error and when the consumer stops early (close()).
-        for future in pending:
-            future.cancel()
-        pool.shutdown(wait=True)
+    def read(number: int):
+        return _read_pair(source_a, source_b, number)
+
+    return read_ahead(read, numbers, threads=threads, window=window)

@@ -1,0 +1,415 @@
+"""Label image files to arrays, and pairs of them straight to their tables.
+
+The Rust decoder (``segconsist._core``: PNG and integer TIFF) reads what it can; Pillow and
+tifffile read the rest (``decoder="auto"``), everything (``"pillow"``) or nothing
+(``"rust"``). Both give the same arrays and name the file and the frame in every error
+(:class:`FrameReadError`). :func:`count_items` decodes and counts pairs of frames in one Rust
+call, with no frame ever reaching Python. The frame sources of :mod:`segconsist.io` read
+their files through these functions.
+"""
+
+from __future__ import annotations
+
+import collections
+import concurrent.futures
+import re
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._errors import FrameReadError
+from ._source import as_labels
+from .overlap import usable_cores
+
+#: The frame number in a file name: its last run of digits.
+LAST_DIGITS = re.compile(r"(\d+)(?!.*\d)")
+
+
+def read_ahead(
+    function: Callable[[Any], Any],
+    items: Iterable[Any],
+    *,
+    threads: int = 1,
+    window: int = 2,
+    name: str = "segconsist-read",
+) -> Iterator[Any]:
+    """``function(item)`` for each item, yielded in order, computed on ``threads`` worker
+    threads at most ``window`` items ahead of the consumer (decoding releases the GIL).
+
+    Closing the generator (or an error) cancels what has not started and waits for the rest.
+    """
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=threads, thread_name_prefix=name)
+    pending: collections.deque = collections.deque()
+    try:
+        for item in items:
+            pending.append(pool.submit(function, item))
+            if len(pending) >= window:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
+    finally:
+        # Reached on exhaustion, on an error and when the consumer stops early (close()).
+        for future in pending:
+            future.cancel()
+        pool.shutdown(wait=True)
+
+
+def decode_threads(threads: int | None) -> int:
+    """Threads for decoding: every usable core for None; fewer than one is refused."""
+    if threads is None:
+        return usable_cores()
+    threads = int(threads)
+    if threads < 1:
+        raise ValueError(f"threads={threads}: expected 1 or more")
+    return threads
+
+
+def read_image_file(path: Path, number: int, decoder: str = "auto") -> np.ndarray:
+    if decoder != "pillow":
+        frame = rust_decode([(str(path), None, f"{path} (frame {number})")], 1, decoder)
+        if frame is not None:
+            return frame[0]
+    if path.suffix.lower() == ".png":
+        return _read_png(path, number)
+    return _read_tiff_file(path, number)
+
+
+def rust_decode(items: list, threads: int, decoder: str) -> np.ndarray | None:
+    """Decode ``(path, page or None, name for messages)`` items in Rust into a (T, H, W) stack.
+
+    None when the Rust decoder does not handle a file (float or colour TIFF, say) and
+    ``decoder`` is ``"auto"``: the caller then reads with Pillow or tifffile.
+    """
+    from . import _core
+
+    paths, pages, wheres = zip(*items) if items else ((), (), ())
+    try:
+        return _core.decode_frames(list(paths), list(pages), list(wheres), threads)
+    except NotImplementedError as error:
+        if decoder == "rust":
+            raise FrameReadError(
+                f"{error} (decoder='rust'; Pillow or tifffile may read it)"
+            ) from None
+        return None
+    except ValueError as error:
+        raise FrameReadError(str(error)) from None
+
+
+def probe_image_file(path: Path, number: int):
+    where = f"{path} (frame {number})"
+    if path.suffix.lower() == ".png":
+        from PIL import Image
+
+        try:
+            with Image.open(path, formats=("PNG",)) as image:
+                width, height = image.size
+                return (height, width), _PILLOW_DTYPES.get(image.mode)
+        except Exception as error:
+            reraise_fatal(error)
+            raise FrameReadError(f"{where}: cannot read the PNG header ({error})") from error
+    import tifffile
+
+    try:
+        with tifffile.TiffFile(path) as tiff:
+            page = tiff.pages[0]
+            shape = tuple(size for size, axis in zip(page.shape, page.axes) if axis != "S")
+            return shape[:2] if len(shape) >= 2 else shape, page.dtype
+    except Exception as error:
+        reraise_fatal(error)
+        raise FrameReadError(f"{where}: cannot read the TIFF header ({error})") from error
+
+
+def reraise_fatal(error: BaseException) -> None:
+    # Decoders raise a zoo of types for bad data (OSError, SyntaxError, ValueError, zlib.error,
+    # struct.error, ...); all of them mean "this file is unreadable", except running out of memory.
+    if isinstance(error, (FrameReadError, MemoryError)):
+        raise error
+
+
+_PILLOW_DTYPES = {
+    "1": np.dtype(np.uint8),
+    "L": np.dtype(np.uint8),
+    "P": np.dtype(np.uint8),
+    "LA": np.dtype(np.uint8),
+    "RGB": np.dtype(np.uint8),
+    "RGBA": np.dtype(np.uint8),
+    "I;16": np.dtype(np.uint16),
+    "I;16L": np.dtype(np.uint16),
+    "I;16B": np.dtype(np.uint16),
+    "I;16N": np.dtype(np.uint16),
+    "I": np.dtype(np.uint16),
+    "F": np.dtype(np.float32),
+}
+
+
+def _read_png(path: Path, number: int) -> np.ndarray:
+    from PIL import Image
+
+    where = f"{path} (frame {number})"
+    try:
+        with Image.open(path, formats=("PNG",)) as image:
+            rawmode = _pillow_rawmode(image)
+            # Pillow reduces 16-bit colour PNGs to 8 bits per channel: labels would be lost.
+            if image.mode in ("LA", "RGB", "RGBA") and rawmode.endswith(";16B"):
+                # Pillow opens 16-bit grey with alpha as RGBA: tell it by the raw mode.
+                kind = "grey with alpha" if rawmode.startswith("LA") else "RGB"
+                raise FrameReadError(
+                    f"{where}: 16-bit {kind} where labels are expected; save labels as one "
+                    "grey channel"
+                )
+            image.load()
+            labels = pillow_labels(image, where)
+            # Pillow stretches 2- and 4-bit grey to 0-255 (label 1 becomes 85 or 17); undo it,
+            # exactly, since the stretch multiplies by 85 or 17.
+            stretch = _LOW_BIT_STRETCH.get(rawmode)
+            return labels // stretch if stretch else labels
+    except Exception as error:
+        reraise_fatal(error)
+        raise FrameReadError(f"{where}: cannot read the PNG file ({error})") from error
+
+
+_LOW_BIT_STRETCH = {"L;2": 85, "L;4": 17}
+
+
+def _pillow_rawmode(image: Any) -> str:
+    try:
+        args = image.tile[0][-1]
+        return args if isinstance(args, str) else str(args[0])
+    except (IndexError, TypeError, AttributeError):
+        return ""
+
+
+def pillow_labels(image: Any, where: str) -> np.ndarray:
+    """A decoded Pillow image as a 2-D label array."""
+    mode = image.mode
+    if mode in ("L", "P"):
+        # np.asarray of a palette image gives the palette indices, which are the labels.
+        return np.asarray(image)
+    if mode == "1":
+        return np.asarray(image).astype(np.uint8)
+    if mode.startswith("I;16"):
+        return as_labels(np.asarray(image), where)
+    if mode == "I":
+        # Older Pillow opens 16-bit grey PNG as 32-bit 'I'; PNG holds at most 16 unsigned bits.
+        labels = np.asarray(image)
+        if labels.size and (labels.min() < 0 or labels.max() > 0xFFFF):
+            return labels
+        return labels.astype(np.uint16)
+    if mode == "F":
+        raise FrameReadError(f"{where}: float image where integer labels are expected")
+    if mode in ("LA", "RGB", "RGBA"):
+        return _grey_from_colour(np.asarray(image), has_alpha=mode in ("LA", "RGBA"), where=where)
+    raise FrameReadError(f"{where}: image mode {mode!r} cannot hold labels")
+
+
+def _grey_from_colour(pixels: np.ndarray, *, has_alpha: bool, where: str) -> np.ndarray:
+    """Labels from a (H, W, C) image whose colour channels are all equal; alpha is ignored."""
+    channels = pixels[..., :-1] if has_alpha else pixels
+    grey = channels[..., 0]
+    for channel in range(1, channels.shape[-1]):
+        if not np.array_equal(channels[..., channel], grey):
+            raise FrameReadError(
+                f"{where}: RGB where labels are expected (the colour channels differ); save "
+                "labels as a grey or palette image"
+            )
+    return np.ascontiguousarray(grey)
+
+
+def _read_tiff_file(path: Path, number: int) -> np.ndarray:
+    import tifffile
+
+    where = f"{path} (frame {number})"
+    try:
+        with tifffile.TiffFile(path) as tiff:
+            pages = len(tiff.pages)
+            if pages != 1:
+                raise FrameReadError(
+                    f"{where}: has {pages} pages; a folder holds one frame per file (open a "
+                    "multi-page TIFF by its file name)"
+                )
+            return tiff_page_labels(tiff.pages[0], where)
+    except Exception as error:
+        reraise_fatal(error)
+        raise FrameReadError(f"{where}: cannot read the TIFF file ({error})") from error
+
+
+def tiff_page_labels(page: Any, where: str) -> np.ndarray:
+    pixels = page.asarray()
+    axes = getattr(page, "axes", "")
+    if "S" in axes and pixels.ndim == 3:
+        pixels = np.moveaxis(pixels, axes.index("S"), -1)
+        has_alpha = bool(getattr(page, "extrasamples", ())) or pixels.shape[-1] in (2, 4)
+        if pixels.dtype.kind == "f":
+            raise FrameReadError(
+                f"{where}: float image ({pixels.dtype}) where integer labels are expected"
+            )
+        return _grey_from_colour(pixels, has_alpha=has_alpha, where=where)
+    return pixels
+
+
+def count_files(
+    paths_a: Sequence[Any],
+    paths_b: Sequence[Any],
+    *,
+    numbers: Sequence[int] | None = None,
+    ignore_a: Iterable[int] = (),
+    ignore_b: Iterable[int] = (),
+    mask: np.ndarray | None = None,
+    threads: int | None = None,
+):
+    """Decode frame files pair by pair and count their contingency tables, in one call.
+
+    Equal to ``overlap_frames(read_frames(A), read_frames(B), ...)`` for the same files, but
+    no frame is kept: each pair is decoded and counted by one worker thread, in Rust, and
+    only its table comes back. Files the Rust decoder does not read (float or colour TIFF)
+    are read with Pillow or tifffile and counted by :func:`segconsist.overlap_frames`.
+
+    Parameters
+    ----------
+    paths_a, paths_b : sequences of str or path
+        Equally many PNG or single-page TIFF files; ``paths_a[k]`` is paired with
+        ``paths_b[k]``.
+    numbers : sequence of int, optional
+        The frame number of each pair, for messages; by default the last run of digits in
+        the file name of A, as in a folder source.
+    ignore_a, ignore_b : iterable of int, optional
+        Labels left out of every count, as in :func:`segconsist.overlap_frames`.
+    mask : ndarray of bool, optional
+        One frame-shaped mask for every pair.
+    threads : int, optional
+        Worker threads; default every core this process may use.
+
+    Returns
+    -------
+    FrameOverlaps
+        One table per pair, in order; label columns in the dtype that holds every frame's.
+
+    Raises
+    ------
+    FrameReadError
+        For the first pair (in order) with a missing, truncated or corrupt file, an image that
+        cannot hold labels, a frame of A whose shape differs from the first frame of A, a
+        frame of B whose shape differs from its frame of A, or a mask of another shape; the
+        message names the file and the frame.
+    """
+    from .overlap import overlap_frames
+
+    paths_a = [Path(path) for path in paths_a]
+    paths_b = [Path(path) for path in paths_b]
+    if len(paths_a) != len(paths_b):
+        raise ValueError(f"{len(paths_a)} files of A but {len(paths_b)} of B")
+    if numbers is None:
+        numbers = [_file_number(path, k) for k, path in enumerate(paths_a)]
+    numbers = [int(number) for number in numbers]
+    if len(numbers) != len(paths_a):
+        raise ValueError(f"{len(numbers)} numbers for {len(paths_a)} pairs of files")
+    threads = decode_threads(threads)
+    ignores = [
+        _int64_labels(values, name)
+        for values, name in ((ignore_a, "ignore_a"), (ignore_b, "ignore_b"))
+    ]
+    if mask is not None:
+        mask = np.ascontiguousarray(mask)
+        if mask.dtype != np.bool_:
+            raise TypeError(f"mask must be a bool array, got dtype {mask.dtype}")
+    items = [
+        [(str(path), None, f"{path} (frame {number})") for path, number in zip(paths, numbers)]
+        for paths in (paths_a, paths_b)
+    ]
+    try:
+        tables, _ = count_items(
+            *items, ignore_a=ignores[0], ignore_b=ignores[1], mask=mask, threads=threads
+        )
+    except NotImplementedError:
+        # Some file needs Pillow or tifffile: read this run of pairs the way the sources do.
+        def read(k: int) -> tuple[np.ndarray, np.ndarray]:
+            return (
+                read_image_file(paths_a[k], numbers[k]),
+                read_image_file(paths_b[k], numbers[k]),
+            )
+
+        with concurrent.futures.ThreadPoolExecutor(threads) as pool:
+            pairs = list(pool.map(read, range(len(paths_a))))
+        return overlap_frames(
+            [a for a, _ in pairs],
+            [b for _, b in pairs],
+            ignore_a=ignores[0],
+            ignore_b=ignores[1],
+            mask=mask,
+            threads=threads,
+        )
+    return tables
+
+
+_DTYPE_CODES = {
+    f"{kind}{bits}": np.dtype(f"{kind}{bits // 8}") for kind in "ui" for bits in (8, 16, 32, 64)
+}
+
+
+def count_items(
+    items_a: Sequence[tuple[str, int | None, str]],
+    items_b: Sequence[tuple[str, int | None, str]],
+    *,
+    ignore_a: Sequence[int] = (),
+    ignore_b: Sequence[int] = (),
+    mask: np.ndarray | None = None,
+    threads: int = 1,
+    shape: tuple[int, int] | None = None,
+    edge: Sequence[int] | None = None,
+):
+    """Decode frame pairs ``(items_a[k], items_b[k])`` and count their tables in one Rust call.
+
+    An item is ``(path, TIFF page or None for a file of one frame, name for messages)``.
+    ``ignore_a``/``ignore_b`` hold int64 labels, ``mask`` is a C-contiguous bool frame,
+    ``shape`` the (height, width) every frame must have, ``edge`` the flat indices of the
+    pixels on the edge of the view.
+
+    Returns the tables (a FrameOverlaps; label columns in the dtype that holds every frame's)
+    and, with ``edge``, a bool array along their ``labels_a``: whether the label is at an edge
+    pixel of its frame (else None). Raises FrameReadError for the first pair with a file that
+    holds no labels, and NotImplementedError for a file only Pillow or tifffile may read.
+    """
+    from . import _core
+    from .overlap import FrameOverlaps
+
+    sides = [
+        [list(column) for column in zip(*items)] or [[], [], []] for items in (items_a, items_b)
+    ]
+    try:
+        raw, code_a, code_b, touching = _core.decode_count(
+            *sides[0],
+            *sides[1],
+            list(ignore_a),
+            list(ignore_b),
+            mask,
+            threads,
+            shape=None if shape is None else tuple(int(size) for size in shape),
+            edge=None if edge is None else [int(index) for index in edge],
+        )
+    except ValueError as error:
+        raise FrameReadError(str(error)) from None
+    raw = list(raw)
+    dtype_a, dtype_b = _DTYPE_CODES[code_a], _DTYPE_CODES[code_b]
+    for column, dtype in ((0, dtype_a), (6, dtype_a), (1, dtype_b), (9, dtype_b)):
+        raw[column] = raw[column].astype(dtype)
+    return FrameOverlaps(*raw), touching
+
+
+def _file_number(path: Path, position: int) -> int:
+    match = LAST_DIGITS.search(path.stem)
+    return int(match.group(1)) if match else position
+
+
+def _int64_labels(values: Any, name: str) -> list[int]:
+    """Ignore values as ints an int64 holds (larger ones can be in no decoded frame)."""
+    if isinstance(values, (int, np.integer)):
+        values = [values]
+    out = []
+    for value in values:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise TypeError(f"{name} must hold integer labels, got {value!r}")
+        if -(2**63) <= int(value) < 2**63:
+            out.append(int(value))
+    return out

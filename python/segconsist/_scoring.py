@@ -1,0 +1,270 @@
+"""Computing the per-frame tables of a comparison, chunk by chunk.
+
+:func:`score_chunks` turns each chunk of paired frames into the arrays the journal stores
+(:class:`segconsist._journal.FrameTables`): A's objects (:class:`Scorer`), the contingency
+table of every pair, and which objects touch the edge of the view. Folders and TIFF files
+are read through the Rust decoder a chunk at a time (:class:`ChunkReader`); plain labels are
+then decoded and counted in one call per chunk, without a Python object per frame. Other
+sources, and ``decoder="pillow"``, are read pair by pair by :func:`segconsist.io.read_pairs`.
+The same chunks can run as dask tasks instead (``dask=True`` or a scheduler).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._decoding import read_ahead
+from ._edges import edge_coordinates
+from ._errors import FrameReadError
+from ._inputs import Inputs, side_options
+from ._journal import FrameTables
+from ._settings import Settings, import_dask
+from .io import read_pairs
+from .overlap import overlap, usable_cores
+
+#: The dask tasks leave this label out of A's edge labels: no frame holds it (it lies outside
+#: every integer dtype), so the edge labels, and what touches the edge, are the local path's.
+_NO_LABEL = 2**64
+
+
+class Scorer:
+    """The per-frame work: objects of A, the contingency table, which objects touch the edge."""
+
+    def __init__(self, settings: Settings, inputs: Inputs):
+        self.objects = settings.objects_of_a()
+        self.mask = inputs.mask
+        self.ignore_b = list(settings.ignore_b)
+        # The edge of the view is the same in every frame: find its pixels once.
+        self.edge = edge_coordinates(inputs.shape, inputs.mask)
+
+    def __call__(self, number: int, raw_a: np.ndarray, frame_b: np.ndarray, tables: FrameTables):
+        objects, mapping = self.objects(raw_a)
+        table = overlap(
+            objects,
+            frame_b,
+            ignore_a=self.objects.ignore_labels,
+            ignore_b=self.ignore_b,
+            mask=self.mask,
+            threads=1,
+        )
+        on_edge = np.unique(objects[self.edge])
+        touching = np.isin(np.asarray(table.labels_a), on_edge)
+        tables.add(number, table, touching, mapping)
+
+
+def workers(threads: int | None) -> int:
+    """The threads of a comparison: as given, or every usable core."""
+    return usable_cores() if threads is None else threads
+
+
+def score_chunks(
+    settings: Settings,
+    inputs: Inputs,
+    chunks: Sequence[np.ndarray],
+    todo: Sequence[int],
+    bar,
+    finished: Callable[[int, dict[str, np.ndarray]], None],
+    restore: Callable[[int], dict[str, np.ndarray]] | None = None,
+) -> None:
+    """Score the frames of the chunks in ``todo`` (in order) and hand each chunk's arrays to
+    ``finished(index, arrays)`` as it ends. ``restore(index)`` gives a stored chunk, from whose
+    state the linker continues when the chunk before ``index`` was not computed here."""
+    if settings.dask or settings.scheduler is not None:
+        _score_on_dask(settings, inputs, chunks, todo, bar, finished)
+        return
+    scorer = Scorer(settings, inputs)
+    threads = workers(settings.threads)
+    files = ChunkReader.of(inputs, scorer, threads)
+    if files is None:
+        _score_frames(inputs, scorer, chunks, todo, bar, finished, restore, threads)
+        return
+    pieces = [piece for index in todo for piece in files.pieces(chunks[index])]
+    # the next piece is decoded while this one is scored and written
+    loaded = read_ahead(files.load, pieces, window=2, name="segconsist-load")
+    with contextlib.closing(loaded):
+        computed = None  # the chunk scored last: the linker continues from it
+        for index in todo:
+            if scorer.objects.linker is not None and index > 0 and computed != index - 1:
+                scorer.objects.restore(restore(index - 1))
+            tables, arrays = FrameTables(), None
+            for piece in files.pieces(chunks[index]):
+                got = next(loaded)
+                if isinstance(got, dict):  # the chunk's tables, counted in Rust
+                    arrays = got
+                elif got is not None:  # its frames, decoded in Rust
+                    for number, frame_a, frame_b in zip(piece, *got):
+                        scorer(int(number), frame_a, frame_b, tables)
+                else:  # a file that only Pillow or tifffile reads, or a broken one
+                    pairs = read_pairs(inputs.source_a, inputs.source_b, piece, threads=threads)
+                    with contextlib.closing(pairs):
+                        for number, frame_a, frame_b in pairs:
+                            scorer(number, frame_a, frame_b, tables)
+                bar.update(len(piece))
+            if arrays is None:
+                arrays = tables.arrays()
+                arrays.update(scorer.objects.state())
+            finished(index, arrays)
+            computed = index
+
+
+def _score_frames(inputs, scorer, chunks, todo, bar, finished, restore, threads) -> None:
+    """The chunks frame by frame, each pair read by the sources and scored here."""
+    wanted = np.concatenate([chunks[index] for index in todo])
+    # a deep read-ahead, so that decoding goes on while a chunk is written
+    pairs = read_pairs(
+        inputs.source_a, inputs.source_b, wanted, threads=threads, window=16 * threads
+    )
+    with contextlib.closing(pairs):
+        computed = None  # the chunk scored last: the linker continues from it
+        for index in todo:
+            if scorer.objects.linker is not None and index > 0 and computed != index - 1:
+                scorer.objects.restore(restore(index - 1))
+            tables = FrameTables()
+            for number in chunks[index]:
+                got, frame_a, frame_b = next(pairs)
+                if got != number:  # read_pairs yields in the order asked
+                    raise RuntimeError(f"read frame {got} where {number} was expected")
+                scorer(got, frame_a, frame_b, tables)
+                bar.update(1)
+            arrays = tables.arrays()
+            arrays.update(scorer.objects.state())
+            finished(index, arrays)
+            computed = index
+
+
+class ChunkReader:
+    """Frames in PNG or TIFF files (both sides), read through the Rust decoder by the chunk.
+
+    Plain labels: each chunk is decoded and counted in one call, edge labels included, and
+    only its tables come back (no frame reaches Python). Objects made from A (components,
+    linking): frames are decoded in Rust into stacks of at most :attr:`piece` frames, which
+    the Scorer then scores one by one. Where the Rust decoder fails (a file only Pillow or
+    tifffile reads, a broken file, a frame of another shape) :meth:`load` gives None and the
+    frames are read one by one as before, which raises the error of the first bad frame.
+    """
+
+    def __init__(self, inputs: Inputs, scorer: Scorer, threads: int):
+        self.inputs, self.scorer, self.threads = inputs, scorer, threads
+        self.fused = scorer.objects.mode == "labels"
+        self.piece = max(16, 8 * threads)
+        self.edge = np.ravel_multi_index(scorer.edge, inputs.shape)
+
+    @classmethod
+    def of(cls, inputs: Inputs, scorer: Scorer, threads: int) -> ChunkReader | None:
+        """A reader when the Rust decoder reads both sides' files, else None."""
+        first = inputs.numbers[:1]
+        sources = (inputs.source_a, inputs.source_b)
+        if any(source.decode_items(first) is None for source in sources):
+            return None
+        return cls(inputs, scorer, threads)
+
+    def pieces(self, numbers: np.ndarray) -> list[np.ndarray]:
+        """The runs of frames that :meth:`load` takes: the chunk, or stacks of bounded size."""
+        if self.fused:
+            return [numbers]
+        return [numbers[k : k + self.piece] for k in range(0, len(numbers), self.piece)]
+
+    def load(self, numbers: np.ndarray):
+        """The chunk's arrays (plain labels) or the frames as two stacks; None to fall back."""
+        from ._decoding import count_items, rust_decode
+
+        inputs, scorer = self.inputs, self.scorer
+        items_a = inputs.source_a.decode_items(numbers)
+        items_b = inputs.source_b.decode_items(numbers)
+        try:
+            if self.fused:
+                tables, touching = count_items(
+                    items_a,
+                    items_b,
+                    ignore_a=scorer.objects.ignore_labels,
+                    ignore_b=scorer.ignore_b,
+                    mask=scorer.mask,
+                    threads=self.threads,
+                    shape=inputs.shape,
+                    edge=self.edge,
+                )
+                return chunk_arrays(numbers, tables, touching)
+            stacks = [
+                rust_decode(items, self.threads, source.decoder)
+                for items, source in ((items_a, inputs.source_a), (items_b, inputs.source_b))
+            ]
+        except (FrameReadError, NotImplementedError):
+            return None
+        if any(stack is None or stack.shape[1:] != tuple(inputs.shape) for stack in stacks):
+            return None
+        return stacks
+
+
+def chunk_arrays(numbers: np.ndarray, tables, touching: np.ndarray) -> dict[str, np.ndarray]:
+    """A chunk's arrays, as :meth:`FrameTables.arrays` stores them, from the FrameOverlaps of
+    all its frames at once (no link mapping)."""
+
+    def int64(values) -> np.ndarray:
+        return np.asarray(values, dtype=np.int64)
+
+    empty = np.zeros(0, np.int64)
+    return {
+        "numbers": int64(numbers),
+        "labels_a": int64(tables.labels_a),
+        "areas_a": int64(tables.areas_a),
+        "touching": np.asarray(touching, dtype=bool),
+        "labels_b": int64(tables.labels_b),
+        "areas_b": int64(tables.areas_b),
+        "pairs_a": int64(tables.pairs_a),
+        "pairs_b": int64(tables.pairs_b),
+        "intersections": int64(tables.intersections),
+        "index_a": int64(tables.index_a),
+        "index_b": int64(tables.index_b),
+        "map_keys": empty,
+        "map_ids": empty,
+        "offsets_a": int64(tables.label_offsets_a),
+        "offsets_b": int64(tables.label_offsets_b),
+        "offsets_pairs": int64(tables.pair_offsets),
+        "offsets_map": np.zeros(len(numbers) + 1, np.int64),
+    }
+
+
+def _score_on_dask(settings, inputs, chunks, todo, bar, finished) -> None:
+    """The chunks in todo as dask.distributed tasks (one per chunk), handed on as they arrive."""
+    flag = "--dask" if settings.dask else "--scheduler"
+    iter_overlaps_from_sources = import_dask(flag)
+    objects = settings.objects_of_a()
+    # The workers open the sources themselves, from absolute paths and the same keywords;
+    # `frames` needs no selection there, the chunks name the frames.
+    parts = iter_overlaps_from_sources(
+        str(Path(settings.a).resolve()),
+        str(Path(settings.b).resolve()),
+        [chunks[index] for index in todo],
+        open_a=_opened_as(inputs.source_a, side_options(settings, "a", shape=inputs.shape)),
+        open_b=_opened_as(inputs.source_b, side_options(settings, "b")),
+        ignore_a=objects.ignore_labels,
+        ignore_b=list(settings.ignore_b),
+        mask=inputs.mask,
+        background_a=_NO_LABEL,
+        objects_a=None if settings.mode == "labels" else objects.objects,
+        scheduler=settings.scheduler,
+        local=settings.dask,
+        workers=settings.threads,
+    )
+    with contextlib.closing(parts):
+        for index, part in zip(todo, parts):
+            expected = [int(number) for number in chunks[index]]
+            if list(part.numbers) != expected:
+                raise RuntimeError(f"dask returned frames {part.numbers[:3]}... for chunk {index}")
+            tables = FrameTables()
+            for t, number in enumerate(part.numbers):
+                table = part.frame_overlaps[t]
+                touching = np.isin(np.asarray(table.labels_a), part.border_labels[t])
+                tables.add(number, table, touching, None)
+                bar.update(1)
+            finished(index, tables.arrays())
+
+
+def _opened_as(source, options: dict[str, Any]) -> dict[str, Any]:
+    """The keywords that open ``source`` again on a worker, its decoder included."""
+    return options if source.decoder is None else dict(options, decoder=source.decoder)
