@@ -2,16 +2,22 @@
 
 Generates N pairs of 576 x 768 16-bit label PNGs (benches/synthetic.py's traffic_frames, in
 batches, written with Pillow on the same number of threads), then times, interleaved and
-repeated (medians):
+repeated (medians), everything on the same threads:
 
-- decode only: ``read_pairs`` over both folders, the reader the command uses, same threads;
-- ``segconsist.compare(A, B, out)`` (the job the command runs) with the same threads,
-  everything included: pairing, scoring, the chunked part files and journal, the analysis, the
-  tables, the figures and the report;
-- the same without figures (``figures=False``), to show what the fixed cost of drawing adds;
-- decode only with one thread, for the decoder's own scaling.
+- decode only, Rust: ``read_frames`` of both folders, a chunk of 100 frames at a time (the
+  decoder ``compare`` uses by default), and the same on one thread, for its own scaling;
+- decode only, Pillow: ``read_pairs`` over both folders opened with ``decoder="pillow"``
+  (the reader ``compare`` used before the Rust decoder);
+- ``segconsist.compare(A, B, out)`` (the job the command runs) with ``decoder="pillow"``
+  (today's path) and with the Rust decoder (the default), everything included: pairing,
+  scoring, the chunked part files and journal, the analysis, the tables, the figures and
+  the report;
+- with the Rust decoder, the same without figures (``figures=False``) and without the
+  report (``report=False``: the journal and its tables only), to show what the fixed cost
+  of tables, figures and crops adds.
 
-Targets (the issue's): compare <= 1.2 x decode-only, and decoding on two threads >= 1.6 x one.
+Targets (the issue's): compare with the Rust decoder >= 2.5 x compare with Pillow, and
+<= 1.2 x Rust decode-only; decoding on two threads >= 1.8 x one (also in CPU time).
 
     python benches/bench_harness.py [--frames 2000] [--threads 2] [--repeat 3] [--keep DIR]
 """
@@ -36,7 +42,7 @@ except ImportError:  # a checkout without the package installed
     sys.path.insert(0, str(HERE.parent / "python"))
 
 import segconsist  # noqa: E402
-from segconsist.io import open_frames, pair_frames, read_pairs  # noqa: E402
+from segconsist.io import open_frames, pair_frames, read_frames, read_pairs  # noqa: E402
 from synthetic import traffic_frames  # noqa: E402
 
 HEIGHT, WIDTH = 576, 768
@@ -69,13 +75,34 @@ def _cpu() -> float:
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
-def decode_only(folder: Path, threads: int):
+def _load() -> str:
+    """The load averages over 1, 5 and 15 minutes, as uptime prints them."""
+    return ", ".join(f"{value:.2f}" for value in os.getloadavg())
+
+
+def decode_pillow(folder: Path, threads: int):
+    """Both folders through Pillow, pair by pair, as ``compare(decoder="pillow")`` reads."""
     start, cpu = time.perf_counter(), _cpu()
-    source_a, source_b = open_frames(folder / "a"), open_frames(folder / "b")
+    source_a = open_frames(folder / "a", decoder="pillow")
+    source_b = open_frames(folder / "b", decoder="pillow")
     numbers, _, _ = pair_frames(source_a, source_b)
     checksum = 0
     for _, frame_a, frame_b in read_pairs(source_a, source_b, numbers, threads=threads):
         checksum += int(frame_a[0, 0]) + int(frame_b[-1, -1])
+    return time.perf_counter() - start, _cpu() - cpu
+
+
+def decode_rust(folder: Path, threads: int, chunk: int = 100):
+    """Both folders through the Rust decoder, a stack of ``chunk`` frames at a time."""
+    start, cpu = time.perf_counter(), _cpu()
+    source_a, source_b = open_frames(folder / "a"), open_frames(folder / "b")
+    numbers, _, _ = pair_frames(source_a, source_b)
+    checksum = 0
+    for k in range(0, len(numbers), chunk):
+        part = numbers[k : k + chunk]
+        stack_a = read_frames(source_a, frames=part, threads=threads)
+        stack_b = read_frames(source_b, frames=part, threads=threads)
+        checksum += int(stack_a[:, 0, 0].sum()) + int(stack_b[:, -1, -1].sum())
     return time.perf_counter() - start, _cpu() - cpu
 
 
@@ -115,43 +142,67 @@ def main(argv=None) -> None:
         print(
             f"{2 * args.frames} files, {size / 1e6:.0f} MB; threads={args.threads}; "
             f"medians of {args.repeat} interleaved runs; load average before: "
-            f"{os.getloadavg()[0]:.1f}"
+            f"{_load()} on {os.cpu_count()} cores"
         )
 
-        runs = {"decode": [], "decode1": [], "compare": [], "compare_nofig": []}
-        decode_only(folder, args.threads)  # warm the page cache and the imports
+        runs = {
+            "decode_rust": lambda: decode_rust(folder, args.threads),
+            "decode_pillow": lambda: decode_pillow(folder, args.threads),
+            "compare_pillow": lambda: compare(folder, args.threads, decoder="pillow"),
+            "compare_rust": lambda: compare(folder, args.threads),
+            "compare_nofig": lambda: compare(folder, args.threads, figures=False),
+            "compare_noreport": lambda: compare(folder, args.threads, report=False),
+            "decode_rust1": lambda: decode_rust(folder, 1),
+        }
+        decode_rust(folder, args.threads)  # warm the page cache and the imports
+        decode_pillow(folder, args.threads)
+        times: dict[str, list] = {name: [] for name in runs}
         for _ in range(args.repeat):
-            runs["decode"].append(decode_only(folder, args.threads))
-            runs["compare"].append(compare(folder, args.threads))
-            runs["compare_nofig"].append(compare(folder, args.threads, figures=False))
-            runs["decode1"].append(decode_only(folder, 1))
-        wall = {name: statistics.median(r[0] for r in values) for name, values in runs.items()}
-        cpu = {name: statistics.median(r[1] for r in values) for name, values in runs.items()}
+            for name, run in runs.items():
+                times[name].append(run())
+        wall = {name: statistics.median(r[0] for r in values) for name, values in times.items()}
+        cpu = {name: statistics.median(r[1] for r in values) for name, values in times.items()}
 
         n = args.frames
         rows = (
-            (f"decode only, {args.threads} threads", "decode"),
-            ("decode only, 1 thread", "decode1"),
-            ("compare, everything", "compare"),
-            ("compare, no figures", "compare_nofig"),
+            (f"decode only, Rust, {args.threads} threads", "decode_rust"),
+            ("decode only, Rust, 1 thread", "decode_rust1"),
+            (f"decode only, Pillow, {args.threads} threads", "decode_pillow"),
+            ("compare, Pillow, everything", "compare_pillow"),
+            ("compare, Rust, everything", "compare_rust"),
+            ("compare, Rust, no figures", "compare_nofig"),
+            ("compare, Rust, no report", "compare_noreport"),
         )
-        print(f"{'':26s} {'wall s':>8s} {'pairs/s':>8s} {'CPU s':>8s}")
+        print(f"{'':32s} {'wall s':>8s} {'pairs/s':>8s} {'CPU s':>8s} {'cores':>6s}")
         for label, name in rows:
-            print(f"{label:26s} {wall[name]:8.2f} {n / wall[name]:8.1f} {cpu[name]:8.2f}")
+            print(
+                f"{label:32s} {wall[name]:8.2f} {n / wall[name]:8.1f} {cpu[name]:8.2f} "
+                f"{cpu[name] / wall[name]:6.2f}"
+            )
+        speedup = wall["compare_pillow"] / wall["compare_rust"]
+        print(f"compare Rust vs Pillow, wall: {speedup:.2f}x faster (target >= 2.5)")
+        for label, name in (
+            ("everything", "compare_rust"),
+            ("no figures", "compare_nofig"),
+            ("no report", "compare_noreport"),
+        ):
+            print(
+                f"compare Rust, {label} / Rust decode-only, wall: "
+                f"{wall[name] / wall['decode_rust']:.2f}x (target <= 1.2); CPU: "
+                f"{cpu[name] / cpu['decode_rust']:.2f}x"
+            )
         print(
-            f"compare / decode-only, wall: {wall['compare'] / wall['decode']:.2f}x "
-            f"(target <= 1.2); CPU: {cpu['compare'] / cpu['decode']:.2f}x"
+            f"fixed cost of the report (everything - no report): "
+            f"{wall['compare_rust'] - wall['compare_noreport']:.2f} s, of which figures and "
+            f"crops {wall['compare_rust'] - wall['compare_nofig']:.2f} s"
         )
+        one, two = wall["decode_rust1"], wall["decode_rust"]
         print(
-            f"compare without figures / decode-only, wall: "
-            f"{wall['compare_nofig'] / wall['decode']:.2f}x; CPU: "
-            f"{cpu['compare_nofig'] / cpu['decode']:.2f}x"
+            f"Rust decode, {args.threads} threads vs 1, wall: {one / two:.2f}x (target >= 1.8); "
+            f"CPU per pair {1e3 * cpu['decode_rust1'] / n:.2f} ms on 1 thread, "
+            f"{1e3 * cpu['decode_rust'] / n:.2f} ms on {args.threads}"
         )
-        print(
-            f"decode, {args.threads} threads vs 1, wall: {wall['decode1'] / wall['decode']:.2f}x "
-            "(target >= 1.6)"
-        )
-        print(f"load average after: {os.getloadavg()[0]:.1f}")
+        print(f"load average after: {_load()}")
 
 
 if __name__ == "__main__":

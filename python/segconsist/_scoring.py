@@ -12,7 +12,7 @@ The same chunks can run as dask tasks instead (``dask=True`` or a scheduler).
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -81,30 +81,29 @@ def score_chunks(
     threads = workers(settings.threads)
     files = ChunkReader.of(inputs, scorer, threads)
     if files is None:
-        _score_frames(inputs, scorer, chunks, todo, bar, finished, restore, threads)
-        return
-    pieces = [piece for index in todo for piece in files.pieces(chunks[index])]
-    # the next piece is decoded while this one is scored and written
-    loaded = read_ahead(files.load, pieces, window=2, name="segconsist-load")
-    with contextlib.closing(loaded):
+        parts = _pair_by_pair(inputs, chunks, todo, threads)
+    else:
+        parts = files.parts(chunks, todo)
+    with contextlib.closing(parts):
         computed = None  # the chunk scored last: the linker continues from it
         for index in todo:
             if scorer.objects.linker is not None and index > 0 and computed != index - 1:
                 scorer.objects.restore(restore(index - 1))
             tables, arrays = FrameTables(), None
-            for piece in files.pieces(chunks[index]):
-                got = next(loaded)
-                if isinstance(got, dict):  # the chunk's tables, counted in Rust
-                    arrays = got
-                elif got is not None:  # its frames, decoded in Rust
-                    for number, frame_a, frame_b in zip(piece, *got):
-                        scorer(int(number), frame_a, frame_b, tables)
-                else:  # a file that only Pillow or tifffile reads, or a broken one
-                    pairs = read_pairs(inputs.source_a, inputs.source_b, piece, threads=threads)
-                    with contextlib.closing(pairs):
-                        for number, frame_a, frame_b in pairs:
-                            scorer(number, frame_a, frame_b, tables)
-                bar.update(len(piece))
+            numbers = chunks[index]
+            while len(tables) < len(numbers) and arrays is None:
+                part = next(parts)
+                if isinstance(part, dict):  # the chunk's tables, counted in Rust
+                    arrays = part
+                    bar.update(len(numbers))
+                    continue
+                for number, frame_a, frame_b in part:
+                    if number != numbers[len(tables)]:  # read in the order asked
+                        raise RuntimeError(
+                            f"read frame {number} where {numbers[len(tables)]} was expected"
+                        )
+                    scorer(int(number), frame_a, frame_b, tables)
+                    bar.update(1)
             if arrays is None:
                 arrays = tables.arrays()
                 arrays.update(scorer.objects.state())
@@ -112,29 +111,16 @@ def score_chunks(
             computed = index
 
 
-def _score_frames(inputs, scorer, chunks, todo, bar, finished, restore, threads) -> None:
-    """The chunks frame by frame, each pair read by the sources and scored here."""
+def _pair_by_pair(inputs: Inputs, chunks, todo, threads: int) -> Iterator[Any]:
+    """The frames of the chunks as the sources read them, pair by pair (one part per pair)."""
     wanted = np.concatenate([chunks[index] for index in todo])
     # a deep read-ahead, so that decoding goes on while a chunk is written
     pairs = read_pairs(
         inputs.source_a, inputs.source_b, wanted, threads=threads, window=16 * threads
     )
     with contextlib.closing(pairs):
-        computed = None  # the chunk scored last: the linker continues from it
-        for index in todo:
-            if scorer.objects.linker is not None and index > 0 and computed != index - 1:
-                scorer.objects.restore(restore(index - 1))
-            tables = FrameTables()
-            for number in chunks[index]:
-                got, frame_a, frame_b = next(pairs)
-                if got != number:  # read_pairs yields in the order asked
-                    raise RuntimeError(f"read frame {got} where {number} was expected")
-                scorer(got, frame_a, frame_b, tables)
-                bar.update(1)
-            arrays = tables.arrays()
-            arrays.update(scorer.objects.state())
-            finished(index, arrays)
-            computed = index
+        for pair in pairs:
+            yield [pair]
 
 
 class ChunkReader:
@@ -163,7 +149,28 @@ class ChunkReader:
             return None
         return cls(inputs, scorer, threads)
 
-    def pieces(self, numbers: np.ndarray) -> list[np.ndarray]:
+    def parts(self, chunks: Sequence[np.ndarray], todo: Sequence[int]) -> Iterator[Any]:
+        """The chunks in order, in parts: a chunk's arrays, or runs of (number, A, B) frames.
+
+        The next part is decoded (in Rust, on :attr:`threads` threads) while the caller scores
+        and writes this one.
+        """
+        pieces = [piece for index in todo for piece in self._pieces(chunks[index])]
+        loaded = read_ahead(self.load, pieces, window=2, name="segconsist-load")
+        with contextlib.closing(loaded):
+            for piece, got in zip(pieces, loaded):
+                if got is None:  # a file that only Pillow or tifffile reads, or a broken one
+                    pairs = read_pairs(
+                        self.inputs.source_a, self.inputs.source_b, piece, threads=self.threads
+                    )
+                    with contextlib.closing(pairs):
+                        yield pairs
+                elif isinstance(got, dict):
+                    yield got
+                else:
+                    yield zip(piece, *got)
+
+    def _pieces(self, numbers: np.ndarray) -> list[np.ndarray]:
         """The runs of frames that :meth:`load` takes: the chunk, or stacks of bounded size."""
         if self.fused:
             return [numbers]
@@ -240,7 +247,9 @@ def _score_on_dask(settings, inputs, chunks, todo, bar, finished) -> None:
         str(Path(settings.a).resolve()),
         str(Path(settings.b).resolve()),
         [chunks[index] for index in todo],
-        open_a=_opened_as(inputs.source_a, side_options(settings, "a", shape=inputs.shape)),
+        open_a=_opened_as(
+            inputs.source_a, side_options(settings, "a", shape=tuple(inputs.source_b.shape))
+        ),
         open_b=_opened_as(inputs.source_b, side_options(settings, "b")),
         ignore_a=objects.ignore_labels,
         ignore_b=list(settings.ignore_b),
