@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from ._calibrating import calibration_of, write_calibration
 from ._errors import ComparisonError, FrameReadError
 from ._inputs import Inputs, final_key, open_inputs, table_key
 from ._journal import (
@@ -45,10 +46,6 @@ class Interrupted(KeyboardInterrupt):
     A ``KeyboardInterrupt``, so that it stops a caller as Ctrl-C does; its message says how
     many frames the output folder keeps and that calling again resumes.
     """
-
-
-# ----------------------------------------------------------------------------------------------
-# Settings
 
 
 # ----------------------------------------------------------------------------------------------
@@ -91,10 +88,10 @@ class _CallbackBar:
         pass
 
 
-def _progress(total: int, initial: int, progress: Any):
+def _progress(total: int, initial: int, progress: Any, *, unit="frame", desc="comparing"):
     if callable(progress) and not isinstance(progress, bool):
         return _CallbackBar(progress, total, initial)
-    options: dict[str, Any] = dict(total=total, initial=initial, unit="frame", desc="comparing")
+    options: dict[str, Any] = dict(total=total, initial=initial, unit=unit, desc=desc)
     if progress is None and _in_notebook():
         try:
             from tqdm.notebook import tqdm as notebook_bar
@@ -114,10 +111,6 @@ def _progress(total: int, initial: int, progress: Any):
 
 
 # ----------------------------------------------------------------------------------------------
-# Opening the inputs
-
-
-# ----------------------------------------------------------------------------------------------
 # Computing the per-frame tables: segconsist._scoring
 
 
@@ -131,6 +124,7 @@ class Analysis:
     table: Any  # the per-(frame, object) table with categories
     summary: Any
     review: Any
+    calibration: Any = None  # against ground truth, with truth=
 
 
 def _analyse(settings: Settings, inputs: Inputs, tables: StoredTables) -> Analysis:
@@ -159,7 +153,8 @@ def _analyse(settings: Settings, inputs: Inputs, tables: StoredTables) -> Analys
     table["area_dropped"] = classes["area_dropped"].to_numpy()
     summary = result.summary(inputs.speeds, **options)
     review = result.review_list(**options)
-    return Analysis(result, table, summary, review)
+    calibration = calibration_of(settings, inputs, tables, result)
+    return Analysis(result, table, summary, review, calibration)
 
 
 class FrameReader:
@@ -207,7 +202,7 @@ def _run_info(settings: Settings, inputs: Inputs, created: str | None) -> dict[s
 
     numbers = inputs.numbers
     shown_a, shown_b = (shown(settings.a), shown(settings.b))
-    return {
+    info = {
         "title": settings.title or f"segconsist: {shown_a} against {shown_b}",
         "a": shown_a,
         "b": shown_b,
@@ -234,8 +229,12 @@ def _run_info(settings: Settings, inputs: Inputs, created: str | None) -> dict[s
             "foreground A": list(settings.foreground_a),
             "min size": settings.min_size,
             "mask": None if settings.mask is None else shown(settings.mask),
+            "video": None if settings.video is None else shown(settings.video),
         },
     }
+    if settings.truth is not None:
+        info["options"].update(truth=shown(settings.truth), failure_below=settings.failure_below)
+    return info
 
 
 def _write_report(
@@ -251,7 +250,11 @@ def _write_report(
     say("writing tables, figures and the report", quiet=settings.quiet)
     path.mkdir(parents=True, exist_ok=True)
     figures = settings.figures
-    return report.write_outputs(
+    calibration, sections = [], []
+    if analysis.calibration is not None:
+        calibration, section = write_calibration(analysis.calibration, path)
+        sections.append(section)
+    return calibration + report.write_outputs(
         path,
         analysis=analysis,
         read_frames=FrameReader(settings, inputs, tables),
@@ -261,9 +264,12 @@ def _write_report(
         crops_per_stretch=settings.crops_per_stretch,
         object_figures=settings.object_figures if figures else 0,
         background_b=settings.background_b,
+        video=inputs.video,
         info=_run_info(settings, inputs, created),
         workers=workers(settings.threads),
         quiet=settings.quiet,
+        sections=sections,
+        progress=lambda total: _progress(total, 0, settings.progress, unit="item", desc="writing"),
     )
 
 
@@ -318,6 +324,8 @@ class Comparison:
     paths : list of Path
         The files the comparison (or the last :meth:`report`) wrote, tables and report
         included; empty in memory.
+    calibration : Calibration or None
+        With ``truth``: the flag scored against the ground truth (:func:`segconsist.calibrate`).
     """
 
     consistency: Any
@@ -333,6 +341,7 @@ class Comparison:
     paths: list[Path]
     _inputs: Inputs = field(repr=False)
     _tables: StoredTables = field(repr=False)
+    calibration: Any = None
 
     def __repr__(self) -> str:
         where = "in memory" if self.out is None else f"in {self.out}"
@@ -363,7 +372,9 @@ class Comparison:
         target = Path(out) if out is not None else self.out
         if target is None:
             raise ComparisonError("this comparison was made in memory: pass report(out=DIR)")
-        analysis = Analysis(self.consistency, self.table, self.summary, self.review)
+        analysis = Analysis(
+            self.consistency, self.table, self.summary, self.review, self.calibration
+        )
         if self.out is not None and target.resolve() == Path(self.out).resolve():
             folder = OutputFolder(target)
             folder.check(table_key(settings, self._inputs)[0], restart=False, force=False)
@@ -553,6 +564,7 @@ def run(settings: Settings) -> Comparison:
         paths=[settings.out / name for name in written] if settings.out is not None else [],
         _inputs=inputs,
         _tables=tables,
+        calibration=analysis.calibration,
     )
 
 
@@ -590,6 +602,12 @@ def compare(
     review_crops: int = 40,
     crops_per_stretch: int = 2,
     object_figures: int = 200,
+    truth: Any = None,
+    truth_b: Any = None,
+    truth_foreground: Sequence[int] = (),
+    ignore_truth: Sequence[int] = (),
+    failure_below: float = 0.5,
+    video: str | os.PathLike | None = None,
     report: bool = True,
     figures: bool = True,
     threads: int | None = None,
@@ -674,6 +692,19 @@ def compare(
         ``crops_per_stretch`` worst frames each.
     object_figures : int, default 200
         Draw the curves of at most this many objects, those present in most frames first.
+    truth, truth_b : str, Path, array or FrameSource, optional
+        Ground truth of A's objects (and of B's segments; usually the same), holding every
+        frame compared: score the flag against it (:func:`segconsist.calibrate`) as
+        ``Comparison.calibration``, ``calibration_*.csv`` and a report section.
+    truth_foreground, ignore_truth : sequence of int
+        Truth values cut into connected components, one object each (default: the truth's
+        labels are the objects); truth values whose pixels take part in no count.
+    failure_below : float, default 0.5
+        A step fails when its truth IoU (A's, or B's with ``truth_b``) is below this.
+    video : str or Path, optional
+        A folder of the original video frames (JPEG, PNG or WebP, paired by the number in the
+        file name like label frames): the report's crops are drawn over them. A frame without
+        a video frame is drawn on grey, and the report lists such frames.
     report : bool, default True
         With ``out``: write the tables, figures and ``report.html`` (False: only the journal
         and the stored tables; :meth:`Comparison.report` writes the rest later).
@@ -693,7 +724,8 @@ def compare(
     progress : bool or callable, optional
         None: a progress bar on a terminal or in a notebook, and progress messages on standard
         error. False: neither. True: the bar even when standard error is not a terminal. A
-        callable is called as ``progress(done, total)`` (frames) instead.
+        callable is called as ``progress(done, total)`` instead: over the frames, then over
+        the figures, crops and files of the report (a new ``total``).
     title : str, optional
         The report's title.
     notes : sequence of str
@@ -772,6 +804,12 @@ def compare(
         review_crops=review_crops,
         crops_per_stretch=crops_per_stretch,
         object_figures=object_figures,
+        truth=truth,
+        truth_b=truth_b,
+        truth_foreground=tuple(truth_foreground),
+        ignore_truth=tuple(ignore_truth),
+        failure_below=failure_below,
+        video=video,
         threads=threads,
         scheduler=scheduler,
         dask=dask,
