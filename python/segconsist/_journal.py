@@ -190,6 +190,24 @@ class FrameTables:
         return out
 
 
+def chunk_arrays(numbers: np.ndarray, tables: Any, touching: np.ndarray) -> dict[str, np.ndarray]:
+    """A chunk's arrays as :meth:`FrameTables.arrays` stores them (the same names, order and
+    dtypes), from the FrameOverlaps of all its frames at once, without a link mapping."""
+    whole = {name: getattr(tables, name) for name in _TABLE_FIELDS if hasattr(tables, name)}
+    whole.update(touching=touching, map_keys=np.zeros(0, np.int64), map_ids=np.zeros(0, np.int64))
+    out = {"numbers": np.asarray(numbers, dtype=np.int64)}
+    for name in _TABLE_FIELDS:
+        if name not in _LABEL_FIELDS:
+            out[name] = np.asarray(whole[name], dtype=bool if name == "touching" else np.int64)
+    for name, dtype in _label_dtypes([whole]).items():
+        out[name] = join_labels([np.asarray(whole[name])], dtype)
+    offsets = (tables.label_offsets_a, tables.label_offsets_b, tables.pair_offsets)
+    for name, values in zip(("a", "b", "pairs"), offsets):
+        out[f"offsets_{name}"] = np.asarray(values, dtype=np.int64)
+    out["offsets_map"] = np.zeros(len(numbers) + 1, np.int64)
+    return out
+
+
 #: The columns that hold labels, by what they hold (the columns of one share a dtype).
 _LABEL_SIDES = {
     "the object ids of A": ("labels_a", "pairs_a"),

@@ -25,7 +25,7 @@ import numpy as np
 from . import _davis_command
 from ._errors import ComparisonError, FrameReadError
 from ._journal import CHUNK_FRAMES
-from ._settings import DRAW_ORDERS, FORMATS, Settings
+from ._settings import DECODERS, DRAW_ORDERS, FORMATS, Settings
 from .harness import Comparison, Interrupted, compare, say
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -166,6 +166,14 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         type=_positive_int,
         metavar="N",
         help="threads for decoding frames (default: every core)",
+    )
+    run.add_argument(
+        "--decoder",
+        choices=DECODERS,
+        default="auto",
+        help="who decodes PNG and TIFF files: segconsist's Rust decoder, with Pillow and "
+        "tifffile for what it does not read (auto, the default), only it (rust), or Pillow "
+        "and tifffile (pillow); the results are the same",
     )
     run.add_argument(
         "--quiet",
@@ -618,6 +626,8 @@ def _demo_command(args: argparse.Namespace) -> Comparison:
         a, b = str(data / "groundtruth"), str(data / "motion")
         options, title, notes = dict(DEMO_OPTIONS), DEMO_TITLE, DEMO_NOTES
     options.update(frames=args.frames, threads=args.threads)
+    if args.decoder != "auto":
+        options["decoder"] = args.decoder
     if (data / "input").is_dir():  # the video frames of the demo's range, for the crops
         options["video"] = str(data / "input")
     run_flags = {name: getattr(args, name) for name in ("quiet", "restart", "force")}
