@@ -21,7 +21,7 @@ import numpy as np
 
 from ._errors import FrameReadError
 from ._source import as_labels
-from .overlap import usable_cores
+from .overlap import resolve_threads
 
 #: The frame number in a file name: its last run of digits.
 LAST_DIGITS = re.compile(r"(\d+)(?!.*\d)")
@@ -54,16 +54,6 @@ def read_ahead(
         for future in pending:
             future.cancel()
         pool.shutdown(wait=True)
-
-
-def decode_threads(threads: int | None) -> int:
-    """Threads for decoding: every usable core for None; fewer than one is refused."""
-    if threads is None:
-        return usable_cores()
-    threads = int(threads)
-    if threads < 1:
-        raise ValueError(f"threads={threads}: expected 1 or more")
-    return threads
 
 
 def read_image_file(path: Path, number: int, decoder: str = "auto") -> np.ndarray:
@@ -305,7 +295,7 @@ def count_files(
     numbers = [int(number) for number in numbers]
     if len(numbers) != len(paths_a):
         raise ValueError(f"{len(numbers)} numbers for {len(paths_a)} pairs of files")
-    threads = decode_threads(threads)
+    threads = resolve_threads(threads)
     ignores = [
         _int64_labels(values, name)
         for values, name in ((ignore_a, "ignore_a"), (ignore_b, "ignore_b"))

@@ -36,7 +36,6 @@ import numpy as np
 from ._decoding import (
     LAST_DIGITS,
     count_files,
-    decode_threads,
     probe_image_file,
     read_ahead,
     read_image_file,
@@ -54,6 +53,7 @@ from ._tracker import open_tracker
 
 # Foreground masks to objects live in segconsist.objects; the names stay importable here.
 from .objects import ComponentLinker, label_components, link_components
+from .overlap import resolve_threads
 
 __all__ = [
     "ComponentLinker",
@@ -197,7 +197,7 @@ def read_frames(
     >>> stack.shape, stack.dtype  # doctest: +SKIP
     ((10, 240, 320), dtype('uint8'))
     """
-    threads = decode_threads(threads)
+    threads = resolve_threads(threads)
     if isinstance(path, FrameSource):
         source = open_frames(path, frames=frames)
     else:
@@ -806,7 +806,7 @@ def read_pairs(
     """
     # Checked here, not at the first next(), so that a bad option fails where it is given.
     source_a, source_b = _as_source(source_a), _as_source(source_b)
-    threads = decode_threads(threads)
+    threads = resolve_threads(threads)
     window = 4 * threads if window is None else int(window)
     if window < 1:
         raise ValueError(f"window={window}: expected 1 or more")

@@ -442,13 +442,15 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _threads(threads) -> int:
+def resolve_threads(threads) -> int:
+    """The number of threads a ``threads=`` argument asks for: None is every usable core, else
+    a positive integer (the kernel refuses more than ``_core.MAX_THREADS``)."""
     if threads is None:
         return usable_cores()
     if isinstance(threads, bool) or not isinstance(threads, (numbers.Integral, np.integer)):
-        raise TypeError(f"threads must be an integer or None, got {threads!r}")
+        raise TypeError(f"threads={threads!r}: threads must be an integer or None")
     if threads < 1:
-        raise ValueError(f"threads must be at least 1, got {threads}")
+        raise ValueError(f"threads={threads}: threads must be at least 1")
     return int(threads)
 
 
@@ -563,7 +565,7 @@ def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1) -> Overlap:
         _ignore_list(ignore_a, "ignore_a"),
         _ignore_list(ignore_b, "ignore_b"),
         None if mask is None else [mask],
-        _threads(threads),
+        resolve_threads(threads),
         single=True,
     )
     return frames[0]
@@ -627,7 +629,7 @@ def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None) -
     >>> len(fo), fo[1].pairs_a, fo[1].pairs_b
     (3, array([0, 0, 7], dtype=uint16), array([0, 2, 2], dtype=uint16))
     """
-    threads = _threads(threads)
+    threads = resolve_threads(threads)
     ignore_a, ignore_b = _ignore_list(ignore_a, "ignore_a"), _ignore_list(ignore_b, "ignore_b")
     # Per-frame masks from an iterator cannot be sliced like a stack: stream the stacks.
     mask_streams = mask is not None and not is_stack(mask) and not isinstance(mask, (list, tuple))

@@ -81,7 +81,7 @@ import numpy as np
 
 from .. import _core
 from .. import overlap_frames as _overlap_frames
-from ..overlap import _threads
+from ..overlap import resolve_threads
 
 __all__ = [
     "db_eval_iou",
@@ -613,7 +613,7 @@ def db_eval_boundary(annotation, segmentation, void_pixels=None, bound_th=BOUND_
         [1],
         [1],
         _radius(annotation.shape[-2:], bound_th),
-        _threads(threads),
+        resolve_threads(threads),
     )
     f = _f_from_counts(counts)[:, 0]
     return float(f[0]) if annotation.ndim == 2 else f
@@ -859,7 +859,7 @@ class _Reader:
 
 def _evaluate(results_dir, davis_root, task, gt_set, sequences, resolution, threads, progress):
     results_dir, davis_root = os.fspath(results_dir), os.fspath(davis_root)
-    threads = _threads(threads)
+    threads = resolve_threads(threads)
     names = _sequence_list(davis_root, task, gt_set, sequences)
     reader = _Reader(davis_root, results_dir, task, resolution, threads)
     metrics = {m: {"M": [], "R": [], "D": [], "M_per_object": {}} for m in ("J", "F")}
