@@ -58,7 +58,7 @@ fn reference<T: Label>(
 fn image<T: Copy>(labels: &[T], runs: &[(usize, usize)], tile: usize) -> Vec<T> {
     let mut one = Vec::new();
     for &(k, len) in runs {
-        one.extend(std::iter::repeat(labels[k % labels.len()]).take(len));
+        one.extend(std::iter::repeat_n(labels[k % labels.len()], len));
     }
     let mut out = Vec::with_capacity(one.len() * tile);
     for _ in 0..tile {

@@ -742,7 +742,7 @@ mod tests {
     fn naive<T: Label>(a: &[T], b: &[T], m: Option<&[bool]>) -> BTreeMap<(T, T), u64> {
         let mut map = BTreeMap::new();
         for i in 0..a.len() {
-            if m.map_or(true, |m| m[i]) {
+            if m.is_none_or(|m| m[i]) {
                 *map.entry((a[i], b[i])).or_insert(0) += 1;
             }
         }
@@ -787,7 +787,7 @@ mod tests {
         while v.len() < n {
             let len = rng.gen_range(1..=max_run).min(n - v.len());
             let x = labels[rng.gen_range(0..labels.len())];
-            v.extend(std::iter::repeat(x).take(len));
+            v.extend(std::iter::repeat_n(x, len));
         }
         v
     }
