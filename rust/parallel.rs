@@ -123,9 +123,7 @@ pub fn contingency_frames<T: Label>(
     threads: usize,
     interrupted: &mut dyn FnMut() -> bool,
 ) -> Result<Vec<Contingency<T>>, Error> {
-    if threads == 0 || threads > MAX_THREADS {
-        return Err(Error::Threads(threads));
-    }
+    check_threads(threads)?;
     let pixels: usize = frames.iter().map(|f| f.a.len()).sum();
     let workers = workers_for(pixels, units(frames, threads).len(), threads);
     let work = units(frames, workers);
@@ -303,6 +301,15 @@ impl<P: PairTableAny> Drop for Pooled<P> {
             }
         }
     }
+}
+
+/// `threads` if it is a thread count any of the crate's parallel calls accepts (1 to
+/// `MAX_THREADS`), the same bound for counting, decoding and the boundary measure.
+pub fn check_threads(threads: usize) -> Result<usize, Error> {
+    if threads == 0 || threads > MAX_THREADS {
+        return Err(Error::Threads(threads));
+    }
+    Ok(threads)
 }
 
 /// The one pool of worker threads, grown when a call needs more threads than it has

@@ -10,7 +10,9 @@ use pyo3::prelude::*;
 
 use std::time::{Duration, Instant};
 
-use crate::parallel::{contingency_frames, Error as KernelError, FramePair, MAX_THREADS};
+use crate::parallel::{
+    check_threads, contingency_frames, Error as KernelError, FramePair, MAX_THREADS,
+};
 use crate::table::{Contingency, Label};
 
 /// How often a long call looks at Python's signals.
@@ -181,6 +183,11 @@ impl FrameTables {
     }
 }
 
+/// `threads` checked against the crate's one bound, as a Python ValueError.
+pub(crate) fn threads_arg(threads: usize) -> PyResult<usize> {
+    check_threads(threads).map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
 /// Concatenate per-frame tables into flat arrays with offsets, indices global.
 pub(crate) fn to_python<T: Label + Element>(
     py: Python<'_>,
@@ -255,11 +262,7 @@ fn py_contingency_frames<'py>(
     ignore_b: &Bound<'py, PyAny>,
     threads: usize,
 ) -> PyResult<FrameTables> {
-    if threads == 0 || threads > MAX_THREADS {
-        return Err(PyValueError::new_err(
-            KernelError::Threads(threads).to_string(),
-        ));
-    }
+    let threads = threads_arg(threads)?;
     macro_rules! dispatch {
         ($($name:literal => $t:ty),*) => {
             match dtype {

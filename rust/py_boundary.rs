@@ -8,6 +8,7 @@ use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::boundary::{boundary_counts, BoundaryError, Element as Footprint, Frame, Label};
+use crate::py::threads_arg;
 
 fn slices<'a, T: Element>(
     items: &'a [PyReadonlyArrayDyn<'_, T>],
@@ -113,9 +114,7 @@ fn py_boundary_counts<'py>(
     rows: Vec<(i64, i64, i64)>,
     threads: usize,
 ) -> PyResult<Bound<'py, PyArray1<i64>>> {
-    if threads == 0 {
-        return Err(PyValueError::new_err("threads must be at least 1"));
-    }
+    let threads = threads_arg(threads)?;
     let element = Footprint::new(rows).map_err(PyValueError::new_err)?;
     let shape = (height, width);
     let pairs = (pairs_a, pairs_b);

@@ -14,7 +14,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
 use crate::decode::{count_files, read_stack, CountOptions, DecodeError, Item, Pixels, Tiff};
-use crate::py::to_python;
+use crate::py::{threads_arg, to_python};
 
 fn py_error(e: DecodeError) -> PyErr {
     if e.unsupported {
@@ -43,13 +43,6 @@ fn items(
         .zip(wheres)
         .map(|((path, page), at)| Item { path, page, at })
         .collect())
-}
-
-fn threads_arg(threads: usize) -> PyResult<usize> {
-    if threads == 0 {
-        return Err(PyValueError::new_err("threads must be at least 1"));
-    }
-    Ok(threads)
 }
 
 /// decode_frames(paths, pages, wheres, threads) -> ndarray (T, H, W)

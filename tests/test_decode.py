@@ -460,3 +460,21 @@ def test_count_files_errors_name_file_and_frame(tmp_path):
     with pytest.raises(ValueError, match="3 files of A but 2 of B"):
         count_files(a, a[:2])
     assert len(count_files([], [])) == 0
+
+
+@pytest.mark.parametrize("threads", [0, segconsist._core.MAX_THREADS + 1, 10**9])
+def test_decoders_take_the_kernels_thread_bound(tmp_path, threads):
+    # the decoders built a pool of `threads` threads per call, with no upper bound
+    from PIL import Image
+
+    from segconsist import _core
+
+    path = tmp_path / "f1.png"
+    Image.fromarray(np.zeros((4, 4), np.uint8)).save(path)
+    bound = f"between 1 and {_core.MAX_THREADS}"
+    with pytest.raises(ValueError, match=bound):
+        _core.decode_frames([str(path)] * 2, [None, None], ["a", "b"], threads)
+    with pytest.raises(ValueError, match=bound):
+        read_frames(tmp_path, threads=threads)
+    with pytest.raises(ValueError, match=bound):
+        count_files([path, path], [path, path], threads=threads)

@@ -444,13 +444,14 @@ def usable_cores() -> int:
 
 def resolve_threads(threads) -> int:
     """The number of threads a ``threads=`` argument asks for: None is every usable core, else
-    a positive integer (the kernel refuses more than ``_core.MAX_THREADS``)."""
+    an integer from 1 to ``_core.MAX_THREADS`` (the bound of every parallel call of the core:
+    counting, decoding, the boundary measure)."""
     if threads is None:
         return usable_cores()
     if isinstance(threads, bool) or not isinstance(threads, (numbers.Integral, np.integer)):
         raise TypeError(f"threads={threads!r}: threads must be an integer or None")
-    if threads < 1:
-        raise ValueError(f"threads={threads}: threads must be at least 1")
+    if not 1 <= threads <= _core.MAX_THREADS:
+        raise ValueError(f"threads={threads}: threads must be between 1 and {_core.MAX_THREADS}")
     return int(threads)
 
 
