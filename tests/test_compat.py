@@ -602,7 +602,7 @@ def test_assignment_large_component_goes_sparse(monkeypatch):
     """Components too big for a dense block are solved by the sparse solver, same optimum."""
     from scipy.optimize import linear_sum_assignment
 
-    from segconsist.compat import _matching
+    from segconsist._tracking import assignment as _matching
 
     rng = np.random.default_rng(0)
     n_r, n_c = 30, 25
@@ -1004,7 +1004,7 @@ MATCH_THRESHOLDS = [0.1, 1 / 3, 0.5, np.nextafter(0.5, 1), 0.50000001, 0.6, 2 / 
 
 def test_threshold_matching_is_the_assignment_restricted_to_passing_pairs():
     from segconsist import overlap
-    from segconsist.compat._matching import SparseAssignment, ThresholdMatching
+    from segconsist._tracking.assignment import SparseAssignment, ThresholdMatching
 
     rng = np.random.default_rng(52)
     cases = list(image_pairs(53, 30)) + list(half_split_pairs(rng))
@@ -1030,7 +1030,7 @@ def test_threshold_matching_is_the_assignment_restricted_to_passing_pairs():
 
 
 def test_stardist_matching_without_report_is_the_assignment_result(monkeypatch):
-    from segconsist.compat import _matching
+    from segconsist._tracking import assignment as _matching
 
     rng = np.random.default_rng(54)
     cases = list(image_pairs(55, 24)) + list(half_split_pairs(rng, 20))

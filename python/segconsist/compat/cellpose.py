@@ -41,7 +41,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import overlap as _overlap
-from ._matching import SparseAssignment, ThresholdMatching, fill_leftovers
+from .._tracking.assignment import SparseAssignment, ThresholdMatching, fill_leftovers
 from ._sizes import check_by_id
 
 __all__ = ["average_precision", "mask_ious", "aggregated_jaccard_index"]

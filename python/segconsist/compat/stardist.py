@@ -40,7 +40,7 @@ from collections import namedtuple
 import numpy as np
 
 from .. import overlap as _overlap
-from ._matching import SparseAssignment, ThresholdMatching, fill_leftovers
+from .._tracking.assignment import SparseAssignment, ThresholdMatching, fill_leftovers
 
 __all__ = ["matching", "matching_dataset", "matching_criteria"]
 

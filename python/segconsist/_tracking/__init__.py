@@ -1,0 +1,11 @@
+"""Per-frame matching and the tracking measures that the tracking drop-ins share.
+
+Every tracking measure (the Cell Tracking Challenge's, the MOT family's) starts the same way:
+for each frame, the contingency table between the result's objects and the reference's, from
+one kernel call over the frame pair, then a matching of objects within the frame. This room
+holds those two steps (:mod:`.frames`, :mod:`.assignment`) and the measures built on them;
+:mod:`segconsist.compat` wraps them in the signatures of the reference implementations.
+
+May import: the public kernel API (tables), the frame readers (io and the decoders), the
+shared helpers. Nothing here imports compat, the job, the report or the command line.
+"""
