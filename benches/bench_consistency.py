@@ -16,7 +16,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import segconsist  # noqa: E402
-from segconsist.consistency import consistency, consistency_from_overlaps  # noqa: E402
+from segconsist.analysis import consistency, consistency_from_overlaps  # noqa: E402
 from synthetic import traffic_frames  # noqa: E402
 
 

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 import segconsist
-from segconsist.calibrate import render_section
+from segconsist.calibration import render_section
 from segconsist.io import open_frames
 
 REPO = Path(__file__).resolve().parents[1]

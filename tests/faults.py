@@ -36,7 +36,8 @@ def install(
     *, stop_after=None, crash_after=None, chunk_delay=None, curve_delay=None, pool_min_curves=None
 ) -> None:
     """Patch segconsist's journal (and report) in this process."""
-    from segconsist import _journal, report
+    from segconsist import report
+    from segconsist._job import journal as _journal
 
     written = {"chunks": 0, "saves": 0}
     write_chunk = _journal.OutputFolder.write_chunk

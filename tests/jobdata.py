@@ -12,7 +12,7 @@ import pytest
 import tifffile
 from PIL import Image
 
-from segconsist._journal import MANIFEST
+from segconsist._job.journal import MANIFEST
 
 SHAPE = (24, 32)
 #: Keeps the report quick to draw.

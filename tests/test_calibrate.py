@@ -1,4 +1,4 @@
-"""segconsist.calibrate: the consistency flag scored against ground truth."""
+"""segconsist.calibration: the consistency flag scored against ground truth."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 
 import segconsist
 from segconsist import cli
-from segconsist.calibrate import (
+from segconsist.calibration import (
     COLUMNS,
     average_precision,
     render_section,

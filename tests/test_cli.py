@@ -39,7 +39,7 @@ from jobdata import (  # noqa: E402
     write_folder,
 )
 from segconsist import cli  # noqa: E402
-from segconsist._journal import LOCK, MANIFEST  # noqa: E402
+from segconsist._job.journal import LOCK, MANIFEST  # noqa: E402
 from segconsist.io import ComponentLinker, open_frames  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]

@@ -18,7 +18,7 @@ from reference import (  # noqa: E402
     reference_consistency,
     reference_frame_overlaps,
 )
-from segconsist.consistency import (  # noqa: E402
+from segconsist.analysis import (  # noqa: E402
     CATEGORIES,
     border_labels,
     consistency,

@@ -20,7 +20,9 @@ pytest.importorskip("PIL")
 tifffile = pytest.importorskip("tifffile")
 import segconsist  # noqa: E402
 from jobdata import FAST, outputs_equal, traffic, write_folder, write_source  # noqa: E402
-from segconsist import _decoding, _scoring, io  # noqa: E402
+from segconsist import io  # noqa: E402
+from segconsist._frames import decoding as _decoding  # noqa: E402
+from segconsist._job import scoring as _scoring  # noqa: E402
 from segconsist.cli import main  # noqa: E402
 
 HIGHWAY = Path(__file__).resolve().parent.parent / "data" / "highway"

@@ -23,7 +23,7 @@ tifffile = pytest.importorskip("tifffile")
 import segconsist  # noqa: E402
 from jobdata import outputs_equal, traffic, write_folder  # noqa: E402
 from segconsist import cli, report  # noqa: E402
-from segconsist.overlap import usable_cores  # noqa: E402
+from segconsist.tables import usable_cores  # noqa: E402
 
 FAULTS = os.path.join(os.path.dirname(__file__), "faults.py")
 
@@ -95,7 +95,7 @@ def test_linking_uint64_labels_beyond_int64_replays_them_for_the_crops(tmp_path)
 
 
 def test_frames_of_mixed_label_dtypes_join_exactly_or_say_why_not():
-    from segconsist._journal import FrameTables
+    from segconsist._job.journal import FrameTables
 
     def tables_of(*frames):
         tables = FrameTables()
@@ -145,7 +145,7 @@ def _scene(seed=0, n_frames=6, shape=(9, 11)):
 def test_edge_recorder_copies_what_it_keeps_waiting():
     # Frames and masks may reach the recorder in any order: here every frame comes before the
     # first mask, so every frame waits (and a reused buffer would be recorded as the last).
-    from segconsist._edges import EdgeRecorder, stack_edge_labels
+    from segconsist._analysis.edges import EdgeRecorder, stack_edge_labels
 
     a, _, masks = _scene()
     recorder = EdgeRecorder(0, None)
@@ -269,7 +269,7 @@ def test_the_folder_lock_dies_with_its_owner_not_with_its_children(tmp_path):
     script = f"""
 import os, signal, sys, time
 from pathlib import Path
-from segconsist._journal import OutputFolder
+from segconsist._job.journal import OutputFolder
 folder = OutputFolder(Path({str(tmp_path / "out")!r}))
 folder.lock()
 child = os.fork()
@@ -284,7 +284,7 @@ os.kill(os.getpid(), signal.SIGKILL)
     child = int((tmp_path / "child").read_text())
     try:
         os.kill(child, 0)  # the child still lives
-        from segconsist._journal import OutputFolder
+        from segconsist._job.journal import OutputFolder
 
         folder = OutputFolder(tmp_path / "out")
         folder.lock()
@@ -495,7 +495,7 @@ def test_frame_numbers_beyond_int64_are_refused():
 def test_disk_full_names_the_file_being_written(tmp_path, monkeypatch, capsys):
     import errno
 
-    from segconsist import _journal
+    from segconsist._job import journal as _journal
 
     def full(path, arrays):
         with open(path, "wb") as handle:

@@ -34,7 +34,7 @@ from jobdata import (  # noqa: E402
     write_folder,
     write_source,
 )
-from segconsist import _journal  # noqa: E402
+from segconsist._job import journal as _journal  # noqa: E402
 from segconsist.harness import Interrupted  # noqa: E402
 from segconsist.io import ComponentLinker, open_frames  # noqa: E402
 

@@ -16,7 +16,7 @@ tifffile = pytest.importorskip("tifffile")
 from PIL import Image
 
 from segconsist import objects
-from segconsist._decoding import pillow_labels
+from segconsist._frames.decoding import pillow_labels
 from segconsist.io import (
     ComponentLinker,
     FrameReadError,

@@ -22,7 +22,7 @@ from reference import reference_iou, reference_overlap
 from segconsist import FrameOverlaps, Overlap, overlap, overlap_frames
 
 # `segconsist.overlap` is the function; the module is needed for WINDOW_BYTES.
-overlap_module = importlib.import_module("segconsist.overlap")
+overlap_module = importlib.import_module("segconsist.tables")
 
 INT_DTYPES = [np.uint8, np.uint16, np.uint32, np.uint64, np.int8, np.int16, np.int32, np.int64]
 ALL_DTYPES = [np.dtype(d) for d in INT_DTYPES] + [np.dtype(np.bool_)]

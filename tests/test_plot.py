@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 
 import matplotlib.image  # noqa: E402
 
-from segconsist.consistency import consistency  # noqa: E402
+from segconsist.analysis import consistency  # noqa: E402
 from segconsist.plot import plot_overlay, plot_series  # noqa: E402
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

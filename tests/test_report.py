@@ -18,7 +18,7 @@ from PIL import Image  # noqa: E402
 
 import segconsist  # noqa: E402
 from segconsist import cli, report  # noqa: E402
-from segconsist._crops import TILE  # noqa: E402
+from segconsist._report.crops import TILE  # noqa: E402
 
 GREEN_OUTLINE = (0, 242, 0)
 RED_OUTLINE = (255, 26, 26)

@@ -1,5 +1,5 @@
 """The hand-written stub ``_core.pyi`` against the compiled module, the public names and their
-numpydoc docstrings, and the docstring examples of ``segconsist.overlap``."""
+numpydoc docstrings, and the docstring examples of ``segconsist.tables``."""
 
 from __future__ import annotations
 
@@ -192,7 +192,7 @@ def test_frame_tables_fields_are_the_stubs_with_their_dtypes_and_shapes():
     assert set(fields) == compiled
     assert len(fields) == 12
     # overlap.py reads the kernel's result by FrameOverlaps' column names
-    assert set(fields) == set(importlib.import_module("segconsist.overlap")._COLUMNS)
+    assert set(fields) == set(importlib.import_module("segconsist.tables")._COLUMNS)
     # two frames of 2 x 3 pixels, int64 labels (some negative), with a mask
     a = np.array([[[5, 5, -1], [5, 7, 7]], [[0, 0, 0], [0, 0, 3]]], np.int64)
     b = np.array([[[2, 2, 2], [9, 9, 2]], [[4, 4, 1], [1, 1, 1]]], np.int64)
@@ -296,9 +296,9 @@ def test_public_api_has_numpydoc_docstrings(name, obj):
 
 
 def test_overlap_module_examples_pass():
-    module = importlib.import_module("segconsist.overlap")
+    module = importlib.import_module("segconsist.tables")
     result = doctest.testmod(
         module, verbose=False, report=True, optionflags=doctest.NORMALIZE_WHITESPACE
     )
-    assert result.attempted > 0, "segconsist.overlap has no docstring examples"
+    assert result.attempted > 0, "segconsist.tables has no docstring examples"
     assert result.failed == 0

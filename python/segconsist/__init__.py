@@ -3,20 +3,20 @@
 The public names; see each one's docstring. :func:`compare` runs the whole comparison of two
 segmentations (the ``segconsist compare`` command as a function). Plotting lives in
 :mod:`segconsist.plot`, frame readers in :mod:`segconsist.io`, the calibration against ground
-truth in :mod:`segconsist.calibrate`, drop-in scorers in :mod:`segconsist.compat`.
+truth in :mod:`segconsist.calibration`, drop-in scorers in :mod:`segconsist.compat`.
 """
 
 from ._core import __version__
-from .calibrate import Calibration, OperatingPoint, calibrate
-from .consistency import (
+from .analysis import (
     CATEGORIES,
     Consistency,
     border_labels,
     consistency,
     consistency_from_overlaps,
 )
+from .calibration import Calibration, OperatingPoint, calibrate
 from .harness import Comparison, ComparisonError, compare
-from .overlap import FrameOverlaps, Overlap, overlap, overlap_frames
+from .tables import FrameOverlaps, Overlap, overlap, overlap_frames
 
 __all__ = [
     "__version__",

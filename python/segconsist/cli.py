@@ -4,7 +4,7 @@
 :func:`segconsist.compare` (the job, in :mod:`segconsist.harness`), prints the summary and maps
 exceptions to the exit status documented in ``--help``. ``segconsist demo`` calls the same
 function on the bundled CDnet highway sequence. ``segconsist davis`` is the DAVIS 2017
-evaluation of :mod:`segconsist.compat.davis` (its parser and runner are in ``_davis_command``).
+evaluation of :mod:`segconsist.compat.davis` (its parser and runner are in ``_job.davis_command``).
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from . import _davis_command
-from ._errors import ComparisonError, FrameReadError
-from ._journal import CHUNK_FRAMES
-from ._settings import DECODERS, DRAW_ORDERS, FORMATS, Settings
+from ._job import davis_command as _davis_command
+from ._job.journal import CHUNK_FRAMES
+from ._job.settings import DECODERS, DRAW_ORDERS, FORMATS, Settings
+from ._shared.errors import ComparisonError, FrameReadError
 from .harness import Comparison, Interrupted, compare, say
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130

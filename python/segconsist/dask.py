@@ -42,7 +42,7 @@ import uuid
 
 import numpy as np
 
-from ._checks import check_ignore, check_label
+from ._shared.checks import check_ignore, check_label
 
 try:
     import dask
@@ -54,12 +54,12 @@ except ImportError as error:  # pragma: no cover - depends on the environment
         "(installs dask[array], distributed and zarr)"
     ) from error
 
-from ._distributed import SourceOverlaps, iter_overlaps_from_sources, overlaps_from_sources
-from ._edges import border_edge_labels, mask_edge_block, mask_edge_labels
-from .consistency import consistency_from_overlaps
-from .overlap import FrameOverlaps, Overlap, usable_cores
-from .overlap import overlap as _overlap_in_memory
-from .overlap import overlap_frames as _overlap_frames_in_memory
+from ._analysis.edges import border_edge_labels, mask_edge_block, mask_edge_labels
+from ._frames.distributed import SourceOverlaps, iter_overlaps_from_sources, overlaps_from_sources
+from .analysis import consistency_from_overlaps
+from .tables import FrameOverlaps, Overlap, usable_cores
+from .tables import overlap as _overlap_in_memory
+from .tables import overlap_frames as _overlap_frames_in_memory
 
 __all__ = [
     "SourceOverlaps",

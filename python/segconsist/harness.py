@@ -6,7 +6,7 @@ or tracker output as MOT boxes or polygons), pairs them by frame number, counts 
 table of every pair, and runs the consistency analysis of the whole sequence (see
 ``docs/method.md``). With ``out`` it also writes the tables, figures and the report, and keeps a
 journal of finished chunks of frames so that an interrupted run resumes where it stopped
-(:mod:`segconsist._journal`); everything that spans frames is computed from all the chunks at
+(:mod:`segconsist._job.journal`); everything that spans frames is computed from all the chunks at
 the end, so a resumed run writes exactly what an uninterrupted one would. The ``segconsist
 compare`` command is this function behind argparse.
 """
@@ -23,10 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from ._calibrating import calibration_of, write_calibration
-from ._errors import ComparisonError, FrameReadError
-from ._inputs import Inputs, final_key, open_inputs, table_key
-from ._journal import (
+from ._job.calibrating import calibration_of, write_calibration
+from ._job.inputs import Inputs, final_key, open_inputs, table_key
+from ._job.journal import (
     CHUNK_FRAMES,
     OutputFolder,
     StoredTables,
@@ -34,8 +33,9 @@ from ._journal import (
     chunks_of,
     now,
 )
-from ._scoring import score_chunks, workers
-from ._settings import Settings, check, is_path, python_call, replaced, shown
+from ._job.scoring import score_chunks, workers
+from ._job.settings import Settings, check, is_path, python_call, replaced, shown
+from ._shared.errors import ComparisonError, FrameReadError
 
 __all__ = ["Comparison", "ComparisonError", "Interrupted", "Settings", "compare"]
 
@@ -111,7 +111,7 @@ def _progress(total: int, initial: int, progress: Any, *, unit="frame", desc="co
 
 
 # ----------------------------------------------------------------------------------------------
-# Computing the per-frame tables: segconsist._scoring
+# Computing the per-frame tables: segconsist._job.scoring
 
 
 # ----------------------------------------------------------------------------------------------
@@ -128,7 +128,7 @@ class Analysis:
 
 
 def _analyse(settings: Settings, inputs: Inputs, tables: StoredTables) -> Analysis:
-    from .consistency import consistency_from_overlaps
+    from .analysis import consistency_from_overlaps
 
     result = consistency_from_overlaps(
         tables.frame_overlaps,

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from ._decoding import (
+from ._frames.decoding import (
     LAST_DIGITS,
     count_files,
     probe_image_file,
@@ -43,17 +43,17 @@ from ._decoding import (
     rust_decode,
     tiff_page_labels,
 )
-from ._errors import FrameReadError
-from ._source import FrameSource
-from ._source import as_labels as _as_labels
-from ._source import few as _few
-from ._source import frame_shape as _frame_shape
-from ._source import span as _span
-from ._tracker import open_tracker
+from ._frames.source import FrameSource
+from ._frames.source import as_labels as _as_labels
+from ._frames.source import few as _few
+from ._frames.source import frame_shape as _frame_shape
+from ._frames.source import span as _span
+from ._frames.tracker import open_tracker
+from ._shared.errors import FrameReadError
 
 # Foreground masks to objects live in segconsist.objects; the names stay importable here.
 from .objects import ComponentLinker, label_components, link_components
-from .overlap import resolve_threads
+from .tables import resolve_threads
 
 __all__ = [
     "ComponentLinker",

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .overlap import overlap
+from .tables import overlap
 
 __all__ = ["ComponentLinker", "ObjectsOfA", "label_components", "link_components"]
 

@@ -8,7 +8,7 @@ it as the cell's value, or pass ``ax=`` to draw into a pyplot figure of your own
 References
 ----------
 .. [1] ``docs/method.md``, "Reading the curves"; the source paper (see
-   :mod:`segconsist.consistency`) draws the same curves and crops in its figures.
+   :mod:`segconsist.analysis`) draws the same curves and crops in its figures.
 """
 
 from __future__ import annotations

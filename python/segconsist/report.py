@@ -4,7 +4,7 @@ The report opens with the summary (the paper's Table 1 in total) and the review 
 critical stretches, longest first, each with its object's consistency curve and overlay crops of
 its worst frames (over the video, with ``video=``), and a slider that steps through every frame
 of the stretch, so that a person can skip the consistent majority of the sequence. Figures are
-embedded as base64 images; the page loads nothing else (see :mod:`segconsist._page`).
+embedded as base64 images; the page loads nothing else (see :mod:`segconsist._report.page`).
 
 Every file is written under a temporary name and renamed into place (:func:`atomic_path`), so
 an interruption never leaves a half-written file under its final name.
@@ -20,8 +20,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ._crops import TILE, StripWriter, overlay_crop
-from ._page import STATUS_SCRIPT, render_html, row_of
+from ._report.crops import TILE, StripWriter, overlay_crop
+from ._report.page import STATUS_SCRIPT, render_html, row_of
 
 __all__ = [
     "atomic_path",
@@ -447,7 +447,7 @@ class _CurvePainter:
     ):
         import multiprocessing
 
-        from .overlap import usable_cores
+        from .tables import usable_cores
 
         self.pool = None
         self.pending: dict[Any, Any] = {}

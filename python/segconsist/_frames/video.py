@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import ComparisonError
+from .._shared.errors import ComparisonError
 
 __all__ = ["VIDEO_SUFFIXES", "VideoFrames"]
 

@@ -2,7 +2,7 @@
 
 An object that touches the edge may be partly outside the view, so its consistency with B says
 less; the analysis marks those frames (``touches_border``). One implementation of "the edge
-pixels" shared by the in-memory analysis (:mod:`segconsist.consistency`), the harness
+pixels" shared by the in-memory analysis (:mod:`segconsist.analysis`), the harness
 (:mod:`segconsist.harness`) and the dask layers (:mod:`segconsist.dask`). A pixel is on the
 edge when it is counted (inside the mask) and one of its axis neighbours is outside the image
 or outside the mask.

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .plot import ALPHA, BLUE, GREEN, RED, best_segment, blend
+from ..plot import ALPHA, BLUE, GREEN, RED, best_segment, blend
 
 __all__ = ["overlay_crop", "StripWriter", "TILE"]
 

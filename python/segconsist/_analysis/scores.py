@@ -5,7 +5,7 @@ For every object A_i of every frame: its best-matching segment of B and their co
 taken in order of consistency, and the exact best union of any segments (``docs/method.md``
 gives the proof that it is a prefix in the order of |A_i & B_j| / |B_j|). Segments of one frame
 are disjoint, so every union is a sum of table entries; all frames are handled at once with
-sorts and cumulative sums. :mod:`segconsist.consistency` wraps these columns in
+sorts and cumulative sums. :mod:`segconsist.analysis` wraps these columns in
 :class:`~segconsist.Consistency`.
 """
 

@@ -1,7 +1,7 @@
 """Computing the per-frame tables of a comparison, chunk by chunk.
 
 :func:`score_chunks` turns each chunk of paired frames into the arrays the journal stores
-(:class:`segconsist._journal.FrameTables`): A's objects (:class:`Scorer`), the contingency
+(:class:`segconsist._job.journal.FrameTables`): A's objects (:class:`Scorer`), the contingency
 table of every pair, and which objects touch the edge of the view. Folders and TIFF files
 are read through the Rust decoder a chunk at a time (:class:`ChunkReader`); plain labels are
 then decoded and counted in one call per chunk, without a Python object per frame. Other
@@ -18,14 +18,14 @@ from typing import Any
 
 import numpy as np
 
-from ._decoding import read_ahead
-from ._edges import edge_coordinates
-from ._errors import FrameReadError
-from ._inputs import Inputs, side_options
-from ._journal import FrameTables, chunk_arrays
-from ._settings import Settings, import_dask
-from .io import read_pairs
-from .overlap import overlap, usable_cores
+from .._analysis.edges import edge_coordinates
+from .._frames.decoding import read_ahead
+from .._shared.errors import FrameReadError
+from ..io import read_pairs
+from ..tables import overlap, usable_cores
+from .inputs import Inputs, side_options
+from .journal import FrameTables, chunk_arrays
+from .settings import Settings, import_dask
 
 #: The dask tasks leave this label out of A's edge labels: no frame holds it (it lies outside
 #: every integer dtype), so the edge labels, and what touches the edge, are the local path's.
@@ -178,7 +178,7 @@ class ChunkReader:
 
     def load(self, numbers: np.ndarray):
         """The chunk's arrays (plain labels) or the frames as two stacks; None to fall back."""
-        from ._decoding import count_items, rust_decode
+        from .._frames.decoding import count_items, rust_decode
 
         inputs, scorer = self.inputs, self.scorer
         items_a = inputs.source_a.decode_items(numbers)

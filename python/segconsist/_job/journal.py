@@ -25,10 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from ._arrays import join_labels, label_dtype
-from ._errors import ComparisonError
-from .overlap import FrameOverlaps
-from .report import atomic_path, write_bytes_atomically
+from .._shared.arrays import join_labels, label_dtype
+from .._shared.errors import ComparisonError
+from ..report import atomic_path, write_bytes_atomically
+from ..tables import FrameOverlaps
 
 MANIFEST = "segconsist-run.json"
 LOCK = ".segconsist.lock"

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import FrameReadError
-from ._source import FrameSource, frame_shape
+from .._shared.errors import FrameReadError
+from .source import FrameSource, frame_shape
 
 #: Ways to decide which of two overlapping objects is drawn on top.
 ORDERS = ("file", "smaller", "bottom")

@@ -1,4 +1,4 @@
-"""The calibration's figure and its section of the report (see :mod:`segconsist.calibrate`).
+"""The calibration's figure and its section of the report (see :mod:`segconsist.calibration`).
 
 :func:`plot_precision_recall` draws the precision-recall curves of a
 :class:`~segconsist.calibrate.Calibration`; :func:`render_section` is the HTML section the report
@@ -137,7 +137,7 @@ def render_section(calibration: Any, folder, *, figure="calibration-pr.png", rev
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    from .report import atomic_path
+    from ..report import atomic_path
 
     with atomic_path(folder / figure, durable=False) as tmp:
         plot_precision_recall(calibration, tmp)

@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import FrameReadError
-from ._source import as_labels
-from .overlap import resolve_threads
+from .._shared.errors import FrameReadError
+from ..tables import resolve_threads
+from .source import as_labels
 
 #: The frame number in a file name: its last run of digits.
 LAST_DIGITS = re.compile(r"(\d+)(?!.*\d)")
@@ -72,7 +72,7 @@ def rust_decode(items: list, threads: int, decoder: str) -> np.ndarray | None:
     None when the Rust decoder does not handle a file (float or colour TIFF, say) and
     ``decoder`` is ``"auto"``: the caller then reads with Pillow or tifffile.
     """
-    from . import _core
+    from .. import _core
 
     paths, pages, wheres = zip(*items) if items else ((), (), ())
     try:
@@ -284,7 +284,7 @@ def count_files(
         frame of B whose shape differs from its frame of A, or a mask of another shape; the
         message names the file and the frame.
     """
-    from .overlap import overlap_frames
+    from ..tables import overlap_frames
 
     paths_a = [Path(path) for path in paths_a]
     paths_b = [Path(path) for path in paths_b]
@@ -361,8 +361,8 @@ def count_items(
     pixel of its frame (else None). Raises FrameReadError for the first pair with a file that
     holds no labels, and NotImplementedError for a file only Pillow or tifffile may read.
     """
-    from . import _core
-    from .overlap import FrameOverlaps
+    from .. import _core
+    from ..tables import FrameOverlaps
 
     sides = [
         [list(column) for column in zip(*items)] or [[], [], []] for items in (items_a, items_b)

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import ComparisonError
-from ._journal import CHUNK_FRAMES
-from .objects import ObjectsOfA
+from .._shared.errors import ComparisonError
+from ..objects import ObjectsOfA
+from .journal import CHUNK_FRAMES
 
 FORMATS = ("folder", "tiff", "npy", "npz", "zarr", "mot", "polygons")
 
@@ -244,7 +244,7 @@ def import_dask(flag: str):
     try:
         import distributed  # noqa: F401  (needed for --dask and --scheduler)
 
-        from .dask import iter_overlaps_from_sources
+        from ..dask import iter_overlaps_from_sources
     except ImportError:
         raise ComparisonError(
             f"{flag} needs dask and dask.distributed: pip install 'segconsist[dask]'"

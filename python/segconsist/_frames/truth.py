@@ -3,7 +3,7 @@
 :func:`truth_overlaps` gives the contingency tables of a segmentation (A or B) against the truth
 for :func:`segconsist.calibrate`, from any form of truth; :func:`truth_objects` is the one place
 where class masks are cut into truth objects and ignored values get their label, so that the
-comparison's own pass over the truth frames (:mod:`segconsist._calibrating`) counts exactly as
+comparison's own pass over the truth frames (:mod:`segconsist._job.calibrating`) counts exactly as
 ``calibrate`` does.
 """
 
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .overlap import FrameOverlaps, overlap_frames
+from ..tables import FrameOverlaps, overlap_frames
 
 #: The label that truth pixels to be ignored get when ``truth_foreground`` cuts truth into objects.
 IGNORED = int(np.iinfo(np.uint32).max)
@@ -27,7 +27,7 @@ def frames_at(source: Any, numbers: np.ndarray, name: str) -> Any:
     Paths and FrameSources are opened with :func:`segconsist.io.open_frames` and restricted to
     the frame numbers; arrays and iterables are taken position by position.
     """
-    from .io import FrameSource, open_frames
+    from ..io import FrameSource, open_frames
 
     if isinstance(source, (str, os.PathLike)):
         source = open_frames(source)
@@ -45,7 +45,7 @@ def frames_at(source: Any, numbers: np.ndarray, name: str) -> Any:
 
 
 def _cut(frames: Iterable[Any], foreground, ignore, min_size: int) -> Iterator[np.ndarray]:
-    from .objects import label_components
+    from ..objects import label_components
 
     for frame in frames:
         frame = np.asarray(frame)

@@ -17,9 +17,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._checks import check_ignore, check_label
-from ._edges import edge_coordinates
-from .overlap import FrameOverlaps, overlap_frames, usable_cores
+from .._analysis.edges import edge_coordinates
+from .._shared.checks import check_ignore, check_label
+from ..tables import FrameOverlaps, overlap_frames, usable_cores
 
 
 class SourceOverlaps(NamedTuple):
@@ -44,7 +44,7 @@ _opened_lock = threading.Lock()
 
 def _opened(source, options):
     """A FrameSource for ``source``; paths are opened once per process (on each worker)."""
-    from .io import FrameSource, open_frames
+    from ..io import FrameSource, open_frames
 
     if isinstance(source, FrameSource):
         return source
@@ -72,7 +72,7 @@ def _source_batch(
     objects_a,
 ):
     """One task: read a batch of frame pairs, count them (one thread), note the edge labels."""
-    from .io import read_pairs
+    from ..io import read_pairs
 
     frames_a, frames_b = [], []
     for _, frame_a, frame_b in read_pairs(
@@ -211,7 +211,7 @@ def iter_overlaps_from_sources(
     >>> for part in iter_overlaps_from_sources("gt/", "flow/", chunks, local=True):
     ...     journal.write(part)  # doctest: +SKIP
     """
-    from .io import FrameSource
+    from ..io import FrameSource
 
     open_a, open_b = dict(open_a or {}), dict(open_b or {})
     ignore_a = check_ignore(ignore_a, "ignore_a")
@@ -264,7 +264,7 @@ def _iterate_batches(
     local,
     workers,
 ):
-    from .io import FrameSource, open_frames
+    from ..io import FrameSource, open_frames
 
     client, close = _connect(scheduler, local, workers)
     opened_here = []

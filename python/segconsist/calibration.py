@@ -35,10 +35,10 @@ from typing import Any
 
 import numpy as np
 
-from ._arrays import need_pandas
-from ._calibration_report import plot_precision_recall, render_section
-from ._truth import IGNORED, truth_overlaps
-from .consistency import Consistency
+from ._frames.truth import IGNORED, truth_overlaps
+from ._report.calibration_section import plot_precision_recall, render_section
+from ._shared.arrays import need_pandas
+from .analysis import Consistency
 
 __all__ = [
     "COLUMNS",

@@ -19,24 +19,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _table1
-from ._arrays import is_stack, need_pandas
-from ._checks import (
-    check_count,
-    check_frame_numbers,
-    check_label,
-    check_nonnegative,
-    check_threshold,
-)
-from ._edges import (
+from ._analysis import table1 as _table1
+from ._analysis.edges import (
     EdgeRecorder,
     border_touch_rows,
     edge_coordinates,
     stack_edge_labels,
     touching_rows,
 )
-from ._scores import analyse, group_starts, match_columns
-from ._table1 import CATEGORIES
+from ._analysis.scores import analyse, group_starts, match_columns
+from ._analysis.table1 import CATEGORIES
+from ._shared.arrays import is_stack, need_pandas
+from ._shared.checks import (
+    check_count,
+    check_frame_numbers,
+    check_label,
+    check_nonnegative,
+    check_threshold,
+)
 
 __all__ = [
     "CATEGORIES",
@@ -318,7 +318,7 @@ def consistency(
     """
     # imported here: the analysis of precomputed tables (consistency_from_overlaps) must not need
     # the compiled core, e.g. where only tables are shipped to a worker
-    from .overlap import overlap_frames
+    from .tables import overlap_frames
 
     background_a = check_label(background_a, "background_a")
     background_b = check_label(background_b, "background_b")

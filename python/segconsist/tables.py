@@ -20,7 +20,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from . import _core
-from ._arrays import is_stack, need_pandas
+from ._shared.arrays import is_stack, need_pandas
 
 __all__ = ["Overlap", "FrameOverlaps", "overlap", "overlap_frames"]
 

@@ -100,7 +100,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate, write the CSV files and print the tables; returns the exit status."""
-    from .compat import davis
+    from ..compat import davis
 
     started = time.perf_counter()
     evaluate = (

@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import ComparisonError, FrameReadError
-from ._truth import truth_objects
-from .calibrate import Calibration, calibrate, render_section
-from .overlap import FrameOverlaps, overlap_frames, usable_cores
+from .._frames.truth import truth_objects
+from .._shared.errors import ComparisonError, FrameReadError
+from ..calibration import Calibration, calibrate, render_section
+from ..tables import FrameOverlaps, overlap_frames, usable_cores
 
 #: The files a calibration adds to the output folder.
 CALIBRATION_FILES = tuple(
@@ -30,7 +30,7 @@ CALIBRATION_FILES = tuple(
 
 def _truth_tables(settings, inputs, source, truth, numbers, objects_of, ignore) -> FrameOverlaps:
     """The tables of ``source``'s frames (through ``objects_of``) against ``truth``'s."""
-    from .io import read_pairs
+    from ..io import read_pairs
 
     threads = settings.threads or usable_cores()
     pairs = read_pairs(source, truth, numbers, threads=threads, window=8 * threads)
@@ -108,7 +108,7 @@ def write_calibration(calibration: Calibration, folder: Path) -> tuple[list[str]
 def described(settings, inputs) -> dict[str, Any]:
     """What the calibration depends on beyond the tables and the truth's values in memory (for
     the output folder's final key): the truth files' identities and the options."""
-    from ._journal import chunk_identities
+    from .journal import chunk_identities
 
     truth_b = inputs.truth_b if inputs.truth_b is not None else inputs.truth
     (files,) = chunk_identities(inputs.truth, truth_b, [inputs.numbers])

@@ -1,7 +1,7 @@
 """The frame source: a numbered sequence of 2-D integer label frames, read one at a time.
 
 :class:`FrameSource` is the base of every reader of :mod:`segconsist.io` (folders, stacks, zarr,
-arrays) and of the tracker sources of :mod:`segconsist._tracker`; it pairs frames by number,
+arrays) and of the tracker sources of :mod:`segconsist._frames.tracker`; it pairs frames by number,
 checks each frame it reads and names the file and the frame when one is wrong. The readers
 themselves, and :func:`segconsist.io.open_frames`, live in :mod:`segconsist.io`, which exports
 this class.
@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import FrameReadError
+from .._shared.errors import FrameReadError
 
 
 class FrameSource:
