@@ -5,7 +5,7 @@
 reference (dtypes, layouts, sources, masks, ignore values, threads); run it before and after
 touching anything under ``rust/`` (it takes tens of minutes on two cores)::
 
-    HYPOTHESIS_PROFILE=kernel python -m pytest tests/test_overlap.py -k hypothesis \
+    HYPOTHESIS_PROFILE=kernel python -m pytest tests/tables/test_overlap.py -k hypothesis \
         --hypothesis-show-statistics
 """
 

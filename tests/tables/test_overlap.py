@@ -1386,7 +1386,7 @@ def test_kernel_direct_call_on_a_large_table():
 # ------------------------------------------------------------------------------ real data
 
 # the CDnet highway ground truth of frames 470-1700, bundled with the demo
-HIGHWAY = Path(__file__).resolve().parents[1] / "data" / "highway"
+HIGHWAY = Path(__file__).resolve().parents[2] / "data" / "highway"
 
 
 def _ground_truth(t):

@@ -25,7 +25,7 @@ from segconsist._frames import decoding as _decoding  # noqa: E402
 from segconsist._job import scoring as _scoring  # noqa: E402
 from segconsist.cli import main  # noqa: E402
 
-HIGHWAY = Path(__file__).resolve().parent.parent / "data" / "highway"
+HIGHWAY = Path(__file__).resolve().parents[2] / "data" / "highway"
 MODES = {
     "labels": dict(ignore_a=[3], ignore_b=[11]),
     "components": dict(components=True, min_size=2),

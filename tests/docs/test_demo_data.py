@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 DATA = REPO / "data" / "highway"
 # the SHA256 sums the CDnet source lists for the files copied unchanged into data/highway
 SOURCE_SUMS = DATA / "SHA256SUMS"

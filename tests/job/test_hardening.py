@@ -25,7 +25,7 @@ from jobdata import outputs_equal, traffic, write_folder  # noqa: E402
 from segconsist import cli, report  # noqa: E402
 from segconsist.tables import usable_cores  # noqa: E402
 
-FAULTS = os.path.join(os.path.dirname(__file__), "faults.py")
+FAULTS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "faults.py")
 
 # ----------------------------------------------------------------------------------------------
 # uint64 labels of 2**63 and more keep their ids in every table

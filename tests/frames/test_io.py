@@ -29,7 +29,7 @@ from segconsist.io import (
 )
 
 # the CDnet highway ground truth of frames 470-1700, bundled with the demo
-GROUND_TRUTH = Path(__file__).resolve().parents[1] / "data" / "highway" / "groundtruth"
+GROUND_TRUTH = Path(__file__).resolve().parents[2] / "data" / "highway" / "groundtruth"
 
 
 def labels(shape=(5, 7), dtype=np.uint16, seed=0, high=None):

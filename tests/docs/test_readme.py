@@ -34,7 +34,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 README = REPO / "README.md"
 LANGUAGES = {"python", "bash", "text"}
 SHORTEN = ["--frames", "470:560"]  # the demo's first 90 frames

@@ -24,7 +24,7 @@ from segconsist.compat import sklearn as skl
 from segconsist.compat import stardist as sd
 
 # the CDnet highway ground truth of frames 470-1700, bundled with the demo
-GROUNDTRUTH = Path(__file__).resolve().parents[1] / "data" / "highway" / "groundtruth"
+GROUNDTRUTH = Path(__file__).resolve().parents[2] / "data" / "highway" / "groundtruth"
 
 LABEL_DTYPES = [np.uint8, np.int16, np.uint16, np.int32, np.uint32, np.int64, np.uint64]
 

@@ -22,7 +22,7 @@ from segconsist.calibration import (
 
 pd = pytest.importorskip("pandas")
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 HIGHWAY = REPO / "data" / "highway"
 
 
@@ -524,7 +524,7 @@ def test_a_resumed_run_gives_the_same_calibration(tmp_path, capsys):
     args = ["--truth-b", str(HIGHWAY / "groundtruth"), "--chunk-frames", "10"]
     assert cli.main(compare_args(tmp_path / "whole", *args)) == 0
     # Ctrl-C after the second of four chunks (tests/faults.py), in a process of its own
-    faults = Path(__file__).with_name("faults.py")
+    faults = Path(__file__).resolve().parents[1] / "faults.py"
     interrupted = tmp_path / "resumed"
     done = subprocess.run(
         [sys.executable, str(faults), "--stop-after", "2", "--", *compare_args(interrupted, *args)],

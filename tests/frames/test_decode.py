@@ -21,7 +21,7 @@ Image = pytest.importorskip("PIL.Image")
 tifffile = pytest.importorskip("tifffile")
 
 HERE = Path(__file__).resolve().parent
-HIGHWAY = HERE.parent / "data" / "highway"
+HIGHWAY = HERE.parents[1] / "data" / "highway"
 
 # Adam7: (first row, first column, row step, column step) of each pass.
 ADAM7 = [

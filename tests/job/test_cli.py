@@ -42,7 +42,7 @@ from segconsist import cli  # noqa: E402
 from segconsist._job.journal import LOCK, MANIFEST  # noqa: E402
 from segconsist.io import ComponentLinker, open_frames  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 DEMO = REPO / "data" / "highway"
 FAST = ["--review-crops", "2", "--crops-per-stretch", "1"]  # keeps the report quick to draw
 
@@ -52,7 +52,7 @@ def run(*args: str, expect: int = 0) -> None:
     assert status == expect
 
 
-FAULTS = Path(__file__).with_name("faults.py")
+FAULTS = Path(__file__).resolve().parents[1] / "faults.py"
 
 
 def command(*args, faults=()) -> list[str]:

@@ -38,7 +38,7 @@ from segconsist._job import journal as _journal  # noqa: E402
 from segconsist.harness import Interrupted  # noqa: E402
 from segconsist.io import ComponentLinker, open_frames  # noqa: E402
 
-FAULTS = os.path.join(os.path.dirname(__file__), "faults.py")
+FAULTS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "faults.py")
 
 # ----------------------------------------------------------------------------------------------
 # Formats and the per-frame table
