@@ -23,8 +23,8 @@ import time
 from pathlib import Path
 
 import segconsist
-from segconsist.calibration import render_section
 from segconsist.io import open_frames
+from segconsist.report import render_section
 
 REPO = Path(__file__).resolve().parents[1]
 

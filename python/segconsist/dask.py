@@ -45,9 +45,10 @@ import numpy as np
 from ._shared.checks import check_ignore, check_label
 
 try:
-    import dask
     import dask.array as da
     from dask.highlevelgraph import HighLevelGraph
+
+    import dask
 except ImportError as error:  # pragma: no cover - depends on the environment
     raise ImportError(
         "segconsist.dask needs dask: pip install 'segconsist[dask]' "
@@ -56,8 +57,9 @@ except ImportError as error:  # pragma: no cover - depends on the environment
 
 from ._analysis.edges import border_edge_labels, mask_edge_block, mask_edge_labels
 from ._frames.distributed import SourceOverlaps, iter_overlaps_from_sources, overlaps_from_sources
+from ._shared.threads import usable_cores
 from .analysis import consistency_from_overlaps
-from .tables import FrameOverlaps, Overlap, usable_cores
+from .tables import FrameOverlaps, Overlap
 from .tables import overlap as _overlap_in_memory
 from .tables import overlap_frames as _overlap_frames_in_memory
 

@@ -50,10 +50,10 @@ from ._frames.source import frame_shape as _frame_shape
 from ._frames.source import span as _span
 from ._frames.tracker import open_tracker
 from ._shared.errors import FrameReadError
+from ._shared.threads import resolve_threads
 
 # Foreground masks to objects live in segconsist.objects; the names stay importable here.
 from .objects import ComponentLinker, label_components, link_components
-from .tables import resolve_threads
 
 __all__ = [
     "ComponentLinker",

@@ -6,13 +6,13 @@ its worst frames (over the video, with ``video=``), and a slider that steps thro
 of the stretch, so that a person can skip the consistent majority of the sequence. Figures are
 embedded as base64 images; the page loads nothing else (see :mod:`segconsist._report.page`).
 
-Every file is written under a temporary name and renamed into place (:func:`atomic_path`), so
-an interruption never leaves a half-written file under its final name.
+Every file is written under a temporary name and renamed into place
+(``segconsist._shared.files``), so an interruption never leaves a half-written file under its
+final name.
 """
 
 from __future__ import annotations
 
-import contextlib
 import os
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -20,57 +20,14 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ._report.calibration_section import render_section
 from ._report.crops import TILE, StripWriter, overlay_crop
-from ._report.page import STATUS_SCRIPT, render_html, row_of
+from ._report.page import STATUS_SCRIPT, render_html, row_of  # noqa: F401  (see __all__)
+from ._shared.files import atomic_path, write_bytes_atomically
 
-__all__ = [
-    "atomic_path",
-    "write_bytes_atomically",
-    "write_outputs",
-    "worst_frames",
-    "overlay_crop",
-    "render_html",
-    "STATUS_SCRIPT",
-]
-
-
-# ----------------------------------------------------------------------------------------------
-# Writing files
-
-
-@contextlib.contextmanager
-def atomic_path(path: Path, *, durable: bool = True) -> Iterator[Path]:
-    """Yield a temporary name next to ``path`` (``name.tmp-<pid>``); rename it on success.
-
-    A crashed or interrupted process leaves ``path`` with either the old or the new content,
-    never a part of it. With ``durable`` the data is also flushed to disk before the rename, so
-    that this holds after a power cut too (for the journal and the tables; figures, which are
-    cheap to draw again, skip it). On an exception (Ctrl-C included) the temporary file is
-    removed.
-    """
-    path = Path(path)
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    try:
-        try:
-            yield tmp
-            if durable:
-                with open(tmp, "rb+") as handle:
-                    os.fsync(handle.fileno())
-            os.replace(tmp, path)
-        except OSError as error:
-            if error.filename is not None or error.errno is None:
-                raise
-            # a failed write (disk full) names no file: name the one being written
-            raise OSError(error.errno, error.strerror, str(path)) from error
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-
-
-def write_bytes_atomically(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through :func:`atomic_path`."""
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
+# What a user calls; the page's parts (render_html, STATUS_SCRIPT) stay importable from here
+# for the tests but belong to segconsist._report.
+__all__ = ["write_outputs", "worst_frames", "overlay_crop", "render_section"]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -447,7 +404,7 @@ class _CurvePainter:
     ):
         import multiprocessing
 
-        from .tables import usable_cores
+        from ._shared.threads import usable_cores
 
         self.pool = None
         self.pending: dict[Any, Any] = {}

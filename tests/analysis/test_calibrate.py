@@ -16,9 +16,9 @@ from segconsist import cli
 from segconsist.calibration import (
     COLUMNS,
     average_precision,
-    render_section,
     stretch_consistency,
 )
+from segconsist.report import render_section
 
 pd = pytest.importorskip("pandas")
 

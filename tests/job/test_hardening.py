@@ -23,7 +23,7 @@ tifffile = pytest.importorskip("tifffile")
 import segconsist  # noqa: E402
 from jobdata import outputs_equal, traffic, write_folder  # noqa: E402
 from segconsist import cli, report  # noqa: E402
-from segconsist.tables import usable_cores  # noqa: E402
+from segconsist._shared.threads import usable_cores  # noqa: E402
 
 FAULTS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "faults.py")
 

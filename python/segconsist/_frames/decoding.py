@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from .._shared.errors import FrameReadError
-from ..tables import resolve_threads
+from .._shared.threads import resolve_threads
 from .source import as_labels
 
 #: The frame number in a file name: its last run of digits.

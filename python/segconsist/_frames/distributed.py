@@ -19,7 +19,8 @@ import numpy as np
 
 from .._analysis.edges import edge_coordinates
 from .._shared.checks import check_ignore, check_label
-from ..tables import FrameOverlaps, overlap_frames, usable_cores
+from .._shared.threads import usable_cores
+from ..tables import FrameOverlaps, overlap_frames
 
 
 class SourceOverlaps(NamedTuple):

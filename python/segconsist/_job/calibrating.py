@@ -18,9 +18,11 @@ from typing import Any
 import numpy as np
 
 from .._frames.truth import truth_objects
+from .._report.calibration_section import render_section
 from .._shared.errors import ComparisonError, FrameReadError
-from ..calibration import Calibration, calibrate, render_section
-from ..tables import FrameOverlaps, overlap_frames, usable_cores
+from .._shared.threads import usable_cores
+from ..calibration import Calibration, calibrate
+from ..tables import FrameOverlaps, overlap_frames
 
 #: The files a calibration adds to the output folder.
 CALIBRATION_FILES = tuple(

@@ -27,7 +27,7 @@ import numpy as np
 
 from .._shared.arrays import join_labels, label_dtype
 from .._shared.errors import ComparisonError
-from ..report import atomic_path, write_bytes_atomically
+from .._shared.files import atomic_path, write_bytes_atomically
 from ..tables import FrameOverlaps
 
 MANIFEST = "segconsist-run.json"

@@ -21,8 +21,9 @@ import numpy as np
 from .._analysis.edges import edge_coordinates
 from .._frames.decoding import read_ahead
 from .._shared.errors import FrameReadError
+from .._shared.threads import usable_cores
 from ..io import read_pairs
-from ..tables import overlap, usable_cores
+from ..tables import overlap
 from .inputs import Inputs, side_options
 from .journal import FrameTables, chunk_arrays
 from .settings import Settings, import_dask

@@ -1,8 +1,8 @@
-"""The calibration's figure and its section of the report (see :mod:`segconsist.calibration`).
+"""The calibration's section of the report (see :mod:`segconsist.calibration`).
 
-:func:`plot_precision_recall` draws the precision-recall curves of a
-:class:`~segconsist.calibrate.Calibration`; :func:`render_section` is the HTML section the report
-shows after its summary. Both only read the calibration's tables.
+:func:`render_section` is the HTML section the report shows after its summary, with the
+figure of :func:`segconsist.calibration.plot_precision_recall`; it only reads the calibration's
+tables.
 """
 
 from __future__ import annotations
@@ -14,89 +14,8 @@ from typing import Any
 
 import numpy as np
 
-#: How each consistency column is named and drawn.
-STYLES = {
-    "max_consistency": ("best segment", "-"),
-    "consistency_k2": ("best two", "--"),
-    "consistency_best_prefix": ("best prefix", ":"),
-    "consistency_best_union": ("exact best union", "-."),
-}
-
-
-def plot_precision_recall(calibration: Any, path=None, *, min_frames=None, ax=None):
-    """Precision against recall of the flag, one line per consistency column.
-
-    Each line runs over the thresholds at one run length: ``min_frames`` (default: the calibrated
-    best's). The calibrated best operating point is marked with a star, the paper's 0.33 over 5
-    frames (on the best segment) with a square.
-
-    Parameters
-    ----------
-    calibration : Calibration
-    path : str or path, optional
-        Where to save the figure (PNG at 150 dpi).
-    min_frames : int, optional
-        The run length of the lines.
-    ax : matplotlib Axes, optional
-        Draw into these axes instead of a new figure.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    try:
-        from matplotlib.figure import Figure
-    except ImportError as error:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "the calibration figure needs matplotlib: pip install 'segconsist[plot]'"
-        ) from error
-    best = calibration.best
-    if min_frames is None:
-        min_frames = best.min_frames if best else calibration.settings["min_frames"][0]
-    if ax is None:
-        fig = Figure(figsize=(5.5, 4.5))
-        ax = fig.subplots()
-    else:
-        fig = ax.figure
-    curves = calibration.curves
-    for column in calibration.settings["columns"]:
-        rows = curves[(curves["column"] == column) & (curves["min_frames"] == min_frames)]
-        label, style = STYLES[column]
-        ap = calibration.average_precision(column, min_frames)
-        ax.plot(rows["recall"], rows["precision"], style, label=f"{label} (AP {ap:.2f})")
-    paper = calibration.paper.get("max_consistency")
-    if paper is not None:
-        ax.plot(
-            [paper.recall],
-            [paper.precision],
-            "s",
-            color="black",
-            mfc="none",
-            label=f"paper: 0.33 over 5 frames (F1 {paper.f1:.2f})",
-        )
-    if best is not None:
-        ax.plot(
-            [best.recall],
-            [best.precision],
-            "*",
-            color="crimson",
-            markersize=12,
-            label=f"best: {STYLES[best.column][0]} > {best.threshold:.2f} over "
-            f"{best.min_frames} (F1 {best.f1:.2f})",
-        )
-    failures = calibration.n_failures
-    if calibration.n_scored:
-        base = failures / calibration.n_scored
-        ax.axhline(base, color="grey", lw=0.8, ls=":", label=f"flags at random ({base:.2f})")
-    ax.set_xlim(0, 1.02)
-    ax.set_ylim(0, 1.02)
-    ax.set_xlabel("recall (failures flagged)")
-    ax.set_ylabel("precision (flags that are failures)")
-    ax.set_title(f"flag vs truth IoU < {calibration.failure_below:g}, runs of {min_frames}")
-    ax.legend(loc="lower left", fontsize=7)
-    if path is not None:
-        fig.savefig(path, dpi=150, bbox_inches="tight", format="png")
-    return fig
+from .._shared.files import atomic_path
+from ..calibration import STYLES, plot_precision_recall
 
 
 def _cell(value):
@@ -137,8 +56,6 @@ def render_section(calibration: Any, folder, *, figure="calibration-pr.png", rev
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    from ..report import atomic_path
-
     with atomic_path(folder / figure, durable=False) as tmp:
         plot_precision_recall(calibration, tmp)
     picture = base64.b64encode((folder / figure).read_bytes()).decode("ascii")

@@ -17,7 +17,7 @@ import numbers
 import numpy as np
 
 from .. import _core
-from ..tables import resolve_threads
+from .._shared.threads import resolve_threads
 
 BOUND_TH = 0.008
 

@@ -77,7 +77,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .. import overlap_frames as _overlap_frames
-from ..tables import resolve_threads
+from .._shared.threads import resolve_threads
 from ._davis_boundary import (
     BOUND_TH,
     boundary_counts,
