@@ -37,6 +37,7 @@ from ._shared.checks import (
     check_nonnegative,
     check_threshold,
 )
+from .tables import overlap_frames
 
 __all__ = [
     "CATEGORIES",
@@ -316,9 +317,6 @@ def consistency(
     >>> float(row.max_consistency), int(row.best_segment), float(row.consistency_best_union)
     (0.6666666666666666, 2, 0.75)
     """
-    # imported here: the analysis of precomputed tables (consistency_from_overlaps) must not need
-    # the compiled core, e.g. where only tables are shipped to a worker
-    from .tables import overlap_frames
 
     background_a = check_label(background_a, "background_a")
     background_b = check_label(background_b, "background_b")

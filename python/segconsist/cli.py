@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from ._core import __version__
 from ._job import davis_command as _davis_command
-from ._job.journal import CHUNK_FRAMES
-from ._job.settings import DECODERS, DRAW_ORDERS, FORMATS, Settings
+from ._job.settings import CHUNK_FRAMES, DECODERS, DRAW_ORDERS, FORMATS, Settings
 from ._shared.errors import ComparisonError, FrameReadError
 from .harness import Comparison, Interrupted, compare, say
 
@@ -195,7 +195,6 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``segconsist`` command."""
-    from ._core import __version__
 
     parser = argparse.ArgumentParser(
         prog="segconsist",

@@ -23,19 +23,23 @@ from typing import Any
 
 import numpy as np
 
+from . import report
+from ._core import __version__
 from ._job.calibrating import calibration_of, write_calibration
 from ._job.inputs import Inputs, final_key, open_inputs, table_key
 from ._job.journal import (
-    CHUNK_FRAMES,
     OutputFolder,
     StoredTables,
     chunk_identities,
     chunks_of,
     now,
 )
+from ._job.parameters import objects_of_a
 from ._job.scoring import score_chunks, workers
-from ._job.settings import Settings, check, is_path, python_call, replaced, shown
+from ._job.settings import CHUNK_FRAMES, Settings, check, is_path, python_call, replaced, shown
 from ._shared.errors import ComparisonError, FrameReadError
+from .analysis import consistency_from_overlaps
+from .io import read_pairs
 
 __all__ = ["Comparison", "ComparisonError", "Interrupted", "Settings", "compare"]
 
@@ -128,11 +132,10 @@ class Analysis:
 
 
 def _analyse(settings: Settings, inputs: Inputs, tables: StoredTables) -> Analysis:
-    from .analysis import consistency_from_overlaps
 
     result = consistency_from_overlaps(
         tables.frame_overlaps,
-        background_a=settings.objects_of_a().background_label,
+        background_a=objects_of_a(settings).background_label,
         background_b=settings.background_b,
         frame_numbers=tables.numbers,
         frame_shape=inputs.shape,
@@ -163,7 +166,7 @@ class FrameReader:
     def __init__(self, settings: Settings, inputs: Inputs, tables: StoredTables):
         self.inputs = inputs
         self.threads = settings.threads
-        self.objects = settings.objects_of_a()
+        self.objects = objects_of_a(settings)
         self.tables = tables
         self.position = {int(n): k for k, n in enumerate(tables.numbers)}
         self.ignore_b = np.array(settings.ignore_b, dtype=np.int64)
@@ -171,7 +174,6 @@ class FrameReader:
 
     def __call__(self, numbers: Sequence[int]):
         """Yield (number, A's objects, B) as the table saw them: uncounted pixels blanked."""
-        from .io import read_pairs
 
         pairs = read_pairs(
             self.inputs.source_a, self.inputs.source_b, numbers, threads=self.threads
@@ -198,7 +200,6 @@ class FrameReader:
 
 
 def _run_info(settings: Settings, inputs: Inputs, created: str | None) -> dict[str, Any]:
-    from ._core import __version__
 
     numbers = inputs.numbers
     shown_a, shown_b = (shown(settings.a), shown(settings.b))
@@ -245,7 +246,6 @@ def _write_report(
     path: Path,
     created: str | None,
 ) -> list[str]:
-    from . import report
 
     say("writing tables, figures and the report", quiet=settings.quiet)
     path.mkdir(parents=True, exist_ok=True)

@@ -42,6 +42,7 @@ from ._frames.decoding import (
     reraise_fatal,
     rust_decode,
     tiff_page_labels,
+    tiff_pages,
 )
 from ._frames.source import FrameSource
 from ._frames.source import as_labels as _as_labels
@@ -304,9 +305,7 @@ class _TiffStackSource(FrameSource):
         """This thread's Rust reader of the file (pages are found once, then seeked to)."""
         pages = getattr(self._local, "rust", None)
         if pages is None:
-            from . import _core
-
-            pages = _core.TiffPages(str(self._file), str(self._file))
+            pages = tiff_pages(self._file)
             self._local.rust = pages
         return pages
 

@@ -13,7 +13,14 @@ final name.
 
 from __future__ import annotations
 
+import concurrent.futures
+import ctypes
+import io
+import multiprocessing
 import os
+import signal
+import threading
+import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, Callable
@@ -24,6 +31,8 @@ from ._report.calibration_section import render_section
 from ._report.crops import TILE, StripWriter, overlay_crop
 from ._report.page import STATUS_SCRIPT, render_html, row_of  # noqa: F401  (see __all__)
 from ._shared.files import atomic_path, write_bytes_atomically
+from ._shared.threads import usable_cores
+from .plot import CurveCanvas
 
 # What a user calls; the page's parts (render_html, STATUS_SCRIPT) stay importable from here
 # for the tests but belong to segconsist._report.
@@ -326,12 +335,9 @@ def _start_worker(
     parent: int | None = None,
 ) -> None:
     global _worker_canvas
-    from .plot import CurveCanvas
 
     _worker_canvas = CurveCanvas(consistency, threshold=threshold, min_frames=min_frames)
     if not in_process:
-        import signal
-
         # Ctrl-C reaches the whole process group: the parent stops the pool; a worker that took
         # it as KeyboardInterrupt would print a traceback. A handler inherited by fork goes too.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -346,13 +352,10 @@ def _die_with_parent(parent: int | None) -> None:
     wait forever. Linux kills the worker itself (``PR_SET_PDEATHSIG``); elsewhere a thread
     watches for the worker being handed to another parent.
     """
-    import signal
 
     if parent is None:
         return
     try:
-        import ctypes
-
         libc = ctypes.CDLL(None, use_errno=True)
         watched = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # 1: PR_SET_PDEATHSIG
     except (OSError, AttributeError):  # not Linux
@@ -361,8 +364,6 @@ def _die_with_parent(parent: int | None) -> None:
         os._exit(1)
     if watched:
         return
-    import threading
-    import time
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -382,7 +383,6 @@ def _draw_curve(job: tuple[str, int]) -> tuple[int, dict[str, float]]:
 
 def _warm_up_matplotlib() -> None:
     """Import matplotlib and load its font here, once, rather than in every forked worker."""
-    import io
 
     from matplotlib.figure import Figure
 
@@ -402,9 +402,6 @@ class _CurvePainter:
     def __init__(
         self, consistency: Any, *, threshold: float, min_frames: int, workers: int, jobs: int
     ):
-        import multiprocessing
-
-        from ._shared.threads import usable_cores
 
         self.pool = None
         self.pending: dict[Any, Any] = {}
@@ -414,8 +411,6 @@ class _CurvePainter:
         workers = min(workers, usable_cores(), jobs)
         use_pool = workers > 1 and jobs >= POOL_MIN_CURVES
         if use_pool and "fork" in multiprocessing.get_all_start_methods():
-            import concurrent.futures
-
             _warm_up_matplotlib()
             # fork: the workers start at once, with the modules already imported
             self.pool = concurrent.futures.ProcessPoolExecutor(
@@ -453,8 +448,6 @@ class _CurvePainter:
             return
         try:
             if exc_info[0] is None:
-                import concurrent.futures
-
                 for future in concurrent.futures.as_completed(list(self.pending)):
                     self._collect(future)
         finally:

@@ -9,6 +9,7 @@ The methods of :class:`~segconsist.Consistency` check their arguments and call t
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 
 import numpy as np
@@ -72,8 +73,6 @@ def speed_per_row(table, speed):
     )
     merged = keys.merge(long, how="left", on=["frame", "object"])
     if len(long) and not keys.merge(long, on=["frame", "object"]).shape[0]:
-        import warnings
-
         frames = table["frame"].to_numpy()
         shown = ", ".join(str(obj) for obj in np.unique(table["object"].to_numpy())[:5])
         span = f"frames {frames.min()} to {frames.max()}" if frames.size else "no frames"

@@ -19,8 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from .. import _core
 from .._shared.errors import FrameReadError
 from .._shared.threads import resolve_threads
+from ..tables import FrameOverlaps, overlap_frames
 from .source import as_labels
 
 #: The frame number in a file name: its last run of digits.
@@ -72,7 +74,6 @@ def rust_decode(items: list, threads: int, decoder: str) -> np.ndarray | None:
     None when the Rust decoder does not handle a file (float or colour TIFF, say) and
     ``decoder`` is ``"auto"``: the caller then reads with Pillow or tifffile.
     """
-    from .. import _core
 
     paths, pages, wheres = zip(*items) if items else ((), (), ())
     try:
@@ -85,6 +86,11 @@ def rust_decode(items: list, threads: int, decoder: str) -> np.ndarray | None:
         return None
     except ValueError as error:
         raise FrameReadError(str(error)) from None
+
+
+def tiff_pages(path: Path) -> Any:
+    """A Rust reader of the pages of one TIFF file (its pages found once, then seeked to)."""
+    return _core.TiffPages(str(path), str(path))
 
 
 def probe_image_file(path: Path, number: int):
@@ -284,7 +290,6 @@ def count_files(
         frame of B whose shape differs from its frame of A, or a mask of another shape; the
         message names the file and the frame.
     """
-    from ..tables import overlap_frames
 
     paths_a = [Path(path) for path in paths_a]
     paths_b = [Path(path) for path in paths_b]
@@ -361,8 +366,6 @@ def count_items(
     pixel of its frame (else None). Raises FrameReadError for the first pair with a file that
     holds no labels, and NotImplementedError for a file only Pillow or tifffile may read.
     """
-    from .. import _core
-    from ..tables import FrameOverlaps
 
     sides = [
         [list(column) for column in zip(*items)] or [[], [], []] for items in (items_a, items_b)

@@ -9,6 +9,7 @@ Needs ``distributed`` (``pip install 'segconsist[dask]'``), imported when a clus
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
 import os
 import pickle
@@ -20,6 +21,7 @@ import numpy as np
 from .._analysis.edges import edge_coordinates
 from .._shared.checks import check_ignore, check_label
 from .._shared.threads import usable_cores
+from ..io import FrameSource, open_frames, read_pairs
 from ..tables import FrameOverlaps, overlap_frames
 
 
@@ -45,7 +47,6 @@ _opened_lock = threading.Lock()
 
 def _opened(source, options):
     """A FrameSource for ``source``; paths are opened once per process (on each worker)."""
-    from ..io import FrameSource, open_frames
 
     if isinstance(source, FrameSource):
         return source
@@ -73,7 +74,6 @@ def _source_batch(
     objects_a,
 ):
     """One task: read a batch of frame pairs, count them (one thread), note the edge labels."""
-    from ..io import read_pairs
 
     frames_a, frames_b = [], []
     for _, frame_a, frame_b in read_pairs(
@@ -212,7 +212,6 @@ def iter_overlaps_from_sources(
     >>> for part in iter_overlaps_from_sources("gt/", "flow/", chunks, local=True):
     ...     journal.write(part)  # doctest: +SKIP
     """
-    from ..io import FrameSource
 
     open_a, open_b = dict(open_a or {}), dict(open_b or {})
     ignore_a = check_ignore(ignore_a, "ignore_a")
@@ -265,7 +264,6 @@ def _iterate_batches(
     local,
     workers,
 ):
-    from ..io import FrameSource, open_frames
 
     client, close = _connect(scheduler, local, workers)
     opened_here = []
@@ -296,8 +294,6 @@ def _iterate_batches(
             finally:
                 client.cancel(futures)
         else:
-            import concurrent.futures
-
             threads = workers or usable_cores()
             with concurrent.futures.ThreadPoolExecutor(threads) as pool:
                 pending = []

@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from ..io import FrameSource, open_frames
+from ..objects import label_components
 from ..tables import FrameOverlaps, overlap_frames
 
 #: The label that truth pixels to be ignored get when ``truth_foreground`` cuts truth into objects.
@@ -27,7 +29,6 @@ def frames_at(source: Any, numbers: np.ndarray, name: str) -> Any:
     Paths and FrameSources are opened with :func:`segconsist.io.open_frames` and restricted to
     the frame numbers; arrays and iterables are taken position by position.
     """
-    from ..io import FrameSource, open_frames
 
     if isinstance(source, (str, os.PathLike)):
         source = open_frames(source)
@@ -45,7 +46,6 @@ def frames_at(source: Any, numbers: np.ndarray, name: str) -> Any:
 
 
 def _cut(frames: Iterable[Any], foreground, ignore, min_size: int) -> Iterator[np.ndarray]:
-    from ..objects import label_components
 
     for frame in frames:
         frame = np.asarray(frame)

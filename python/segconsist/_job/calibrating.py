@@ -22,7 +22,10 @@ from .._report.calibration_section import render_section
 from .._shared.errors import ComparisonError, FrameReadError
 from .._shared.threads import usable_cores
 from ..calibration import Calibration, calibrate
+from ..io import read_pairs
 from ..tables import FrameOverlaps, overlap_frames
+from . import parameters
+from .journal import chunk_identities
 
 #: The files a calibration adds to the output folder.
 CALIBRATION_FILES = tuple(
@@ -32,7 +35,6 @@ CALIBRATION_FILES = tuple(
 
 def _truth_tables(settings, inputs, source, truth, numbers, objects_of, ignore) -> FrameOverlaps:
     """The tables of ``source``'s frames (through ``objects_of``) against ``truth``'s."""
-    from ..io import read_pairs
 
     threads = settings.threads or usable_cores()
     pairs = read_pairs(source, truth, numbers, threads=threads, window=8 * threads)
@@ -60,7 +62,7 @@ def calibration_of(settings, inputs, tables, consistency) -> Calibration | None:
         return None
     numbers = [int(number) for number in tables.numbers]
     position = {number: k for k, number in enumerate(numbers)}
-    objects = settings.objects_of_a()
+    objects = parameters.objects_of_a(settings)
 
     def objects_of_a(number: int, raw: np.ndarray) -> np.ndarray:
         return objects.replay(raw, *tables.mapping(position[number]))
@@ -110,7 +112,6 @@ def write_calibration(calibration: Calibration, folder: Path) -> tuple[list[str]
 def described(settings, inputs) -> dict[str, Any]:
     """What the calibration depends on beyond the tables and the truth's values in memory (for
     the output folder's final key): the truth files' identities and the options."""
-    from .journal import chunk_identities
 
     truth_b = inputs.truth_b if inputs.truth_b is not None else inputs.truth
     (files,) = chunk_identities(inputs.truth, truth_b, [inputs.numbers])

@@ -13,6 +13,8 @@ import os
 import sys
 import time
 
+from ..compat import davis
+
 EXIT_OK, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 130
 
 _DESCRIPTION = """\
@@ -100,7 +102,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate, write the CSV files and print the tables; returns the exit status."""
-    from ..compat import davis
 
     started = time.perf_counter()
     evaluate = (

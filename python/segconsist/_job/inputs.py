@@ -16,7 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from .._core import __version__
+from .._frames.video import VideoFrames
 from .._shared.errors import ComparisonError
+from ..io import FrameSource, open_frames, pair_frames, read_pairs
+from .calibrating import described as truth_described
 from .journal import SCHEMA
 from .settings import Settings, is_path
 
@@ -68,7 +72,6 @@ def side_options(settings: Settings, side: str, shape=None) -> dict[str, Any]:
 
 def _frames_of(value: Any, side: str) -> Any:
     """What open_frames reads: a list or iterator of frames becomes one (T, H, W) stack."""
-    from ..io import FrameSource
 
     if is_path(value) or isinstance(value, FrameSource) or hasattr(value, "shape"):
         return value
@@ -88,7 +91,6 @@ def _frames_of(value: Any, side: str) -> Any:
 
 
 def _open_source(settings: Settings, side: str, shape=None):
-    from ..io import FrameSource, open_frames
 
     value = _frames_of(getattr(settings, side), side)
     options = side_options(settings, side, shape)
@@ -162,7 +164,6 @@ def _read_speeds(speeds: Any):
 
 
 def open_inputs(settings: Settings) -> Inputs:
-    from ..io import pair_frames, read_pairs
 
     try:
         source_b = _open_source(settings, "b")
@@ -180,8 +181,6 @@ def open_inputs(settings: Settings) -> Inputs:
     inputs.truth = _open_truth(settings, "truth", numbers, shape)
     inputs.truth_b = _open_truth(settings, "truth_b", numbers, shape)
     if settings.video is not None:
-        from .._frames.video import VideoFrames
-
         inputs.video = VideoFrames(settings.video, shape)
         inputs.video.check_first(numbers)
     return inputs
@@ -191,7 +190,6 @@ def _open_truth(settings: Settings, name: str, numbers: np.ndarray, shape) -> An
     """The truth of A (``truth``) or of B (``truth_b``) as a FrameSource, checked: it holds every
     compared frame, of the frames' shape. A path is read as open_frames reads it (frame numbers
     from the file names); an array or iterable of frames is numbered as that side's frames are."""
-    from ..io import FrameSource, open_frames
 
     value = getattr(settings, name)
     if value is None:
@@ -238,7 +236,6 @@ def _described(value: Any) -> Any:
 
 def table_key(settings: Settings, inputs: Inputs) -> tuple[str, dict[str, Any]]:
     """The hash of everything the per-frame tables depend on, and what went into it."""
-    from .._core import __version__
 
     described = {
         "schema": SCHEMA,
@@ -299,8 +296,6 @@ def final_key(settings: Settings, inputs: Inputs) -> str:
     if not settings.figures:  # only then, so that the key of a run with figures is unchanged
         described["figures"] = False
     if settings.truth is not None:  # likewise: the key of a run without truth is unchanged
-        from .calibrating import described as truth_described
-
         described["truth"] = dict(
             truth_described(settings, inputs),
             truth=_described(settings.truth),

@@ -35,9 +35,6 @@ LOCK = ".segconsist.lock"
 PARTS = "parts"
 SCHEMA = 1
 TOOL = "segconsist compare"
-#: Frames per part file: small enough that an interruption loses little, large enough that the
-#: journal stays short.
-CHUNK_FRAMES = 100
 #: What segconsist writes at the top of the folder (removed by a restart, never anything else).
 OUTPUT_NAMES = ("table.parquet", "table.csv", "summary.csv", "review.csv", "report.html")
 

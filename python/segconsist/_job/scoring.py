@@ -19,14 +19,16 @@ from typing import Any
 import numpy as np
 
 from .._analysis.edges import edge_coordinates
-from .._frames.decoding import read_ahead
+from .._frames.decoding import count_items, read_ahead, rust_decode
+from .._frames.distributed import iter_overlaps_from_sources
 from .._shared.errors import FrameReadError
 from .._shared.threads import usable_cores
 from ..io import read_pairs
 from ..tables import overlap
 from .inputs import Inputs, side_options
 from .journal import FrameTables, chunk_arrays
-from .settings import Settings, import_dask
+from .parameters import objects_of_a
+from .settings import Settings, need_dask
 
 #: The dask tasks leave this label out of A's edge labels: no frame holds it (it lies outside
 #: every integer dtype), so the edge labels, and what touches the edge, are the local path's.
@@ -37,7 +39,7 @@ class Scorer:
     """The per-frame work: objects of A, the contingency table, which objects touch the edge."""
 
     def __init__(self, settings: Settings, inputs: Inputs):
-        self.objects = settings.objects_of_a()
+        self.objects = objects_of_a(settings)
         self.mask = inputs.mask
         self.ignore_b = list(settings.ignore_b)
         # The edge of the view is the same in every frame: find its pixels once.
@@ -179,7 +181,6 @@ class ChunkReader:
 
     def load(self, numbers: np.ndarray):
         """The chunk's arrays (plain labels) or the frames as two stacks; None to fall back."""
-        from .._frames.decoding import count_items, rust_decode
 
         inputs, scorer = self.inputs, self.scorer
         items_a = inputs.source_a.decode_items(numbers)
@@ -211,8 +212,8 @@ class ChunkReader:
 def _score_on_dask(settings, inputs, chunks, todo, bar, finished) -> None:
     """The chunks in todo as dask.distributed tasks (one per chunk), handed on as they arrive."""
     flag = "--dask" if settings.dask else "--scheduler"
-    iter_overlaps_from_sources = import_dask(flag)
-    objects = settings.objects_of_a()
+    need_dask(flag)
+    objects = objects_of_a(settings)
     # The workers open the sources themselves, from absolute paths and the same keywords;
     # `frames` needs no selection there, the chunks name the frames.
     parts = iter_overlaps_from_sources(

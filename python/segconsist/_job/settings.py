@@ -16,8 +16,10 @@ from typing import Any
 import numpy as np
 
 from .._shared.errors import ComparisonError
-from ..objects import ObjectsOfA
-from .journal import CHUNK_FRAMES
+
+#: Frames per part file of the output folder: small enough that an interruption loses little,
+#: large enough that the journal stays short.
+CHUNK_FRAMES = 100
 
 FORMATS = ("folder", "tiff", "npy", "npz", "zarr", "mot", "polygons")
 
@@ -97,19 +99,6 @@ class Settings:
     def quiet(self) -> bool:
         """No bars and no messages on standard error (only warnings)."""
         return self.progress is not None and self.progress is not True
-
-    def objects_of_a(self) -> ObjectsOfA:
-        return ObjectsOfA(
-            ignore=self.ignore_a,
-            foreground=self.foreground_a,
-            background=self.background_a,
-            components=self.components,
-            link=self.link,
-            min_size=self.min_size,
-            connectivity=self.connectivity,
-            link_min_iou=self.link_min_iou,
-            link_min_overlap=self.link_min_overlap,
-        )
 
 
 def is_path(value: Any) -> bool:
@@ -211,7 +200,7 @@ def check(settings: Settings) -> None:
             not (is_path(s.a) and is_path(s.b)),
             f"{flag}: A and B must be paths (the workers open them themselves)",
         )
-        import_dask(flag)
+        need_dask(flag)
 
 
 def _check_truth(s: Settings) -> None:
@@ -239,17 +228,16 @@ def _check_truth(s: Settings) -> None:
         _refuse(bool(given), f"{', '.join(given)} needs --truth (the ground truth of A)")
 
 
-def import_dask(flag: str):
-    """iter_overlaps_from_sources, or a ComparisonError if dask or distributed is missing."""
+def need_dask(flag: str) -> None:
+    """Raise a ComparisonError naming ``flag`` when dask or dask.distributed is missing."""
     try:
-        import distributed  # noqa: F401  (needed for --dask and --scheduler)
+        import distributed  # noqa: F401
 
-        from ..dask import iter_overlaps_from_sources
+        import dask  # noqa: F401  (the distributed runner needs both)
     except ImportError:
         raise ComparisonError(
             f"{flag} needs dask and dask.distributed: pip install 'segconsist[dask]'"
         ) from None
-    return iter_overlaps_from_sources
 
 
 def shown(value: Any) -> str:

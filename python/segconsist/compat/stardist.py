@@ -40,6 +40,7 @@ from collections import namedtuple
 import numpy as np
 
 from .. import overlap as _overlap
+from .. import overlap_frames
 from ._matching import SparseAssignment, ThresholdMatching, fill_leftovers
 
 __all__ = ["matching", "matching_dataset", "matching_criteria"]
@@ -333,7 +334,6 @@ def _progress(iterable, show_progress, total=None):
 
 def _tables(y_true, y_pred, parallel):
     """One table per image pair; equal-shaped stacks go to the kernel in one call."""
-    from .. import overlap_frames
 
     pairs = list(zip(y_true, y_pred))
     for t, p in pairs:
