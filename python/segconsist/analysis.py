@@ -39,6 +39,10 @@ from ._shared.checks import (
 )
 from .tables import overlap_frames
 
+#: The paper's operating point, every default of the flag: a frame is good above THRESHOLD,
+#: and a stretch counts once it lasts MIN_FRAMES frames.
+THRESHOLD, MIN_FRAMES = 0.33, 5
+
 __all__ = [
     "CATEGORIES",
     "Consistency",
@@ -553,7 +557,9 @@ class Consistency:
             }
         )
 
-    def good_stretches(self, threshold=0.33, *, min_frames=5, column="max_consistency"):
+    def good_stretches(
+        self, threshold=THRESHOLD, *, min_frames=MIN_FRAMES, column="max_consistency"
+    ):
         """Per object, the runs of consecutive frames where both segmentations agree.
 
         A run is good when ``column > threshold`` in at least ``min_frames`` consecutive frames
@@ -595,7 +601,7 @@ class Consistency:
         good = self._in_good_stretch(threshold, min_frames, column)
         return self._stretch_table(good, self._value_column(column))
 
-    def review_list(self, threshold=0.33, *, min_frames=5, column="max_consistency"):
+    def review_list(self, threshold=THRESHOLD, *, min_frames=MIN_FRAMES, column="max_consistency"):
         """The critical stretches a person should look at, longest first.
 
         The complement of :meth:`good_stretches`: per object, each maximal run of consecutive
@@ -633,8 +639,8 @@ class Consistency:
         self,
         speed=None,
         *,
-        threshold=0.33,
-        min_frames=5,
+        threshold=THRESHOLD,
+        min_frames=MIN_FRAMES,
         standing_speed=0.5,
         change=0.25,
         window=9,
@@ -732,8 +738,8 @@ class Consistency:
         self,
         speed=None,
         *,
-        threshold=0.33,
-        min_frames=5,
+        threshold=THRESHOLD,
+        min_frames=MIN_FRAMES,
         standing_speed=0.5,
         change=0.25,
         window=9,

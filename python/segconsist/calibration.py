@@ -38,7 +38,7 @@ import numpy as np
 from ._frames.truth import IGNORED, truth_overlaps
 from ._shared.arrays import need_pandas
 from ._shared.files import atomic_path
-from .analysis import Consistency
+from .analysis import MIN_FRAMES, THRESHOLD, Consistency
 
 __all__ = [
     "COLUMNS",
@@ -58,7 +58,7 @@ COLUMNS = (
     "consistency_best_union",
 )
 #: The operating point of the paper the method comes from: above 0.33 over 5 frames is good.
-PAPER_THRESHOLD, PAPER_MIN_FRAMES = 0.33, 5
+PAPER_THRESHOLD, PAPER_MIN_FRAMES = THRESHOLD, MIN_FRAMES
 #: Run lengths scored by default.
 DEFAULT_MIN_FRAMES = (1, 2, 3, 5, 8, 12)
 #: The default threshold grid (every value that occurs is added to it).

@@ -26,7 +26,9 @@ from ._core import __version__
 from ._job import davis_command as _davis_command
 from ._job.settings import CHUNK_FRAMES, DECODERS, DRAW_ORDERS, FORMATS, Settings
 from ._shared.errors import ComparisonError, FrameReadError
+from .analysis import MIN_FRAMES, THRESHOLD
 from .harness import Comparison, Interrupted, compare, say
+from .objects import LINK_MIN_IOU
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -313,9 +315,10 @@ def build_parser() -> argparse.ArgumentParser:
     objects.add_argument(
         "--link-min-iou",
         type=_fraction,
-        default=0.1,
+        default=LINK_MIN_IOU,
         metavar="X",
-        help="linking: least IoU of a component with the previous object (default 0.1)",
+        help="linking: least IoU of a component with the previous object "
+        f"(default {LINK_MIN_IOU:g})",
     )
     objects.add_argument(
         "--link-min-overlap",
@@ -363,14 +366,14 @@ def build_parser() -> argparse.ArgumentParser:
     analysis.add_argument(
         "--threshold",
         type=_fraction,
-        default=0.33,
+        default=THRESHOLD,
         metavar="X",
-        help="consistency a frame must exceed to be good (default 0.33)",
+        help=f"consistency a frame must exceed to be good (default {THRESHOLD:g})",
     )
     analysis.add_argument(
         "--min-frames",
         type=_positive_int,
-        default=5,
+        default=MIN_FRAMES,
         metavar="N",
         help="shortest run of good frames that counts as a good stretch (default 5)",
     )
@@ -530,7 +533,10 @@ def _run(a: str, b: str, out: Path, options: dict[str, Any], *, quiet: bool) -> 
 
 
 def _compare_command(args: argparse.Namespace, argv: Sequence[str]) -> Comparison:
-    options = {name: getattr(args, name, None) for name in _OPTIONS}
+    missing = [name for name in _OPTIONS if not hasattr(args, name)]
+    if missing:  # a Settings field without its flag is a bug here, never a silent None
+        raise RuntimeError(f"segconsist compare has no flag for {', '.join(missing)}")
+    options = {name: getattr(args, name) for name in _OPTIONS}
     options["dask"] = bool(options["dask"])
     options["command"] = shlex.join(["segconsist", *argv])
     return _run(args.a, args.b, args.out, options, quiet=args.quiet)

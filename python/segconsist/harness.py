@@ -38,8 +38,9 @@ from ._job.parameters import objects_of_a
 from ._job.scoring import score_chunks, workers
 from ._job.settings import CHUNK_FRAMES, Settings, check, is_path, python_call, replaced, shown
 from ._shared.errors import ComparisonError, FrameReadError
-from .analysis import consistency_from_overlaps
+from .analysis import MIN_FRAMES, THRESHOLD, consistency_from_overlaps
 from .io import read_pairs
+from .objects import LINK_MIN_IOU
 
 __all__ = ["Comparison", "ComparisonError", "Interrupted", "Settings", "compare"]
 
@@ -582,7 +583,7 @@ def compare(
     foreground_a: Sequence[int] = (),
     min_size: int = 0,
     connectivity: int = 2,
-    link_min_iou: float = 0.1,
+    link_min_iou: float = LINK_MIN_IOU,
     link_min_overlap: float = 0.0,
     mask: Any = None,
     frames: slice | tuple[int | None, ...] | None = None,
@@ -596,8 +597,8 @@ def compare(
     mot_origin: int = 0,
     mot_min_conf: float | None = None,
     draw_order: str = "file",
-    threshold: float = 0.33,
-    min_frames: int = 5,
+    threshold: float = THRESHOLD,
+    min_frames: int = MIN_FRAMES,
     speeds: Any = None,
     review_crops: int = 40,
     crops_per_stretch: int = 2,

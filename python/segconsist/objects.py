@@ -17,6 +17,9 @@ import numpy as np
 
 from .tables import overlap
 
+#: The least IoU with which a component continues an object of the previous frame.
+LINK_MIN_IOU = 0.1
+
 __all__ = ["ComponentLinker", "ObjectsOfA", "label_components", "link_components"]
 
 #: With components or linking, pixels of A holding an ignored value get this label, which the
@@ -131,7 +134,7 @@ class ComponentLinker:
     def __init__(
         self,
         *,
-        min_iou: float = 0.1,
+        min_iou: float = LINK_MIN_IOU,
         min_overlap: float = 0.0,
         labelled: bool = False,
         min_size: int = 0,
@@ -303,7 +306,7 @@ class ObjectsOfA:
         link: bool = False,
         min_size: int = 0,
         connectivity: int = 2,
-        link_min_iou: float = 0.1,
+        link_min_iou: float = LINK_MIN_IOU,
         link_min_overlap: float = 0.0,
     ):
         if link:

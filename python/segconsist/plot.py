@@ -19,6 +19,8 @@ import textwrap
 
 import numpy as np
 
+from .analysis import MIN_FRAMES, THRESHOLD
+
 __all__ = ["plot_overlay", "plot_series"]
 
 # the overlay's colours: A_i green, B_j red, their intersection blue, blended at ALPHA
@@ -130,7 +132,7 @@ class CurveCanvas:
     MAIN = (0.07, 0.40, 0.64, 0.52)
     LOWER = (0.07, 0.12, 0.64, 0.17)
 
-    def __init__(self, consistency, *, threshold=0.33, min_frames=5):
+    def __init__(self, consistency, *, threshold=THRESHOLD, min_frames=MIN_FRAMES):
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         self.consistency = consistency
@@ -286,7 +288,14 @@ class CurveCanvas:
 
 
 def plot_series(
-    consistency, object, *, threshold=0.33, min_frames=5, weak=False, ax=None, path=None
+    consistency,
+    object,
+    *,
+    threshold=THRESHOLD,
+    min_frames=MIN_FRAMES,
+    weak=False,
+    ax=None,
+    path=None,
 ):
     """Plot max_consistency against frame number for one object (the paper's figures 3 and 10).
 

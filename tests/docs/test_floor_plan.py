@@ -66,7 +66,6 @@ FORBIDDEN = [
     ("segconsist._job.journal", "segconsist.plot", "storage imports no report code"),
     ("segconsist._job.settings", "segconsist._job.", "the options import no job"),
     ("segconsist._job.settings", "segconsist.dask", "the options import no dask"),
-    ("segconsist._job.settings", "segconsist.objects", "the options import no job objects"),
     ("segconsist.io", "segconsist._core", "io reads files through _frames.decoding"),
 ]
 

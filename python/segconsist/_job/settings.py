@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 
 from .._shared.errors import ComparisonError
+from ..analysis import MIN_FRAMES, THRESHOLD
+from ..objects import LINK_MIN_IOU
 
 #: Frames per part file of the output folder: small enough that an interruption loses little,
 #: large enough that the journal stays short.
@@ -53,15 +55,15 @@ class Settings:
     link: bool = False
     min_size: int = 0
     connectivity: int = 2
-    link_min_iou: float = 0.1
+    link_min_iou: float = LINK_MIN_IOU
     link_min_overlap: float = 0.0
     mask: Any = None
     frames: tuple[int | None, int | None, int | None] | None = None
     strict: bool = False
     chunk_frames: int = CHUNK_FRAMES
     # analysis of the whole sequence (does not touch the per-frame tables)
-    threshold: float = 0.33
-    min_frames: int = 5
+    threshold: float = THRESHOLD
+    min_frames: int = MIN_FRAMES
     speeds: Any = None
     review_crops: int = 40
     crops_per_stretch: int = 2
