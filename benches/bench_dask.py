@@ -46,10 +46,10 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-import dask
 import dask.array as da
 import zarr
 
+import dask
 import segconsist
 import segconsist.dask
 from synthetic import traffic_frames

@@ -41,7 +41,7 @@ OUTPUT_NAMES = ("table.parquet", "table.csv", "summary.csv", "review.csv", "repo
 
 def now() -> str:
     """The time, as the manifest records it."""
-    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
 
 def few_numbers(numbers: np.ndarray, limit: int = 1000) -> dict[str, Any]:
