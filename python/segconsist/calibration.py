@@ -265,6 +265,29 @@ def stretch_consistency(values, objects, positions, min_frames):
     ``values`` per row, rows sorted by (object, frame position); a step is good at threshold t
     exactly when ``s_m > t``. Rows whose run of consecutive frames is shorter than ``min_frames``
     get ``-inf``.
+
+    Parameters
+    ----------
+    values : array_like of float
+        One consistency value per row (per step).
+    objects : ndarray
+        The object of each row; rows are sorted by (object, frame position).
+    positions : ndarray of int
+        The frame position of each row; consecutive positions make a run.
+    min_frames : int
+        The least run length that gets a value.
+
+    Returns
+    -------
+    ndarray of float64
+        s_m per row, ``-inf`` on runs shorter than ``min_frames``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> one = np.array([1, 1, 1])
+    >>> stretch_consistency(np.array([0.5, 0.9, 0.4]), one, np.array([0, 1, 3]), 2).tolist()
+    [0.5, 0.5, -inf]
     """
     values = np.asarray(values, dtype=np.float64)
     n = values.size
@@ -328,6 +351,23 @@ def average_precision(score, failure):
     ``sum_k (R_k - R_(k-1)) P_k`` over the distinct values of ``score`` in increasing order,
     ``-inf`` included (those steps are flagged at every threshold); the same definition as
     :func:`sklearn.metrics.average_precision_score` on ``-score``.
+
+    Parameters
+    ----------
+    score : array_like of float
+        The consistency of each step; the lower, the more a step is flagged.
+    failure : array_like of bool
+        Whether each step truly failed.
+
+    Returns
+    -------
+    float
+        The average precision, NaN when no step failed.
+
+    Examples
+    --------
+    >>> average_precision([0.1, 0.9, 0.2, 0.8], [True, False, True, False])
+    1.0
     """
     score = np.asarray(score, dtype=np.float64)
     failure = np.asarray(failure, dtype=bool)

@@ -42,7 +42,7 @@ from .analysis import MIN_FRAMES, THRESHOLD, consistency_from_overlaps
 from .io import read_pairs
 from .objects import LINK_MIN_IOU
 
-__all__ = ["Comparison", "ComparisonError", "Interrupted", "Settings", "compare"]
+__all__ = ["Comparison", "ComparisonError", "Interrupted", "compare"]
 
 
 class Interrupted(KeyboardInterrupt):

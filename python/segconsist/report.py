@@ -50,6 +50,15 @@ def worst_frames(frames: np.ndarray, values: np.ndarray, count: int) -> list[int
     are taken at least ``len // (count + 1)`` apart while that is possible, so that a stretch
     of zeros gives frames from its whole length rather than a run of neighbours.
 
+    Parameters
+    ----------
+    frames : ndarray of int
+        The frame numbers of the stretch, ascending.
+    values : ndarray of float
+        The consistency of each of those frames.
+    count : int
+        How many frames to choose.
+
     Returns
     -------
     list of int

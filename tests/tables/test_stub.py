@@ -7,6 +7,7 @@ import ast
 import doctest
 import importlib
 import inspect
+import pkgutil
 import re
 from pathlib import Path
 
@@ -241,11 +242,36 @@ def test_frame_tables_fields_are_the_stubs_with_their_dtypes_and_shapes():
 # ------------------------------------------------------------------------- public names
 
 
+#: Every public module: the numpydoc check covers the names each lists in __all__.
+PUBLIC_MODULES = (
+    "segconsist",
+    "segconsist.tables",
+    "segconsist.analysis",
+    "segconsist.calibration",
+    "segconsist.objects",
+    "segconsist.io",
+    "segconsist.plot",
+    "segconsist.report",
+    "segconsist.harness",
+    "segconsist.dask",
+    "segconsist.compat.skimage",
+    "segconsist.compat.sklearn",
+    "segconsist.compat.stardist",
+    "segconsist.compat.cellpose",
+    "segconsist.compat.coco",
+    "segconsist.compat.davis",
+)
+
+
 def _public_objects():
-    for name in segconsist.__all__:
-        obj = getattr(segconsist, name)
-        if inspect.isfunction(obj) or inspect.isclass(obj):
-            yield name, obj
+    seen = set()
+    for module_name in PUBLIC_MODULES:
+        module = importlib.import_module(module_name)
+        for name in module.__all__:
+            obj = getattr(module, name)
+            if (inspect.isfunction(obj) or inspect.isclass(obj)) and id(obj) not in seen:
+                seen.add(id(obj))
+                yield f"{module_name}.{name}", obj
 
 
 def _sections(doc: str) -> list[str]:
@@ -273,32 +299,48 @@ def test_public_api_has_numpydoc_docstrings(name, obj):
     assert doc, f"{name} has no docstring"
     summary = doc.splitlines()[0]
     assert summary.strip() and not summary.startswith(" "), f"{name}: no one-line summary"
+    if inspect.isclass(obj) and issubclass(obj, BaseException):
+        return  # an exception's docstring says when it is raised; it has no parameters
     sections = _sections(doc)
     assert {"Parameters", "Attributes"} & set(sections), (
         f"{name}: no Parameters or Attributes section ({sections})"
     )
     if inspect.isfunction(obj):
-        assert "Returns" in sections, f"{name}: no Returns section"
+        assert {"Returns", "Yields"} & set(sections), f"{name}: no Returns or Yields section"
         # every parameter of the signature is described
         params_block = doc.split("Parameters\n----------\n", 1)[1]
         params_block = re.split(
             r"^[A-Z][A-Za-z ]*\n-+$", params_block, maxsplit=1, flags=re.MULTILINE
         )[0]
         described = {
-            n.strip()
-            for line in re.findall(r"^(\w[\w, *]*) :", params_block, re.MULTILINE)
+            n.strip().lstrip("*")
+            for line in re.findall(r"^(\*{0,2}\w[\w, *]*?)(?: :.*)?$", params_block, re.MULTILINE)
             for n in line.split(",")
         }
-        described |= set(re.findall(r"^(\w+)\s*$", params_block, re.MULTILINE))
         params = [p for p in inspect.signature(obj).parameters if not p.startswith("_")]
         undocumented = [p for p in params if p.lstrip("*") not in described]
-        assert undocumented == [], f"{name}: parameters not in the docstring"
+        assert undocumented == [], f"{name}: parameters not in the docstring: {undocumented}"
 
 
-def test_overlap_module_examples_pass():
+def _package_modules():
+    # __main__ runs the command when imported
+    found = pkgutil.walk_packages(segconsist.__path__, "segconsist.")
+    return sorted(m.name for m in found if m.name != "segconsist.__main__")
+
+
+@pytest.mark.parametrize("module_name", _package_modules())
+def test_docstring_examples_pass(module_name, tmp_path, monkeypatch):
+    # every module's examples run (a file the examples write lands in tmp_path)
+    monkeypatch.chdir(tmp_path)
+    module = importlib.import_module(module_name)
+    runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE | doctest.ELLIPSIS)
+    failed = []
+    for test in doctest.DocTestFinder().find(module):
+        if test.examples and runner.run(test, out=lambda _: None).failed:
+            failed.append(test.name)
+    assert failed == [], f"docstring examples that fail: {failed}"
+
+
+def test_the_examples_of_the_tables_run():
     module = importlib.import_module("segconsist.tables")
-    result = doctest.testmod(
-        module, verbose=False, report=True, optionflags=doctest.NORMALIZE_WHITESPACE
-    )
-    assert result.attempted > 0, "segconsist.tables has no docstring examples"
-    assert result.failed == 0
+    assert sum(len(t.examples) for t in doctest.DocTestFinder().find(module)) > 0

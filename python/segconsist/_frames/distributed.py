@@ -31,6 +31,17 @@ class SourceOverlaps(NamedTuple):
     ``frame_overlaps`` as :func:`segconsist.overlap_frames` gives for the frames read in order;
     ``border_labels`` one sorted array per frame, the labels of A on the image border or the
     mask's edge (``None`` when not asked for); ``frame_shape`` the shape of one frame.
+
+    Attributes
+    ----------
+    numbers : list of int
+        The frame numbers, in the order the tables are.
+    frame_overlaps : FrameOverlaps
+        One table per frame.
+    border_labels : list of ndarray or None
+        Per frame, the labels of A on the image border or the mask's edge.
+    frame_shape : tuple or None
+        The shape of one frame.
     """
 
     numbers: list

@@ -53,6 +53,22 @@ def render_section(calibration: Any, folder, *, figure="calibration-pr.png", rev
     paper's 0.33 over 5 frames, and the first ``review_rows`` stretches of the review list under
     the calibrated point with their failure counts. The figure is embedded in the fragment (the
     report stays one self-contained file) and also kept in ``folder`` as ``figure``.
+
+    Parameters
+    ----------
+    calibration : Calibration
+        What :func:`segconsist.calibrate` returned.
+    folder : str or path
+        Where the figure is written (made if missing).
+    figure : str, default "calibration-pr.png"
+        The figure's file name.
+    review_rows : int, default 20
+        How many stretches of the review list to show.
+
+    Returns
+    -------
+    str
+        The ``<section>`` fragment.
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

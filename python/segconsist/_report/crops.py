@@ -182,6 +182,25 @@ def overlay_crop(
     Enlarged by a whole factor (nearest neighbour) to about ``width`` pixels, with a legend
     band below (``legend``).
 
+    Parameters
+    ----------
+    a, b : ndarray of int, (H, W)
+        One frame of A (objects) and of B (segments).
+    obj : int
+        The object of A to show.
+    background_b : int, default 0
+        B's label that is no segment.
+    all_segments : bool, default False
+        Every segment overlapping the object in its own colour, rather than the best one.
+    video : ndarray of uint8, (H, W, 3), optional
+        The video frame to draw on; grey without.
+    margin : int, default 16
+        Pixels around the object's bounding box.
+    width : int, default 260
+        About how wide the enlarged crop is.
+    legend : bool, default True
+        Draw the legend band below.
+
     Returns
     -------
     picture : ndarray of uint8, (H, W, 3)

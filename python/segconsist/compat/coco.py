@@ -27,7 +27,20 @@ __all__ = ["iou", "instance_labels"]
 
 
 def instance_labels(label_image, background=0):
-    """The instance labels of a label image, sorted (``background`` excluded)."""
+    """The instance labels of a label image, sorted (``background`` excluded).
+
+    Parameters
+    ----------
+    label_image : array_like of int
+        A label image.
+    background : int, default 0
+        The label that is no instance.
+
+    Returns
+    -------
+    ndarray
+        The labels, ascending.
+    """
     values = _overlap(label_image, np.zeros(np.shape(label_image), np.uint8)).labels_a
     return values[values != background]
 

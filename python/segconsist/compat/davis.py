@@ -106,10 +106,16 @@ MAX_PROPOSALS = 20
 SequenceJ = namedtuple("SequenceJ", ["J", "frame_ids", "M", "R", "D", "M_per_object"])
 SequenceJ.__doc__ = """Region similarity of one sequence.
 
-J : ndarray of float64, shape (n_objects, n_frames) -- J per object per scored frame
-frame_ids : list of str -- the scored frames' ids (file stems)
-M, R, D : ndarray of float64, shape (n_objects,) -- mean, recall and decay per object
-M_per_object : dict -- ``"<sequence>_<k>"`` to M, as in DAVIS's ``metrics_res['J']``
+Attributes
+----------
+J : ndarray of float64, shape (n_objects, n_frames)
+    J per object per scored frame.
+frame_ids : list of str
+    The scored frames' ids (file stems).
+M, R, D : ndarray of float64, shape (n_objects,)
+    Mean, recall and decay per object.
+M_per_object : dict
+    ``"<sequence>_<k>"`` to M, as in DAVIS's ``metrics_res['J']``.
 """
 
 
