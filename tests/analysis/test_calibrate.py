@@ -519,6 +519,7 @@ def compare_args(out, *extra):
     ]
 
 
+@pytest.mark.slow
 @needs_highway
 def test_a_resumed_run_gives_the_same_calibration(tmp_path, capsys):
     args = ["--truth-b", str(HIGHWAY / "groundtruth"), "--chunk-frames", "10"]

@@ -268,6 +268,7 @@ def test_bad_input_raises_clearly(stacks):
         sd.overlap_frames(a, b, scheduler="threads", client=object())
 
 
+@pytest.mark.slow
 def test_import_error_names_the_extra():
     code = (
         "import sys; sys.modules['dask'] = None\n"

@@ -34,6 +34,9 @@ from pathlib import Path
 
 import pytest
 
+# The README runs as a newcomer would run it, commands and all: minutes, not seconds.
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[2]
 README = REPO / "README.md"
 LANGUAGES = {"python", "bash", "text"}

@@ -84,6 +84,7 @@ def run_process(*args, env=None, faults=(), expect=None, timeout=300):
 # Frames on one side only
 
 
+@pytest.mark.slow
 def test_frames_on_one_side_are_reported_and_skipped(tmp_path):
     a, b = traffic(n_frames=10)
     write_folder(tmp_path / "a", a, "png16")
@@ -180,6 +181,7 @@ def _bad_input_cases(tmp_path, a_folder, b_folder):
     ]
 
 
+@pytest.mark.slow
 def test_bad_input_gives_one_clear_message(tmp_path, folders):
     a_folder, b_folder = folders
     for name, a, b, extra, message in _bad_input_cases(tmp_path, a_folder, b_folder):
@@ -192,6 +194,7 @@ def test_bad_input_gives_one_clear_message(tmp_path, folders):
         assert not out.exists(), name  # nothing written for input that fails at once
 
 
+@pytest.mark.slow
 def test_shapes_message_names_both_files(tmp_path, folders):
     a_folder, _ = folders
     narrow = write_folder(tmp_path / "narrow", traffic(n_frames=8, shape=(24, 30))[1], "png16")
@@ -201,6 +204,7 @@ def test_shapes_message_names_both_files(tmp_path, folders):
     assert "(24, 32)" in done.stderr and "(24, 30)" in done.stderr
 
 
+@pytest.mark.slow
 def test_bad_command_line_exits_2(tmp_path, folders):
     a_folder, b_folder = folders
     for extra in (["--frames", "x:y"], ["--threshold", "2"], ["--threads", "0"], []):
@@ -228,6 +232,7 @@ def test_bad_command_line_exits_2(tmp_path, folders):
     assert "--out DIR" in run_process("demo", "--help", expect=0).stdout
 
 
+@pytest.mark.slow
 def test_an_error_mid_run_keeps_the_frames_before_it(tmp_path, folders):
     a_folder, b_folder = folders
     broken = b_folder / "f000005.png"
@@ -249,6 +254,7 @@ def test_an_error_mid_run_keeps_the_frames_before_it(tmp_path, folders):
     assert {k: v for k, v in _chunk_record(out).items() if k in kept} == kept
 
 
+@pytest.mark.slow
 def test_a_failed_run_never_loses_an_earlier_result(tmp_path, folders):
     a_folder, b_folder = folders
     out = tmp_path / "out"
@@ -274,6 +280,7 @@ def test_a_failed_run_never_loses_an_earlier_result(tmp_path, folders):
     assert results() == before
 
 
+@pytest.mark.slow
 def test_foreign_output_folder_is_refused_unless_forced(tmp_path, folders):
     a_folder, b_folder = folders
     out = tmp_path / "theirs"
@@ -296,6 +303,7 @@ def test_foreign_output_folder_is_refused_unless_forced(tmp_path, folders):
     assert "is a file, not a folder" in done.stderr
 
 
+@pytest.mark.slow
 def test_a_different_comparison_is_refused_unless_restarted(tmp_path, folders):
     a_folder, b_folder = folders
     out = tmp_path / "out"
@@ -334,6 +342,7 @@ def _assert_consistent_partial(out: Path, n_chunks: int) -> dict:
     return chunks
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("link", [False, True])
 def test_resume_after_an_interruption_equals_an_uninterrupted_run(tmp_path, link):
     a, b = traffic(n_frames=16)
@@ -366,6 +375,7 @@ def test_resume_after_an_interruption_equals_an_uninterrupted_run(tmp_path, link
     outputs_equal(out, whole)
 
 
+@pytest.mark.slow
 def test_resume_after_a_crash(tmp_path, folders):
     a_folder, b_folder = folders
     args = ["compare", a_folder, b_folder, "--chunk-frames", "2", *FAST]
@@ -385,6 +395,7 @@ def test_resume_after_a_crash(tmp_path, folders):
     outputs_equal(out, whole)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_ctrl_c_in_a_real_process(tmp_path, signum):
     a, b = traffic(n_frames=30)
@@ -443,6 +454,7 @@ def test_ctrl_c_in_a_real_process(tmp_path, signum):
     outputs_equal(out, whole)
 
 
+@pytest.mark.slow
 def test_ctrl_c_while_drawing_the_report(tmp_path, folders):
     a_folder, b_folder = folders
     out = tmp_path / "out"
@@ -473,6 +485,7 @@ def test_ctrl_c_while_drawing_the_report(tmp_path, folders):
     assert (out / "report.html").is_file() and manifest(out)["complete"] is True
 
 
+@pytest.mark.slow
 def test_one_run_at_a_time_per_folder(tmp_path, folders):
     fcntl = pytest.importorskip("fcntl")
     a_folder, b_folder = folders
@@ -485,6 +498,7 @@ def test_one_run_at_a_time_per_folder(tmp_path, folders):
     run_process("compare", a_folder, b_folder, "--out", out, *FAST, expect=0)
 
 
+@pytest.mark.slow
 def test_a_without_objects(tmp_path):
     write_folder(tmp_path / "a", np.zeros((3,) + SHAPE, np.uint16), "png16")
     write_folder(tmp_path / "b", traffic(n_frames=3)[1], "png16")
@@ -495,6 +509,7 @@ def test_a_without_objects(tmp_path):
     assert len(read_table(tmp_path / "out")) == 0
 
 
+@pytest.mark.slow
 def test_rerun_of_a_finished_comparison(tmp_path, folders):
     a_folder, b_folder = folders
     out = tmp_path / "out"
@@ -519,6 +534,7 @@ def test_rerun_of_a_finished_comparison(tmp_path, folders):
     assert len(manifest(out)["attempts"]) == 1
 
 
+@pytest.mark.slow
 def test_progress_bar_and_quiet(tmp_path, folders):
     a_folder, b_folder = folders
     done = run_process(
@@ -531,6 +547,7 @@ def test_progress_bar_and_quiet(tmp_path, folders):
     assert "frame/s" not in done.stderr and "frames to compare" in done.stderr
 
 
+@pytest.mark.slow
 def test_progress_bar_on_a_terminal(tmp_path, folders):
     pty = pytest.importorskip("pty")
     a_folder, b_folder = folders
@@ -562,11 +579,13 @@ def test_progress_bar_on_a_terminal(tmp_path, folders):
 # The demo
 
 
+@pytest.mark.slow
 def test_demo_without_its_data(tmp_path):
     done = run_process("demo", "--data", tmp_path / "nowhere", "--out", tmp_path / "d", expect=1)
     assert "cannot find the demo data" in done.stderr and not (tmp_path / "d").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (DEMO / "groundtruth").is_dir(), reason="no bundled demo data")
 def test_demo_on_a_slice_of_the_bundled_data(tmp_path):
     out = tmp_path / "demo"
@@ -591,6 +610,7 @@ def test_demo_on_a_slice_of_the_bundled_data(tmp_path):
     assert "CDnet 2014" in page and "Review list" in page
 
 
+@pytest.mark.slow
 def test_demo_without_frames_runs_every_frame_of_its_data(tmp_path):
     # a demo data folder of a few frames, so that the whole-sequence path (no --frames) is cheap
     data = tmp_path / "highway"
@@ -643,6 +663,7 @@ def test_dask_gives_the_results_of_a_local_run(tmp_path, objects):
     assert read_table(tmp_path / "dask")["touches_border"].any()
 
 
+@pytest.mark.slow
 def test_dask_refuses_link_and_clashing_options(tmp_path, folders, capsys):
     a_folder, b_folder = folders
     out = tmp_path / "out"

@@ -209,6 +209,7 @@ def _compare_command(a_folder, b_folder, out, *, faults=()):
     return [sys.executable, "-m", "segconsist", *args]
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="lists processes in /proc")
 @pytest.mark.skipif(usable_cores() < 2, reason="the curves are drawn in workers on 2+ cores")
 def test_kill_9_while_drawing_leaves_no_lock_and_no_workers(tmp_path):
@@ -263,6 +264,7 @@ def test_kill_9_while_drawing_leaves_no_lock_and_no_workers(tmp_path):
     outputs_equal(reference, out)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="fork")
 def test_the_folder_lock_dies_with_its_owner_not_with_its_children(tmp_path):
     # The owner forks a child that lives on, then dies by SIGKILL: the folder is free at once.
@@ -333,6 +335,7 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
 @pytest.mark.parametrize("prctl", [True, False])
 def test_a_drawing_worker_ends_when_its_parent_is_killed(tmp_path, prctl):
@@ -416,6 +419,7 @@ def test_classify_windows_match_a_row_by_row_reference(window):
     assert classes["area_dropped"].tolist() == dropped.tolist()
 
 
+@pytest.mark.slow
 def test_classify_with_a_window_of_ten_million_frames_completes():
     script = """
 import numpy as np, segconsist

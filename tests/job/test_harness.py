@@ -380,6 +380,7 @@ def test_an_interrupted_compare_resumes_to_the_same_tables(tmp_path, monkeypatch
     outputs_equal(out, tmp_path / "whole")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("link", [False, True])
 def test_compare_killed_mid_way_resumes_to_the_same_tables(tmp_path, link):
     a, b = traffic(n_frames=16)

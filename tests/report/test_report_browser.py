@@ -29,11 +29,14 @@ from segconsist import cli, report  # noqa: E402
 BROWSER = next(
     (shutil.which(name) for name in ("chromium", "chromium-browser") if shutil.which(name)), None
 )
-pytestmark = pytest.mark.skipif(
-    BROWSER is None,
-    reason="browser tests need Chromium, and neither chromium nor chromium-browser is on PATH: "
-    "apt-get install chromium (as .ci/run does)",
-)
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        BROWSER is None,
+        reason="browser tests need Chromium, and neither chromium nor chromium-browser is on "
+        "PATH: apt-get install chromium (as .ci/run does)",
+    ),
+]
 
 
 def chromium(tmp_path: Path, page: Path, *arguments: str) -> subprocess.CompletedProcess:

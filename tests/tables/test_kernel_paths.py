@@ -72,6 +72,7 @@ def _threads_alive() -> int:
     return len(os.listdir("/proc/self/task"))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs /proc")
 def test_threads_alive_stay_bounded_whatever_the_thread_counts():
     """overlap(..., threads=k) for k = 2..40 once left one pool per k alive (821 threads)."""
@@ -104,6 +105,7 @@ def test_threads_alive_stay_bounded_whatever_the_thread_counts():
 # -------------------------------------------------------------------------- crafted ids
 
 
+@pytest.mark.slow
 def test_crafted_ids_do_not_make_the_count_quadratic():
     """Pairs chosen to collide in the former unkeyed hash (300,000 pixels took 89 s), and B
     labels chosen to collide in the former index of B's labels: both far below the timeout."""
@@ -144,6 +146,7 @@ def test_crafted_ids_give_the_reference_table():
 # --------------------------------------------------------------------------- interrupts
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 @pytest.mark.parametrize("threads", [1, 2])
 def test_ctrl_c_stops_a_long_kernel_call(threads):
