@@ -586,9 +586,22 @@ class Calibration:
         return out
 
     def write_csv(self, folder) -> dict[str, Path]:
-        """Write ``calibration_curves.csv``, ``calibration_summary.csv``, ``calibration_steps.csv``
-        and ``calibration_missed.csv`` into ``folder`` (each under a temporary name first, then
-        renamed, so no half-written file is left); returns the paths by table name."""
+        """Write the four tables as CSV files into the folder ``folder``, made if missing.
+
+        ``folder`` names a folder, not a file: it receives ``calibration_curves.csv``,
+        ``calibration_summary.csv``, ``calibration_steps.csv`` and ``calibration_missed.csv``,
+        each under a temporary name first, then renamed, so no half-written file is left.
+
+        Parameters
+        ----------
+        folder : str or path
+            The folder to write into (created with its parents when missing).
+
+        Returns
+        -------
+        dict of str to Path
+            The path of each file by table name (``"curves"``, ``"summary"``, ...).
+        """
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         written = {}

@@ -131,7 +131,8 @@ def test_python_blocks_run(section, workdir):
     matplotlib = pytest.importorskip("matplotlib")
     matplotlib.use("Agg")
     readme_lines = README.read_text(encoding="utf-8").splitlines()
-    namespace: dict = {"__name__": "__readme__"}
+    # run as a script would be, so that a block guarded by `if __name__ == "__main__":` runs
+    namespace: dict = {"__name__": "__main__"}
     for block in SECTIONS[section]:
         # padded so that line numbers in tracebacks are the README's
         code = compile("\n" * (block.line - 1) + block.code, "README", "exec")
@@ -181,3 +182,18 @@ def test_bash_commands_run(command, workdir):
         out = arguments[arguments.index("--out") + 1] if "--out" in arguments else "segconsist-demo"
         assert (workdir / out / "report.html").is_file(), f"README.md line {line}: no report"
         assert re.search(r"\d", run.stdout), f"README.md line {line}: printed no summary"
+
+
+def test_the_dask_block_runs_as_a_script_twice(workdir):
+    # Saved as a file and run with python, twice in a row: the cluster's workers import the
+    # script again (the __main__ guard), and the second run finds the first run's stores.
+    pytest.importorskip("distributed")
+    pytest.importorskip("zarr")
+    (block,) = SECTIONS["Running on a cluster (`segconsist.dask`)"]
+    script = workdir / "dask_example.py"
+    script.write_text(block.code)
+    for attempt in (1, 2):
+        done = subprocess.run(
+            [sys.executable, str(script)], capture_output=True, text=True, timeout=600
+        )
+        assert done.returncode == 0, f"run {attempt}:\n{done.stderr[-3000:]}"
