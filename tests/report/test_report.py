@@ -173,9 +173,11 @@ def test_plurals_and_explanations_only_where_found(tmp_path):
     c = segconsist.compare(a, b, out, threshold=0.9, review_crops=5, progress=False)
     page = (out / "report.html").read_text()
     assert not re.search(r"\b1 (frames|stretches|objects|steps)\b", page)
-    assert (
-        re.search(r"\b1 critical stretch\b|<b>1</b>critical stretch<", page) or len(c.review) != 1
-    )
+    # the count of critical stretches is said with the right number, whichever it is
+    n = len(c.review)
+    assert n > 0, "the scene at threshold 0.9 must have critical stretches to count"
+    noun = "critical stretch" if n == 1 else "critical stretches"
+    assert re.search(rf"\b{n} {noun}\b|<b>{n}</b>\s*{noun}\b", page), (n, noun)
     assert "Reading the curves" not in page  # no generic text: each explanation at its stretch
     zero = (c.table["max_consistency"] == 0).any()
     assert ("<b>Zero</b>" in page) == bool(zero)

@@ -63,13 +63,20 @@ def test_threads_above_the_bound_are_a_value_error(threads):
         segconsist.overlap_frames(a[None], a[None], threads=threads)
 
 
-def test_threads_at_the_bound_start_only_what_the_work_needs():
-    a = np.arange(64, dtype=np.uint16).reshape(8, 8)
-    assert_reference(overlap(a, a[::-1].copy(), threads=_core.MAX_THREADS), a, a[::-1])
-
-
 def _threads_alive() -> int:
     return len(os.listdir("/proc/self/task"))
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="needs /proc")
+def test_threads_at_the_bound_start_only_what_the_work_needs():
+    # an 8x8 image is one block of work: asking for MAX_THREADS (1024) must not leave a pool of
+    # that many threads behind (a few at most, from whatever pool is current)
+    a = np.arange(64, dtype=np.uint16).reshape(8, 8)
+    before = _threads_alive()
+    assert_reference(overlap(a, a[::-1].copy(), threads=_core.MAX_THREADS), a, a[::-1])
+    stack = np.stack([a, a[::-1]])
+    segconsist.overlap_frames(stack, stack[::-1].copy(), threads=_core.MAX_THREADS)
+    assert _threads_alive() - before < 8, (before, _threads_alive())
 
 
 @pytest.mark.slow
