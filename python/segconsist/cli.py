@@ -207,6 +207,14 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
     commands.required = True
 
+    _add_compare_parser(commands)
+    _add_demo_parser(commands)
+    _davis_command.add_parser(commands)
+    return parser
+
+
+def _add_compare_parser(commands) -> None:
+    """The ``compare`` subcommand: its arguments, group by group."""
     compare = commands.add_parser(
         "compare",
         help="compare two segmentations on disk and write the report",
@@ -224,7 +232,16 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="output folder (created; resumed if it holds this comparison)",
     )
+    _add_label_options(compare)
+    _add_object_options(compare)
+    _add_reading_options(compare)
+    _add_analysis_options(compare)
+    _add_truth_options(compare)
+    _add_running_options(compare)
 
+
+def _add_label_options(compare: argparse.ArgumentParser) -> None:
+    """The compare flags of labels: what in A and B is an object, a segment, ignored."""
     labels = compare.add_argument_group("labels")
     labels.add_argument(
         "--ignore-a",
@@ -276,6 +293,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="fail when a frame is in A or B only, instead of skipping it",
     )
 
+
+def _add_object_options(compare: argparse.ArgumentParser) -> None:
+    """The compare flags of objects from foreground masks: components, linking."""
     objects = compare.add_argument_group("objects from foreground masks")
     objects.add_argument(
         "--components",
@@ -328,6 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="linking: least share of the smaller of the two that overlaps (default 0)",
     )
 
+
+def _add_reading_options(compare: argparse.ArgumentParser) -> None:
+    """The compare flags of reading: formats, patterns, offsets, frames, decoders."""
     formats = compare.add_argument_group("reading")
     formats.add_argument(
         "--format-a", choices=FORMATS, help="format of A (default: told from the path)"
@@ -362,6 +385,9 @@ def build_parser() -> argparse.ArgumentParser:
         "overlap (default: the later in the file)",
     )
 
+
+def _add_analysis_options(compare: argparse.ArgumentParser) -> None:
+    """The compare flags of analysis: thresholds, stretches, crops, figures."""
     analysis = compare.add_argument_group("analysis")
     analysis.add_argument(
         "--threshold",
@@ -412,6 +438,10 @@ def build_parser() -> argparse.ArgumentParser:
         "name like the label frames): the report's crops are drawn over them (a frame "
         "without one is drawn on grey)",
     )
+
+
+def _add_truth_options(compare: argparse.ArgumentParser) -> None:
+    """The compare flags of calibration against ground truth."""
     truth = compare.add_argument_group(
         "calibration against ground truth",
         "Score the flag (a step not in a good stretch) against failures seen in ground truth: "
@@ -453,6 +483,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="X",
         help="a step fails when its truth IoU is below X (default 0.5)",
     )
+
+
+def _add_running_options(compare: argparse.ArgumentParser) -> None:
+    """The compare flags of how to run: chunks, threads, resuming, scaling out."""
     compare.add_argument(
         "--chunk-frames", type=_positive_int, default=CHUNK_FRAMES, help=argparse.SUPPRESS
     )
@@ -477,6 +511,9 @@ def build_parser() -> argparse.ArgumentParser:
         "single-threaded worker processes (default: one per core)",
     )
 
+
+def _add_demo_parser(commands) -> None:
+    """The ``demo`` subcommand."""
     demo = commands.add_parser(
         "demo",
         help="run the comparison on the bundled CDnet highway sequence",
@@ -514,8 +551,6 @@ def build_parser() -> argparse.ArgumentParser:
         "finds their failures",
     )
     _add_run_options(demo)
-    _davis_command.add_parser(commands)
-    return parser
 
 
 #: The keywords of compare() that the compare command takes as flags of the same name (the
