@@ -21,7 +21,6 @@ tifffile = pytest.importorskip("tifffile")
 import segconsist  # noqa: E402
 from jobdata import FAST, outputs_equal, traffic, write_folder, write_source  # noqa: E402
 from segconsist import io  # noqa: E402
-from segconsist._frames import decoding as _decoding  # noqa: E402
 from segconsist._job import scoring as _scoring  # noqa: E402
 from segconsist.cli import main  # noqa: E402
 
@@ -95,13 +94,13 @@ def test_the_rust_chunk_reader_is_used_and_counts_once_per_chunk(
     a, b = traffic(n_frames=10)
     a_path, b_path = (write_source(tmp_path / s, x, "png16") for s, x in (("a", a), ("b", b)))
     calls = []
-    count_items = _decoding.count_items
+    count_items = _scoring.count_items
 
     def counted(items_a, items_b, **kwargs):
         calls.append(len(items_a))
         return count_items(items_a, items_b, **kwargs)
 
-    monkeypatch.setattr(_decoding, "count_items", counted)
+    monkeypatch.setattr(_scoring, "count_items", counted)
     segconsist.compare(a_path, b_path, progress=False, chunk_frames=4)
     assert calls == [4, 4, 2]
     calls.clear()
