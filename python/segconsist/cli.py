@@ -4,7 +4,7 @@
 :func:`segconsist.compare` (the job, in :mod:`segconsist.harness`), prints the summary and maps
 exceptions to the exit status documented in ``--help``. ``segconsist demo`` calls the same
 function on the bundled CDnet highway sequence. ``segconsist davis`` is the DAVIS 2017
-evaluation of :mod:`segconsist.compat.davis` (its parser and runner are in ``_davis_command``).
+evaluation of :mod:`segconsist.compat.davis` (its parser and runner are in ``_job.davis_command``).
 """
 
 from __future__ import annotations
@@ -22,11 +22,13 @@ from typing import Any
 
 import numpy as np
 
-from . import _davis_command
-from ._errors import ComparisonError, FrameReadError
-from ._journal import CHUNK_FRAMES
-from ._settings import DECODERS, DRAW_ORDERS, FORMATS, Settings
+from ._core import __version__
+from ._job import davis_command as _davis_command
+from ._job.settings import CHUNK_FRAMES, DECODERS, DRAW_ORDERS, FORMATS, Settings
+from ._shared.errors import ComparisonError, FrameReadError
+from .analysis import MIN_FRAMES, THRESHOLD
 from .harness import Comparison, Interrupted, compare, say
+from .objects import LINK_MIN_IOU
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -195,7 +197,6 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``segconsist`` command."""
-    from ._core import __version__
 
     parser = argparse.ArgumentParser(
         prog="segconsist",
@@ -206,6 +207,14 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
     commands.required = True
 
+    _add_compare_parser(commands)
+    _add_demo_parser(commands)
+    _davis_command.add_parser(commands)
+    return parser
+
+
+def _add_compare_parser(commands) -> None:
+    """The ``compare`` subcommand: its arguments, group by group."""
     compare = commands.add_parser(
         "compare",
         help="compare two segmentations on disk and write the report",
@@ -223,7 +232,16 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="output folder (created; resumed if it holds this comparison)",
     )
+    _add_label_options(compare)
+    _add_object_options(compare)
+    _add_reading_options(compare)
+    _add_analysis_options(compare)
+    _add_truth_options(compare)
+    _add_running_options(compare)
 
+
+def _add_label_options(compare: argparse.ArgumentParser) -> None:
+    """The compare flags of labels: what in A and B is an object, a segment, ignored."""
     labels = compare.add_argument_group("labels")
     labels.add_argument(
         "--ignore-a",
@@ -275,6 +293,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="fail when a frame is in A or B only, instead of skipping it",
     )
 
+
+def _add_object_options(compare: argparse.ArgumentParser) -> None:
+    """The compare flags of objects from foreground masks: components, linking."""
     objects = compare.add_argument_group("objects from foreground masks")
     objects.add_argument(
         "--components",
@@ -314,9 +335,10 @@ def build_parser() -> argparse.ArgumentParser:
     objects.add_argument(
         "--link-min-iou",
         type=_fraction,
-        default=0.1,
+        default=LINK_MIN_IOU,
         metavar="X",
-        help="linking: least IoU of a component with the previous object (default 0.1)",
+        help="linking: least IoU of a component with the previous object "
+        f"(default {LINK_MIN_IOU:g})",
     )
     objects.add_argument(
         "--link-min-overlap",
@@ -326,6 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="linking: least share of the smaller of the two that overlaps (default 0)",
     )
 
+
+def _add_reading_options(compare: argparse.ArgumentParser) -> None:
+    """The compare flags of reading: formats, patterns, offsets, frames, decoders."""
     formats = compare.add_argument_group("reading")
     formats.add_argument(
         "--format-a", choices=FORMATS, help="format of A (default: told from the path)"
@@ -360,18 +385,21 @@ def build_parser() -> argparse.ArgumentParser:
         "overlap (default: the later in the file)",
     )
 
+
+def _add_analysis_options(compare: argparse.ArgumentParser) -> None:
+    """The compare flags of analysis: thresholds, stretches, crops, figures."""
     analysis = compare.add_argument_group("analysis")
     analysis.add_argument(
         "--threshold",
         type=_fraction,
-        default=0.33,
+        default=THRESHOLD,
         metavar="X",
-        help="consistency a frame must exceed to be good (default 0.33)",
+        help=f"consistency a frame must exceed to be good (default {THRESHOLD:g})",
     )
     analysis.add_argument(
         "--min-frames",
         type=_positive_int,
-        default=5,
+        default=MIN_FRAMES,
         metavar="N",
         help="shortest run of good frames that counts as a good stretch (default 5)",
     )
@@ -410,6 +438,10 @@ def build_parser() -> argparse.ArgumentParser:
         "name like the label frames): the report's crops are drawn over them (a frame "
         "without one is drawn on grey)",
     )
+
+
+def _add_truth_options(compare: argparse.ArgumentParser) -> None:
+    """The compare flags of calibration against ground truth."""
     truth = compare.add_argument_group(
         "calibration against ground truth",
         "Score the flag (a step not in a good stretch) against failures seen in ground truth: "
@@ -451,6 +483,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="X",
         help="a step fails when its truth IoU is below X (default 0.5)",
     )
+
+
+def _add_running_options(compare: argparse.ArgumentParser) -> None:
+    """The compare flags of how to run: chunks, threads, resuming, scaling out."""
     compare.add_argument(
         "--chunk-frames", type=_positive_int, default=CHUNK_FRAMES, help=argparse.SUPPRESS
     )
@@ -475,6 +511,9 @@ def build_parser() -> argparse.ArgumentParser:
         "single-threaded worker processes (default: one per core)",
     )
 
+
+def _add_demo_parser(commands) -> None:
+    """The ``demo`` subcommand."""
     demo = commands.add_parser(
         "demo",
         help="run the comparison on the bundled CDnet highway sequence",
@@ -512,8 +551,6 @@ def build_parser() -> argparse.ArgumentParser:
         "finds their failures",
     )
     _add_run_options(demo)
-    _davis_command.add_parser(commands)
-    return parser
 
 
 #: The keywords of compare() that the compare command takes as flags of the same name (the
@@ -531,7 +568,10 @@ def _run(a: str, b: str, out: Path, options: dict[str, Any], *, quiet: bool) -> 
 
 
 def _compare_command(args: argparse.Namespace, argv: Sequence[str]) -> Comparison:
-    options = {name: getattr(args, name, None) for name in _OPTIONS}
+    missing = [name for name in _OPTIONS if not hasattr(args, name)]
+    if missing:  # a Settings field without its flag is a bug here, never a silent None
+        raise RuntimeError(f"segconsist compare has no flag for {', '.join(missing)}")
+    options = {name: getattr(args, name) for name in _OPTIONS}
     options["dask"] = bool(options["dask"])
     options["command"] = shlex.join(["segconsist", *argv])
     return _run(args.a, args.b, args.out, options, quiet=args.quiet)

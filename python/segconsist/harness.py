@@ -6,7 +6,7 @@ or tracker output as MOT boxes or polygons), pairs them by frame number, counts 
 table of every pair, and runs the consistency analysis of the whole sequence (see
 ``docs/method.md``). With ``out`` it also writes the tables, figures and the report, and keeps a
 journal of finished chunks of frames so that an interrupted run resumes where it stopped
-(:mod:`segconsist._journal`); everything that spans frames is computed from all the chunks at
+(:mod:`segconsist._job.journal`); everything that spans frames is computed from all the chunks at
 the end, so a resumed run writes exactly what an uninterrupted one would. The ``segconsist
 compare`` command is this function behind argparse.
 """
@@ -23,21 +23,26 @@ from typing import Any
 
 import numpy as np
 
-from ._calibrating import calibration_of, write_calibration
-from ._errors import ComparisonError, FrameReadError
-from ._inputs import Inputs, final_key, open_inputs, table_key
-from ._journal import (
-    CHUNK_FRAMES,
+from . import report
+from ._core import __version__
+from ._job.calibrating import calibration_of, write_calibration
+from ._job.inputs import Inputs, final_key, open_inputs, table_key
+from ._job.journal import (
     OutputFolder,
     StoredTables,
     chunk_identities,
     chunks_of,
     now,
 )
-from ._scoring import score_chunks, workers
-from ._settings import Settings, check, is_path, python_call, replaced, shown
+from ._job.parameters import objects_of_a
+from ._job.scoring import score_chunks, workers
+from ._job.settings import CHUNK_FRAMES, Settings, check, is_path, python_call, replaced, shown
+from ._shared.errors import ComparisonError, FrameReadError
+from .analysis import MIN_FRAMES, THRESHOLD, consistency_from_overlaps
+from .io import read_pairs
+from .objects import LINK_MIN_IOU
 
-__all__ = ["Comparison", "ComparisonError", "Interrupted", "Settings", "compare"]
+__all__ = ["Comparison", "ComparisonError", "Interrupted", "compare"]
 
 
 class Interrupted(KeyboardInterrupt):
@@ -111,7 +116,7 @@ def _progress(total: int, initial: int, progress: Any, *, unit="frame", desc="co
 
 
 # ----------------------------------------------------------------------------------------------
-# Computing the per-frame tables: segconsist._scoring
+# Computing the per-frame tables: segconsist._job.scoring
 
 
 # ----------------------------------------------------------------------------------------------
@@ -128,11 +133,10 @@ class Analysis:
 
 
 def _analyse(settings: Settings, inputs: Inputs, tables: StoredTables) -> Analysis:
-    from .consistency import consistency_from_overlaps
 
     result = consistency_from_overlaps(
         tables.frame_overlaps,
-        background_a=settings.objects_of_a().background_label,
+        background_a=objects_of_a(settings).background_label,
         background_b=settings.background_b,
         frame_numbers=tables.numbers,
         frame_shape=inputs.shape,
@@ -163,7 +167,7 @@ class FrameReader:
     def __init__(self, settings: Settings, inputs: Inputs, tables: StoredTables):
         self.inputs = inputs
         self.threads = settings.threads
-        self.objects = settings.objects_of_a()
+        self.objects = objects_of_a(settings)
         self.tables = tables
         self.position = {int(n): k for k, n in enumerate(tables.numbers)}
         self.ignore_b = np.array(settings.ignore_b, dtype=np.int64)
@@ -171,7 +175,6 @@ class FrameReader:
 
     def __call__(self, numbers: Sequence[int]):
         """Yield (number, A's objects, B) as the table saw them: uncounted pixels blanked."""
-        from .io import read_pairs
 
         pairs = read_pairs(
             self.inputs.source_a, self.inputs.source_b, numbers, threads=self.threads
@@ -198,7 +201,6 @@ class FrameReader:
 
 
 def _run_info(settings: Settings, inputs: Inputs, created: str | None) -> dict[str, Any]:
-    from ._core import __version__
 
     numbers = inputs.numbers
     shown_a, shown_b = (shown(settings.a), shown(settings.b))
@@ -245,7 +247,6 @@ def _write_report(
     path: Path,
     created: str | None,
 ) -> list[str]:
-    from . import report
 
     say("writing tables, figures and the report", quiet=settings.quiet)
     path.mkdir(parents=True, exist_ok=True)
@@ -582,7 +583,7 @@ def compare(
     foreground_a: Sequence[int] = (),
     min_size: int = 0,
     connectivity: int = 2,
-    link_min_iou: float = 0.1,
+    link_min_iou: float = LINK_MIN_IOU,
     link_min_overlap: float = 0.0,
     mask: Any = None,
     frames: slice | tuple[int | None, ...] | None = None,
@@ -596,8 +597,8 @@ def compare(
     mot_origin: int = 0,
     mot_min_conf: float | None = None,
     draw_order: str = "file",
-    threshold: float = 0.33,
-    min_frames: int = 5,
+    threshold: float = THRESHOLD,
+    min_frames: int = MIN_FRAMES,
     speeds: Any = None,
     review_crops: int = 40,
     crops_per_stretch: int = 2,

@@ -8,7 +8,7 @@ it as the cell's value, or pass ``ax=`` to draw into a pyplot figure of your own
 References
 ----------
 .. [1] ``docs/method.md``, "Reading the curves"; the source paper (see
-   :mod:`segconsist.consistency`) draws the same curves and crops in its figures.
+   :mod:`segconsist.analysis`) draws the same curves and crops in its figures.
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ import numbers
 import textwrap
 
 import numpy as np
+
+from .analysis import MIN_FRAMES, THRESHOLD
 
 __all__ = ["plot_overlay", "plot_series"]
 
@@ -130,7 +132,7 @@ class CurveCanvas:
     MAIN = (0.07, 0.40, 0.64, 0.52)
     LOWER = (0.07, 0.12, 0.64, 0.17)
 
-    def __init__(self, consistency, *, threshold=0.33, min_frames=5):
+    def __init__(self, consistency, *, threshold=THRESHOLD, min_frames=MIN_FRAMES):
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         self.consistency = consistency
@@ -286,7 +288,14 @@ class CurveCanvas:
 
 
 def plot_series(
-    consistency, object, *, threshold=0.33, min_frames=5, weak=False, ax=None, path=None
+    consistency,
+    object,
+    *,
+    threshold=THRESHOLD,
+    min_frames=MIN_FRAMES,
+    weak=False,
+    ax=None,
+    path=None,
 ):
     """Plot max_consistency against frame number for one object (the paper's figures 3 and 10).
 

@@ -4,73 +4,39 @@ The report opens with the summary (the paper's Table 1 in total) and the review 
 critical stretches, longest first, each with its object's consistency curve and overlay crops of
 its worst frames (over the video, with ``video=``), and a slider that steps through every frame
 of the stretch, so that a person can skip the consistent majority of the sequence. Figures are
-embedded as base64 images; the page loads nothing else (see :mod:`segconsist._page`).
+embedded as base64 images; the page loads nothing else (see :mod:`segconsist._report.page`).
 
-Every file is written under a temporary name and renamed into place (:func:`atomic_path`), so
-an interruption never leaves a half-written file under its final name.
+Every file is written under a temporary name and renamed into place
+(``segconsist._shared.files``), so an interruption never leaves a half-written file under its
+final name.
 """
 
 from __future__ import annotations
 
-import contextlib
+import concurrent.futures
+import ctypes
+import io
+import multiprocessing
 import os
-from collections.abc import Iterator, Sequence
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from ._crops import TILE, StripWriter, overlay_crop
-from ._page import STATUS_SCRIPT, render_html, row_of
+from ._report.calibration_section import render_section
+from ._report.crops import TILE, StripWriter, overlay_crop
+from ._report.page import STATUS_SCRIPT, render_html, row_of  # noqa: F401  (see __all__)
+from ._shared.files import atomic_path, write_bytes_atomically
+from ._shared.threads import usable_cores
+from .plot import CurveCanvas
 
-__all__ = [
-    "atomic_path",
-    "write_bytes_atomically",
-    "write_outputs",
-    "worst_frames",
-    "overlay_crop",
-    "render_html",
-    "STATUS_SCRIPT",
-]
-
-
-# ----------------------------------------------------------------------------------------------
-# Writing files
-
-
-@contextlib.contextmanager
-def atomic_path(path: Path, *, durable: bool = True) -> Iterator[Path]:
-    """Yield a temporary name next to ``path`` (``name.tmp-<pid>``); rename it on success.
-
-    A crashed or interrupted process leaves ``path`` with either the old or the new content,
-    never a part of it. With ``durable`` the data is also flushed to disk before the rename, so
-    that this holds after a power cut too (for the journal and the tables; figures, which are
-    cheap to draw again, skip it). On an exception (Ctrl-C included) the temporary file is
-    removed.
-    """
-    path = Path(path)
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    try:
-        try:
-            yield tmp
-            if durable:
-                with open(tmp, "rb+") as handle:
-                    os.fsync(handle.fileno())
-            os.replace(tmp, path)
-        except OSError as error:
-            if error.filename is not None or error.errno is None:
-                raise
-            # a failed write (disk full) names no file: name the one being written
-            raise OSError(error.errno, error.strerror, str(path)) from error
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-
-
-def write_bytes_atomically(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through :func:`atomic_path`."""
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
+# What a user calls; the page's parts (render_html, STATUS_SCRIPT) stay importable from here
+# for the tests but belong to segconsist._report.
+__all__ = ["write_outputs", "worst_frames", "overlay_crop", "render_section"]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -83,6 +49,15 @@ def worst_frames(frames: np.ndarray, values: np.ndarray, count: int) -> list[int
     Lowest value first; among equal values the frame nearest the middle of the stretch. Frames
     are taken at least ``len // (count + 1)`` apart while that is possible, so that a stretch
     of zeros gives frames from its whole length rather than a run of neighbours.
+
+    Parameters
+    ----------
+    frames : ndarray of int
+        The frame numbers of the stretch, ascending.
+    values : ndarray of float
+        The consistency of each of those frames.
+    count : int
+        How many frames to choose.
 
     Returns
     -------
@@ -369,12 +344,9 @@ def _start_worker(
     parent: int | None = None,
 ) -> None:
     global _worker_canvas
-    from .plot import CurveCanvas
 
     _worker_canvas = CurveCanvas(consistency, threshold=threshold, min_frames=min_frames)
     if not in_process:
-        import signal
-
         # Ctrl-C reaches the whole process group: the parent stops the pool; a worker that took
         # it as KeyboardInterrupt would print a traceback. A handler inherited by fork goes too.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -389,13 +361,10 @@ def _die_with_parent(parent: int | None) -> None:
     wait forever. Linux kills the worker itself (``PR_SET_PDEATHSIG``); elsewhere a thread
     watches for the worker being handed to another parent.
     """
-    import signal
 
     if parent is None:
         return
     try:
-        import ctypes
-
         libc = ctypes.CDLL(None, use_errno=True)
         watched = libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # 1: PR_SET_PDEATHSIG
     except (OSError, AttributeError):  # not Linux
@@ -404,8 +373,6 @@ def _die_with_parent(parent: int | None) -> None:
         os._exit(1)
     if watched:
         return
-    import threading
-    import time
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -425,7 +392,6 @@ def _draw_curve(job: tuple[str, int]) -> tuple[int, dict[str, float]]:
 
 def _warm_up_matplotlib() -> None:
     """Import matplotlib and load its font here, once, rather than in every forked worker."""
-    import io
 
     from matplotlib.figure import Figure
 
@@ -445,9 +411,6 @@ class _CurvePainter:
     def __init__(
         self, consistency: Any, *, threshold: float, min_frames: int, workers: int, jobs: int
     ):
-        import multiprocessing
-
-        from .overlap import usable_cores
 
         self.pool = None
         self.pending: dict[Any, Any] = {}
@@ -457,8 +420,6 @@ class _CurvePainter:
         workers = min(workers, usable_cores(), jobs)
         use_pool = workers > 1 and jobs >= POOL_MIN_CURVES
         if use_pool and "fork" in multiprocessing.get_all_start_methods():
-            import concurrent.futures
-
             _warm_up_matplotlib()
             # fork: the workers start at once, with the modules already imported
             self.pool = concurrent.futures.ProcessPoolExecutor(
@@ -496,8 +457,6 @@ class _CurvePainter:
             return
         try:
             if exc_info[0] is None:
-                import concurrent.futures
-
                 for future in concurrent.futures.as_completed(list(self.pending)):
                     self._collect(future)
         finally:

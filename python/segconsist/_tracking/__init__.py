@@ -6,6 +6,6 @@ one kernel call over the frame pair, then a matching of objects within the frame
 holds those two steps (:mod:`.frames`, :mod:`.assignment`) and the measures built on them;
 :mod:`segconsist.compat` wraps them in the signatures of the reference implementations.
 
-May import: the public kernel API (tables), the frame readers (io and the decoders), the
-shared helpers. Nothing here imports compat, the job, the report or the command line.
+May import: everything below :mod:`segconsist.compat` (the public tables, analysis, io and
+objects, ``_shared``, ``_frames``); never compat itself, the job, the report or the command line.
 """

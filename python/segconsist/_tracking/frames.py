@@ -16,9 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._decoding import count_files
+from .._frames.decoding import count_files
+from .._shared.threads import resolve_threads
 from ..io import read_frames
-from ..overlap import FrameOverlaps, overlap_frames, resolve_threads
+from ..tables import FrameOverlaps, overlap_frames
 
 __all__ = [
     "FrameObjects",

@@ -77,7 +77,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from .. import overlap_frames as _overlap_frames
-from ..overlap import resolve_threads
+from .._shared.threads import resolve_threads
 from ._davis_boundary import (
     BOUND_TH,
     boundary_counts,
@@ -106,10 +106,16 @@ MAX_PROPOSALS = 20
 SequenceJ = namedtuple("SequenceJ", ["J", "frame_ids", "M", "R", "D", "M_per_object"])
 SequenceJ.__doc__ = """Region similarity of one sequence.
 
-J : ndarray of float64, shape (n_objects, n_frames) -- J per object per scored frame
-frame_ids : list of str -- the scored frames' ids (file stems)
-M, R, D : ndarray of float64, shape (n_objects,) -- mean, recall and decay per object
-M_per_object : dict -- ``"<sequence>_<k>"`` to M, as in DAVIS's ``metrics_res['J']``
+Attributes
+----------
+J : ndarray of float64, shape (n_objects, n_frames)
+    J per object per scored frame.
+frame_ids : list of str
+    The scored frames' ids (file stems).
+M, R, D : ndarray of float64, shape (n_objects,)
+    Mean, recall and decay per object.
+M_per_object : dict
+    ``"<sequence>_<k>"`` to M, as in DAVIS's ``metrics_res['J']``.
 """
 
 
