@@ -29,11 +29,21 @@ class Sequence:
 
 def _blob(shape, centre, radii, rng) -> np.ndarray:
     """An ellipse, or a rectangle one time in three, as a boolean mask."""
-    yy, xx = np.ogrid[: shape[0], : shape[1]]
     (cy, cx), (ry, rx) = centre, radii
-    if rng.random() < 1 / 3:
-        return (np.abs(yy - cy) <= ry) & (np.abs(xx - cx) <= rx)
-    return ((yy - cy) / max(ry, 1)) ** 2 + ((xx - cx) / max(rx, 1)) ** 2 <= 1
+    mask = np.zeros(shape, bool)
+    rectangle = rng.random() < 1 / 3
+    # Only the bounding box is computed: KITTI-sized frames are mostly far from any object.
+    y0, y1 = max(0, int(np.floor(cy - ry))), min(shape[0], int(np.ceil(cy + ry)) + 1)
+    x0, x1 = max(0, int(np.floor(cx - rx))), min(shape[1], int(np.ceil(cx + rx)) + 1)
+    if y0 >= y1 or x0 >= x1:
+        return mask
+    yy, xx = np.ogrid[y0:y1, x0:x1]
+    if rectangle:
+        inside = (np.abs(yy - cy) <= ry) & (np.abs(xx - cx) <= rx)
+    else:
+        inside = ((yy - cy) / max(ry, 1)) ** 2 + ((xx - cx) / max(rx, 1)) ** 2 <= 1
+    mask[y0:y1, x0:x1] = inside
+    return mask
 
 
 def _tracks(rng, n_frames, shape, n_objects):
@@ -97,7 +107,8 @@ def make_sequence(
             if t not in empty_gt:
                 gt[t][region] = IGNORE
             if rng.random() < 0.5:  # a false positive mostly inside the ignore region
-                fp = region & (rng.random(shape) < 0.9)
+                fp = region.copy()
+                fp[region] = rng.random(int(region.sum())) < 0.9
                 tracker[t][fp & (tracker[t] == 0)] = int(rng.integers(1, 3)) * 1000 + 900
         if rng.random() < 0.5:  # a false positive anywhere
             fp = _blob(shape, rng.uniform([0, 0], shape), rng.uniform(2, 6, 2), rng)

@@ -155,6 +155,19 @@ def test_single_sequence_from_txt_pngs_and_arrays(tmp_path):
         assert_sequence_equal(res, theirs["0000"], f"{type(gt)} {type(tracker)}")
 
 
+def test_txt_equals_arrays_for_large_masks(tmp_path):
+    # Masks of thousands of pixels (pycocotools' own area() overflows past 255 on numpy 2).
+    sequence = ms.make_sequence(21, n_frames=5, shape=(120, 160), n_objects=4)
+    gt_txt, tracker_txt = tmp_path / "gt.txt", tmp_path / "tracker.txt"
+    ms.write_txt(gt_txt, sequence.gt, is_gt=True)
+    ms.write_txt(tracker_txt, sequence.tracker, is_gt=False)
+    assert np.bincount(sequence.gt[sequence.gt > 0]).max() > 300
+    from_txt = evaluate_mots(gt_txt, tracker_txt, num_frames=5)
+    from_arrays = evaluate_mots(sequence.gt, sequence.tracker)
+    for cls in from_arrays:
+        assert_fields_equal(from_txt[cls], from_arrays[cls], f"txt vs arrays {cls}")
+
+
 def test_crowded_frames_and_ties(tmp_path):
     # Many large objects: rows and columns with three and more pairs (the dense sim_iou),
     # HOTA frames that need the assignment, and the split rectangles' exact 0.5 ties.

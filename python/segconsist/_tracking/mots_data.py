@@ -16,6 +16,7 @@ through the same kernel; its overlapping masks and repeated ids are errors, as i
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 
@@ -204,18 +205,26 @@ def _label_masks(
 
 def _text_masks(text: TextMasks, num_frames: int, *, is_gt: bool) -> tuple[Masks, np.ndarray]:
     """Masks of a text side in line order (labels as :func:`_paint` gives them), and the
-    line of each."""
-    from pycocotools import mask as mask_utils
-
+    line of each. Their areas are filled in from the kernel's tables (:func:`_with_areas`)."""
     keep = ~(text.cls == IGNORE_CLASS) if is_gt else np.ones(len(text.cls), bool)
     lines = np.argsort(text.frame, kind="stable")
     lines = lines[keep[lines]]
     frame = text.frame[lines]
     offsets = _offsets(frame, num_frames)
     label = np.arange(len(lines), dtype=np.int64) - np.repeat(offsets[:-1], np.diff(offsets)) + 1
-    rles = [_rle(text, k) for k in lines.tolist()]
-    area = np.asarray(mask_utils.area(rles), np.int64) if rles else np.zeros(0, np.int64)
+    area = np.zeros(len(lines), np.int64)
     return Masks(frame, text.ident[lines], text.cls[lines], area, label, offsets), lines
+
+
+def _with_areas(masks: Masks, objects: FrameObjects) -> Masks:
+    """The masks with their areas as counted; an empty mask is in no table and keeps 0."""
+    stride = np.int64(1) << np.int64(33)
+    keys = objects.frame * stride + objects.label.astype(np.int64)
+    wanted = masks.frame * stride + masks.label
+    where = np.searchsorted(keys, wanted).clip(max=max(len(keys) - 1, 0))
+    found = (keys[where] == wanted) if len(keys) else np.zeros(len(wanted), bool)
+    area = np.where(found, objects.area[where] if len(keys) else 0, 0).astype(np.int64)
+    return dataclasses.replace(masks, area=area)
 
 
 def _rle(text: TextMasks, k: int) -> dict:
@@ -404,7 +413,9 @@ def sequence_tables(
     tables = _tables(gt_side, tracker_side, masks, text_lines, num_frames, shape, threads)
     ignore_labels = np.array([_PAINTED_IGNORE], np.int64)
     for side, is_gt, name in ((gt_side, True, "reference"), (tracker_side, False, "result")):
-        if side.text is None:
+        if side.text is not None:
+            masks[is_gt] = _with_areas(masks[is_gt], objects_of(tables, name))
+        else:
             masks[is_gt], ignored = _label_masks(objects_of(tables, name), num_frames, is_gt=is_gt)
             if is_gt:
                 ignore_labels = ignored
