@@ -297,6 +297,7 @@ class _Side:
     stack: np.ndarray | None = None
     paths: list | None = None
     text: TextMasks | None = None
+    text_path: str | None = None
 
     def frame_count(self) -> int | None:
         if self.stack is not None:
@@ -305,10 +306,10 @@ class _Side:
             return len(self.paths)
         return None
 
-    def shape(self):
+    def shape(self, *, open_files: bool):
         if self.stack is not None:
             return self.stack.shape[1:]
-        if self.paths is not None and self.paths:
+        if self.paths is not None and self.paths and open_files:
             from PIL import Image  # the header only
 
             with Image.open(self.paths[0]) as image:
@@ -336,7 +337,7 @@ def _side(source, what: str) -> _Side:
             return _Side(what, paths=[os.path.join(path, n) for n in names])
         if not os.path.isfile(path):
             raise FileNotFoundError(f"{what} {path} is neither a folder nor a file")
-        return _Side(what, text=path)  # parsed once the frame numbering is known
+        return _Side(what, text_path=path)  # parsed once the frame numbering is known
     if isinstance(source, (list, tuple)) and all(isinstance(p, (str, os.PathLike)) for p in source):
         return _Side(what, paths=list(source))
     stack = np.asarray(source)
@@ -391,15 +392,18 @@ def sequence_tables(
                 f"{side.what} {side.where()} has {count} frames but the sequence has {num_frames}"
             )
     for k, side in enumerate(sides):
-        if side.text is not None:
+        if side.text_path is not None:
             text = read_text(
-                side.text, first_frame=first_frame, num_frames=num_frames, what=side.what
+                side.text_path, first_frame=first_frame, num_frames=num_frames, what=side.what
             )
             sides[k] = _Side(side.what, text=text)
     if num_frames is None:
         num_frames = 1 + max(int(side.text.frame.max(initial=-1)) for side in sides)
     gt_side, tracker_side = sides
-    shapes = [side.shape() for side in sides]
+    # Files are opened for their size only when a txt side is painted to match them; between
+    # two label sides the kernel checks the sizes itself.
+    any_text = any(side.text is not None for side in sides)
+    shapes = [side.shape(open_files=any_text) for side in sides]
     known = [shape for shape in shapes if shape is not None]
     shape = tuple(known[0]) if known else (1, 1)
     if any(tuple(s) != shape for s in known):
