@@ -278,3 +278,32 @@ def test_missing_tracker_file_names_it(tmp_path):
     with pytest.raises(FileNotFoundError, match="tracker trk, sequence 0000"):
         evaluate_mots_benchmark(gt_root, trackers_root, write_files=False)
     shutil.rmtree(trackers_root)
+
+
+def test_command_writes_trackevals_files(tmp_path, capsys):
+    from segconsist.cli import main
+
+    sequences = make_sequences("MOTSChallenge", [31, 32])
+    gt_root, trackers_root = ms.write_benchmark(tmp_path, sequences, benchmark="MOTSChallenge")
+    run_trackeval(gt_root, trackers_root, "MOTSChallenge", tmp_path / "te_out")
+    status = main(
+        [
+            "mots",
+            "--benchmark",
+            "MOTSChallenge",
+            "--gt",
+            str(gt_root),
+            "--trackers",
+            str(trackers_root),
+            "--out",
+            str(tmp_path / "ours"),
+        ]
+    )
+    assert status == 0
+    assert "pedestrian" in capsys.readouterr().out
+    for name in ("pedestrian_summary.txt", "pedestrian_detailed.csv"):
+        ours, theirs = tmp_path / "ours" / "trk" / name, tmp_path / "te_out" / "trk" / name
+        assert ours.read_bytes() == theirs.read_bytes(), name
+    status = main(["mots", "--gt", str(tmp_path / "nowhere"), "--trackers", str(trackers_root)])
+    assert status == 1
+    assert "no sequence map" in capsys.readouterr().err
