@@ -57,12 +57,21 @@ def timed(fn):
 
 def make(root: Path, n_seq: int, n_frames: int, n_objects: int):
     sequences = {
+        # KITTI-like scenes: cars and pedestrians of tens to ~150 pixels moving a few pixels
+        # a frame, most tracks lasting a good part of the sequence; no split-rectangle ties.
         ms.kitti_seq_name(k): ms.make_sequence(
-            1000 + k, n_frames=n_frames, shape=SHAPE, n_objects=n_objects, n_ignore=2
+            1000 + k,
+            n_frames=n_frames,
+            shape=SHAPE,
+            n_objects=n_objects,
+            n_ignore=2,
+            split_object=False,
+            size=1 / 16,
+            speed=1 / 250,
         )
         for k in range(n_seq)
     }
-    marker = root / f"made-{n_seq}-{n_frames}-{n_objects}"
+    marker = root / f"made-v2-{n_seq}-{n_frames}-{n_objects}"
     if not marker.exists():
         ms.write_benchmark(root / "txt", sequences, benchmark="KITTI-MOTS", formats=("txt",))
         ms.write_benchmark(root / "png", sequences, benchmark="KITTI-MOTS", formats=("png",))

@@ -46,15 +46,15 @@ def _blob(shape, centre, radii, rng) -> np.ndarray:
     return mask
 
 
-def _tracks(rng, n_frames, shape, n_objects):
+def _tracks(rng, n_frames, shape, n_objects, size, speed):
     """Objects moving on straight lines: (class, start, stop, centre(t), radii) each."""
     tracks = []
     for _ in range(n_objects):
         start = int(rng.integers(0, max(1, n_frames - 2)))
         stop = int(rng.integers(start + 1, n_frames + 1))
         origin = rng.uniform([0, 0], shape)
-        velocity = rng.normal(0, max(shape) / 30, 2)
-        radii = rng.uniform(2, max(shape) / 7, 2)
+        velocity = rng.normal(0, max(shape) * speed, 2)
+        radii = rng.uniform(2, max(2.5, max(shape) * size), 2)
         tracks.append((int(rng.integers(1, 3)), start, stop, origin, velocity, radii))
     return tracks
 
@@ -67,12 +67,19 @@ def make_sequence(
     n_objects: int = 7,
     n_ignore: int = 2,
     split_object: bool = True,
+    size: float = 1 / 7,
+    speed: float = 1 / 30,
 ) -> Sequence:
-    """A ground truth and a tracker output with every case the measures must handle."""
+    """A ground truth and a tracker output with every case the measures must handle.
+
+    Objects' radii reach ``size`` and their speed (standard deviation, per frame) ``speed``
+    of the frame's longer side; ``split_object`` adds, in some frames, a ground-truth
+    rectangle that the tracker splits into two halves (exact IoU 0.5 ties).
+    """
     rng = np.random.default_rng(seed)
     gt = np.zeros((n_frames, *shape), np.uint16)
     tracker = np.zeros_like(gt)
-    tracks = _tracks(rng, n_frames, shape, n_objects)
+    tracks = _tracks(rng, n_frames, shape, n_objects, size, speed)
     # The tracker's id for each object, and the frame where it switches to a new id (or never).
     tracker_ids = rng.permutation(np.arange(1, 4 * n_objects + 1))[:n_objects]
     switch_at = np.where(rng.random(n_objects) < 0.3, rng.integers(0, n_frames, n_objects), -1)

@@ -13,7 +13,7 @@ import os
 import sys
 import time
 
-EXIT_OK, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 130
+from ._job.command_support import EXIT_OK, REPORTED, error_status, positive_int
 
 _DESCRIPTION = """\
 Evaluate video object segmentation results as the DAVIS 2017 benchmark does: region
@@ -38,16 +38,6 @@ exit status: 0 done, 1 bad input (one message naming the sequence, frame or file
 
 example:
   segconsist davis results/osvos --davis-root DAVIS/2017/trainval --set val"""
-
-
-def _threads(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be 1 or more")
-    return value
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -89,7 +79,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--threads",
-        type=_threads,
+        type=positive_int,
         metavar="N",
         help="threads for decoding and counting (default: every core)",
     )
@@ -119,19 +109,8 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.quiet,
         )
         paths = out.write_csv(args.out if args.out is not None else args.results)
-    except KeyboardInterrupt:
-        print("\nsegconsist: interrupted, nothing written", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except (FileNotFoundError, ValueError) as error:
-        print(f"segconsist: error: {error}", file=sys.stderr)
-        return EXIT_ERROR
-    except OSError as error:
-        where = f": {error.filename}" if error.filename else ""
-        print(f"segconsist: error: {error.strerror or error}{where}", file=sys.stderr)
-        return EXIT_ERROR
-    except ImportError as error:
-        print(f"segconsist: error: {error} (pip install 'segconsist[cli]')", file=sys.stderr)
-        return EXIT_ERROR
+    except REPORTED as error:
+        return error_status(error, interrupted="interrupted, nothing written")
     if not args.quiet:
         rule = "-" * 27
         print(f"{rule} Global results for {args.gt_set} {rule}")

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-EXIT_OK, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 130
+from .command_support import EXIT_OK, REPORTED, error_status, positive_int
 
 _DESCRIPTION = """\
 Evaluate multi-object tracking and segmentation as TrackEval does on KITTI-MOTS and
@@ -38,16 +38,6 @@ frame), 2 bad command line, 130 interrupted.
 
 example:
   segconsist mots --gt data/gt/kitti/kitti_mots_val --trackers data/trackers/kitti/kitti_mots_val"""
-
-
-def _threads(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be 1 or more")
-    return value
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -99,7 +89,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--threads",
-        type=_threads,
+        type=positive_int,
         metavar="N",
         help="threads for decoding and counting (default: every core)",
     )
@@ -149,16 +139,8 @@ def run(args: argparse.Namespace) -> int:
             output_folder=args.out,
             threads=args.threads,
         )
-    except KeyboardInterrupt:
-        print("\nsegconsist: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except (FileNotFoundError, ValueError, TypeError) as error:
-        print(f"segconsist: error: {error}", file=sys.stderr)
-        return EXIT_ERROR
-    except OSError as error:
-        where = f": {error.filename}" if error.filename else ""
-        print(f"segconsist: error: {error.strerror or error}{where}", file=sys.stderr)
-        return EXIT_ERROR
+    except REPORTED as error:
+        return error_status(error)
     if not args.quiet:
         _print_summary(results, args.metrics)
         n_seq = len(next(iter(results.values()))) - 1 if results else 0

@@ -54,15 +54,16 @@ def _matches(data: ClassFrames, effective: np.ndarray) -> np.ndarray:
     )
     matched = {}  # frame -> positions of its matches, for the frames solved so far
     solved = np.unique(frame[~is_forced[frame]]).tolist()
-    effective_frames = np.flatnonzero(effective)
+    # The effective frame before each frame (-1 if none): TrackEval's "previous timestep".
+    last = np.maximum.accumulate(np.where(effective, np.arange(len(effective)), -1))
+    before = np.r_[-1, last[:-1]]
     for t in solved:
-        before = effective_frames[effective_frames < t]
         previous = np.full(data.num_gt_ids, np.nan)  # the tracker id each gt had just before
-        if len(before):
-            p = int(before[-1])
+        p = int(before[t])
+        if p >= 0:
             chosen = matched.get(p)
             if chosen is None:
-                chosen = candidate[frame == p]
+                chosen = candidate[slice(*np.searchsorted(frame, [p, p + 1]))]
             previous[data.pair_gt[chosen]] = data.pair_tracker[chosen]
         span = slice(*np.searchsorted(data.pair_frame, [t, t + 1]))
         gt_ids, tracker_ids = _frame_ids(data, t)

@@ -137,15 +137,15 @@ def evaluate(data: ClassFrames) -> dict:
         .astype(float)
         .reshape(len(ALPHAS), n_gt, n_tracker)
     )
-    for field in ("AssA", "AssRe", "AssPr"):
-        res[field] = np.zeros(len(ALPHAS))
-    for a in range(len(ALPHAS)):
-        count = matches_counts[a]
-        tp = np.maximum(1, res["HOTA_TP"][a])
-        ass_a = count / np.maximum(1, gt_count + tracker_count - count)
-        res["AssA"][a] = np.sum(count * ass_a) / tp
-        res["AssRe"][a] = np.sum(count * (count / np.maximum(1, gt_count))) / tp
-        res["AssPr"][a] = np.sum(count * (count / np.maximum(1, tracker_count))) / tp
+    # All thresholds at once: each threshold's (gt, tracker) slab is summed as one contiguous
+    # block, as TrackEval's np.sum of that threshold's matrix does.
+    tp = np.maximum(1, res["HOTA_TP"])
+    ass_a = matches_counts / np.maximum(1, gt_count + tracker_count - matches_counts)
+    res["AssA"] = np.sum(matches_counts * ass_a, axis=(1, 2)) / tp
+    ass_re = matches_counts / np.maximum(1, gt_count)
+    res["AssRe"] = np.sum(matches_counts * ass_re, axis=(1, 2)) / tp
+    ass_pr = matches_counts / np.maximum(1, tracker_count)
+    res["AssPr"] = np.sum(matches_counts * ass_pr, axis=(1, 2)) / tp
     res["LocA"] = np.maximum(1e-10, loc_sum) / np.maximum(1e-10, res["HOTA_TP"])
     return _final_fields(res)
 

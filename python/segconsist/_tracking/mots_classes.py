@@ -11,6 +11,7 @@ pairs with their IoU, which are the only non-zero entries of TrackEval's similar
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -55,12 +56,12 @@ class ClassFrames:
     num_gt_dets: int
     num_tracker_dets: int
 
-    @property
+    @cached_property
     def pair_gt(self) -> np.ndarray:
         """The renumbered ground-truth id of each pair."""
         return self.gt_id[self.gt_offsets[self.pair_frame] + self.pair_row]
 
-    @property
+    @cached_property
     def pair_tracker(self) -> np.ndarray:
         """The renumbered tracker id of each pair."""
         return self.tracker_id[self.tracker_offsets[self.pair_frame] + self.pair_col]
