@@ -269,6 +269,9 @@ def test_mismatched_inputs_are_errors(tmp_path):
     bad = _lines(tmp_path, "bad.txt", ["0 1 1 10 10"])
     with pytest.raises(ValueError, match="line 1: 5 columns"):
         evaluate_mots(stack, bad)
+    corrupt = _lines(tmp_path, "corrupt.txt", ["0 1001 1 10 10 PP"])
+    with pytest.raises(ValueError, match="corrupt.txt: the RLE does not describe 100 pixels"):
+        evaluate_mots(stack, corrupt)
 
 
 def test_missing_tracker_file_names_it(tmp_path):

@@ -227,10 +227,6 @@ def _with_areas(masks: Masks, objects: FrameObjects) -> Masks:
     return dataclasses.replace(masks, area=area)
 
 
-def _rle(text: TextMasks, k: int) -> dict:
-    return {"size": [int(text.height[k]), int(text.width[k])], "counts": text.counts[k]}
-
-
 def _check_unique(masks: Masks, what: str, where: str, first_frame: int) -> None:
     """TrackEval's rule: an id appears at most once in a frame (ignore regions aside)."""
     if len(masks) < 2:
@@ -246,38 +242,64 @@ def _check_unique(masks: Masks, what: str, where: str, first_frame: int) -> None
         )
 
 
+def _rle_pixels(counts: bytes, n_pixels: int, where: str) -> np.ndarray:
+    """The column-major pixel indices of a mask in pycocotools' compressed RLE string.
+
+    The string holds run lengths (background first, alternating), each in 5-bit groups
+    offset by 48 with a continuation bit, a sign bit in the last group, and from the third
+    run on as the difference to the run two before.
+    """
+    runs, value, shift = [], 0, 0
+    for char in counts:
+        c = char - 48
+        value |= (c & 0x1F) << shift
+        shift += 5
+        if c & 0x20:
+            continue
+        if c & 0x10:
+            value -= 1 << shift
+        if len(runs) > 2:
+            value += runs[-2]
+        runs.append(value)
+        value, shift = 0, 0
+    lengths = np.asarray(runs, np.int64)
+    if (lengths < 0).any() or lengths.sum() != n_pixels:
+        raise MotsInputError(f"{where}: the RLE does not describe {n_pixels} pixels")
+    ends = np.cumsum(lengths)
+    starts = ends - lengths
+    starts, lengths = starts[1::2], lengths[1::2]  # the runs of the mask, not background
+    total = int(lengths.sum())
+    # Each run's pixels: its start plus 0, 1, ..., length - 1, for all runs at once.
+    offsets = np.arange(total) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    return np.repeat(starts, lengths) + offsets
+
+
 def _paint(
     text: TextMasks, masks: Masks, lines: np.ndarray, frames: range, shape, *, is_gt: bool
 ) -> np.ndarray:
     """Label maps of some frames of a text file; overlapping masks are an error."""
-    from pycocotools import mask as mask_utils
-
-    stack = np.zeros((len(frames), *shape), np.uint32)
+    n_pixels = int(np.prod(shape))
+    # Painted column by column (RLE order): (W, H) arrays, transposed at the end.
+    columns = np.zeros((len(frames), shape[1], shape[0]), np.uint32)
     regions = np.flatnonzero(text.cls == IGNORE_CLASS) if is_gt else np.zeros(0, np.intp)
+    what = "ground truth" if is_gt else "tracker"
     for i, t in enumerate(frames):
-        painted = stack[i]
-        region = regions[text.frame[regions] == t]
-        if len(region):  # several ignore masks are merged into one region first
-            for k in region.tolist():
-                _check_size(text, k, shape)
-            merged = mask_utils.merge([_rle(text, k) for k in region.tolist()], intersect=False)
-            painted[mask_utils.decode(merged).astype(bool)] = _PAINTED_IGNORE
-        frame_lines = lines[masks.offsets[t] : masks.offsets[t + 1]].tolist()
-        if not frame_lines:
-            continue
-        for k in frame_lines:
+        flat = columns[i].reshape(-1)
+        for k in regions[text.frame[regions] == t].tolist():
+            # The ignore masks are merged into one region first: they may overlap each other.
             _check_size(text, k, shape)
-        decoded = mask_utils.decode([_rle(text, k) for k in frame_lines]).astype(bool)
-        covered = decoded.sum(axis=2, dtype=np.int32) + (painted != 0)
-        if (covered > 1).any():
-            raise MotsInputError(
-                f"{'ground truth' if is_gt else 'tracker'} {text.path} has overlapping masks "
-                f"at time {t} (counted from the first frame): TrackEval refuses masks that "
-                "share pixels"
-            )
-        labels = np.arange(1, decoded.shape[2] + 1, dtype=np.uint32)
-        painted += (decoded * labels).sum(axis=2, dtype=np.uint32)
-    return stack
+            flat[_rle_pixels(text.counts[k], n_pixels, text.path)] = _PAINTED_IGNORE
+        frame_lines = lines[masks.offsets[t] : masks.offsets[t + 1]].tolist()
+        for label, k in enumerate(frame_lines, 1):
+            _check_size(text, k, shape)
+            pixels = _rle_pixels(text.counts[k], n_pixels, text.path)
+            if flat[pixels].any():
+                raise MotsInputError(
+                    f"{what} {text.path} has overlapping masks at time {t} (counted from the "
+                    "first frame): TrackEval refuses masks that share pixels"
+                )
+            flat[pixels] = label
+    return np.ascontiguousarray(columns.transpose(0, 2, 1))
 
 
 def _check_size(text: TextMasks, k: int, shape) -> None:
