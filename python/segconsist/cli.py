@@ -24,6 +24,7 @@ import numpy as np
 
 from ._core import __version__
 from ._job import davis_command as _davis_command
+from ._job import mots_command
 from ._job.settings import CHUNK_FRAMES, DECODERS, DRAW_ORDERS, FORMATS, Settings
 from ._shared.errors import ComparisonError, FrameReadError
 from .analysis import MIN_FRAMES, THRESHOLD
@@ -210,6 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_compare_parser(commands)
     _add_demo_parser(commands)
     _davis_command.add_parser(commands)
+    mots_command.add_parser(commands)
     return parser
 
 
@@ -763,6 +765,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exit_.code or 0)
     if args.command == "davis":  # handles its own errors and interruption
         return _davis_command.run(args)
+    if args.command == "mots":  # handles its own errors and interruption
+        return mots_command.run(args)
     previous_handler = None
     if threading.current_thread() is threading.main_thread():
         previous_handler = signal.signal(signal.SIGTERM, _on_sigterm)
