@@ -558,7 +558,8 @@ def test_the_command_line_flags(tmp_path, capsys):
     assert cli.main(compare_args(out, "--failure-below", "0.4")) == 0
     printed = capsys.readouterr().out
     hand = by_hand(with_b=False, failure_below=0.4)
-    assert f"calibration against ground truth: {hand!r}" in printed
+    assert f"calibration against ground truth: {hand}" in printed  # str: a readable summary
+    assert "<Calibration" not in printed
     summary = pd.read_csv(out / "calibration_summary.csv")
     np.testing.assert_allclose(summary["average_precision"], hand.summary["average_precision"])
     steps = pd.read_csv(out / "calibration_steps.csv")

@@ -195,7 +195,6 @@ def test_render_html_takes_extra_sections(tmp_path):
         analysis=analysis,
         info={"title": "t"},
         figures={},
-        crops={},
         folder=out,
         threshold=0.33,
         min_frames=5,

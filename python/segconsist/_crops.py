@@ -1,10 +1,13 @@
 """The report's crops, drawn with numpy and Pillow: one object of A against B's segments.
 
 Colours as in :func:`segconsist.plot.plot_overlay`: A_i green, its best segment red, their
-intersection blue, over the video frame when there is one (else grey). The outlines of A_i and
-of the best segment are drawn over the fills, so a segment that lies inside the object still
-shows red. Every crop carries its legend in a band at the bottom; the frame-by-frame strips of
-the review (:class:`StripWriter`) are tiles of one JPEG image, shown a tile at a time.
+intersection blue, over the video frame when there is one (else grey); the other segments in
+shades of purple and a background-like one in ochre, so that no two meanings share a hue
+(:data:`SWATCHES`). The outlines of A_i and of the best segment are drawn over the fills, so a
+segment that lies inside the object still shows red. The video is scaled smoothly to the crop's
+size and the labels by nearest neighbour, so that fills and outlines stay exact at the crop's
+pixel size. The frame-by-frame strips of the review (:class:`StripWriter`) are tiles of one
+JPEG image, shown a tile at a time.
 """
 
 from __future__ import annotations
@@ -17,7 +20,17 @@ import numpy as np
 
 from .plot import ALPHA, BLUE, GREEN, RED, best_segment, blend
 
-__all__ = ["overlay_crop", "StripWriter", "TILE"]
+__all__ = [
+    "overlay_crop",
+    "StripWriter",
+    "TILE",
+    "SWATCHES",
+    "OBJECT",
+    "BEST",
+    "INTERSECTION",
+    "OTHER",
+    "BACKGROUND_SEGMENT",
+]
 
 #: The size (width, height) of one tile of a review strip, in pixels.
 TILE = (192, 144)
@@ -28,6 +41,32 @@ _OUTLINE_GREEN = np.array([0.0, 0.95, 0.0])
 _OUTLINE_RED = np.array([1.0, 0.1, 0.1])
 #: A segment this many times the object's area is drawn as the background-like one.
 BACKGROUND_LIKE = 5
+#: The other segments of a "segments" crop: shades of one hue (purple), none of the others'.
+OTHER_SEGMENTS = np.array(
+    [
+        [0.58, 0.40, 0.74],
+        [0.85, 0.45, 0.85],
+        [0.42, 0.22, 0.58],
+        [0.76, 0.62, 0.92],
+        [0.66, 0.20, 0.56],
+        [0.95, 0.70, 0.95],
+    ]
+)
+
+#: What each colour of a crop means, as the legends say it.
+OBJECT = "object (A)"
+BEST = "best segment (B)"
+INTERSECTION = "intersection"
+OTHER = "other segments (a shade of purple each)"
+BACKGROUND_SEGMENT = "large, background-like segment"
+#: The colour of each meaning: no two share a hue.
+SWATCHES = {
+    OBJECT: GREEN,
+    BEST: RED,
+    INTERSECTION: BLUE,
+    OTHER: OTHER_SEGMENTS[0],
+    BACKGROUND_SEGMENT: LARGEST,
+}
 _VIDEO_ALPHA = 0.45  # the fills over a video frame: the vehicle must show through
 
 
@@ -43,16 +82,25 @@ def _edge(mask: np.ndarray) -> np.ndarray:
     return mask & ~inner
 
 
-def _enlarge(values: np.ndarray, scale: int) -> np.ndarray:
-    return np.repeat(np.repeat(values, scale, axis=0), scale, axis=1) if scale > 1 else values
+def _nearest(values: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``values`` (H, W) at ``size`` (width, height) by nearest neighbour: labels stay exact."""
+    width, height = size
+    rows = (np.arange(height) * values.shape[0]) // height
+    cols = (np.arange(width) * values.shape[1]) // width
+    return values[rows[:, None], cols[None, :]]
 
 
-def _base(video: np.ndarray | None, box: tuple[slice, slice], shape: tuple[int, int]):
-    """The crop's background in [0, 1]: the video frame, a little darkened, else grey."""
+def _base(video: np.ndarray | None, box: tuple[slice, slice], size: tuple[int, int]):
+    """The crop's background in [0, 1] at ``size``: the video frame scaled smoothly and a
+    little darkened, else grey."""
     if video is None:
-        return np.full(shape + (3,), 0.5)
-    crop = np.asarray(video[box], dtype=np.float64) / 255.0
-    return crop * 0.8 + 0.05
+        return np.full((size[1], size[0], 3), 0.5)
+    from PIL import Image
+
+    crop = np.ascontiguousarray(video[box])
+    if (crop.shape[1], crop.shape[0]) != size:
+        crop = np.asarray(Image.fromarray(crop).resize(size, Image.Resampling.BICUBIC))
+    return crop.astype(np.float64) / 255.0 * 0.8 + 0.05
 
 
 @functools.lru_cache(maxsize=1)
@@ -102,10 +150,10 @@ def _paint(
     background_b: int,
     all_segments: bool,
     video: np.ndarray | None,
-    scale: int,
+    size: tuple[int, int],
     best: Any = "find",
 ) -> tuple[np.ndarray, dict[str, Any]]:
-    """The crop ``box`` of the frame, painted and enlarged ``scale`` times (uint8 RGB).
+    """The crop ``box`` of the frame, painted at ``size`` (width, height) as uint8 RGB.
 
     ``best``: the best segment when the table already knows it (None: no segment)."""
     inside = a == obj
@@ -114,9 +162,9 @@ def _paint(
         best = None if best is None else int(best)
     else:
         segments, best_iou = np.empty(0), float("nan")
-    obj_crop = inside[box]
-    seg_crop = b[box]
-    picture = _base(video, box, obj_crop.shape)
+    obj_crop = _nearest(inside[box], size)
+    seg_crop = _nearest(b[box], size)
+    picture = _base(video, box, size)
     about: dict[str, Any] = {"best_segment": best, "iou": best_iou, "n_segments": segments.size}
     alpha = ALPHA if video is None else _VIDEO_ALPHA
     if all_segments:
@@ -127,18 +175,27 @@ def _paint(
             if max(sizes) >= BACKGROUND_LIKE * np.count_nonzero(inside):
                 largest = int(segments[int(np.argmax(sizes))])
         others = [s for s in segments if s != largest]
-        blend(picture, obj_crop, seg_crop, others, None, all_segments=True, alpha=alpha)
+        blend(
+            picture,
+            obj_crop,
+            seg_crop,
+            others,
+            None,
+            all_segments=True,
+            alpha=alpha,
+            palette=OTHER_SEGMENTS,
+        )
         if largest is not None:
             where = seg_crop == largest
             picture[where] = (1 - alpha) * picture[where] + alpha * LARGEST
         about["largest_segment"] = largest
     else:
         blend(picture, obj_crop, seg_crop, segments, best, all_segments=False, alpha=alpha)
-    picture = _enlarge((np.clip(picture, 0, 1) * 255 + 0.5).astype(np.uint8), scale)
-    # outlines over the fills, at the enlarged size
+    picture = (np.clip(picture, 0, 1) * 255 + 0.5).astype(np.uint8)
+    # outlines over the fills, one crop pixel wide
     if not all_segments and best is not None:
-        picture[_edge(_enlarge(seg_crop == best, scale))] = _u8(_OUTLINE_RED)
-    picture[_edge(_enlarge(obj_crop, scale))] = _u8(_OUTLINE_GREEN)
+        picture[_edge(seg_crop == best)] = _u8(_OUTLINE_RED)
+    picture[_edge(obj_crop)] = _u8(_OUTLINE_GREEN)
     return picture, about
 
 
@@ -155,7 +212,7 @@ def _legend_items(all_segments: bool, about: dict[str, Any]):
         items.append((_u8(LARGEST), f"segment {segment}: large, background-like"))
     others = int(about["n_segments"]) - (about.get("largest_segment") is not None)
     if others:
-        items.append(((31, 119, 180), "other segments: a colour each"))
+        items.append((_u8(OTHER_SEGMENTS[0]), "other segments: a shade each"))
     return items
 
 
@@ -179,8 +236,8 @@ def overlay_crop(
     ``all_segments``, every segment overlapping A_i in its own colour, the largest of them in
     ochre when it is at least ``BACKGROUND_LIKE`` times the object's area (in a motion
     segmentation, the stationary background), and A_i's outline green.
-    Enlarged by a whole factor (nearest neighbour) to about ``width`` pixels, with a legend
-    band below (``legend``).
+    Enlarged by a whole factor to about ``width`` pixels (the video smoothly, the labels by
+    nearest neighbour), with a legend band below (``legend``).
 
     Returns
     -------
@@ -197,6 +254,7 @@ def overlay_crop(
     r0, r1 = max(0, rows[0] - margin), min(a.shape[0], rows[-1] + margin + 1)
     c0, c1 = max(0, cols[0] - margin), min(a.shape[1], cols[-1] + margin + 1)
     scale = int(min(8, max(1, round(width / max(c1 - c0, 1)))))
+    size = ((c1 - c0) * scale, (r1 - r0) * scale)
     picture, about = _paint(
         a,
         b,
@@ -205,7 +263,7 @@ def overlay_crop(
         background_b=background_b,
         all_segments=all_segments,
         video=video,
-        scale=scale,
+        size=size,
     )
     about["n_segments"] = int(about["n_segments"])
     if legend:
@@ -251,7 +309,6 @@ class StripWriter:
 
     def add(self, number: int, a: np.ndarray, b: np.ndarray, obj: int, video, best) -> None:
         """Draw the tile of frame ``number``; ``best`` is the table's best segment (or None)."""
-        from PIL import Image
 
         inside = a == obj
         k = self.position[number]
@@ -267,14 +324,13 @@ class StripWriter:
             background_b=self.background_b,
             all_segments=False,
             video=video,
-            scale=1,
+            size=TILE,
             best=best,
         )
-        tile = Image.fromarray(picture).resize(TILE, Image.Resampling.NEAREST)
         row, column = divmod(k, self.columns)
         self.image[
             row * TILE[1] : (row + 1) * TILE[1], column * TILE[0] : (column + 1) * TILE[0]
-        ] = np.asarray(tile)
+        ] = picture
         self.about[number] = {"best_segment": about["best_segment"]}
 
     def encode(self, quality: int = 62) -> bytes:

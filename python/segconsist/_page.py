@@ -12,12 +12,102 @@ import base64
 import html
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["render_html", "STATUS_SCRIPT", "VIEWER_SCRIPT", "plural", "row_of"]
+from ._crops import (
+    BACKGROUND_SEGMENT,
+    BEST,
+    INTERSECTION,
+    OBJECT,
+    OTHER,
+    SWATCHES,
+)
+
+__all__ = [
+    "CRITICAL",
+    "Crop",
+    "Strip",
+    "Stretch",
+    "render_html",
+    "STATUS_SCRIPT",
+    "VIEWER_SCRIPT",
+    "plural",
+    "row_of",
+]
+
+#: The ``kind`` of the stretches of :meth:`Consistency.review_list` in ``review.csv``.
+CRITICAL = "critical"
+
+
+@dataclass
+class Strip:
+    """The frame-by-frame review of one stretch: its tiles as one JPEG, shown a tile at a time.
+
+    ``frames`` and ``captions`` per tile, ``columns`` tiles per row of the image, ``tile``
+    (width, height), ``start`` the position shown first and ``extent`` the curve's axes
+    (from :meth:`CurveCanvas.draw`, for the cursor).
+    """
+
+    frames: list[int]
+    captions: list[str]
+    columns: int
+    tile: list[int]
+    jpeg: bytes
+    start: int
+    extent: dict[str, float] | None = None
+
+
+@dataclass
+class Crop:
+    """The crops of one frame of a stretch.
+
+    ``panels`` maps ``"best"`` (and ``"segments"`` when two or more segments overlap the
+    object) to what :func:`segconsist.report.overlay_crop` found, with the PNG's ``file``.
+    """
+
+    frame: int
+    panels: dict[str, dict[str, Any]]
+    no_video: bool = False
+
+
+@dataclass
+class Stretch:
+    """One row of the review list that the page shows in full, with what was drawn of it."""
+
+    rank: int  # from 1, as review.csv counts
+    kind: str
+    object: int
+    first_frame: int
+    last_frame: int
+    n_frames: int
+    mean_consistency: float
+    min_consistency: float
+    mean_best_union: float
+    rows: Any  # the table's rows of the stretch
+    best: dict[int, int | None]  # frame -> the table's best segment
+    crop_frames: list[int]
+    crops: list[Crop] = field(default_factory=list)
+    strip: Strip | None = None
+    writer: Any = None  # the StripWriter while the strip is drawn
+
+    @classmethod
+    def of_row(cls, row: dict[str, Any], **drawn: Any) -> Stretch:
+        """The stretch of one row of the review list (see :func:`row_of`)."""
+        return cls(
+            kind=str(row.get("kind", CRITICAL)),
+            object=int(row["object"]),
+            first_frame=int(row["first_frame"]),
+            last_frame=int(row["last_frame"]),
+            n_frames=int(row["n_frames"]),
+            mean_consistency=float(row["mean_consistency"]),
+            min_consistency=float(row["min_consistency"]),
+            mean_best_union=float(row.get("mean_best_union", np.nan)),
+            **drawn,
+        )
 
 
 def plural(count: int, one: str, many: str | None = None) -> str:
@@ -73,14 +163,22 @@ summary { cursor: pointer; font-weight: 600; }
 .viewer { display: flex; flex-wrap: wrap; gap: 1em; align-items: flex-start; outline: none; }
 .curvebox { position: relative; width: 800px; max-width: 100%; }
 .curvebox img { width: 100%; }
-.cursor { position: absolute; width: 0; border-left: 2px solid #e67e00; pointer-events: none; }
+.cursor { position: absolute; width: 0; margin-left: -1px; border-left: 3px solid #e67e00;
+          box-shadow: 0 0 0 1px rgba(255, 255, 255, 0.8); pointer-events: none; }
+.cursor::before { content: ""; position: absolute; top: -10px; left: -8px;
+                  border: 6px solid transparent; border-top: 9px solid #e67e00; }
 .step { width: 192px; }
 .tile { width: 192px; height: 144px; border: 1px solid #ccc; background-color: #808080;
         background-repeat: no-repeat; }
 .step input { width: 192px; margin: 0.4em 0 0.2em; }
 .shown { font-size: 0.85em; color: #333; min-height: 3.4em; }
-.legend span { display: inline-block; width: 0.8em; height: 0.8em; margin: 0 0.25em 0 0.6em;
-               border: 1px solid #555; vertical-align: -0.1em; }
+.legend { display: flex; flex-wrap: wrap; gap: 0.15em 0.9em; margin: 0.3em 0 0; padding: 0;
+          font-size: 0.9em; color: #333; }
+.legend li { list-style: none; }
+.swatch { display: inline-block; width: 0.9em; height: 0.9em; margin-right: 0.3em;
+          border: 1px solid #555; vertical-align: -0.1em; }
+.frame .panels { display: flex; gap: 4px; }
+.frame { max-width: 530px; }
 """
 
 # For automated checks: note in <body data-images> whether every figure decoded.
@@ -170,17 +268,20 @@ def _object_table(summary: Any, anchors: dict[int, str]) -> str:
     return "".join(out)
 
 
-def _stretch_table(review: Any, start: int, limit: int) -> str:
+def _stretch_table(listed: Any, ranks: Sequence[int]) -> str:
+    """The stretches of ``listed`` at these ranks (from 1) as a table."""
     out = [
         "<table><tr><th>rank</th><th>object</th><th>first</th><th>last</th><th>frames</th>"
-        "<th>mean</th><th>min</th></tr>"
+        "<th>mean</th><th>min</th><th>best union</th></tr>"
     ]
-    for k in range(start, min(len(review), limit)):
-        s = row_of(review, k)
+    for rank in ranks:
+        s = row_of(listed, rank - 1)
+        union = s.get("mean_best_union", np.nan)
         out.append(
-            f"<tr><td>{k + 1}</td><td>{_e(s['object'])}</td><td>{_e(s['first_frame'])}</td>"
+            f"<tr><td>{rank}</td><td>{_e(s['object'])}</td><td>{_e(s['first_frame'])}</td>"
             f"<td>{_e(s['last_frame'])}</td><td>{_e(s['n_frames'])}</td>"
-            f"<td>{s['mean_consistency']:.2f}</td><td>{s['min_consistency']:.2f}</td></tr>"
+            f"<td>{s['mean_consistency']:.2f}</td><td>{s['min_consistency']:.2f}</td>"
+            f"<td>{_number(float(union), 2)}</td></tr>"
         )
     out.append("</table>")
     return "".join(out)
@@ -206,8 +307,8 @@ def _patterns(rows: Any) -> list[str]:
     if near_zero >= max(2, 0.25 * best.size):
         found.append(
             f"<b>Near zero</b> in {plural(near_zero, 'frame')}: the object's best match is a "
-            "segment far larger than it, typically the stationary one (the object stopped, "
-            "or moves too little, far away, to leave it)."
+            "segment far larger than it (in a motion segmentation, typically the stationary "
+            "one: the object stopped, or moves too little to leave it)."
         )
     zero = int((best == 0).sum())
     if zero:
@@ -219,7 +320,7 @@ def _patterns(rows: Any) -> list[str]:
     if middle.sum() >= max(2, 0.5 * best.size):
         found.append(
             f"<b>Around 0.5</b> in {plural(int(middle.sum()), 'frame')}, unions adding nothing: "
-            "one segment covers the object but spills past it into homogeneous background "
+            "one segment covers the object but spills past it into the background "
             "(or covers only a part of it); the value drifts as the object's size changes."
         )
     return found
@@ -240,11 +341,19 @@ def _stretch_story(rows: Any) -> str:
     return text
 
 
-_LEGEND = (
-    '<span style="background:#00cc00"></span>object (A)'
-    '<span style="background:#e60000"></span>best segment (B)'
-    '<span style="background:#004dff"></span>both'
-)
+def _hex(colour: Any) -> str:
+    r, g, b = (int(float(v) * 255 + 0.5) for v in colour)
+    return f"#{r:02x}{g:02x}{b:02x}"
+
+
+def _legend(meanings: Sequence[str]) -> str:
+    """A legend in the page's text: a swatch and the words for each meaning drawn."""
+    items = "".join(
+        f'<li><span class="swatch" style="background:{_hex(SWATCHES[m])}"></span>{_e(m)}</li>'
+        for m in meanings
+    )
+    return f'<ul class="legend">{items}</ul>'
+
 
 VIEWER_SCRIPT = """
 function segconsistViewer(viewer) {
@@ -282,227 +391,304 @@ for (var v = 0; v < viewers.length; v++) { segconsistViewer(viewers[v]); }
 """
 
 
-def _viewer(obj: int, curve: str | None, strip: dict[str, Any] | None, k: int) -> str:
-    """The frame-by-frame review of stretch ``k``: the curve with a cursor, a tile, a slider."""
+def _viewer(stretch: Stretch, curve: str | None) -> str:
+    """The frame-by-frame review of a stretch: the curve with a cursor, a tile, a slider."""
+    strip = stretch.strip
     if strip is None:
         return f'<figure class="curve">{curve}</figure>' if curve else ""
-    frames = strip["frames"]
     data = {
-        "frames": frames,
-        "captions": strip["captions"],
-        "columns": strip["columns"],
-        "tile": strip["tile"],
-        "extent": strip.get("extent"),
+        "frames": strip.frames,
+        "captions": strip.captions,
+        "columns": strip.columns,
+        "tile": strip.tile,
+        "extent": strip.extent,
     }
-    start = int(strip["start"])
-    image = base64.b64encode(strip["jpeg"]).decode("ascii")
+    image = base64.b64encode(strip.jpeg).decode("ascii")
     box = ""
     if curve:
         box = f'<div class="curvebox">{curve}<div class="cursor"></div></div>'
+    drawn = [OBJECT, BEST]
+    if any(m is not None for m in stretch.best.values()):
+        drawn.append(INTERSECTION)
     return (
-        f'<div class="viewer" tabindex="0" id="viewer-{k + 1}" '
+        f'<div class="viewer" tabindex="0" id="viewer-{stretch.rank}" '
         f'data-steps="{_e(json.dumps(data))}">{box}'
         '<div class="step">'
-        f'<div class="tile" role="img" aria-label="object {obj}, one frame at a time" '
-        f"style=\"background-image:url('data:image/jpeg;base64,{image}')\"></div>"
-        f'<input type="range" min="0" max="{len(frames) - 1}" value="{start}" step="1" '
-        f'aria-label="frame of the stretch">'
-        f'<div class="shown">{_e(strip["captions"][start])}</div>'
-        f'<div class="legend note">{_LEGEND}</div>'
+        f'<div class="tile" role="img" aria-label="object {stretch.object}, one frame at a '
+        f'time" style="background-image:url(\'data:image/jpeg;base64,{image}\')"></div>'
+        f'<input type="range" min="0" max="{len(strip.frames) - 1}" value="{strip.start}" '
+        'step="1" aria-label="frame of the stretch">'
+        f'<div class="shown">{_e(strip.captions[strip.start])}</div>'
+        f"{_legend(drawn)}"
         '<p class="note">Every frame of the stretch: drag the slider or use the arrow keys '
         "(the cursor on the curve follows).</p></div></div>"
     )
 
 
-def _crop_caption(entry: dict[str, Any]) -> str:
-    if entry["kind"] == "best":
-        iou = entry.get("iou", 0.0)
+def _panel_words(kind: str, about: dict[str, Any]) -> tuple[str, list[str]]:
+    """What one panel of a frame's crop shows, and the meanings its legend needs."""
+    if kind == "best":
+        if about.get("best_segment") is None:
+            return "no segment overlaps the object", [OBJECT]
+        iou = float(about.get("iou", 0.0))
         shown = f"{iou:.3f}" if 0 < iou < 0.01 else f"{iou:.2f}"
-        what = (
-            "no segment"
-            if entry.get("best_segment") is None
-            else f"best segment {entry['best_segment']}, IoU {shown}"
-        )
-    else:
-        what = plural(int(entry.get("n_segments", 0)), "overlapping segment")
-        if entry.get("largest_segment") is not None:
-            what += f" ({entry['largest_segment']}, large and background-like, in ochre)"
-    if entry.get("no_video"):
-        what += "; no video frame"
-    return what
+        return f"best segment {about['best_segment']}, IoU {shown}", [OBJECT, BEST, INTERSECTION]
+    count = int(about.get("n_segments", 0))
+    largest = about.get("largest_segment")
+    words = plural(count, "overlapping segment")
+    meanings = [OBJECT]
+    if count - (largest is not None):
+        meanings.append(OTHER)
+    if largest is not None:
+        words += f" ({largest} large and background-like)"
+        meanings.append(BACKGROUND_SEGMENT)
+    return words, meanings
 
 
-def render_html(
-    *,
-    analysis: Any,
-    info: dict[str, Any],
-    figures: dict[int, str],
-    crops: dict[int, list[dict[str, Any]]],
-    folder: Path,
-    threshold: float,
-    min_frames: int,
-    strips: dict[int, dict[str, Any]] | None = None,
-    sections: Sequence[str] = (),
-) -> str:
-    """The report as one HTML document (figures read from ``folder`` and embedded).
+def _frame_figure(folder: Path, stretch: Stretch, crop: Crop) -> str:
+    """One frame of a stretch: its panels side by side, one caption, one legend."""
+    images, words, meanings = [], [], []
+    for kind, about in crop.panels.items():
+        said, needed = _panel_words(kind, about)
+        words.append(said)
+        meanings += [m for m in needed if m not in meanings]
+        alt = f"object {stretch.object}, frame {crop.frame}: {said}"
+        images.append(_image(folder, about["file"], alt))
+    if crop.no_video:
+        words.append("no video frame")
+    return (
+        f'<figure class="frame" data-frame="{crop.frame}"><div class="panels">'
+        + "".join(images)
+        + f"</div><figcaption>frame {crop.frame}: {_e('; '.join(words))}</figcaption>"
+        + _legend(meanings)
+        + "</figure>"
+    )
 
-    Parameters
-    ----------
-    analysis, info : object, dict
-        As for :func:`segconsist.report.write_outputs`.
-    figures : dict
-        Object -> its curve's PNG, relative to ``folder``.
-    crops : dict
-        Review rank -> the crops drawn for that stretch (``frame``, ``kind``, ``file``, and
-        what :func:`segconsist.report.overlay_crop` found).
-    folder : Path
-    threshold, min_frames : float, int
-    strips : dict, optional
-        Review rank -> the frame-by-frame review of that stretch: ``frames``, ``captions``,
-        ``columns``, ``tile`` (width, height), ``jpeg`` (the tiles), ``start`` (the position
-        shown first) and ``extent`` (the curve's axes, from :meth:`CurveCanvas.draw`).
-    sections : sequence of str
-        More HTML, inserted after the summary (e.g. a calibration section).
-    """
-    strips = strips or {}
-    summary, review, table = analysis.summary, analysis.review, analysis.table
+
+class _Curves:
+    """Each object's curve image, read and encoded once however often the page shows it."""
+
+    def __init__(self, folder: Path, figures: dict[int, str]):
+        self.folder = folder
+        self.figures = figures
+        self.encoded: dict[int, str] = {}
+
+    def __call__(self, obj: int) -> str | None:
+        if obj not in self.figures:
+            return None
+        if obj not in self.encoded:
+            self.encoded[obj] = _image(self.folder, self.figures[obj], f"object {obj}")
+        return self.encoded[obj]
+
+
+def _article(stretch: Stretch, folder: Path, curves: _Curves) -> str:
+    """One stretch of the review list in full: words, curve and strip, crops."""
+    s = stretch
+    parts = [
+        f'<article id="stretch-{s.rank}" data-kind="{_e(s.kind)}">',
+        f"<h3>{s.rank}. Object {s.object}: frames {s.first_frame}–{s.last_frame} "
+        f"({plural(s.n_frames, 'frame')}), {_e(s.kind)}</h3>",
+        f"<p>Mean consistency {s.mean_consistency:.2f}, lowest {s.min_consistency:.2f}; "
+        f"{_e(_stretch_story(s.rows))}.</p>",
+    ]
+    found = _patterns(s.rows)
+    if found:
+        parts.append('<ul class="why">' + "".join(f"<li>{t}</li>" for t in found) + "</ul>")
+    parts.append(_viewer(s, curves(s.object)))
+    parts.append('<div class="crops">')
+    parts += [_frame_figure(folder, s, crop) for crop in sorted(s.crops, key=lambda c: c.frame)]
+    parts.append("</div></article>")
+    return "\n".join(parts)
+
+
+#: The longest list of stretches the page shows as a table (all of them are in review.csv).
+_TABLE_LIMIT = 500
+
+
+def _more_table(listed: Any, kind: str, shown: set[int], noun: str) -> str:
+    """The stretches of ``kind`` not shown in full, as a table in a fold."""
+    ranks = [k + 1 for k, each in enumerate(listed["kind"].tolist()) if each == kind]
+    rest = [rank for rank in ranks if rank not in shown]
+    if not rest:
+        return ""
+    capped = ""
+    if len(rest) > _TABLE_LIMIT:
+        capped = f" (the first {_TABLE_LIMIT} shown; all in review.csv)"
+    many = f"more {noun}es"  # every noun here is a kind of stretch
+    return (
+        f"<details><summary>{plural(len(rest), 'more ' + noun, many)}"
+        f"{capped}</summary>{_stretch_table(listed, rest[:_TABLE_LIMIT])}</details>"
+    )
+
+
+#: How the page names each kind of stretch (singular), and what it means.
+_KINDS = {
+    CRITICAL: ("critical stretch", ""),
+    "over-segmented": (
+        "over-segmented stretch",
+        "good stretches in which the best union of segments lies well above the best segment: "
+        "B cuts the object into pieces and the weak test repairs it",
+    ),
+    "spill-over": (
+        "spill-over stretch",
+        "long runs of good frames with the best segment near 0.5 and unions adding nothing: one "
+        "segment covers the object but reaches well past it",
+    ),
+}
+
+
+def _kind_counts(listed: Any) -> dict[str, int]:
+    counts = listed["kind"].value_counts()
+    return {kind: int(counts.get(kind, 0)) for kind in _KINDS}
+
+
+def _head(info: dict[str, Any]) -> list[str]:
+    title = _e(info.get("title", "segconsist report"))
+    return [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<title>{title}</title>",
+        f"<style>{_STYLE}</style></head>",
+        '<body data-images="pending">',
+        f"<h1>{title}</h1>",
+        f'<p class="sub">A: <code>{_e(info.get("a"))}</code> &nbsp;·&nbsp; B: '
+        f"<code>{_e(info.get('b'))}</code> &nbsp;·&nbsp; frames {_e(info.get('first_frame'))}–"
+        f"{_e(info.get('last_frame'))} &nbsp;·&nbsp; segconsist {_e(info.get('version'))}</p>",
+    ]
+
+
+def _summary(analysis: Any, info: dict[str, Any], listed: Any, test: str) -> list[str]:
+    summary, table = analysis.summary, analysis.table
     objects = [obj for obj in summary.index if not isinstance(obj, str)]
     n_steps = summary.attrs.get("n_steps", int(len(table)))
     good = summary.loc["total"]["good"]
     good_text = f"{100.0 * good / n_steps:.1f} %" if n_steps else "–"
-    only_a, only_b = info.get("only_a", []), info.get("only_b", [])
-
-    # An object's curve is linked from the table to its longest reviewed stretch.
-    curve_at: dict[int, int] = {}
-    for k in sorted(crops):
-        curve_at.setdefault(int(review["object"].iloc[k]), k)
-    anchors = {obj: f"stretch-{k + 1}" for obj, k in curve_at.items()}
-    for obj in figures:
-        anchors.setdefault(obj, f"object-{obj}")
-    curves: dict[int, str] = {}
-
-    def curve_image(obj: int) -> str | None:
-        if obj not in figures:
-            return None
-        if obj not in curves:
-            curves[obj] = _image(folder, figures[obj], f"object {obj}")
-        return curves[obj]
-
-    parts = [
-        "<!DOCTYPE html>",
-        '<html lang="en"><head><meta charset="utf-8">',
-        '<meta name="viewport" content="width=device-width, initial-scale=1">',
-        f"<title>{_e(info.get('title', 'segconsist report'))}</title>",
-        f"<style>{_STYLE}</style></head>",
-        '<body data-images="pending">',
-        f"<h1>{_e(info.get('title', 'segconsist report'))}</h1>",
-        f'<p class="sub">A: <code>{_e(info.get("a"))}</code> &nbsp;·&nbsp; B: '
-        f"<code>{_e(info.get('b'))}</code> &nbsp;·&nbsp; frames {_e(info.get('first_frame'))}–"
-        f"{_e(info.get('last_frame'))} &nbsp;·&nbsp; segconsist {_e(info.get('version'))}</p>",
-        '<h2 id="summary">Summary</h2>',
-        '<ul class="keys">',
-        f"<li><b>{_e(info.get('n_frames'))}</b>frames compared</li>",
-        f"<li><b>{len(objects)}</b>{'object' if len(objects) == 1 else 'objects'} in A</li>",
-        f"<li><b>{_e(n_steps)}</b>potential tracking {'step' if n_steps == 1 else 'steps'}</li>",
-        f"<li><b>{good_text}</b>good (A)</li>",
-        f"<li><b>{len(review)}</b>critical {'stretch' if len(review) == 1 else 'stretches'}</li>",
-        "</ul>",
-        f"<p>A step (a frame of an object) is good when the object's best-matching segment has "
-        f"a consistency (IoU) above {threshold:g} in at least {min_frames} consecutive frames. "
-        f"Every other step belongs to a critical stretch, listed below longest first.</p>",
+    keys = [
+        (_e(info.get("n_frames")), "frames compared"),
+        (len(objects), "object in A" if len(objects) == 1 else "objects in A"),
+        (_e(n_steps), "potential tracking step" if n_steps == 1 else "potential tracking steps"),
+        (good_text, "good (A)"),
     ]
+    for kind, count in _kind_counts(listed).items():
+        if count or kind == CRITICAL:
+            noun = _KINDS[kind][0]
+            keys.append((count, noun if count == 1 else noun + "es"))
+    parts = ['<h2 id="summary">Summary</h2>', '<ul class="keys">']
+    parts += [f"<li><b>{value}</b>{words}</li>" for value, words in keys]
+    parts += [
+        "</ul>",
+        f"<p>A step (a frame of an object) is good when {test}. Every other step belongs to a "
+        "critical stretch, listed below longest first.</p>",
+    ]
+    only_a, only_b = info.get("only_a", []), info.get("only_b", [])
     if only_a or only_b:
         parts.append(
             f'<p class="note">Skipped: {plural(len(only_a), "frame")} only in A, '
             f"{len(only_b)} only in B (see the end of the report).</p>"
         )
     parts.append(_category_table(summary))
-    parts.extend(sections)
+    return parts
 
-    parts.append('<h2 id="review">Review list</h2>')
-    video = info.get("options", {}).get("video")
-    over = "over the video frame" if video else "on grey"
-    parts.append(
-        "<p>The critical stretches: runs of consecutive frames in which an object is present but "
-        f"not in a good stretch, longest first. Crops ({over}): A's object in "
-        '<span style="color:#0a0">green</span>, its best segment of B in '
-        '<span style="color:#d00">red</span>, their intersection in '
-        '<span style="color:#04f">blue</span>, outlines over the fills; beside it, every '
-        "segment that overlaps the object, a large background-like one in ochre. Curves: the "
-        "best segment (solid black); the unions of segments only where they rise above it; "
-        "below, the union of the best two (which often includes the stationary segment, hence "
-        "lower); green shading marks good stretches.</p>"
+
+def _review_intro(info: dict[str, Any], listed: Any) -> str:
+    """What the review list holds and how its pictures are drawn, in the data's terms."""
+    over = "over the video frame" if info.get("options", {}).get("video") else "on grey"
+    colours = ", ".join(
+        f'{words} in <span style="color:{_hex(SWATCHES[m])}">{name}</span>'
+        for m, words, name in (
+            (OBJECT, "A's object", "green"),
+            (BEST, "its best segment of B", "red"),
+            (INTERSECTION, "their intersection", "blue"),
+        )
     )
+    text = (
+        "<p>The critical stretches: runs of consecutive frames in which an object is present "
+        f"but not in a good stretch, longest first. Crops ({over}): {colours}, outlines over "
+        "the fills; where two or more segments overlap the object, a second panel shows each "
+        "of them (a segment many times the object's size as background-like). Curves: the best "
+        "segment (solid black), the unions of segments where they rise above it, the union of "
+        "the best two in the lower panel; green shading marks good stretches.</p>"
+    )
+    return text
+
+
+def _nothing_critical(objects: Sequence[Any], listed: Any, test: str) -> str:
+    """The sentence for a review list without critical stretches: the test, and what else."""
     if not objects:
-        parts.append("<p>A has no objects in these frames: there is nothing to review.</p>")
-    elif not len(review):
-        parts.append("<p>No critical stretches: the two segmentations agree everywhere.</p>")
-    rows_by_object = {int(obj): rows for obj, rows in table.groupby("object", sort=False)}
-    for k in sorted(crops):
-        s = row_of(review, k)
-        obj = int(s["object"])
-        first, last = int(s["first_frame"]), int(s["last_frame"])
-        rows = rows_by_object.get(obj, table.iloc[:0])
-        rows = rows[(rows["frame"] >= first) & (rows["frame"] <= last)]
-        parts.append(f'<article id="stretch-{k + 1}">')
-        parts.append(
-            f"<h3>{k + 1}. Object {obj}: frames {first}–{last} "
-            f"({plural(int(s['n_frames']), 'frame')})</h3>"
-        )
-        parts.append(
-            f"<p>Mean consistency {s['mean_consistency']:.2f}, lowest {s['min_consistency']:.2f}; "
-            f"{_e(_stretch_story(rows))}.</p>"
-        )
-        found = _patterns(rows)
-        if found:
-            parts.append('<ul class="why">' + "".join(f"<li>{t}</li>" for t in found) + "</ul>")
-        parts.append(_viewer(obj, curve_image(obj), strips.get(k), k))
-        parts.append('<div class="crops">')
-        for entry in crops[k]:
-            what = _crop_caption(entry)
-            alt = "object {}, frame {}: {}".format(obj, entry["frame"], what)
-            parts.append(
-                f"<figure>{_image(folder, entry['file'], alt)}"
-                f"<figcaption>frame {entry['frame']}: {_e(what)}</figcaption></figure>"
-            )
-        parts.append("</div></article>")
-    if len(review) > len(crops):
-        limit = 500
-        capped = ""
-        if len(review) > limit:
-            capped = f" (the first {limit - len(crops)} shown; all in review.csv)"
-        more = len(review) - len(crops)
-        parts.append(
-            f"<details><summary>{more} more critical {'stretch' if more == 1 else 'stretches'}"
-            f"{capped}</summary>"
-        )
-        parts.append(_stretch_table(review, len(crops), limit))
-        parts.append("</details>")
+        return "<p>A has no objects in these frames: there is nothing to review.</p>"
+    counts = _kind_counts(listed)
+    others = [
+        plural(count, _KINDS[kind][0], _KINDS[kind][0] + "es")
+        for kind, count in counts.items()
+        if kind != CRITICAL and count
+    ]
+    seen = (
+        f"; but B shows {' and '.join(others)} (below)"
+        if others
+        else "; no over-segmentation or spill-over was seen either"
+    )
+    return f"<p>No critical stretches: every step is good ({test}){seen}.</p>"
 
-    parts.append('<h2 id="objects">Objects</h2>')
-    parts.append(
+
+def _review(
+    listed: Any,
+    stretches: Sequence[Stretch],
+    folder: Path,
+    curves: _Curves,
+    objects: Sequence[Any],
+    test: str,
+    info: dict[str, Any],
+) -> list[str]:
+    shown = {s.rank for s in stretches}
+    parts = ['<h2 id="review">Review list</h2>', _review_intro(info, listed)]
+    if not _kind_counts(listed)[CRITICAL]:
+        parts.append(_nothing_critical(objects, listed, test))
+    parts += [_article(s, folder, curves) for s in stretches if s.kind == CRITICAL]
+    parts.append(_more_table(listed, CRITICAL, shown, "critical stretch"))
+    for kind, (noun, meaning) in _KINDS.items():
+        if kind == CRITICAL or kind not in set(listed["kind"].tolist()):
+            continue
+        heading = noun[0].upper() + noun[1:] + "es"
+        parts.append(f'<h3 id="{_e(kind)}">{_e(heading)}</h3><p>{_e(meaning)}.</p>')
+        parts += [_article(s, folder, curves) for s in stretches if s.kind == kind]
+        parts.append(_more_table(listed, kind, shown, noun))
+    return parts
+
+
+def _objects(
+    summary: Any, figures: dict[int, str], stretches: Sequence[Stretch], curves: _Curves
+) -> list[str]:
+    objects = [obj for obj in summary.index if not isinstance(obj, str)]
+    curve_at: dict[int, int] = {}  # an object's curve is linked to its first stretch shown
+    for s in sorted(stretches, key=lambda s: s.rank):
+        curve_at.setdefault(s.object, s.rank)
+    anchors = {obj: f"stretch-{rank}" for obj, rank in curve_at.items()}
+    for obj in figures:
+        anchors.setdefault(obj, f"object-{obj}")
+    parts = [
+        '<h2 id="objects">Objects</h2>',
         "<p>The paper's Table 1 per object: first and last frame, why its track "
-        "ended, its potential tracking steps and their categories.</p>"
-    )
-    parts.append(
+        "ended, its potential tracking steps and their categories.</p>",
         f"<details open><summary>Table 1, {plural(len(objects), 'object')}</summary>"
-        f"{_object_table(summary, anchors)}</details>"
-    )
+        f"{_object_table(summary, anchors)}</details>",
+    ]
     rest = [obj for obj in sorted(figures) if obj not in curve_at]
     if rest:
-        parts.append(
-            f"<details><summary>Curves of the {plural(len(rest), 'other object')}</summary>"
+        heading = (
+            f"Curves of the {plural(len(rest), 'other object')}"
+            if curve_at
+            else f"Curves of the {plural(len(rest), 'object')}"
         )
-        for obj in rest:
-            parts.append(
-                f'<figure class="curve" id="object-{obj}">'
-                f"{_image(folder, figures[obj], f'object {obj}')}</figure>"
-            )
+        parts.append(f"<details><summary>{heading}</summary>")
+        parts += [f'<figure class="curve" id="object-{obj}">{curves(obj)}</figure>' for obj in rest]
         parts.append("</details>")
+    return parts
 
-    parts.append('<h2 id="run">About this run</h2>')
-    for note in info.get("notes", []):
-        parts.append(f"<p>{_e(note)}</p>")
+
+def _about_run(info: dict[str, Any]) -> list[str]:
+    parts = ['<h2 id="run">About this run</h2>']
+    parts += [f"<p>{_e(note)}</p>" for note in info.get("notes", [])]
     parts.append(f"<p>Command: <code>{_e(info.get('command', ''))}</code></p>")
     options = info.get("options", {})
     if options:
@@ -526,16 +712,76 @@ def render_html(
             f'<p class="note">No video frame for {plural(len(no_video), "frame")} drawn '
             f"(drawn on grey): {shown}{', …' if len(no_video) > 200 else ''}</p>"
         )
-    for side, numbers in (("A", only_a), ("B", only_b)):
+    for side in ("A", "B"):
+        numbers = info.get(f"only_{side.lower()}", [])
         if numbers:
             shown = ", ".join(str(n) for n in numbers[:200])
             more = f", … ({len(numbers)} in all)" if len(numbers) > 200 else ""
             parts.append(f'<p class="note">Frames only in {side}, skipped: {shown}{more}</p>')
     parts.append(
         '<p class="note">Files next to this report: table.parquet and table.csv (one row per '
-        "frame and object), summary.csv (Table 1), review.csv (every critical stretch), "
-        "figures/ and crops/ (the PNGs above).</p>"
+        "frame and object), summary.csv (Table 1), review.csv (every stretch listed, ranked "
+        "as here, with its kind), figures/ and crops/ (the PNGs above).</p>"
     )
+    return parts
+
+
+def render_html(
+    *,
+    analysis: Any,
+    info: dict[str, Any],
+    figures: dict[int, str],
+    folder: Path,
+    threshold: float,
+    min_frames: int,
+    stretches: Sequence[Stretch] = (),
+    listed: Any = None,
+    sections: Sequence[str] = (),
+) -> str:
+    """The report as one HTML document (figures read from ``folder`` and embedded).
+
+    Parameters
+    ----------
+    analysis, info : object, dict
+        As for :func:`segconsist.report.write_outputs`.
+    figures : dict
+        Object -> its curve's PNG, relative to ``folder``.
+    folder : Path
+        Where the figures and crops are.
+    threshold, min_frames : float, int
+        The good-stretch test.
+    stretches : sequence of Stretch
+        The stretches shown in full, with their crops and strips.
+    listed : pandas.DataFrame, optional
+        Every stretch of the review list with its ``kind``, as ``review.csv`` (default: the
+        critical stretches of ``analysis.review``).
+    sections : sequence of str
+        More HTML, inserted after the summary (e.g. a calibration section).
+
+    Returns
+    -------
+    str
+        The page.
+
+    Examples
+    --------
+    >>> render_html(analysis=a, info={}, figures={}, folder=out, threshold=0.33, min_frames=5)
+    ... # doctest: +SKIP
+    """
+    if listed is None:
+        listed = analysis.review.assign(kind=CRITICAL)
+    summary = analysis.summary
+    objects = [obj for obj in summary.index if not isinstance(obj, str)]
+    curves = _Curves(folder, figures)
+    test = (
+        f"the object's best-matching segment has a consistency (IoU) above {threshold:g} in at "
+        f"least {plural(min_frames, 'consecutive frame')}"
+    )
+    parts = _head(info) + _summary(analysis, info, listed, test)
+    parts += list(sections)
+    parts += _review(listed, stretches, folder, curves, objects, test, info)
+    parts += _objects(summary, figures, stretches, curves)
+    parts += _about_run(info)
     parts.append(f"<script>{VIEWER_SCRIPT}{STATUS_SCRIPT}</script>")
     parts.append("</body></html>")
-    return "\n".join(parts) + "\n"
+    return "\n".join(part for part in parts if part) + "\n"

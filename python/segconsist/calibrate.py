@@ -133,8 +133,9 @@ class OperatingPoint:
 
     def describe(self) -> str:
         """One line: the point and its precision, recall and F1."""
+        frames = "1 frame" if self.min_frames == 1 else f"{self.min_frames} frames"
         return (
-            f"{self.column} > {self.threshold:.3g} over {self.min_frames} frames: precision "
+            f"{self.column} > {self.threshold:.3g} over {frames}: precision "
             f"{self.precision:.3f}, recall {self.recall:.3f}, F1 {self.f1:.3f} "
             f"(tp {self.tp}, fp {self.fp}, fn {self.fn}, tn {self.tn})"
         )
@@ -416,6 +417,26 @@ class Calibration:
         return (
             f"<Calibration: {self.n_scored} scored steps, {self.n_failures} failures; best {best}>"
         )
+
+    def __str__(self):
+        """A readable summary: what was scored, and how the paper's and the best flag fare."""
+
+        def steps(count):
+            return "1 step" if count == 1 else f"{count} steps"
+
+        truth = "A's objects or B's segments" if self.settings["with_truth_b"] else "A's objects"
+        lines = [
+            f"{steps(self.n_scored)} scored against the ground truth, {self.n_failures} of them "
+            f"failures ({truth} cover their truth object with IoU below {self.failure_below:g})"
+        ]
+        paper = self.paper.get("max_consistency")
+        if paper is not None:
+            lines.append(f"  paper 0.33 / 5: {paper.describe()}")
+        if self.best is not None:
+            lines.append(f"  best by F1: {self.best.describe()}")
+        else:
+            lines.append("  no failures, so no flag to choose")
+        return "\n".join(lines)
 
     @property
     def n_scored(self) -> int:

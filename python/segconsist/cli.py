@@ -25,6 +25,7 @@ import numpy as np
 from . import _davis_command
 from ._errors import ComparisonError, FrameReadError
 from ._journal import CHUNK_FRAMES
+from ._page import plural
 from ._settings import DECODERS, DRAW_ORDERS, FORMATS, Settings
 from .harness import Comparison, Interrupted, compare, say
 
@@ -664,27 +665,48 @@ def _print_summary(comparison: Comparison) -> None:
     lines += text.splitlines()
     if len(objects) > 25:
         lines.append(f"... {len(objects) - 25} more objects in summary.csv")
-    review = comparison.review
-    lines.append("")
-    if len(review):
-        top = {name: review[name].iloc[0] for name in review.columns}
-        lines.append(
-            f"{len(review)} critical stretches to review; the longest: object "
-            f"{int(top['object'])}, frames {int(top['first_frame'])}–{int(top['last_frame'])} "
-            f"({int(top['n_frames'])} frames, mean consistency {top['mean_consistency']:.2f})"
-        )
-    elif not objects:
-        lines.append("A has no objects in these frames: nothing to review")
-    else:
-        lines.append("no critical stretches: the two segmentations agree everywhere")
+    lines += [""] + _review_lines(comparison, objects)
     calibration = comparison.calibration
     if calibration is not None:
-        lines += ["", f"calibration against ground truth: {calibration!r}"]
-        lines += [f"  paper 0.33 / 5: {calibration.paper['max_consistency'].describe()}"]
-        if calibration.best is not None:
-            lines += [f"  best by F1: {calibration.best.describe()}"]
+        lines += ["", f"calibration against ground truth: {calibration}"]
     lines.append(f"report: {settings.out / 'report.html'}")
     print("\n".join(lines), flush=True)
+
+
+def _review_lines(comparison: Comparison, objects: Sequence[Any]) -> list[str]:
+    """What the review list holds: the critical stretches, or the test they had to fail, and
+    the other patterns seen."""
+    review, settings = comparison.review, comparison.settings
+    if len(review):
+        top = {name: review[name].iloc[0] for name in review.columns}
+        lines = [
+            f"{plural(len(review), 'critical stretch', 'critical stretches')} to review; the "
+            f"longest: object {int(top['object'])}, frames {int(top['first_frame'])}–"
+            f"{int(top['last_frame'])} ({plural(int(top['n_frames']), 'frame')}, mean "
+            f"consistency {top['mean_consistency']:.2f})"
+        ]
+    elif not objects:
+        return ["A has no objects in these frames: nothing to review"]
+    else:
+        lines = [
+            f"no critical stretches: every step is good (best segment above "
+            f"{settings.threshold:g} in at least "
+            f"{plural(settings.min_frames, 'consecutive frame')})"
+        ]
+    patterns = comparison.patterns
+    kinds = {} if patterns is None else patterns["kind"].value_counts().to_dict()
+    for kind, count in kinds.items():
+        top = patterns[patterns["kind"] == kind].iloc[0]
+        lines.append(
+            f"{plural(int(count), kind + ' stretch', kind + ' stretches')} outside the critical "
+            f"ones; {'the longest: ' if count > 1 else ''}object {int(top['object'])}, "
+            f"frames {int(top['first_frame'])}–"
+            f"{int(top['last_frame'])} ({plural(int(top['n_frames']), 'frame')}, best segment "
+            f"{top['mean_consistency']:.2f}, best union {top['mean_best_union']:.2f})"
+        )
+    if not len(review) and not kinds:
+        lines.append("and no over-segmented or spill-over stretch was seen either")
+    return lines
 
 
 def _cell(value: Any) -> Any:

@@ -17,6 +17,8 @@ References
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
 from . import _table1
@@ -41,6 +43,8 @@ from ._table1 import CATEGORIES
 __all__ = [
     "CATEGORIES",
     "Consistency",
+    "OVERSEGMENTED",
+    "SPILL_OVER",
     "border_labels",
     "consistency",
     "consistency_from_overlaps",
@@ -49,6 +53,24 @@ __all__ = [
 #: The categories of the paper's Table 1 (columns A to E), in the order of the table.
 
 #: Why an object's track ended, as reported by :meth:`Consistency.summary`.
+
+#: The kinds of stretch found by :meth:`Consistency.patterns` (``review.csv``'s ``kind`` column,
+#: beside ``"critical"`` for the stretches of :meth:`Consistency.review_list`).
+OVERSEGMENTED = "over-segmented"
+SPILL_OVER = "spill-over"
+
+#: Over-segmented: the exact best union beats the best segment by at least this much ...
+SPLIT_GAIN = 0.2
+#: ... in at least this many consecutive frames.
+SPLIT_FRAMES = 5
+#: Spill-over: the best segment's consistency at least this ...
+SPILL_LOW = 0.35
+#: ... and at most this ...
+SPILL_HIGH = 0.65
+#: ... while the unions add less than this ...
+SPILL_GAIN = 0.05
+#: ... in at least this many consecutive frames.
+SPILL_FRAMES = 25
 
 _VALUE_COLUMNS = (
     "max_consistency",
@@ -358,6 +380,15 @@ def consistency(
 # --------------------------------------------------------------------------------------------
 
 
+def _check_fraction(value, name):
+    """A finite real number in [0, 1], as a float; else the error names ``name``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    if not 0.0 <= float(value) <= 1.0:
+        raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
+    return float(value)
+
+
 def _runs(objects, frame_index, flag):
     """Maximal runs of rows (sorted by object, frame) with consecutive frames and equal flag."""
     n = flag.size
@@ -628,6 +659,112 @@ class Consistency:
             )
         )
         return stretches.iloc[order].reset_index(drop=True)
+
+    def patterns(
+        self,
+        threshold=0.33,
+        *,
+        min_frames=5,
+        column="max_consistency",
+        split_gain=SPLIT_GAIN,
+        split_frames=SPLIT_FRAMES,
+        spill_low=SPILL_LOW,
+        spill_high=SPILL_HIGH,
+        spill_gain=SPILL_GAIN,
+        spill_frames=SPILL_FRAMES,
+    ):
+        """Stretches outside the critical ones whose curves still tell of a problem of B.
+
+        Two of the shapes of "Reading the curves" in [1]_, looked for in the frames that are
+        inside good stretches (the critical stretches are :meth:`review_list`'s):
+
+        ``"over-segmented"``
+            At least ``split_frames`` consecutive frames in which the exact best union of
+            segments beats the best segment by ``split_gain`` or more: B cuts the object into
+            pieces and the weak test repairs it.
+        ``"spill-over"``
+            At least ``spill_frames`` consecutive frames in which the best segment's consistency
+            lies in [``spill_low``, ``spill_high``] and the best union adds less than
+            ``spill_gain``: one segment covers the object but reaches past it.
+
+        Parameters
+        ----------
+        threshold, min_frames, column
+            The good-stretch test, as for :meth:`good_stretches`.
+        split_gain, split_frames : float, int
+            The over-segmentation test (defaults ``SPLIT_GAIN`` 0.2, ``SPLIT_FRAMES`` 5).
+        spill_low, spill_high, spill_gain, spill_frames : float, float, float, int
+            The spill-over test (defaults ``SPILL_LOW`` 0.35, ``SPILL_HIGH`` 0.65,
+            ``SPILL_GAIN`` 0.05, ``SPILL_FRAMES`` 25).
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``object``, ``first_frame``, ``last_frame``, ``n_frames``,
+            ``mean_consistency``, ``min_consistency`` (of ``column``, as for
+            :meth:`review_list`), ``mean_best_union`` and ``kind``; the over-segmented
+            stretches first, then the spill-over ones, each longest first.
+
+        Raises
+        ------
+        TypeError, ValueError
+            If a threshold is not a finite number in [0, 1] or a run length not a positive
+            integer, or ``column`` is not a consistency column.
+
+        References
+        ----------
+        .. [1] ``docs/method.md``, "Reading the curves" and "Patterns outside the critical
+           stretches".
+
+        Examples
+        --------
+        >>> c.patterns(split_gain=0.3)  # doctest: +SKIP
+        """
+        pd = _pandas()
+        gains = {
+            name: _check_fraction(value, name)
+            for name, value in (
+                ("split_gain", split_gain),
+                ("spill_low", spill_low),
+                ("spill_high", spill_high),
+                ("spill_gain", spill_gain),
+            )
+        }
+        split_frames = check_count(split_frames, "split_frames")
+        spill_frames = check_count(spill_frames, "spill_frames")
+        good = self._in_good_stretch(threshold, min_frames, column)
+        best = self.table["max_consistency"].to_numpy()
+        union = self.table["consistency_best_union"].to_numpy()
+        gain = union - best
+        split = good & (gain >= gains["split_gain"])
+        spill = (
+            good
+            & (best >= gains["spill_low"])
+            & (best <= gains["spill_high"])
+            & (gain < gains["spill_gain"])
+        )
+        found = [
+            self._long_runs(split, split_frames, OVERSEGMENTED, column),
+            self._long_runs(spill, spill_frames, SPILL_OVER, column),
+        ]
+        return pd.concat(found, ignore_index=True)
+
+    def _long_runs(self, flag, shortest, kind, column):
+        """The runs of ``flag`` of at least ``shortest`` frames, longest first, with ``kind``."""
+        stretches = self._stretch_table(flag, self._value_column(column))
+        union = self.table["consistency_best_union"].to_numpy()
+        stretches["mean_best_union"] = self._stretch_table(flag, union)["mean_consistency"]
+        stretches = stretches[stretches["n_frames"].to_numpy() >= shortest]
+        order = np.lexsort(
+            (
+                stretches["first_frame"].to_numpy(),
+                stretches["object"].to_numpy(),
+                -stretches["n_frames"].to_numpy(),
+            )
+        )
+        stretches = stretches.iloc[order].reset_index(drop=True)
+        stretches["kind"] = kind
+        return stretches
 
     # ---------------------------------------------------------------------------- Table 1
 

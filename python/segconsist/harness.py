@@ -34,6 +34,7 @@ from ._journal import (
     chunks_of,
     now,
 )
+from ._page import plural
 from ._scoring import score_chunks, workers
 from ._settings import Settings, check, is_path, python_call, replaced, shown
 
@@ -125,6 +126,7 @@ class Analysis:
     summary: Any
     review: Any
     calibration: Any = None  # against ground truth, with truth=
+    patterns: Any = None  # Consistency.patterns: stretches outside the critical ones
 
 
 def _analyse(settings: Settings, inputs: Inputs, tables: StoredTables) -> Analysis:
@@ -153,8 +155,9 @@ def _analyse(settings: Settings, inputs: Inputs, tables: StoredTables) -> Analys
     table["area_dropped"] = classes["area_dropped"].to_numpy()
     summary = result.summary(inputs.speeds, **options)
     review = result.review_list(**options)
+    patterns = result.patterns(**options)
     calibration = calibration_of(settings, inputs, tables, result)
-    return Analysis(result, table, summary, review, calibration)
+    return Analysis(result, table, summary, review, calibration, patterns)
 
 
 class FrameReader:
@@ -273,6 +276,62 @@ def _write_report(
     )
 
 
+def report_options(settings: Settings) -> dict[str, Any]:
+    """What the report draws besides the tables: stored in the manifest, to compare a rerun's."""
+    figures = bool(settings.figures)
+    return {
+        "video": None if settings.video is None else str(Path(settings.video).resolve()),
+        "figures": figures,
+        "review_crops": int(settings.review_crops) if figures else 0,
+        "crops_per_stretch": int(settings.crops_per_stretch) if figures else 0,
+        "object_figures": int(settings.object_figures) if figures else 0,
+        "truth": None if settings.truth is None else shown(settings.truth),
+        "title": settings.title,
+        "notes": list(settings.notes),
+    }
+
+
+def _lost(before: dict[str, Any], now: dict[str, Any]) -> list[str]:
+    """What a report drawn with ``now`` would lack that the one drawn with ``before`` has."""
+    lost = []
+    if before.get("video") and now["video"] != before["video"]:
+        lost.append(f"the video frames under the crops ({before['video']})")
+    if before.get("truth") and not now["truth"]:
+        lost.append("the calibration section")
+    for name in ("review_crops", "crops_per_stretch", "object_figures"):
+        if int(before.get(name, 0)) > now[name]:
+            lost.append(f"{name.replace('_', ' ')} {before[name]} (now {now[name]})")
+    return lost
+
+
+def check_report_options(folder: OutputFolder, settings: Settings) -> None:
+    """Say how a rerun's report differs from the one in the folder; refuse a poorer one.
+
+    A report drawn with more (the video, crops, curves, a calibration) is never silently
+    replaced by one drawn with less: that needs ``force``. Other changes (title, notes, more
+    pictures) are said, and the report is rewritten.
+    """
+    before = folder.manifest.get("report_options")
+    if not settings.report or before is None:  # nothing to rewrite, or an older manifest
+        return
+    now = report_options(settings)
+    changed = sorted(name for name in now if before.get(name) != now[name])
+    if not changed:
+        return
+    lost = _lost(before, now)
+    if lost and not settings.force:
+        raise ComparisonError(
+            f"--out {settings.out}: holds this comparison with a report drawn with more than "
+            f"this call would draw: it would lose {'; '.join(lost)}. Give the same options, "
+            "pass --force (force=True) to replace it, or choose another folder"
+        )
+    say(
+        f"{settings.out} holds this comparison, its report drawn with other options "
+        f"({', '.join(changed)}): writing the report again",
+        quiet=settings.quiet,
+    )
+
+
 def _finish(settings, inputs, folder: OutputFolder, tables, analysis, final: str) -> list[str]:
     """Write the outputs into the journal's folder and record them in the manifest."""
     manifest = folder.manifest
@@ -286,6 +345,7 @@ def _finish(settings, inputs, folder: OutputFolder, tables, analysis, final: str
         with contextlib.suppress(OSError):
             (folder.path / name).unlink()
     manifest["outputs"] = sorted(written)
+    manifest["report_options"] = report_options(settings)
     manifest["complete"] = True
     manifest["final_key"] = final
     manifest["finished"] = now()
@@ -310,7 +370,8 @@ class Comparison:
     summary : pandas.DataFrame
         Table 1: per object and in total (as ``summary.csv``).
     review : pandas.DataFrame
-        The critical stretches, longest first (as ``review.csv``).
+        The critical stretches, longest first (the rows of ``review.csv`` of kind
+        ``critical``).
     frames : ndarray of int64
         The frame numbers compared (in both A and B); ``only_a``/``only_b`` those skipped.
     only_a, only_b : ndarray of int64
@@ -326,6 +387,9 @@ class Comparison:
         included; empty in memory.
     calibration : Calibration or None
         With ``truth``: the flag scored against the ground truth (:func:`segconsist.calibrate`).
+    patterns : pandas.DataFrame or None
+        The over-segmented and spill-over stretches outside the critical ones
+        (:meth:`Consistency.patterns`; the other rows of ``review.csv``).
     """
 
     consistency: Any
@@ -342,12 +406,13 @@ class Comparison:
     _inputs: Inputs = field(repr=False)
     _tables: StoredTables = field(repr=False)
     calibration: Any = None
+    patterns: Any = None
 
     def __repr__(self) -> str:
         where = "in memory" if self.out is None else f"in {self.out}"
         return (
             f"Comparison({len(self.frames)} frames, {self.consistency.objects.size} objects, "
-            f"{len(self.review)} critical stretches, {where})"
+            f"{plural(len(self.review), 'critical stretch', 'critical stretches')}, {where})"
         )
 
     def report(self, out: str | os.PathLike | None = None, *, figures: bool | None = None):
@@ -373,7 +438,12 @@ class Comparison:
         if target is None:
             raise ComparisonError("this comparison was made in memory: pass report(out=DIR)")
         analysis = Analysis(
-            self.consistency, self.table, self.summary, self.review, self.calibration
+            self.consistency,
+            self.table,
+            self.summary,
+            self.review,
+            self.calibration,
+            self.patterns,
         )
         if self.out is not None and target.resolve() == Path(self.out).resolve():
             folder = OutputFolder(target)
@@ -438,6 +508,8 @@ def _in_folder(settings: Settings, inputs: Inputs) -> tuple[StoredTables, Analys
     final = final_key(settings, inputs)
     folder = OutputFolder(settings.out)
     action = folder.check(key, restart=settings.restart, force=settings.force)
+    if action == "resume":
+        check_report_options(folder, settings)
     _announce(settings, inputs)
     folder.lock()
     try:
@@ -565,6 +637,7 @@ def run(settings: Settings) -> Comparison:
         _inputs=inputs,
         _tables=tables,
         calibration=analysis.calibration,
+        patterns=analysis.patterns,
     )
 
 

@@ -56,11 +56,12 @@ def _palette():
     return np.array(colormaps["tab20"].colors)[:, :3]
 
 
-def blend(picture, obj, seg_crop, segments, best, *, all_segments, alpha=ALPHA):
+def blend(picture, obj, seg_crop, segments, best, *, all_segments, alpha=ALPHA, palette=None):
     """Paint a crop in place: A_i green, the best segment red, both blue; or every segment of
-    ``segments`` in its own colour of matplotlib's tab20 (``all_segments``); at ``alpha``."""
+    ``segments`` in its own colour of ``palette`` (default matplotlib's tab20; with
+    ``all_segments``); at ``alpha``."""
     if all_segments:
-        palette = _palette()
+        palette = _palette() if palette is None else palette
         for k, segment in enumerate(segments):
             where = seg_crop == segment
             picture[where] = (1 - alpha) * picture[where] + alpha * palette[k % len(palette)]
@@ -89,9 +90,11 @@ def _save(fig, path):
 
 #: What "best two" is, as the curve figure says it.
 BEST_TWO_NOTE = (
-    "best two: the union of the best segment and the second best; the second is often the "
-    "large stationary segment, which pulls this union far below the best segment"
+    "best two: the union of the best segment and the second best; it falls below the best "
+    "segment where the second adds more pixels outside the object than inside it"
 )
+# the smallest text of a figure, in points: 11.8 pixels at the report's 100 dpi, shown unscaled
+_SMALLEST = 8.5
 # the weak curves are drawn only where they differ from the best segment by more than this
 _SAME = 0.01
 
@@ -132,6 +135,7 @@ class CurveCanvas:
 
     def __init__(self, consistency, *, threshold=0.33, min_frames=5):
         from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.legend import Legend
 
         self.consistency = consistency
         self.threshold = threshold
@@ -174,21 +178,40 @@ class CurveCanvas:
         main.tick_params(labelbottom=False)
         lower.set_yticks([0.0, 0.5, 1.0])
         lower.set_xlabel("frame")
-        lower.set_ylabel("best two", fontsize="small")
-        main.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", frameon=False)
+        lower.set_ylabel("best two", fontsize=_SMALLEST)
+        # One legend per set of curves an object can show (the weak curves are drawn only where
+        # they differ), built once: draw() shows the one naming just what it drew.
+        self._legends = {}
+        for union_drawn in (False, True):
+            for prefix_drawn in (False, True):
+                handles = [main.lines[0], self.best]
+                handles += [self.union] * union_drawn + [self.prefix] * prefix_drawn
+                legend = Legend(
+                    main,
+                    handles,
+                    [h.get_label() for h in handles],
+                    loc="upper left",
+                    bbox_to_anchor=(1.01, 1.0),
+                    fontsize="small",
+                    frameon=False,
+                )
+                legend.set_animated(True)
+                main.add_artist(legend)
+                self._legends[union_drawn, prefix_drawn] = legend
+        self._shown_legend = self._legends[False, False]
         lower.legend(
             handles=[self.two, self.lower_best],
             labels=["best two", "best segment"],
             loc="upper left",
             bbox_to_anchor=(1.01, 1.25),
-            fontsize="x-small",
+            fontsize=_SMALLEST,
             frameon=False,
         )
         fig.text(
             0.735,
-            0.07,
-            textwrap.fill(BEST_TWO_NOTE, 40),  # wrapped here: wrap=True lays out on every draw
-            fontsize="x-small",
+            0.03,
+            textwrap.fill(BEST_TWO_NOTE, 36),  # wrapped here: wrap=True lays out on every draw
+            fontsize=_SMALLEST,
             color="0.3",
             va="bottom",
             ha="left",
@@ -242,6 +265,10 @@ class CurveCanvas:
             (np.abs(prefix - union) > _SAME) & (prefix > best + _SAME), prefix, np.nan
         )
         self.prefix.set_data(x, with_gaps(prefix_shown))
+        legend = self._shown_legend = self._legends[
+            bool(np.isfinite(self.union.get_ydata()).any()),
+            bool(np.isfinite(prefix_shown).any()),
+        ]
         self.lower_best.set_data(x, with_gaps(best))
         self.two.set_data(x, with_gaps(rows["consistency_k2"]))
         for patch in self._shading:
@@ -253,11 +280,14 @@ class CurveCanvas:
             for first, last in self._stretches.get(int(object), [])
             for ax in (self.main, self.lower)
         ]
-        low, high = (frames.min() - 0.5, frames.max() + 0.5) if frames.size else (0.0, 1.0)
+        # a margin of at least 1.2 % of the width: a cursor on the first or last frame stays
+        # clear of the axes' frame
+        pad = max(0.5, 0.012 * (frames.max() - frames.min())) if frames.size else 0.5
+        low, high = (frames.min() - pad, frames.max() + pad) if frames.size else (0.0, 1.0)
         self.main.set_xlim(low, high)
         self.title.set_text(f"object {object}")
         self.canvas.restore_region(self._background)
-        for artist in self._shading + self._dynamic:
+        for artist in self._shading + self._dynamic + [legend]:
             self.figure.draw_artist(artist)
         left, bottom, width, height = self.MAIN
         lower_bottom = self.LOWER[1]
@@ -275,6 +305,11 @@ class CurveCanvas:
         notebook, ``savefig``) shows the curves; the canvas is not drawn on after that."""
         for artist in self._shading + self._dynamic:
             artist.set_animated(False)
+        for legend in self._legends.values():
+            # the legend of the last draw stays; the others go
+            if legend is not self._shown_legend:
+                legend.remove()
+        self._shown_legend.set_animated(False)
         return self.figure
 
     def save(self, path):

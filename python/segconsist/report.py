@@ -21,12 +21,13 @@ from typing import Any, Callable
 import numpy as np
 
 from ._crops import TILE, StripWriter, overlay_crop
-from ._page import STATUS_SCRIPT, render_html, row_of
+from ._page import CRITICAL, STATUS_SCRIPT, Crop, Stretch, Strip, render_html, row_of
 
 __all__ = [
     "atomic_path",
     "write_bytes_atomically",
     "write_outputs",
+    "listed_stretches",
     "worst_frames",
     "overlay_crop",
     "render_html",
@@ -123,6 +124,77 @@ def _object_name(object_id: Any) -> str:
     return f"object-{int(object_id):06d}"
 
 
+def listed_stretches(analysis: Any) -> Any:
+    """The rows of ``review.csv``: the critical stretches, then the other patterns.
+
+    Columns as :meth:`Consistency.review_list`, then ``mean_best_union`` and ``kind``
+    (``critical``, or a kind of :meth:`Consistency.patterns`), index from 0.
+    """
+    import pandas as pd
+
+    critical = analysis.review.copy()
+    critical["mean_best_union"] = _mean_best_union(analysis.table, critical)
+    critical["kind"] = CRITICAL
+    patterns = getattr(analysis, "patterns", None)
+    if patterns is None or not len(patterns):
+        return critical
+    return pd.concat([critical, patterns[list(critical.columns)]], ignore_index=True)
+
+
+def _mean_best_union(table: Any, stretches: Any) -> np.ndarray:
+    """The mean of ``consistency_best_union`` over each stretch's rows."""
+    means = np.full(len(stretches), np.nan)
+    if not len(stretches):
+        return means
+    by_object = {
+        int(obj): (rows["frame"].to_numpy(), np.cumsum(rows["consistency_best_union"].to_numpy()))
+        for obj, rows in table.sort_values(["object", "frame"]).groupby("object", sort=False)
+    }
+    columns = zip(
+        stretches["object"].tolist(),
+        stretches["first_frame"].tolist(),
+        stretches["last_frame"].tolist(),
+    )
+    for k, (obj, first, last) in enumerate(columns):
+        frames, total = by_object[int(obj)]
+        lo = int(np.searchsorted(frames, first, side="left"))
+        hi = int(np.searchsorted(frames, last, side="right"))
+        if hi > lo:
+            means[k] = (total[hi - 1] - (total[lo - 1] if lo else 0.0)) / (hi - lo)
+    return means
+
+
+def _plan_stretches(
+    listed: Any,
+    table: Any,
+    *,
+    review_crops: int,
+    crops_per_stretch: int,
+) -> list[Stretch]:
+    """The stretches the page shows in full: the longest ``review_crops`` of each kind."""
+    import pandas as pd
+
+    rows_by_object = {int(obj): rows for obj, rows in table.groupby("object", sort=False)}
+    shown: dict[str, int] = {}
+    planned = []
+    for k, kind in enumerate(listed["kind"].tolist()):
+        if shown.get(kind, 0) >= review_crops:
+            continue
+        shown[kind] = shown.get(kind, 0) + 1
+        row = row_of(listed, k)
+        obj = int(row["object"])
+        frames = rows_by_object[obj]["frame"]
+        inside = rows_by_object[obj][(frames >= row["first_frame"]) & (frames <= row["last_frame"])]
+        numbers = inside["frame"].to_numpy()
+        best = {
+            int(n): (None if pd.isna(s) else int(s))
+            for n, s in zip(numbers.tolist(), inside["best_segment"].tolist())
+        }
+        worst = worst_frames(numbers, inside["max_consistency"].to_numpy(), crops_per_stretch)
+        planned.append(Stretch.of_row(row, rank=k + 1, rows=inside, best=best, crop_frames=worst))
+    return planned
+
+
 def write_outputs(
     folder: Path,
     *,
@@ -149,7 +221,8 @@ def write_outputs(
         The output folder (it exists).
     analysis : object
         With attributes ``consistency`` (:class:`~segconsist.Consistency`), ``table`` (its
-        table with a ``category`` column), ``summary`` and ``review``.
+        table with a ``category`` column), ``summary``, ``review`` and (optionally)
+        ``patterns`` (:meth:`Consistency.patterns`).
     read_frames : callable
         ``read_frames(numbers)`` yields ``(number, a, b)`` for those frame numbers, ascending:
         the label frames of A (objects as compared) and B, with every pixel the table did not
@@ -157,8 +230,9 @@ def write_outputs(
     threshold, min_frames : float, int
         The good-stretch test the analysis used (drawn in the figures).
     review_crops, crops_per_stretch : int
-        Crops are drawn for the ``review_crops`` longest critical stretches, ``crops_per_stretch``
-        worst frames each, and every frame of each of them for the frame-by-frame review.
+        Crops are drawn for the ``review_crops`` longest critical stretches and as many of
+        each other kind, ``crops_per_stretch`` worst frames each, and every frame of each of
+        them for the frame-by-frame review.
     object_figures : int
         At most this many per-object figures (the objects present in most frames first).
     background_b : int
@@ -182,63 +256,25 @@ def write_outputs(
     -------
     list of str
         The files written, relative to ``folder``.
+
+    Examples
+    --------
+    >>> write_outputs(folder, analysis=analysis, read_frames=reader, ...)  # doctest: +SKIP
     """
-    import pandas as pd
-
     folder = Path(folder)
-    written: list[str] = []
-    consistency = analysis.consistency
-    table = analysis.table
-    review = analysis.review
-
-    # Which objects get a figure: all of them, or the longest-lived when there are very many.
-    counts = table["object"].value_counts()
-    by_presence = sorted(counts.index, key=lambda obj: (-int(counts[obj]), int(obj)))
-    drawn_objects = sorted(int(obj) for obj in by_presence[: max(0, object_figures)])
-
-    rows_by_object = {int(obj): rows for obj, rows in table.groupby("object", sort=False)}
-    crops: dict[int, list[dict[str, Any]]] = {}
-    by_frame: dict[int, list[tuple[int, bool, str, dict[str, Any]]]] = {}
-    strips: dict[int, tuple[int, StripWriter, Any, dict[int, int | None]]] = {}
-    strip_frames: dict[int, list[int]] = {}
-    for k in range(min(review_crops, len(review))):
-        stretch = row_of(review, k)
-        obj = int(stretch["object"])
-        rows = rows_by_object[obj]
-        frames = rows["frame"]
-        inside = rows[(frames >= stretch["first_frame"]) & (frames <= stretch["last_frame"])]
-        numbers = inside["frame"].to_numpy()
-        values = inside["max_consistency"].to_numpy()
-        entries = crops.setdefault(k, [])
-        for number in worst_frames(numbers, values, crops_per_stretch):
-            for kind, all_segments in (("best", False), ("segments", True)):
-                name = f"crops/{_object_name(obj)}_frame-{number:06d}_{kind}.png"
-                entry = {"frame": number, "kind": kind, "file": name}
-                entries.append(entry)
-                by_frame.setdefault(number, []).append((obj, all_segments, name, entry))
-        if numbers.size:
-            best = {
-                int(n): (None if pd.isna(s) else int(s))
-                for n, s in zip(numbers.tolist(), inside["best_segment"].tolist())
-            }
-            writer = StripWriter(numbers.tolist(), background_b=background_b)
-            strips[k] = (obj, writer, inside, best)
-            for number in numbers.tolist():
-                strip_frames.setdefault(int(number), []).append(k)
-
-    curve_jobs = [(obj, f"figures/{_object_name(obj)}.png") for obj in drawn_objects]
+    listed = listed_stretches(analysis)
+    stretches = _plan_stretches(
+        listed, analysis.table, review_crops=review_crops, crops_per_stretch=crops_per_stretch
+    )
+    curve_jobs = _curve_jobs(analysis.table, object_figures)
     if curve_jobs:
         (folder / "figures").mkdir(exist_ok=True)
-    if by_frame:
+    if any(stretch.crop_frames for stretch in stretches):
         (folder / "crops").mkdir(exist_ok=True)
-
-    n_crops = sum(len(drawn) for drawn in by_frame.values())
-    n_tiles = sum(len(ks) for ks in strip_frames.values())
-    total = len(curve_jobs) + n_crops + n_tiles + 5  # 4 tables and the page
-    if progress is not None:
-        bar = progress(total)
-    else:
-        bar = _NoBar()
+    n_tiles = sum(len(stretch.rows) for stretch in stretches)
+    n_crop_frames = sum(len(stretch.crop_frames) for stretch in stretches)
+    bar = progress(len(curve_jobs) + n_crop_frames + n_tiles + 5) if progress else _NoBar()
+    written: list[str] = []
 
     def save_table(name: str, writer: Callable[[Path], None]) -> None:
         with atomic_path(folder / name) as tmp:
@@ -246,11 +282,9 @@ def write_outputs(
         written.append(name)
         bar.update(1)
 
-    encoded: dict[int, dict[str, Any]] = {}
-    no_video: list[int] = []
     try:
         with _CurvePainter(
-            consistency,
+            analysis.consistency,
             threshold=threshold,
             min_frames=min_frames,
             workers=workers,
@@ -259,64 +293,28 @@ def write_outputs(
             for obj, name in curve_jobs:
                 painter.submit((str(folder / name), obj), bar)
             # While the workers draw: the tables, then the crops.
+            table = analysis.table
             save_table("table.parquet", lambda tmp: table.to_parquet(tmp, index=False))
             save_table("table.csv", lambda tmp: table.to_csv(tmp, index=False))
             save_table(
                 "summary.csv", lambda tmp: analysis.summary.to_csv(tmp, index_label="object")
             )
-            drawn: dict[str, dict[str, Any]] = {}
-            remaining = {k: len(strip[1].frames) for k, strip in strips.items()}
-            wanted = sorted(set(by_frame) | set(strip_frames))
-            for number, a, b in read_frames(wanted):
-                frame_video = None if video is None else video.read(number)
-                if video is not None and frame_video is None:
-                    no_video.append(int(number))
-                for obj, all_segments, name, entry in by_frame.get(number, []):
-                    if name not in drawn:
-                        picture, about = overlay_crop(
-                            a,
-                            b,
-                            obj,
-                            background_b=background_b,
-                            all_segments=all_segments,
-                            video=frame_video,
-                        )
-                        about["no_video"] = video is not None and frame_video is None
-                        _save_png(folder / name, picture)
-                        drawn[name] = about
-                    entry.update(drawn[name])
-                    bar.update(1)
-                for k in strip_frames.get(number, []):
-                    obj, writer, _, best = strips[k]
-                    writer.add(number, a, b, obj, frame_video, best[int(number)])
-                    remaining[k] -= 1
-                    if not remaining[k]:  # the stretch is complete: encode it, free the tiles
-                        encoded[k] = _finish_strip(writer, strips[k][2], no_video)
-                        writer.image = None
-                    bar.update(1)
-        extents = painter.extents
-        written += [name for _, name in curve_jobs]
-        written += list(drawn)
-        figures = dict(curve_jobs)
-        for k, strip in encoded.items():
-            strip["extent"] = extents.get(strips[k][0])
-
-        review_out = review.copy()
-        review_out["crop_frames"] = [
-            " ".join(str(frame) for frame in dict.fromkeys(e["frame"] for e in crops.get(k, [])))
-            for k in range(len(review))
-        ]
-        save_table("review.csv", lambda tmp: review_out.to_csv(tmp, index_label="rank"))
-
+            drawing = _Drawing(folder, background_b=background_b, video=video, bar=bar)
+            drawing.draw(stretches, read_frames)
+        for stretch in stretches:
+            if stretch.strip is not None:
+                stretch.strip.extent = painter.extents.get(stretch.object)
+        written += [name for _, name in curve_jobs] + drawing.files
+        save_table("review.csv", lambda tmp: _review_csv(listed, stretches).to_csv(tmp))
         page = render_html(
             analysis=analysis,
-            info=dict(info, no_video=sorted(set(no_video))),
-            figures=figures,
-            crops=crops,
+            info=dict(info, no_video=sorted(set(drawing.no_video))),
+            figures=dict(curve_jobs),
             folder=folder,
             threshold=threshold,
             min_frames=min_frames,
-            strips=encoded,
+            stretches=stretches,
+            listed=listed,
             sections=sections,
         )
         write_bytes_atomically(folder / "report.html", page.encode("utf-8"))
@@ -327,7 +325,101 @@ def write_outputs(
     return written
 
 
-def _finish_strip(writer: StripWriter, rows: Any, no_video: list[int]) -> dict[str, Any]:
+def _curve_jobs(table: Any, object_figures: int) -> list[tuple[int, str]]:
+    """(object, file) of each curve to draw: every object, or the longest-lived of many."""
+    counts = table["object"].value_counts()
+    by_presence = sorted(counts.index, key=lambda obj: (-int(counts[obj]), int(obj)))
+    drawn_objects = sorted(int(obj) for obj in by_presence[: max(0, object_figures)])
+    return [(obj, f"figures/{_object_name(obj)}.png") for obj in drawn_objects]
+
+
+def _review_csv(listed: Any, stretches: Sequence[Stretch]) -> Any:
+    """``review.csv``: the listed stretches ranked from 1, with the frames of their crops."""
+    import pandas as pd
+
+    crop_frames = {stretch.rank: stretch.crop_frames for stretch in stretches}
+    out = listed.copy()
+    columns = list(out.columns)
+    out["crop_frames"] = [
+        " ".join(str(frame) for frame in crop_frames.get(rank, []))
+        for rank in range(1, len(out) + 1)
+    ]
+    # the columns review.csv always had come first; the new ones (kind, ...) after them
+    first = [c for c in columns if c not in ("mean_best_union", "kind")] + ["crop_frames"]
+    out = out[first + ["mean_best_union", "kind"]]
+    out.index = pd.RangeIndex(1, len(out) + 1, name="rank")  # ranked from 1, as on the page
+    return out
+
+
+class _Drawing:
+    """Reads every frame the crops and strips of the stretches need once, and draws them."""
+
+    def __init__(self, folder: Path, *, background_b: int, video: Any, bar: Any):
+        self.folder = folder
+        self.background_b = background_b
+        self.video = video
+        self.bar = bar
+        self.files: list[str] = []
+        self.no_video: list[int] = []
+        self._about: dict[str, dict[str, Any]] = {}  # what each crop file found
+
+    def draw(self, stretches: Sequence[Stretch], read_frames: Callable[..., Any]) -> None:
+        crops_at: dict[int, list[Stretch]] = {}
+        tiles_at: dict[int, list[Stretch]] = {}
+        for stretch in stretches:
+            for number in stretch.crop_frames:
+                crops_at.setdefault(number, []).append(stretch)
+            if len(stretch.rows):
+                stretch.writer = StripWriter(
+                    stretch.rows["frame"].tolist(), background_b=self.background_b
+                )
+                for number in stretch.rows["frame"].tolist():
+                    tiles_at.setdefault(int(number), []).append(stretch)
+        remaining = {id(s): len(s.rows) for s in stretches}
+        for number, a, b in read_frames(sorted(set(crops_at) | set(tiles_at))):
+            frame_video = None if self.video is None else self.video.read(number)
+            if self.video is not None and frame_video is None:
+                self.no_video.append(int(number))
+            for stretch in crops_at.get(number, []):
+                stretch.crops.append(self._crop(number, a, b, stretch.object, frame_video))
+                self.bar.update(1)
+            for stretch in tiles_at.get(number, []):
+                stretch.writer.add(
+                    number, a, b, stretch.object, frame_video, stretch.best[int(number)]
+                )
+                remaining[id(stretch)] -= 1
+                if not remaining[id(stretch)]:  # complete: encode it, free the tiles
+                    stretch.strip = _finish_strip(stretch.writer, stretch.rows, self.no_video)
+                    stretch.writer = None
+                self.bar.update(1)
+
+    def _crop(self, number: int, a: np.ndarray, b: np.ndarray, obj: int, video: Any) -> Crop:
+        """The crops of one frame: the best segment, and every segment when there are two."""
+        name = f"crops/{_object_name(obj)}_frame-{number:06d}"
+        drawn = {}
+        for kind, all_segments in (("best", False), ("segments", True)):
+            if kind == "segments" and drawn["best"]["n_segments"] < 2:
+                break  # with fewer than two segments the best crop shows all there is
+            path = f"{name}_{kind}.png"
+            if path not in self.files:
+                picture, about = overlay_crop(
+                    a,
+                    b,
+                    obj,
+                    background_b=self.background_b,
+                    all_segments=all_segments,
+                    video=video,
+                    legend=False,
+                )
+                _save_png(self.folder / path, picture)
+                self.files.append(path)
+                self._about[path] = about
+            drawn[kind] = dict(self._about[path], file=path)
+        no_video = self.video is not None and video is None
+        return Crop(frame=int(number), panels=drawn, no_video=no_video)
+
+
+def _finish_strip(writer: StripWriter, rows: Any, no_video: list[int]) -> Strip:
     """The strip's tiles as JPEG, with a caption per frame and the worst frame to show first."""
     missing = set(no_video)
     captions = []
@@ -342,14 +434,14 @@ def _finish_strip(writer: StripWriter, rows: Any, no_video: list[int]) -> dict[s
             text += "; no video frame"
         captions.append(text)
     values = rows["max_consistency"].to_numpy()
-    return {
-        "frames": [int(n) for n in writer.frames],
-        "captions": captions,
-        "columns": writer.columns,
-        "tile": list(TILE),
-        "jpeg": writer.encode(),
-        "start": int(np.argmin(values)) if values.size else 0,
-    }
+    return Strip(
+        frames=[int(n) for n in writer.frames],
+        captions=captions,
+        columns=writer.columns,
+        tile=list(TILE),
+        jpeg=writer.encode(),
+        start=int(np.argmin(values)) if values.size else 0,
+    )
 
 
 # ----------------------------------------------------------------------------------------------
