@@ -16,10 +16,17 @@ repeated (medians), everything on the same threads:
   report (``report=False``: the journal and its tables only), to show what the fixed cost
   of tables, figures and crops adds.
 
-Targets (the issue's): compare with the Rust decoder >= 2.5 x compare with Pillow, and
-<= 1.2 x Rust decode-only; decoding on two threads >= 1.8 x one (also in CPU time).
+Targets (the issues'): compare with the Rust decoder >= 2.5 x compare with Pillow, and
+<= 1.2 x Rust decode-only; decoding on two threads >= 1.8 x one (also in CPU time); compare
+with the full report <= 2.5 x Rust decode-only (issue 23).
 
-    python benches/bench_harness.py [--frames 2000] [--threads 2] [--repeat 3] [--keep DIR]
+With ``--demo`` it times the demo's writing step instead: ``segconsist demo`` is computed once
+into a scratch folder, then ``Comparison.report(out)`` (tables, curves, crops, strips and the
+page, nothing computed) is timed into fresh folders; compare the seconds with those of another
+checkout on the same machine (issue 23's target: half of the code before it).
+
+    python benches/bench_harness.py [--frames 2000] [--threads 2] [--repeat 1] [--keep DIR]
+    python benches/bench_harness.py --demo [--repeat 3]
 """
 
 from __future__ import annotations
@@ -120,14 +127,42 @@ def compare(folder: Path, threads: int, **options):
     return time.perf_counter() - start, _cpu() - cpu
 
 
+def demo_writing(repeat: int, threads: int) -> None:
+    """The demo's writing step: ``Comparison.report`` into fresh folders, ``repeat`` times."""
+    from segconsist import cli
+
+    print(f"segconsist from {Path(segconsist.__file__).parent}; load average: {_load()}")
+    with tempfile.TemporaryDirectory(prefix="segconsist-demo-") as scratch:
+        out = Path(scratch) / "demo"
+        argv = ["demo", "--out", str(out), "--quiet", "--threads", str(threads)]
+        start = time.perf_counter()
+        comparison = cli._demo_command(cli.build_parser().parse_args(argv))
+        print(f"demo computed and written once in {time.perf_counter() - start:.1f} s")
+        walls, cpus = [], []
+        for k in range(repeat):
+            start, cpu = time.perf_counter(), _cpu()
+            comparison.report(Path(scratch) / f"again-{k}")
+            walls.append(time.perf_counter() - start)
+            cpus.append(_cpu() - cpu)
+        wall, cpu = statistics.median(walls), statistics.median(cpus)
+        print(
+            f"demo writing step (Comparison.report), median of {repeat}: {wall:.2f} s wall, "
+            f"{cpu:.2f} s CPU ({cpu / wall:.2f} cores); load average after: {_load()}"
+        )
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=2000, help="pairs to generate (2000)")
     parser.add_argument("--threads", type=int, default=2, help="threads for every step (2)")
-    parser.add_argument("--repeat", type=int, default=3, help="runs of each timing (3)")
+    parser.add_argument("--repeat", type=int, default=1, help="runs of each timing (1)")
     parser.add_argument("--batch", type=int, default=100, help="frames generated at once (100)")
     parser.add_argument("--keep", type=Path, help="generate into (or reuse) this folder")
+    parser.add_argument("--demo", action="store_true", help="time the demo's writing step")
     args = parser.parse_args(argv)
+    if args.demo:
+        demo_writing(args.repeat, args.threads)
+        return
 
     with tempfile.TemporaryDirectory(prefix="segconsist-harness-") as scratch:
         folder = args.keep or Path(scratch)
@@ -191,6 +226,10 @@ def main(argv=None) -> None:
                 f"{wall[name] / wall['decode_rust']:.2f}x (target <= 1.2); CPU: "
                 f"{cpu[name] / cpu['decode_rust']:.2f}x"
             )
+        print(
+            f"compare Rust, everything / Rust decode-only, wall: "
+            f"{wall['compare_rust'] / wall['decode_rust']:.2f}x (issue 23's target <= 2.5)"
+        )
         print(
             f"fixed cost of the report (everything - no report): "
             f"{wall['compare_rust'] - wall['compare_noreport']:.2f} s, of which figures and "

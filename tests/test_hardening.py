@@ -348,7 +348,7 @@ if not {prctl!r}:
 parent = os.getpid()
 child = os.fork()
 if child == 0:
-    report._start_worker(None, False, parent)
+    report._start_worker(None, 0.33, 5, None, False, parent)  # builds no canvas: it waits
     time.sleep(60)
     os._exit(0)
 Path({str(tmp_path / "child")!r}).write_text(str(child))

@@ -440,7 +440,7 @@ def _panel_words(kind: str, about: dict[str, Any]) -> tuple[str, list[str]]:
     if count - (largest is not None):
         meanings.append(OTHER)
     if largest is not None:
-        words += f" ({largest} large and background-like)"
+        words += f" (segment {largest} large and background-like)"
         meanings.append(BACKGROUND_SEGMENT)
     return words, meanings
 
@@ -650,6 +650,7 @@ def _review(
         if kind == CRITICAL or kind not in set(listed["kind"].tolist()):
             continue
         heading = noun[0].upper() + noun[1:] + "es"
+        meaning = meaning[0].upper() + meaning[1:]
         parts.append(f'<h3 id="{_e(kind)}">{_e(heading)}</h3><p>{_e(meaning)}.</p>')
         parts += [_article(s, folder, curves) for s in stretches if s.kind == kind]
         parts.append(_more_table(listed, kind, shown, noun))

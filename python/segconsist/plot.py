@@ -135,7 +135,6 @@ class CurveCanvas:
 
     def __init__(self, consistency, *, threshold=0.33, min_frames=5):
         from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.legend import Legend
 
         self.consistency = consistency
         self.threshold = threshold
@@ -179,25 +178,7 @@ class CurveCanvas:
         lower.set_yticks([0.0, 0.5, 1.0])
         lower.set_xlabel("frame")
         lower.set_ylabel("best two", fontsize=_SMALLEST)
-        # One legend per set of curves an object can show (the weak curves are drawn only where
-        # they differ), built once: draw() shows the one naming just what it drew.
-        self._legends = {}
-        for union_drawn in (False, True):
-            for prefix_drawn in (False, True):
-                handles = [main.lines[0], self.best]
-                handles += [self.union] * union_drawn + [self.prefix] * prefix_drawn
-                legend = Legend(
-                    main,
-                    handles,
-                    [h.get_label() for h in handles],
-                    loc="upper left",
-                    bbox_to_anchor=(1.01, 1.0),
-                    fontsize="small",
-                    frameon=False,
-                )
-                legend.set_animated(True)
-                main.add_artist(legend)
-                self._legends[union_drawn, prefix_drawn] = legend
+        self._legends = self._curve_legends()
         self._shown_legend = self._legends[False, False]
         lower.legend(
             handles=[self.two, self.lower_best],
@@ -210,7 +191,7 @@ class CurveCanvas:
         fig.text(
             0.735,
             0.03,
-            textwrap.fill(BEST_TWO_NOTE, 36),  # wrapped here: wrap=True lays out on every draw
+            textwrap.fill(BEST_TWO_NOTE, 31),  # wrapped here: wrap=True lays out on every draw
             fontsize=_SMALLEST,
             color="0.3",
             va="bottom",
@@ -235,6 +216,30 @@ class CurveCanvas:
             artist.set_animated(True)
         self.canvas.draw()
         self._background = self.canvas.copy_from_bbox(fig.bbox)
+
+    def _curve_legends(self):
+        """One legend per set of curves an object can show (the weak curves are drawn only
+        where they differ), built once: :meth:`draw` shows the one naming just what it drew."""
+        from matplotlib.legend import Legend
+
+        legends = {}
+        for union_drawn in (False, True):
+            for prefix_drawn in (False, True):
+                handles = [self.main.lines[0], self.best]
+                handles += [self.union] * union_drawn + [self.prefix] * prefix_drawn
+                legend = Legend(
+                    self.main,
+                    handles,
+                    [h.get_label() for h in handles],
+                    loc="upper left",
+                    bbox_to_anchor=(1.01, 1.0),
+                    fontsize="small",
+                    frameon=False,
+                )
+                legend.set_animated(True)
+                self.main.add_artist(legend)
+                legends[union_drawn, prefix_drawn] = legend
+        return legends
 
     def _rows(self, object):
         rows = self.consistency.series(object)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -274,41 +275,25 @@ def write_outputs(
     n_tiles = sum(len(stretch.rows) for stretch in stretches)
     n_crop_frames = sum(len(stretch.crop_frames) for stretch in stretches)
     bar = progress(len(curve_jobs) + n_crop_frames + n_tiles + 5) if progress else _NoBar()
-    written: list[str] = []
-
-    def save_table(name: str, writer: Callable[[Path], None]) -> None:
-        with atomic_path(folder / name) as tmp:
-            writer(tmp)
-        written.append(name)
-        bar.update(1)
-
+    frames = _Frames(folder, read_frames, video, background_b)
     try:
-        with _CurvePainter(
-            analysis.consistency,
-            threshold=threshold,
-            min_frames=min_frames,
-            workers=workers,
-            jobs=len(curve_jobs),
-        ) as painter:
+        setup = (analysis.consistency, threshold, min_frames, frames)
+        with _Painter(setup, workers=workers, curves=len(curve_jobs), tiles=n_tiles) as painter:
+            painter.submit_stretches(stretches, bar)
             for obj, name in curve_jobs:
-                painter.submit((str(folder / name), obj), bar)
-            # While the workers draw: the tables, then the crops.
-            table = analysis.table
-            save_table("table.parquet", lambda tmp: table.to_parquet(tmp, index=False))
-            save_table("table.csv", lambda tmp: table.to_csv(tmp, index=False))
-            save_table(
-                "summary.csv", lambda tmp: analysis.summary.to_csv(tmp, index_label="object")
-            )
-            drawing = _Drawing(folder, background_b=background_b, video=video, bar=bar)
-            drawing.draw(stretches, read_frames)
-        for stretch in stretches:
-            if stretch.strip is not None:
-                stretch.strip.extent = painter.extents.get(stretch.object)
-        written += [name for _, name in curve_jobs] + drawing.files
-        save_table("review.csv", lambda tmp: _review_csv(listed, stretches).to_csv(tmp))
+                painter.submit_curve((str(folder / name), obj), bar)
+            # While the workers draw: the tables.
+            written = _write_tables(folder, analysis, bar)
+        no_video = _gather(stretches, painter)
+        written += [name for _, name in curve_jobs]
+        written += [name for drawn in painter.drawn for name in drawn.files]
+        with atomic_path(folder / "review.csv") as tmp:
+            _review_csv(listed, stretches).to_csv(tmp)
+        written.append("review.csv")
+        bar.update(1)
         page = render_html(
             analysis=analysis,
-            info=dict(info, no_video=sorted(set(drawing.no_video))),
+            info=dict(info, no_video=no_video),
             figures=dict(curve_jobs),
             folder=folder,
             threshold=threshold,
@@ -323,6 +308,37 @@ def write_outputs(
     finally:
         bar.close()
     return written
+
+
+def _write_tables(folder: Path, analysis: Any, bar: Any) -> list[str]:
+    """``table.parquet``, ``table.csv`` and ``summary.csv``."""
+    table, summary = analysis.table, analysis.summary
+    writers = {
+        "table.parquet": lambda tmp: table.to_parquet(tmp, index=False),
+        "table.csv": lambda tmp: table.to_csv(tmp, index=False),
+        "summary.csv": lambda tmp: summary.to_csv(tmp, index_label="object"),
+    }
+    for name, writer in writers.items():
+        with atomic_path(folder / name) as tmp:
+            writer(tmp)
+        bar.update(1)
+    return list(writers)
+
+
+def _gather(stretches: Sequence[Stretch], painter: _Painter) -> list[int]:
+    """Put what the workers drew into the stretches; returns the frames drawn without video."""
+    by_rank = {stretch.rank: stretch for stretch in stretches}
+    no_video: set[int] = set()
+    for drawn in painter.drawn:
+        for rank, strip in drawn.strips.items():
+            by_rank[rank].strip = strip
+        for rank, crops in drawn.crops.items():
+            by_rank[rank].crops = crops
+        no_video.update(drawn.no_video)
+    for stretch in stretches:
+        if stretch.strip is not None:
+            stretch.strip.extent = painter.extents.get(stretch.object)
+    return sorted(no_video)
 
 
 def _curve_jobs(table: Any, object_figures: int) -> list[tuple[int, str]]:
@@ -445,25 +461,50 @@ def _finish_strip(writer: StripWriter, rows: Any, no_video: list[int]) -> Strip:
 
 
 # ----------------------------------------------------------------------------------------------
-# The consistency curves: one reused matplotlib canvas per process; several processes when
-# there are enough curves for the pool to pay
+# The drawing pool: the curves (one reused matplotlib canvas per process) and the stretches'
+# strips and crops, in forked processes when there is enough to draw for the pool to pay
 
+
+@dataclass
+class _Frames:
+    """How a worker reads and draws frames: fixed before the pool forks, and inherited (never
+    pickled, so ``read_frames`` may hold open files)."""
+
+    folder: Path
+    read_frames: Callable[[Sequence[int]], Iterator[tuple[int, np.ndarray, np.ndarray]]]
+    video: Any
+    background_b: int
+
+
+@dataclass
+class _Drawn:
+    """What one job drew of a group of stretches, by rank."""
+
+    strips: dict[int, Strip]
+    crops: dict[int, list[Crop]]
+    files: list[str]
+    no_video: list[int]
+
+
+_worker_setup: Any = None  # (consistency, threshold, min_frames, frames)
 _worker_canvas: Any = None
-#: Fewer curves than this are drawn here: forking workers would cost more than it saves.
+#: Fewer curves than this, and fewer tiles than ``POOL_MIN_TILES``, are drawn here: forking
+#: workers would cost more than it saves.
 POOL_MIN_CURVES = 12
+POOL_MIN_TILES = 150
 
 
 def _start_worker(
     consistency: Any,
     threshold: float,
     min_frames: int,
+    frames: _Frames,
     in_process: bool = False,
     parent: int | None = None,
 ) -> None:
-    global _worker_canvas
-    from .plot import CurveCanvas
-
-    _worker_canvas = CurveCanvas(consistency, threshold=threshold, min_frames=min_frames)
+    global _worker_setup, _worker_canvas
+    _worker_setup = (consistency, threshold, min_frames, frames)
+    _worker_canvas = None  # built by the first curve: a worker may draw only stretches
     if not in_process:
         import signal
 
@@ -508,11 +549,48 @@ def _die_with_parent(parent: int | None) -> None:
 
 
 def _draw_curve(job: tuple[str, int]) -> tuple[int, dict[str, float]]:
+    global _worker_canvas
+    if _worker_canvas is None:
+        from .plot import CurveCanvas
+
+        consistency, threshold, min_frames, _ = _worker_setup
+        _worker_canvas = CurveCanvas(consistency, threshold=threshold, min_frames=min_frames)
     path, obj = job
     extent = _worker_canvas.draw(obj)
     with atomic_path(Path(path), durable=False) as tmp:
         _worker_canvas.save(tmp)
     return obj, extent
+
+
+def _draw_stretches(stretches: list[Stretch]) -> _Drawn:
+    """Read the frames of these stretches once and draw their strips and crops."""
+    frames = _worker_setup[3]
+    drawing = _Drawing(
+        frames.folder, background_b=frames.background_b, video=frames.video, bar=_NoBar()
+    )
+    drawing.draw(stretches, frames.read_frames)
+    return _Drawn(
+        strips={s.rank: s.strip for s in stretches if s.strip is not None},
+        crops={s.rank: s.crops for s in stretches},
+        files=drawing.files,
+        no_video=drawing.no_video,
+    )
+
+
+def _groups(stretches: Sequence[Stretch], count: int) -> list[list[Stretch]]:
+    """The stretches in at most ``count`` groups of neighbouring frames and similar sizes, so
+    that a frame shared by stretches (of several objects) is mostly read once."""
+    ordered = sorted(stretches, key=lambda s: (s.first_frame, s.rank))
+    total = sum(len(s.rows) + 1 for s in ordered)
+    groups: list[list[Stretch]] = [[]]
+    size = 0
+    for stretch in ordered:
+        if groups[-1] and size >= total / max(1, count) and len(groups) < count:
+            groups.append([])
+            size = 0
+        groups[-1].append(stretch)
+        size += len(stretch.rows) + 1
+    return [group for group in groups if group]
 
 
 def _warm_up_matplotlib() -> None:
@@ -526,61 +604,82 @@ def _warm_up_matplotlib() -> None:
     figure.savefig(io.BytesIO(), format="png")
 
 
-class _CurvePainter:
-    """Draws curves in a pool of forked processes (a few jobs in flight), or here.
+class _Painter:
+    """Draws the curves and the stretches in a pool of forked processes, or here.
 
-    At most ``workers`` processes, never more than the usable cores or the ``jobs`` to draw,
-    and a pool only for ``POOL_MIN_CURVES`` curves or more; else the curves are drawn in this
-    process.
+    At most ``workers`` processes, never more than the usable cores, and a pool only for
+    ``POOL_MIN_CURVES`` curves or ``POOL_MIN_TILES`` tiles of strips or more; else everything
+    is drawn in this process (the stretches in one pass over their frames).
     """
 
     def __init__(
-        self, consistency: Any, *, threshold: float, min_frames: int, workers: int, jobs: int
+        self,
+        setup: tuple[Any, float, int, _Frames],
+        *,
+        workers: int,
+        curves: int,
+        tiles: int,
     ):
         import multiprocessing
 
         from .overlap import usable_cores
 
         self.pool = None
-        self.pending: dict[Any, Any] = {}
+        self.pending: dict[Any, tuple[str, Any, int]] = {}
         self.extents: dict[int, dict[str, float]] = {}
-        self.setup = (consistency, threshold, min_frames)
-        self.started = False
-        workers = min(workers, usable_cores(), jobs)
-        use_pool = workers > 1 and jobs >= POOL_MIN_CURVES
-        if use_pool and "fork" in multiprocessing.get_all_start_methods():
+        self.drawn: list[_Drawn] = []
+        self.setup = setup
+        self.workers = min(workers, usable_cores())
+        enough = curves >= POOL_MIN_CURVES or tiles >= POOL_MIN_TILES
+        if self.workers > 1 and enough and "fork" in multiprocessing.get_all_start_methods():
             import concurrent.futures
 
             _warm_up_matplotlib()
             # fork: the workers start at once, with the modules already imported
             self.pool = concurrent.futures.ProcessPoolExecutor(
-                max_workers=workers,
+                max_workers=self.workers,
                 mp_context=multiprocessing.get_context("fork"),
                 initializer=_start_worker,
-                initargs=(*self.setup, False, os.getpid()),
+                initargs=(*setup, False, os.getpid()),
             )
+        else:
+            _start_worker(*setup, in_process=True)
 
     def _collect(self, future: Any) -> None:
-        obj, extent = future.result()
-        self.extents[obj] = extent
-        self.pending.pop(future).update(1)
+        kind, bar, count = self.pending.pop(future)
+        self._keep(kind, future.result())
+        bar.update(count)
 
-    def submit(self, job: tuple[str, int], bar: Any) -> None:
-        if self.pool is None:
-            if not self.started:
-                _start_worker(*self.setup, in_process=True)
-                self.started = True
-            obj, extent = _draw_curve(job)
+    def _keep(self, kind: str, result: Any) -> None:
+        if kind == "curve":
+            obj, extent = result
             self.extents[obj] = extent
-            bar.update(1)
+        else:
+            self.drawn.append(result)
+
+    def _submit(self, kind: str, job: Any, bar: Any, count: int) -> None:
+        work = _draw_curve if kind == "curve" else _draw_stretches
+        if self.pool is None:
+            self._keep(kind, work(job))
+            bar.update(count)
             return
-        self.pending[self.pool.submit(_draw_curve, job)] = bar
-        # Keep submitting without waiting: the caller draws crops meanwhile. The futures are
-        # collected as they finish.
+        self.pending[self.pool.submit(work, job)] = (kind, bar, count)
+        # Keep submitting without waiting: the caller writes the tables meanwhile. The futures
+        # are collected as they finish.
         for future in [f for f in self.pending if f.done()]:
             self._collect(future)
 
-    def __enter__(self) -> _CurvePainter:
+    def submit_curve(self, job: tuple[str, int], bar: Any) -> None:
+        self._submit("curve", job, bar, 1)
+
+    def submit_stretches(self, stretches: Sequence[Stretch], bar: Any) -> None:
+        """Draw the stretches: a few groups in the pool, or all of them here in one pass."""
+        count = 2 * self.workers if self.pool is not None else 1
+        for group in _groups(stretches, count):
+            steps = sum(len(s.rows) + len(s.crop_frames) for s in group)
+            self._submit("stretches", group, bar, steps)
+
+    def __enter__(self) -> _Painter:
         return self
 
     def __exit__(self, *exc_info: Any) -> None:
