@@ -127,17 +127,20 @@ def compare(folder: Path, threads: int, **options):
     return time.perf_counter() - start, _cpu() - cpu
 
 
-def demo_writing(repeat: int, threads: int) -> None:
-    """The demo's writing step: ``Comparison.report`` into fresh folders, ``repeat`` times."""
+def demo_writing(repeat: int, threads: int, keep: Path | None) -> None:
+    """The demo's writing step: ``Comparison.report`` into fresh folders, ``repeat`` times.
+
+    With ``keep`` the demo is computed into that folder once and read back on later runs
+    (another checkout reads it back too: the same tables, the writing step timed alike)."""
     from segconsist import cli
 
     print(f"segconsist from {Path(segconsist.__file__).parent}; load average: {_load()}")
     with tempfile.TemporaryDirectory(prefix="segconsist-demo-") as scratch:
-        out = Path(scratch) / "demo"
+        out = keep or Path(scratch) / "demo"
         argv = ["demo", "--out", str(out), "--quiet", "--threads", str(threads)]
         start = time.perf_counter()
         comparison = cli._demo_command(cli.build_parser().parse_args(argv))
-        print(f"demo computed and written once in {time.perf_counter() - start:.1f} s")
+        print(f"demo computed (or read back) in {time.perf_counter() - start:.1f} s")
         walls, cpus = [], []
         for k in range(repeat):
             start, cpu = time.perf_counter(), _cpu()
@@ -161,7 +164,7 @@ def main(argv=None) -> None:
     parser.add_argument("--demo", action="store_true", help="time the demo's writing step")
     args = parser.parse_args(argv)
     if args.demo:
-        demo_writing(args.repeat, args.threads)
+        demo_writing(args.repeat, args.threads, args.keep)
         return
 
     with tempfile.TemporaryDirectory(prefix="segconsist-harness-") as scratch:

@@ -407,9 +407,9 @@ def _viewer(stretch: Stretch, curve: str | None) -> str:
     box = ""
     if curve:
         box = f'<div class="curvebox">{curve}<div class="cursor"></div></div>'
-    drawn = [OBJECT, BEST]
-    if any(m is not None for m in stretch.best.values()):
-        drawn.append(INTERSECTION)
+    drawn = [OBJECT]
+    if any(m is not None for m in stretch.best.values()):  # some frame has a best segment
+        drawn += [BEST, INTERSECTION]
     return (
         f'<div class="viewer" tabindex="0" id="viewer-{stretch.rank}" '
         f'data-steps="{_e(json.dumps(data))}">{box}'

@@ -59,10 +59,11 @@ __all__ = [
 OVERSEGMENTED = "over-segmented"
 SPILL_OVER = "spill-over"
 
-#: Over-segmented: the exact best union beats the best segment by at least this much ...
-SPLIT_GAIN = 0.2
-#: ... in at least this many consecutive frames.
-SPLIT_FRAMES = 5
+#: Over-segmented: the exact best union beats the best segment by at least this much (the
+#: report's "well above") ...
+SPLIT_GAIN = 0.1
+#: ... in at least this many consecutive frames (an occlusion by a pole lasts a few).
+SPLIT_FRAMES = 3
 #: Spill-over: the best segment's consistency at least this ...
 SPILL_LOW = 0.35
 #: ... and at most this ...
@@ -692,7 +693,7 @@ class Consistency:
         threshold, min_frames, column
             The good-stretch test, as for :meth:`good_stretches`.
         split_gain, split_frames : float, int
-            The over-segmentation test (defaults ``SPLIT_GAIN`` 0.2, ``SPLIT_FRAMES`` 5).
+            The over-segmentation test (defaults ``SPLIT_GAIN`` 0.1, ``SPLIT_FRAMES`` 3).
         spill_low, spill_high, spill_gain, spill_frames : float, float, float, int
             The spill-over test (defaults ``SPILL_LOW`` 0.35, ``SPILL_HIGH`` 0.65,
             ``SPILL_GAIN`` 0.05, ``SPILL_FRAMES`` 25).

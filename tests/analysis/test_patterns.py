@@ -10,29 +10,12 @@ import pytest
 pytest.importorskip("pandas")
 
 import segconsist  # noqa: E402
+from scenes import SPLIT, split_object  # noqa: E402
 from segconsist.consistency import OVERSEGMENTED, SPILL_OVER  # noqa: E402
-
-SPLIT = range(15, 25)  # the frames in which B cuts object 1 in two
-
-
-def split_scene(n=40, split=SPLIT):
-    """A: two rectangles driving right. B: the same shifted by 2 pixels, and in ``split`` the
-    segment of object 1 cut in two (best segment 0.45, their union 0.82)."""
-    a = np.zeros((n, 60, 120), np.uint8)
-    b = np.zeros_like(a)
-    for t in range(n):
-        x = 5 + t
-        a[t, 10:30, x : x + 20] = 1
-        a[t, 36:56, x + 40 : x + 60] = 2
-        b[t, 10:30, x + 2 : x + 22] = 1
-        b[t, 36:56, x + 42 : x + 62] = 2
-        if t in split:
-            b[t, 10:30, x + 11 : x + 22] = 3
-    return a, b
 
 
 def test_an_object_split_in_two_is_reported_as_over_segmented():
-    a, b = split_scene()
+    a, b = split_object()
     c = segconsist.consistency(a, b)
     rows = c.series(1).loc[list(SPLIT)]
     assert rows["max_consistency"].round(2).eq(0.45).all()
@@ -52,9 +35,10 @@ def test_an_object_split_in_two_is_reported_as_over_segmented():
 
 
 def test_the_thresholds_are_parameters():
-    a, b = split_scene()
+    a, b = split_object()
     c = segconsist.consistency(a, b)
     assert c.patterns(split_gain=0.5).empty  # the union gains 0.37 only
+    assert len(c.patterns(split_gain=0.36)) == 1
     assert c.patterns(split_frames=11).empty  # the split lasts 10 frames
     assert len(c.patterns(split_frames=10)) == 1
     with pytest.raises(ValueError, match="split_gain"):

@@ -18,6 +18,7 @@ pytest.importorskip("pyarrow")
 pytest.importorskip("matplotlib")
 pytest.importorskip("PIL")
 
+from scenes import split_object  # noqa: E402
 from segconsist import cli  # noqa: E402
 
 BROWSER = next(
@@ -68,20 +69,10 @@ window.addEventListener("load", function () {
 """
 
 
-def scene(folder: Path, n: int = 40):
-    """Two rectangles; B shifted, object 1 split in frames 15-24, object 2 lost in 0-3, and
-    the rest of B one stationary segment (4), many times an object's size."""
-    a = np.zeros((n, 60, 120), np.uint8)
-    b = np.full_like(a, 4)
-    for t in range(n):
-        x = 5 + t
-        a[t, 10:30, x : x + 20] = 1
-        a[t, 36:56, x + 40 : x + 60] = 2
-        b[t, 10:30, x + 2 : x + 22] = 1
-        if t >= 4:  # the critical stretch starts at the object's first frame
-            b[t, 36:56, x + 42 : x + 62] = 2
-        if 15 <= t < 25:
-            b[t, 10:30, x + 11 : x + 22] = 3
+def scene(folder: Path):
+    """:func:`scenes.split_object` with object 2 lost in frames 0-3 (a critical stretch at the
+    object's first frame) and the rest of B one stationary segment, many times an object."""
+    a, b = split_object(background_b=4, lost=range(4))
     np.save(folder / "a.npy", a)
     np.save(folder / "b.npy", b)
 

@@ -14,25 +14,14 @@ pytest.importorskip("matplotlib")
 pytest.importorskip("PIL")
 
 import segconsist  # noqa: E402
+from scenes import split_object  # noqa: E402
 from segconsist import ComparisonError, cli  # noqa: E402
 from segconsist.plot import CurveCanvas  # noqa: E402
 
-SPLIT = range(15, 25)
 
-
-def split_scene(folder, n=40):
-    """A: two rectangles driving right; B: the same shifted by 2 pixels, object 1 cut in two in
-    frames 15-24 (best segment 0.45, the union of the halves 0.82). Saved as .npy stacks."""
-    a = np.zeros((n, 60, 120), np.uint8)
-    b = np.zeros_like(a)
-    for t in range(n):
-        x = 5 + t
-        a[t, 10:30, x : x + 20] = 1
-        a[t, 36:56, x + 40 : x + 60] = 2
-        b[t, 10:30, x + 2 : x + 22] = 1
-        b[t, 36:56, x + 42 : x + 62] = 2
-        if t in SPLIT:
-            b[t, 10:30, x + 11 : x + 22] = 3
+def split_scene(folder):
+    """:func:`scenes.split_object` saved as .npy stacks."""
+    a, b = split_object()
     folder.mkdir(parents=True, exist_ok=True)
     np.save(folder / "a.npy", a)
     np.save(folder / "b.npy", b)
