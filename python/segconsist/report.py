@@ -262,12 +262,49 @@ def write_outputs(
     --------
     >>> write_outputs(folder, analysis=analysis, read_frames=reader, ...)  # doctest: +SKIP
     """
-    folder = Path(folder)
+    job = _Job(
+        folder=Path(folder),
+        analysis=analysis,
+        frames=_Frames(Path(folder), read_frames, video, background_b),
+        threshold=threshold,
+        min_frames=min_frames,
+        review_crops=review_crops,
+        crops_per_stretch=crops_per_stretch,
+        object_figures=object_figures,
+        info=info,
+        workers=workers,
+        sections=list(sections),
+    )
+    return _write(job, progress)
+
+
+@dataclass
+class _Job:
+    """What :func:`write_outputs` was asked for."""
+
+    folder: Path
+    analysis: Any
+    frames: _Frames
+    threshold: float
+    min_frames: int
+    review_crops: int
+    crops_per_stretch: int
+    object_figures: int
+    info: dict[str, Any]
+    workers: int
+    sections: list[str]
+
+
+def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
+    folder, analysis = job.folder, job.analysis
     listed = listed_stretches(analysis)
     stretches = _plan_stretches(
-        listed, analysis.table, review_crops=review_crops, crops_per_stretch=crops_per_stretch
+        listed,
+        analysis.table,
+        review_crops=job.review_crops,
+        crops_per_stretch=job.crops_per_stretch,
     )
-    curve_jobs = _curve_jobs(analysis.table, object_figures)
+    curve_jobs = _curve_jobs(analysis.table, job.object_figures)
     if curve_jobs:
         (folder / "figures").mkdir(exist_ok=True)
     if any(stretch.crop_frames for stretch in stretches):
@@ -275,10 +312,9 @@ def write_outputs(
     n_tiles = sum(len(stretch.rows) for stretch in stretches)
     n_crop_frames = sum(len(stretch.crop_frames) for stretch in stretches)
     bar = progress(len(curve_jobs) + n_crop_frames + n_tiles + 5) if progress else _NoBar()
-    frames = _Frames(folder, read_frames, video, background_b)
+    setup = (analysis.consistency, job.threshold, job.min_frames, job.frames)
     try:
-        setup = (analysis.consistency, threshold, min_frames, frames)
-        with _Painter(setup, workers=workers, curves=len(curve_jobs), tiles=n_tiles) as painter:
+        with _Painter(setup, workers=job.workers, curves=len(curve_jobs), tiles=n_tiles) as painter:
             painter.submit_stretches(stretches, bar)
             for obj, name in curve_jobs:
                 painter.submit_curve((str(folder / name), obj), bar)
@@ -293,14 +329,14 @@ def write_outputs(
         bar.update(1)
         page = render_html(
             analysis=analysis,
-            info=dict(info, no_video=no_video),
+            info=dict(job.info, no_video=no_video),
             figures=dict(curve_jobs),
             folder=folder,
-            threshold=threshold,
-            min_frames=min_frames,
+            threshold=job.threshold,
+            min_frames=job.min_frames,
             stretches=stretches,
             listed=listed,
-            sections=sections,
+            sections=job.sections,
         )
         write_bytes_atomically(folder / "report.html", page.encode("utf-8"))
         written.append("report.html")
