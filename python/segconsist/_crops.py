@@ -83,24 +83,25 @@ def _edge(mask: np.ndarray) -> np.ndarray:
 
 
 def _nearest(values: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """``values`` (H, W) at ``size`` (width, height) by nearest neighbour: labels stay exact."""
+    """``values`` (H, W, ...) at ``size`` (width, height) by nearest neighbour: labels stay
+    exact, each a block of whole output pixels."""
     width, height = size
     rows = (np.arange(height) * values.shape[0]) // height
     cols = (np.arange(width) * values.shape[1]) // width
-    return values[rows[:, None], cols[None, :]]
+    return np.take(np.take(values, rows, axis=0), cols, axis=1)
 
 
 def _base(video: np.ndarray | None, box: tuple[slice, slice], size: tuple[int, int]):
     """The crop's background in [0, 1] at ``size``: the video frame scaled smoothly and a
     little darkened, else grey."""
     if video is None:
-        return np.full((size[1], size[0], 3), 0.5)
+        return np.full((size[1], size[0], 3), 0.5, np.float32)
     from PIL import Image
 
     crop = np.ascontiguousarray(video[box])
     if (crop.shape[1], crop.shape[0]) != size:
-        crop = np.asarray(Image.fromarray(crop).resize(size, Image.Resampling.BICUBIC))
-    return crop.astype(np.float64) / 255.0 * 0.8 + 0.05
+        crop = np.asarray(Image.fromarray(crop).resize(size, Image.Resampling.BILINEAR))
+    return crop.astype(np.float32) * np.float32(0.8 / 255.0) + np.float32(0.05)
 
 
 @functools.lru_cache(maxsize=1)
@@ -162,11 +163,11 @@ def _paint(
         best = None if best is None else int(best)
     else:
         segments, best_iou = np.empty(0), float("nan")
-    obj_crop = _nearest(inside[box], size)
-    seg_crop = _nearest(b[box], size)
-    picture = _base(video, box, size)
+    obj_crop, seg_crop = inside[box], b[box]
+    # The fills are worked out at the crop's own pixels (a colour and whether to paint), and
+    # only then enlarged, exactly, and laid over the smoothly scaled background at once.
+    colour = np.zeros(obj_crop.shape + (3,))
     about: dict[str, Any] = {"best_segment": best, "iou": best_iou, "n_segments": segments.size}
-    alpha = ALPHA if video is None else _VIDEO_ALPHA
     if all_segments:
         largest = None
         if segments.size:
@@ -176,21 +177,28 @@ def _paint(
                 largest = int(segments[int(np.argmax(sizes))])
         others = [s for s in segments if s != largest]
         blend(
-            picture,
+            colour,
             obj_crop,
             seg_crop,
             others,
             None,
             all_segments=True,
-            alpha=alpha,
+            alpha=1.0,
             palette=OTHER_SEGMENTS,
         )
+        painted = np.isin(seg_crop, segments)
         if largest is not None:
-            where = seg_crop == largest
-            picture[where] = (1 - alpha) * picture[where] + alpha * LARGEST
+            colour[seg_crop == largest] = LARGEST
         about["largest_segment"] = largest
     else:
-        blend(picture, obj_crop, seg_crop, segments, best, all_segments=False, alpha=alpha)
+        blend(colour, obj_crop, seg_crop, segments, best, all_segments=False, alpha=1.0)
+        painted = obj_crop | (seg_crop == best) if best is not None else obj_crop.copy()
+    alpha = np.float32(ALPHA if video is None else _VIDEO_ALPHA)
+    picture = _base(video, box, size)
+    fill = _nearest(np.where(painted[..., None], alpha * colour, 0.0).astype(np.float32), size)
+    cover = _nearest(painted, size)[..., None]
+    picture = np.where(cover, (1 - alpha) * picture + fill, picture)
+    obj_crop, seg_crop = _nearest(obj_crop, size), _nearest(seg_crop, size)
     picture = (np.clip(picture, 0, 1) * 255 + 0.5).astype(np.uint8)
     # outlines over the fills, one crop pixel wide
     if not all_segments and best is not None:
