@@ -591,7 +591,7 @@ def _summary(analysis: Any, info: dict[str, Any], listed: Any, test: str) -> lis
     return parts
 
 
-def _review_intro(info: dict[str, Any], listed: Any) -> str:
+def _review_intro(info: dict[str, Any]) -> str:
     """What the review list holds and how its pictures are drawn, in the data's terms."""
     over = "over the video frame" if info.get("options", {}).get("video") else "on grey"
     colours = ", ".join(
@@ -602,7 +602,7 @@ def _review_intro(info: dict[str, Any], listed: Any) -> str:
             (INTERSECTION, "their intersection", "blue"),
         )
     )
-    text = (
+    return (
         "<p>The critical stretches: runs of consecutive frames in which an object is present "
         f"but not in a good stretch, longest first. Crops ({over}): {colours}, outlines over "
         "the fills; where two or more segments overlap the object, a second panel shows each "
@@ -610,7 +610,6 @@ def _review_intro(info: dict[str, Any], listed: Any) -> str:
         "segment (solid black), the unions of segments where they rise above it, the union of "
         "the best two in the lower panel; green shading marks good stretches.</p>"
     )
-    return text
 
 
 def _nothing_critical(objects: Sequence[Any], listed: Any, test: str) -> str:
@@ -641,7 +640,7 @@ def _review(
     info: dict[str, Any],
 ) -> list[str]:
     shown = {s.rank for s in stretches}
-    parts = ['<h2 id="review">Review list</h2>', _review_intro(info, listed)]
+    parts = ['<h2 id="review">Review list</h2>', _review_intro(info)]
     if not _kind_counts(listed)[CRITICAL]:
         parts.append(_nothing_critical(objects, listed, test))
     parts += [_article(s, folder, curves) for s in stretches if s.kind == CRITICAL]

@@ -132,3 +132,18 @@ def test_the_curve_legend_names_only_the_curves_drawn(split_run):
     assert labels() == ["threshold 0.33", "best segment"]
     canvas.draw(1)  # split in frames 15-24: the unions are drawn
     assert "best union, where higher" in labels()
+
+
+def test_the_precision_recall_axes_fit_the_curves():
+    from matplotlib.figure import Figure
+
+    from segconsist._calibration_report import _fit_axes
+
+    ax = Figure().subplots()
+    ax.plot([0.1, 0.5, 0.9], [0.97, 0.9, 0.82])
+    ax.axhline(0.8)  # the flags at random: its height counts, its width does not
+    _fit_axes(ax)
+    low, high = ax.get_ylim()
+    assert 0.7 < low < 0.8 and 0.97 < high <= 1.02
+    left, right = ax.get_xlim()
+    assert 0.0 <= left < 0.1 and 0.9 < right <= 1.02
