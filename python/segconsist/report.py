@@ -710,7 +710,8 @@ class _Painter:
 
     def submit_stretches(self, stretches: Sequence[Stretch], bar: Any) -> None:
         """Draw the stretches: a few groups in the pool, or all of them here in one pass."""
-        count = 2 * self.workers if self.pool is not None else 1
+        # one group a worker: more groups would balance better but read more frames twice
+        count = self.workers if self.pool is not None else 1
         for group in _groups(stretches, count):
             steps = sum(len(s.rows) + len(s.crop_frames) for s in group)
             self._submit("stretches", group, bar, steps)
