@@ -53,8 +53,9 @@ def test_a_segment_inside_the_object_still_shows_red_and_every_crop_has_a_legend
     ochre = np.array([0.85, 0.72, 0.35])
     assert segments.shape[0] > crop_rows
     # the largest segment is painted in its own colour (ochre over grey)
-    expected = np.round((0.4 * 0.5 + 0.6 * ochre) * 255).astype(np.uint8)
-    assert colour_count(segments[:crop_rows], tuple(expected)) > 0
+    expected = (0.4 * 0.5 + 0.6 * ochre) * 255
+    near = np.all(np.abs(segments[:crop_rows].astype(float) - expected) <= 1, axis=2)
+    assert near.sum() > 0  # within 1 of it: Pillow's blend rounds down
 
 
 def test_the_crop_is_drawn_over_the_video_frame():

@@ -82,26 +82,23 @@ def _edge(mask: np.ndarray) -> np.ndarray:
     return mask & ~inner
 
 
-def _nearest(values: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """``values`` (H, W, ...) at ``size`` (width, height) by nearest neighbour: labels stay
-    exact, each a block of whole output pixels."""
-    width, height = size
-    rows = (np.arange(height) * values.shape[0]) // height
-    cols = (np.arange(width) * values.shape[1]) // width
-    return np.take(np.take(values, rows, axis=0), cols, axis=1)
-
-
 def _base(video: np.ndarray | None, box: tuple[slice, slice], size: tuple[int, int]):
-    """The crop's background in [0, 1] at ``size``: the video frame scaled smoothly and a
-    little darkened, else grey."""
-    if video is None:
-        return np.full((size[1], size[0], 3), 0.5, np.float32)
+    """The crop's background as a Pillow image of ``size``: the video frame, a little darkened
+    and scaled smoothly (bilinear), else grey."""
     from PIL import Image
 
-    crop = np.ascontiguousarray(video[box])
-    if (crop.shape[1], crop.shape[0]) != size:
-        crop = np.asarray(Image.fromarray(crop).resize(size, Image.Resampling.BILINEAR))
-    return crop.astype(np.float32) * np.float32(0.8 / 255.0) + np.float32(0.05)
+    if video is None:
+        return Image.new("RGB", size, (128, 128, 128))
+    crop = np.asarray(video[box], dtype=np.float32) * np.float32(0.8) + np.float32(12.75)
+    image = Image.fromarray(crop.astype(np.uint8))
+    return image if image.size == size else image.resize(size, Image.Resampling.BILINEAR)
+
+
+def _enlarged(values: np.ndarray, size: tuple[int, int]):
+    """A uint8 image (H, W) or (H, W, 3) at ``size``, by nearest neighbour (Pillow's)."""
+    from PIL import Image
+
+    return Image.fromarray(values).resize(size, Image.Resampling.NEAREST)
 
 
 @functools.lru_cache(maxsize=1)
@@ -157,6 +154,8 @@ def _paint(
     """The crop ``box`` of the frame, painted at ``size`` (width, height) as uint8 RGB.
 
     ``best``: the best segment when the table already knows it (None: no segment)."""
+    from PIL import Image
+
     inside = a == obj
     if isinstance(best, str):
         segments, best, best_iou = best_segment(inside, b, background_b=background_b)
@@ -164,9 +163,7 @@ def _paint(
     else:
         segments, best_iou = np.empty(0), float("nan")
     obj_crop, seg_crop = inside[box], b[box]
-    # The fills are worked out at the crop's own pixels (a colour and whether to paint), and
-    # only then enlarged, exactly, and laid over the smoothly scaled background at once.
-    colour = np.zeros(obj_crop.shape + (3,))
+    colour = np.zeros(obj_crop.shape + (3,))  # what each crop pixel is painted, at full alpha
     about: dict[str, Any] = {"best_segment": best, "iou": best_iou, "n_segments": segments.size}
     if all_segments:
         largest = None
@@ -193,16 +190,19 @@ def _paint(
     else:
         blend(colour, obj_crop, seg_crop, segments, best, all_segments=False, alpha=1.0)
         painted = obj_crop | (seg_crop == best) if best is not None else obj_crop.copy()
-    alpha = np.float32(ALPHA if video is None else _VIDEO_ALPHA)
-    picture = _base(video, box, size)
-    fill = _nearest(np.where(painted[..., None], alpha * colour, 0.0).astype(np.float32), size)
-    cover = _nearest(painted, size)[..., None]
-    picture = np.where(cover, (1 - alpha) * picture + fill, picture)
-    obj_crop, seg_crop = _nearest(obj_crop, size), _nearest(seg_crop, size)
-    picture = (np.clip(picture, 0, 1) * 255 + 0.5).astype(np.uint8)
+    # Pillow blends and enlarges in C: the fills at the crop's pixels, enlarged exactly
+    # (nearest), laid over the smoothly scaled background where something is painted.
+    base = _base(video, box, size)
+    fills = _enlarged((np.clip(colour, 0, 1) * 255 + 0.5).astype(np.uint8), size)
+    blended = Image.blend(base, fills, ALPHA if video is None else _VIDEO_ALPHA)
+    cover = _enlarged(painted.astype(np.uint8) * 255, size)
+    picture = np.array(Image.composite(blended, base, cover))
+    obj_crop = np.asarray(_enlarged(obj_crop.astype(np.uint8), size)) > 0
+    if not all_segments and best is not None:
+        best_crop = np.asarray(_enlarged((seg_crop == best).astype(np.uint8), size)) > 0
     # outlines over the fills, one crop pixel wide
     if not all_segments and best is not None:
-        picture[_edge(seg_crop == best)] = _u8(_OUTLINE_RED)
+        picture[_edge(best_crop)] = _u8(_OUTLINE_RED)
     picture[_edge(obj_crop)] = _u8(_OUTLINE_GREEN)
     return picture, about
 
