@@ -132,8 +132,9 @@ class OperatingPoint:
 
     def describe(self) -> str:
         """One line: the point and its precision, recall and F1."""
+        frames = "1 frame" if self.min_frames == 1 else f"{self.min_frames} frames"
         return (
-            f"{self.column} > {self.threshold:.3g} over {self.min_frames} frames: precision "
+            f"{self.column} > {self.threshold:.3g} over {frames}: precision "
             f"{self.precision:.3f}, recall {self.recall:.3f}, F1 {self.f1:.3f} "
             f"(tp {self.tp}, fp {self.fp}, fn {self.fn}, tn {self.tn})"
         )
@@ -479,8 +480,7 @@ def plot_precision_recall(calibration: Any, path=None, *, min_frames=None, ax=No
     if calibration.n_scored:
         base = failures / calibration.n_scored
         ax.axhline(base, color="grey", lw=0.8, ls=":", label=f"flags at random ({base:.2f})")
-    ax.set_xlim(0, 1.02)
-    ax.set_ylim(0, 1.02)
+    _fit_axes(ax)
     ax.set_xlabel("recall (failures flagged)")
     ax.set_ylabel("precision (flags that are failures)")
     ax.set_title(f"flag vs truth IoU < {calibration.failure_below:g}, runs of {min_frames}")
@@ -540,6 +540,26 @@ class Calibration:
         return (
             f"<Calibration: {self.n_scored} scored steps, {self.n_failures} failures; best {best}>"
         )
+
+    def __str__(self):
+        """A readable summary: what was scored, and how the paper's and the best flag fare."""
+
+        def steps(count):
+            return "1 step" if count == 1 else f"{count} steps"
+
+        truth = "A's objects or B's segments" if self.settings["with_truth_b"] else "A's objects"
+        lines = [
+            f"{steps(self.n_scored)} scored against the ground truth, {self.n_failures} of them "
+            f"failures ({truth} cover their truth object with IoU below {self.failure_below:g})"
+        ]
+        paper = self.paper.get("max_consistency")
+        if paper is not None:
+            lines.append(f"  paper 0.33 / 5: {paper.describe()}")
+        if self.best is not None:
+            lines.append(f"  best by F1: {self.best.describe()}")
+        else:
+            lines.append("  no failures, so no flag to choose")
+        return "\n".join(lines)
 
     @property
     def n_scored(self) -> int:
@@ -620,6 +640,26 @@ class Calibration:
     def plot(self, path=None, **options):
         """The precision-recall figure; see :func:`plot_precision_recall`."""
         return plot_precision_recall(self, path, **options)
+
+
+def _fit_axes(ax) -> None:
+    """Limits that hold every line and marker drawn, with a margin, inside [0, 1.02]."""
+    xs, ys = [], []
+    for line in ax.get_lines():
+        x = np.asarray(line.get_xdata(), dtype=np.float64)
+        y = np.asarray(line.get_ydata(), dtype=np.float64)
+        if line.get_transform() is ax.transData:  # not the horizontal line across the axes
+            xs.append(x[np.isfinite(x)])
+        ys.append(y[np.isfinite(y)])
+    xs = np.concatenate(xs) if xs else np.zeros(0)
+    ys = np.concatenate(ys) if ys else np.zeros(0)
+    for values, set_limits in ((xs, ax.set_xlim), (ys, ax.set_ylim)):
+        if not values.size:
+            set_limits(0, 1.02)
+            continue
+        low, high = float(values.min()), float(values.max())
+        margin = max(0.02, 0.06 * (high - low))
+        set_limits(max(0.0, low - margin), min(1.02, high + margin))
 
 
 def _positions(consistency):
