@@ -30,6 +30,42 @@ use crate::table::{Contingency, Label};
 /// Largest decoded image accepted, in bytes (a forged header cannot ask for more).
 const MAX_BYTES: usize = 1 << 32;
 
+/// The most pixels a frame may have unless the caller says otherwise: Pillow's decompression
+/// bomb threshold (twice `Image.MAX_IMAGE_PIXELS`), so that both decoders refuse the same
+/// forged headers before allocating anything.
+pub const DEFAULT_MAX_PIXELS: usize = 178_956_970;
+
+/// A frame of `width` x `height` pixels must be at most `max_pixels`; checked on the header,
+/// before a buffer is allocated.
+fn check_size(width: usize, height: usize, max_pixels: usize) -> Result<usize, Problem> {
+    match width.checked_mul(height) {
+        Some(n) if n <= max_pixels => Ok(n),
+        _ => Err(Problem::TooLarge(format!(
+            "the image is {width} x {height} pixels, more than max_pixels={max_pixels} (a \
+             decompression bomb or a forged header; pass a larger max_pixels if it is real)"
+        ))),
+    }
+}
+
+/// `n` zeros, or an error (never an abort) when the memory cannot be had.
+fn try_zeros<T: Clone + Default>(n: usize) -> Result<Vec<T>, Problem> {
+    let mut v = Vec::new();
+    try_resize(&mut v, n)?;
+    Ok(v)
+}
+
+/// `v` resized to `n` values (new ones zero), failing cleanly when memory runs out.
+fn try_resize<T: Clone + Default>(v: &mut Vec<T>, n: usize) -> Result<(), Problem> {
+    v.try_reserve_exact(n.saturating_sub(v.len()))
+        .map_err(|_| out_of_memory(n * std::mem::size_of::<T>()))?;
+    v.resize(n, T::default());
+    Ok(())
+}
+
+fn out_of_memory(bytes: usize) -> Problem {
+    Problem::TooLarge(format!("cannot allocate {bytes} bytes for the frame"))
+}
+
 // ------------------------------------------------------------------------------------------
 // Label dtypes and pixels
 
@@ -98,7 +134,7 @@ pub trait Cast: Label {
     fn vec(p: Pixels) -> Option<Vec<Self>>;
     fn slice(p: &Pixels) -> Option<&[Self]>;
     /// `p` made a vector of `n` values of this type, reusing its memory if it is one.
-    fn buffer(p: &mut Pixels, n: usize) -> &mut Vec<Self>;
+    fn buffer(p: &mut Pixels, n: usize) -> Result<&mut Vec<Self>, Problem>;
     fn cast_into(p: &Pixels, out: &mut [Self]);
 }
 
@@ -121,13 +157,13 @@ macro_rules! cast_impl {
                     _ => None,
                 }
             }
-            fn buffer(p: &mut Pixels, n: usize) -> &mut Vec<Self> {
+            fn buffer(p: &mut Pixels, n: usize) -> Result<&mut Vec<Self>, Problem> {
                 if !matches!(p, Pixels::$variant(_)) {
                     *p = Pixels::$variant(Vec::new());
                 }
                 let Pixels::$variant(v) = p else { unreachable!("made above") };
-                v.resize(n, 0);
-                v
+                try_resize(v, n)?;
+                Ok(v)
             }
             fn cast_into(p: &Pixels, out: &mut [Self]) {
                 with_pixels!(p, v => {
@@ -171,18 +207,20 @@ impl Pixels {
         self.len() == 0
     }
 
-    /// `len` zeros of `kind` (a kind no decoder makes, such as u64, is refused).
-    pub fn zeros(kind: Kind, len: usize) -> Option<Pixels> {
-        Some(match (kind.signed, kind.bits) {
-            (false, 8) => Pixels::U8(vec![0; len]),
-            (true, 8) => Pixels::I8(vec![0; len]),
-            (false, 16) => Pixels::U16(vec![0; len]),
-            (true, 16) => Pixels::I16(vec![0; len]),
-            (false, 32) => Pixels::U32(vec![0; len]),
-            (true, 32) => Pixels::I32(vec![0; len]),
-            (true, 64) => Pixels::I64(vec![0; len]),
+    /// `len` zeros of `kind`; None for a kind no decoder makes (such as u64), an error when
+    /// the memory cannot be had.
+    pub fn zeros(kind: Kind, len: usize) -> Option<Result<Pixels, Problem>> {
+        let made = match (kind.signed, kind.bits) {
+            (false, 8) => try_zeros(len).map(Pixels::U8),
+            (true, 8) => try_zeros(len).map(Pixels::I8),
+            (false, 16) => try_zeros(len).map(Pixels::U16),
+            (true, 16) => try_zeros(len).map(Pixels::I16),
+            (false, 32) => try_zeros(len).map(Pixels::U32),
+            (true, 32) => try_zeros(len).map(Pixels::I32),
+            (true, 64) => try_zeros(len).map(Pixels::I64),
             _ => return None,
-        })
+        };
+        Some(made)
     }
 
     /// These pixels as `T`, cast if they are of another kind.
@@ -219,6 +257,8 @@ pub enum Problem {
     Labels(String),
     /// Valid but outside what this decoder handles; the Python readers may read it.
     Unsupported(String),
+    /// Larger than `max_pixels`, or more than the memory there is.
+    TooLarge(String),
 }
 
 /// An error that names the file and the frame.
@@ -249,7 +289,7 @@ impl Problem {
                 false,
                 format!("{at}: cannot read the {format} file ({detail})"),
             ),
-            Problem::Labels(m) => (false, format!("{at}: {m}")),
+            Problem::Labels(m) | Problem::TooLarge(m) => (false, format!("{at}: {m}")),
             Problem::Unsupported(m) => (true, format!("{at}: {m}")),
         };
         DecodeError {
@@ -294,10 +334,10 @@ fn guarded<T>(format: &'static str, f: impl FnOnce() -> Result<T, Problem>) -> R
 // ------------------------------------------------------------------------------------------
 // PNG
 
-/// Decode a PNG held in memory.
+/// Decode a PNG held in memory (at most [`DEFAULT_MAX_PIXELS`] pixels).
 pub fn decode_png(data: &[u8]) -> Result<Frame, Problem> {
     let mut pixels = Pixels::U8(Vec::new());
-    let (height, width) = decode_png_into(data, &mut Vec::new(), &mut pixels)?;
+    let (height, width) = decode_png_into(data, &mut Vec::new(), &mut pixels, DEFAULT_MAX_PIXELS)?;
     Ok(Frame {
         height,
         width,
@@ -305,21 +345,23 @@ pub fn decode_png(data: &[u8]) -> Result<Frame, Problem> {
     })
 }
 
-/// Decode a PNG into `out`, reusing its memory (and `scratch`'s) when it can; returns the
-/// (height, width). 8-bit grey and palette images and 16-bit grey are inflated straight into
-/// `out`, without a copy.
+/// Decode a PNG of at most `max_pixels` pixels into `out`, reusing its memory (and
+/// `scratch`'s) when it can; returns the (height, width). 8-bit grey and palette images and
+/// 16-bit grey are inflated straight into `out`, without a copy.
 pub fn decode_png_into(
     data: &[u8],
     scratch: &mut Vec<u8>,
     out: &mut Pixels,
+    max_pixels: usize,
 ) -> Result<(usize, usize), Problem> {
-    guarded("PNG", || png_into(data, scratch, out))
+    guarded("PNG", || png_into(data, scratch, out, max_pixels))
 }
 
 fn png_into(
     data: &[u8],
     scratch: &mut Vec<u8>,
     out: &mut Pixels,
+    max_pixels: usize,
 ) -> Result<(usize, usize), Problem> {
     use png::{BitDepth, ColorType};
     let mut decoder = png::Decoder::new_with_limits(
@@ -332,10 +374,14 @@ fn png_into(
     decoder.set_transformations(png::Transformations::IDENTITY);
     decoder.set_ignore_text_chunk(true);
     decoder.set_ignore_iccp_chunk(true);
+    // The zlib Adler-32 too, as Pillow checks it: a changed pixel byte is an error, not a label.
+    decoder.ignore_checksums(false);
     let mut reader = decoder.read_info().map_err(png_problem)?;
     let (colour, depth) = reader.output_color_type();
     let (width, height) = reader.info().size();
     let (width, height) = (width as usize, height as usize);
+    let n = check_size(width, height, max_pixels)?;
+    check_png_frames(reader.info())?;
     if depth == BitDepth::Sixteen
         && matches!(
             colour,
@@ -364,26 +410,23 @@ fn png_into(
             detail: format!("the image would take {size} bytes"),
         });
     }
-    let n = width * height;
     match (colour, depth) {
         (ColorType::Grayscale | ColorType::Indexed, BitDepth::Eight) => {
-            let v = u8::buffer(out, n);
+            let v = u8::buffer(out, n)?;
             reader.next_frame(v).map_err(png_problem)?;
         }
         (ColorType::Grayscale, BitDepth::Sixteen) => {
-            let v = u16::buffer(out, n);
-            // SAFETY: the bytes of the u16 buffer, which has no padding and takes any bits.
-            let bytes = unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr() as *mut u8, 2 * n) };
-            reader.next_frame(bytes).map_err(png_problem)?;
+            let v = u16::buffer(out, n)?;
+            reader.next_frame(as_bytes_mut(v)).map_err(png_problem)?;
             for x in v.iter_mut() {
                 *x = u16::from_be(*x);
             }
         }
         _ => {
-            scratch.resize(size, 0);
+            try_resize(scratch, size)?;
             let line = reader.next_frame(scratch).map_err(png_problem)?.line_size;
             let raw = &scratch[..];
-            let v = u8::buffer(out, n);
+            let v = u8::buffer(out, n)?;
             match colour {
                 ColorType::GrayscaleAlpha => {
                     for (o, px) in v.iter_mut().zip(raw.chunks_exact(2)) {
@@ -398,7 +441,34 @@ fn png_into(
             }
         }
     }
+    // The rest of the chunk stream (to IEND) must be there and intact, as Pillow requires.
+    reader.finish().map_err(png_problem)?;
     Ok((height, width))
+}
+
+/// The bytes of a slice of integer labels (native order).
+fn as_bytes_mut<T: Cast>(v: &mut [T]) -> &mut [u8] {
+    let len = std::mem::size_of_val(v);
+    // SAFETY: integer types have no padding and take any bit pattern; the length is the
+    // slice's size in bytes and the lifetime is the slice's.
+    unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr() as *mut u8, len) }
+}
+
+/// An animated PNG of several frames is refused, as in a folder a file is one frame. The
+/// count is Pillow's `n_frames`: the animation's frames, plus the default image when it is
+/// not the animation's first frame.
+fn check_png_frames(info: &png::Info<'_>) -> Result<(), Problem> {
+    let Some(animation) = info.animation_control() else {
+        return Ok(());
+    };
+    let frames = animation.num_frames as usize + usize::from(info.frame_control.is_none());
+    if frames <= 1 {
+        return Ok(());
+    }
+    Err(Problem::Labels(format!(
+        "an animated PNG of {frames} frames; a folder holds one frame per file (save each \
+         frame as its own PNG)"
+    )))
 }
 
 /// Samples of `bits` (1, 2 or 4) bits, packed high bits first in rows of `line` bytes.
@@ -436,20 +506,22 @@ fn grey_from_colour(raw: &[u8], channels: usize, out: &mut [u8]) -> Result<(), P
 /// An open TIFF file; pages are decoded one at a time, in any order.
 pub struct Tiff<R: Read + Seek> {
     decoder: tiff::decoder::Decoder<R>,
+    max_pixels: usize,
 }
 
 impl Tiff<BufReader<File>> {
-    pub fn open(path: &Path) -> Result<Self, Problem> {
+    pub fn open(path: &Path, max_pixels: usize) -> Result<Self, Problem> {
         let file = File::open(path).map_err(|e| Problem::Corrupt {
             format: "TIFF",
             detail: e.to_string(),
         })?;
-        Tiff::new(BufReader::new(file))
+        Tiff::new(BufReader::new(file), max_pixels)
     }
 }
 
 impl<R: Read + Seek> Tiff<R> {
-    pub fn new(reader: R) -> Result<Self, Problem> {
+    /// A TIFF whose pages may have at most `max_pixels` pixels each.
+    pub fn new(reader: R, max_pixels: usize) -> Result<Self, Problem> {
         let mut limits = tiff::decoder::Limits::default();
         limits.decoding_buffer_size = MAX_BYTES;
         let decoder = guarded("TIFF", || {
@@ -457,7 +529,10 @@ impl<R: Read + Seek> Tiff<R> {
                 .map(|d| d.with_limits(limits))
                 .map_err(tiff_problem)
         })?;
-        Ok(Tiff { decoder })
+        Ok(Tiff {
+            decoder,
+            max_pixels,
+        })
     }
 
     /// The number of pages (walks the chain of directories once; later seeks are cheap).
@@ -477,57 +552,240 @@ impl<R: Read + Seek> Tiff<R> {
 
     /// Decode page `page`.
     pub fn page(&mut self, page: usize) -> Result<Frame, Problem> {
-        let d = &mut self.decoder;
+        let (d, max_pixels) = (&mut self.decoder, self.max_pixels);
         guarded("TIFF", || {
             d.seek_to_image(page).map_err(tiff_problem)?;
-            tiff_frame(d)
+            tiff_frame(d, max_pixels)
         })
     }
 }
 
-fn tiff_frame<R: Read + Seek>(d: &mut tiff::decoder::Decoder<R>) -> Result<Frame, Problem> {
-    use tiff::decoder::DecodingResult as D;
+fn tiff_frame<R: Read + Seek>(
+    d: &mut tiff::decoder::Decoder<R>,
+    max_pixels: usize,
+) -> Result<Frame, Problem> {
     use tiff::tags::Tag;
     let (width, height) = d.dimensions().map_err(tiff_problem)?;
+    let (width, height) = (width as usize, height as usize);
+    let n = check_size(width, height, max_pixels)?;
+    check_samples(d)?;
     let colour = d.colortype().map_err(tiff_problem)?;
     // Only one grey sample per pixel, black is zero: tifffile gives the samples as they are
     // stored then, and so does this decoder. Everything else goes to tifffile.
     let photometric: Option<u16> = d
         .find_tag_unsigned(Tag::PhotometricInterpretation)
         .map_err(tiff_problem)?;
-    if !matches!(colour, tiff::ColorType::Gray(8 | 16 | 32)) || photometric != Some(1) {
-        return Err(Problem::Unsupported(format!(
-            "TIFF of colour type {colour:?} (photometric {photometric:?})"
-        )));
+    let tiff::ColorType::Gray(bits @ (8 | 16 | 32)) = colour else {
+        return Err(unsupported_colour(colour, photometric));
+    };
+    if photometric != Some(1) {
+        return Err(unsupported_colour(colour, photometric));
     }
-    let pixels = match d.read_image().map_err(tiff_problem)? {
-        D::U8(v) => Pixels::U8(v),
-        D::I8(v) => Pixels::I8(v),
-        D::U16(v) => Pixels::U16(v),
-        D::I16(v) => Pixels::I16(v),
-        D::U32(v) => Pixels::U32(v),
-        D::I32(v) => Pixels::I32(v),
+    let format: Option<u16> = d
+        .find_tag_unsigned(Tag::SampleFormat)
+        .map_err(tiff_problem)?;
+    let kind = match format.unwrap_or(1) {
+        1 => Kind::new(false, bits),
+        2 => Kind::new(true, bits),
         _ => {
             return Err(Problem::Unsupported(
                 "TIFF of float or 64-bit samples".into(),
             ))
         }
     };
-    let (width, height) = (width as usize, height as usize);
-    if pixels.len() != width * height {
-        return Err(Problem::Corrupt {
-            format: "TIFF",
-            detail: format!(
-                "{} samples for an image of {width} x {height} pixels",
-                pixels.len()
-            ),
-        });
-    }
+    let segments = Segments::read(d)?;
+    let mut pixels = Pixels::zeros(kind, n)
+        .ok_or_else(|| Problem::Unsupported(format!("TIFF of {} samples", kind.code())))??;
+    with_pixels!(&mut pixels, v => {
+        let bytes = as_bytes_mut(v);
+        if segments.sparse() {
+            read_sparse(d, &segments, bytes, width, usize::from(bits / 8))?;
+        } else {
+            d.read_image_bytes(bytes).map_err(tiff_problem)?;
+        }
+    });
     Ok(Frame {
         height,
         width,
         pixels,
     })
+}
+
+fn unsupported_colour(colour: tiff::ColorType, photometric: Option<u16>) -> Problem {
+    Problem::Unsupported(format!(
+        "TIFF of colour type {colour:?} (photometric {photometric:?})"
+    ))
+}
+
+/// A grey TIFF of several samples per pixel (planes side by side or one after another) holds
+/// several label images: refused, as io.py refuses it, rather than read as its first plane.
+/// Grey with an alpha sample, and colour, are left to tifffile.
+fn check_samples<R: Read + Seek>(d: &mut tiff::decoder::Decoder<R>) -> Result<(), Problem> {
+    use tiff::tags::Tag;
+    let samples: u16 = d
+        .find_tag_unsigned(Tag::SamplesPerPixel)
+        .map_err(tiff_problem)?
+        .unwrap_or(1);
+    let photometric: u16 = d
+        .find_tag_unsigned(Tag::PhotometricInterpretation)
+        .map_err(tiff_problem)?
+        .unwrap_or(1);
+    let colour = match photometric {
+        0 | 1 => 1,
+        2 => 3,
+        _ => return Ok(()),
+    };
+    if samples <= colour {
+        return Ok(());
+    }
+    let extra: Vec<u16> = d
+        .find_tag_unsigned_vec(Tag::ExtraSamples)
+        .map_err(tiff_problem)?
+        .unwrap_or_default();
+    // Extra samples marked as alpha (1, 2) are dropped by tifffile's path; any other is one
+    // more label plane.
+    if usize::from(samples - colour) == extra.len() && extra.iter().all(|&e| e == 1 || e == 2) {
+        return Err(Problem::Unsupported("TIFF with alpha".into()));
+    }
+    // io.py words both messages the same.
+    Err(Problem::Labels(if colour == 1 {
+        format!(
+            "has {samples} samples per pixel (label planes); a label image has one: save \
+             each plane as its own frame"
+        )
+    } else {
+        format!(
+            "RGB with {} extra samples that are not alpha; save labels as one grey channel",
+            samples - colour
+        )
+    }))
+}
+
+/// Where the strips or tiles of a page are, and how many bytes each holds.
+struct Segments {
+    offsets: Vec<u64>,
+    counts: Vec<u64>,
+}
+
+impl Segments {
+    /// The page's segments, checked: an uncompressed one must hold all its bytes (tifffile
+    /// refuses a shorter one too, where the decoder would read past it).
+    fn read<R: Read + Seek>(d: &mut tiff::decoder::Decoder<R>) -> Result<Segments, Problem> {
+        use tiff::tags::Tag;
+        let tiled = d.get_chunk_type() == tiff::decoder::ChunkType::Tile;
+        let (offset_tag, count_tag) = if tiled {
+            (Tag::TileOffsets, Tag::TileByteCounts)
+        } else {
+            (Tag::StripOffsets, Tag::StripByteCounts)
+        };
+        let mut vec = |tag| -> Result<Vec<u64>, Problem> {
+            Ok(d.find_tag_unsigned_vec(tag)
+                .map_err(tiff_problem)?
+                .unwrap_or_default())
+        };
+        let segments = Segments {
+            offsets: vec(offset_tag)?,
+            counts: vec(count_tag)?,
+        };
+        if segments.offsets.len() != segments.counts.len() {
+            return Err(corrupt_tiff(format!(
+                "{} segment offsets but {} byte counts",
+                segments.offsets.len(),
+                segments.counts.len()
+            )));
+        }
+        let compression: u16 = d
+            .find_tag_unsigned(Tag::Compression)
+            .map_err(tiff_problem)?
+            .unwrap_or(1);
+        let bytes = u64::from(d.colortype().map_err(tiff_problem)?.bit_depth() / 8);
+        if compression == 1 {
+            for (k, &count) in segments.counts.iter().enumerate() {
+                let (w, h) = chunk_size(d, k)?;
+                let want = u64::from(w) * u64::from(h) * bytes;
+                if count < want && !segments.is_sparse(k) {
+                    return Err(corrupt_tiff(format!(
+                        "segment {k} holds {count} bytes where {want} are needed"
+                    )));
+                }
+            }
+        }
+        Ok(segments)
+    }
+
+    /// A segment that is not stored (offset or byte count 0, GDAL's SPARSE_OK) is zeros.
+    fn is_sparse(&self, k: usize) -> bool {
+        self.offsets[k] == 0 || self.counts[k] == 0
+    }
+
+    fn sparse(&self) -> bool {
+        (0..self.offsets.len()).any(|k| self.is_sparse(k))
+    }
+}
+
+fn corrupt_tiff(detail: String) -> Problem {
+    Problem::Corrupt {
+        format: "TIFF",
+        detail,
+    }
+}
+
+/// The (width, height) of the data in segment `k`, or an error for a segment the page does
+/// not have.
+fn chunk_size<R: Read + Seek>(
+    d: &mut tiff::decoder::Decoder<R>,
+    k: usize,
+) -> Result<(u32, u32), Problem> {
+    let k = u32::try_from(k).map_err(|_| corrupt_tiff(format!("segment {k} of too many")))?;
+    let count = match d.get_chunk_type() {
+        tiff::decoder::ChunkType::Tile => d.tile_count(),
+        tiff::decoder::ChunkType::Strip => d.strip_count(),
+    }
+    .map_err(tiff_problem)?;
+    if k >= count {
+        return Err(corrupt_tiff(format!(
+            "segment {k} of a page of {count} segments"
+        )));
+    }
+    Ok(d.chunk_data_dimensions(k))
+}
+
+/// Decode the stored segments one by one into `out` (zeros already, which the sparse
+/// segments stay), `width` pixels of `bytes` bytes a row.
+fn read_sparse<R: Read + Seek>(
+    d: &mut tiff::decoder::Decoder<R>,
+    segments: &Segments,
+    out: &mut [u8],
+    width: usize,
+    bytes: usize,
+) -> Result<(), Problem> {
+    let (tile_w, tile_h) = d.chunk_dimensions();
+    let (tile_w, tile_h) = (tile_w as usize, tile_h as usize);
+    let across = width.div_ceil(tile_w.max(1)).max(1);
+    let mut chunk: Vec<u8> = Vec::new();
+    let row = width * bytes;
+    for k in 0..segments.offsets.len() {
+        if segments.is_sparse(k) {
+            continue;
+        }
+        let (w, h) = chunk_size(d, k)?;
+        let (w, h) = (w as usize, h as usize);
+        let index = u32::try_from(k).expect("checked by chunk_size");
+        let layout = d.image_chunk_buffer_layout(index).map_err(tiff_problem)?;
+        try_resize(&mut chunk, layout.len)?;
+        d.read_chunk_bytes(index, &mut chunk)
+            .map_err(tiff_problem)?;
+        let stride = layout.row_stride.map_or(w * bytes, |s| s.get());
+        let (x0, y0) = ((k % across) * tile_w, (k / across) * tile_h);
+        for y in 0..h {
+            let start = (y0 + y) * row + x0 * bytes;
+            let Some(target) = out.get_mut(start..start + w * bytes) else {
+                return Err(corrupt_tiff(format!("segment {k} lies outside the image")));
+            };
+            target.copy_from_slice(&chunk[y * stride..y * stride + w * bytes]);
+        }
+    }
+    Ok(())
 }
 
 // ------------------------------------------------------------------------------------------
@@ -559,8 +817,9 @@ fn suffix(path: &Path) -> String {
         .unwrap_or_default()
 }
 
-/// Decode one frame file: a PNG, or a TIFF that must hold exactly one page.
-pub fn read_file(path: &Path) -> Result<Frame, Problem> {
+/// Decode one frame file of at most `max_pixels` pixels: a PNG, or a TIFF that must hold
+/// exactly one page.
+pub fn read_file(path: &Path, max_pixels: usize) -> Result<Frame, Problem> {
     let format = match suffix(path).as_str() {
         "png" => "PNG",
         "tif" | "tiff" => "TIFF",
@@ -575,9 +834,15 @@ pub fn read_file(path: &Path) -> Result<Frame, Problem> {
         detail: e.to_string(),
     })?;
     if format == "PNG" {
-        return decode_png(&data);
+        let mut pixels = Pixels::U8(Vec::new());
+        let (height, width) = decode_png_into(&data, &mut Vec::new(), &mut pixels, max_pixels)?;
+        return Ok(Frame {
+            height,
+            width,
+            pixels,
+        });
     }
-    let mut tiff = Tiff::new(Cursor::new(&data[..]))?;
+    let mut tiff = Tiff::new(Cursor::new(&data[..]), max_pixels)?;
     let pages = tiff.pages()?;
     if pages != 1 {
         return Err(Problem::Labels(format!(
@@ -589,20 +854,29 @@ pub fn read_file(path: &Path) -> Result<Frame, Problem> {
 }
 
 /// Decodes items into reused buffers, keeping an open TIFF between pages of the same file.
-#[derive(Default)]
 struct Reader {
     open: Option<(PathBuf, Tiff<BufReader<File>>)>,
     file: Vec<u8>,
     scratch: Vec<u8>,
+    max_pixels: usize,
 }
 
 impl Reader {
+    fn new(max_pixels: usize) -> Reader {
+        Reader {
+            open: None,
+            file: Vec::new(),
+            scratch: Vec::new(),
+            max_pixels,
+        }
+    }
+
     /// Decode `item` into `out`; returns its (height, width).
     fn read(&mut self, item: &Item, out: &mut Pixels) -> Result<(usize, usize), DecodeError> {
         let named = |p: Problem| p.at(&item.at, item.page.is_some());
         let Some(page) = item.page else {
             if suffix(&item.path) != "png" {
-                let frame = read_file(&item.path).map_err(named)?;
+                let frame = read_file(&item.path, self.max_pixels).map_err(named)?;
                 *out = frame.pixels;
                 return Ok((frame.height, frame.width));
             }
@@ -615,7 +889,8 @@ impl Reader {
                         detail: e.to_string(),
                     })
                 })?;
-            return decode_png_into(&self.file, &mut self.scratch, out).map_err(named);
+            return decode_png_into(&self.file, &mut self.scratch, out, self.max_pixels)
+                .map_err(named);
         };
         if self
             .open
@@ -623,7 +898,7 @@ impl Reader {
             .map(|(p, _)| p != &item.path)
             .unwrap_or(true)
         {
-            let tiff = Tiff::open(&item.path).map_err(named)?;
+            let tiff = Tiff::open(&item.path, self.max_pixels).map_err(named)?;
             self.open = Some((item.path.clone(), tiff));
         }
         let (_, tiff) = self.open.as_mut().expect("opened above");
@@ -719,9 +994,9 @@ pub struct Stack {
     pub pixels: Pixels,
 }
 
-/// Decode `items` into one stack on `threads` threads. Every frame must have the first's
-/// shape; the first error in item order is returned.
-pub fn read_stack(items: &[Item], threads: usize) -> Result<Stack, DecodeError> {
+/// Decode `items` (of at most `max_pixels` pixels each) into one stack on `threads` threads.
+/// Every frame must have the first's shape; the first error in item order is returned.
+pub fn read_stack(items: &[Item], threads: usize, max_pixels: usize) -> Result<Stack, DecodeError> {
     let Some(first_item) = items.first() else {
         return Ok(Stack {
             frames: 0,
@@ -730,17 +1005,23 @@ pub fn read_stack(items: &[Item], threads: usize) -> Result<Stack, DecodeError> 
             pixels: Pixels::U8(Vec::new()),
         });
     };
-    let first = Reader::default().frame(first_item)?;
+    let first = Reader::new(max_pixels).frame(first_item)?;
     let len = first.height * first.width;
+    let total = items
+        .len()
+        .checked_mul(len)
+        .ok_or_else(|| out_of_memory(usize::MAX).at(&first_item.at, first_item.page.is_some()))?;
     // Decode into the first frame's kind; a wider frame later on means one more pass.
     let mut kind = first.pixels.kind();
     loop {
-        let mut out = Pixels::zeros(kind, items.len() * len).ok_or_else(|| DecodeError {
-            unsupported: true,
-            message: format!("{}: frames of more than one dtype", first_item.at),
-        })?;
+        let mut out = Pixels::zeros(kind, total)
+            .ok_or_else(|| DecodeError {
+                unsupported: true,
+                message: format!("{}: frames of more than one dtype", first_item.at),
+            })?
+            .map_err(|p| p.at(&first_item.at, first_item.page.is_some()))?;
         let wider: Vec<Option<Kind>> =
-            with_pixels!(&mut out, v => fill(v, items, &first, threads)?);
+            with_pixels!(&mut out, v => fill(v, items, &first, threads, max_pixels)?);
         match wider.into_iter().flatten().reduce(Kind::promote) {
             Some(w) if w.promote(kind) != kind => kind = w.promote(kind),
             _ => {
@@ -762,13 +1043,14 @@ fn fill<T: Cast>(
     items: &[Item],
     first: &Frame,
     threads: usize,
+    max_pixels: usize,
 ) -> Result<Vec<Option<Kind>>, DecodeError> {
     let len = first.height * first.width;
     let slots: Vec<std::sync::Mutex<&mut [T]>> = out
         .chunks_mut(len.max(1))
         .map(std::sync::Mutex::new)
         .collect();
-    let init = || (Reader::default(), Pixels::U8(Vec::new()));
+    let init = || (Reader::new(max_pixels), Pixels::U8(Vec::new()));
     let results = run_parallel(items.len(), threads, init, |(reader, pixels), k| {
         let dims = reader.read(&items[k], pixels)?;
         check_shape(dims, &items[k], first.dims(), &items[0])?;
@@ -801,6 +1083,8 @@ pub struct CountOptions<'a> {
     /// Pixels (flat indices into a frame) on the edge of the view: with them, each table's
     /// labels of A found at one of them are marked in [`Counted::touching`].
     pub edge: Option<&'a [usize]>,
+    /// The most pixels a frame may have; None for [`DEFAULT_MAX_PIXELS`].
+    pub max_pixels: Option<usize>,
 }
 
 /// The tables of a run of frame pairs, labels widened to i64, with the dtype of each side
@@ -831,96 +1115,28 @@ pub fn count_files(
         });
     }
     let threads = options.threads.max(1);
-    // A reader per side, so that pages of two TIFF stacks do not reopen each other's file.
-    let new_state = || {
-        (
-            (Reader::default(), Reader::default()),
-            Pixels::U8(Vec::new()),
-            Pixels::U8(Vec::new()),
-        )
-    };
-    let pair = |((reader_a, reader_b), pa, pb): &mut ((Reader, Reader), Pixels, Pixels),
-                k: usize,
-                first: Option<(usize, usize)>| {
-        let da = reader_a.read(&a[k], pa)?;
-        if let Some(want) = options.shape {
-            if da != want {
-                return Err(DecodeError {
-                    unsupported: false,
-                    message: format!(
-                        "{} has shape {}; expected {}",
-                        a[k].at,
-                        shape(da),
-                        shape(want)
-                    ),
-                });
-            }
-        } else if let Some(f) = first {
-            check_shape(da, &a[k], f, &a[0])?;
-        }
-        let db = reader_b.read(&b[k], pb)?;
-        if da != db {
-            return Err(DecodeError {
-                unsupported: false,
-                message: format!(
-                    "frames of different shapes: {} is {}, {} is {}",
-                    a[k].at,
-                    shape(da),
-                    b[k].at,
-                    shape(db)
-                ),
-            });
-        }
-        if let Some(m) = options.mask {
-            if m.len() != da.0 * da.1 {
-                return Err(DecodeError {
-                    unsupported: false,
-                    message: format!(
-                        "{}: the mask has {} pixels, the frame {} x {} = {}",
-                        a[k].at,
-                        m.len(),
-                        da.0,
-                        da.1,
-                        da.0 * da.1
-                    ),
-                });
-            }
-        }
-        let kinds = (pa.kind(), pb.kind());
-        let table = count_pair(pa, pb, options);
-        let touching = match options.edge {
-            Some(edge) => edge_labels(pa, edge, &table.labels_a).ok_or_else(|| DecodeError {
-                unsupported: false,
-                message: format!(
-                    "{}: an edge pixel lies outside the frame {}",
-                    a[k].at,
-                    shape(da)
-                ),
-            })?,
-            None => Vec::new(),
-        };
-        Ok(((table, touching), kinds, da))
-    };
+    let max_pixels = options.max_pixels.unwrap_or(DEFAULT_MAX_PIXELS);
+    let new_state = || PairState::new(max_pixels);
     let mut out = Vec::with_capacity(a.len());
     let mut touching = Vec::new();
     let (mut kind_a, mut kind_b) = (None::<Kind>, None::<Kind>);
     let mut first = None;
     if !a.is_empty() {
         // Pair 0 first: its A frame is the shape every other frame is checked against.
-        let ((table, on_edge), kinds, dims) = pair(&mut new_state(), 0, None)?;
-        out.push(table);
-        touching.push(on_edge);
-        (kind_a, kind_b) = (Some(kinds.0), Some(kinds.1));
-        first = Some(dims);
+        let pair = count_one(&mut new_state(), a, b, 0, None, options)?;
+        out.push(pair.table);
+        touching.push(pair.touching);
+        (kind_a, kind_b) = (Some(pair.kinds.0), Some(pair.kinds.1));
+        first = Some(pair.dims);
     }
-    let rest = run_parallel(a.len().saturating_sub(1), threads, new_state, |r, k| {
-        pair(r, k + 1, first).map(|(t, kinds, _)| (t, kinds))
+    let rest = run_parallel(a.len().saturating_sub(1), threads, new_state, |state, k| {
+        count_one(state, a, b, k + 1, first, options)
     })?;
-    for ((table, on_edge), (ka, kb)) in first_error(rest)? {
-        out.push(table);
-        touching.push(on_edge);
-        kind_a = kind_a.map(|k| k.promote(ka));
-        kind_b = kind_b.map(|k| k.promote(kb));
+    for pair in first_error(rest)? {
+        out.push(pair.table);
+        touching.push(pair.touching);
+        kind_a = kind_a.map(|k| k.promote(pair.kinds.0));
+        kind_b = kind_b.map(|k| k.promote(pair.kinds.1));
     }
     if options.edge.is_none() {
         touching.clear();
@@ -931,6 +1147,119 @@ pub fn count_files(
         kind_b: kind_b.unwrap_or(Kind::U8),
         touching,
     })
+}
+
+/// What one worker keeps between pairs: a reader per side (so that pages of two TIFF stacks
+/// do not reopen each other's file) and the two frames' buffers.
+struct PairState {
+    reader_a: Reader,
+    reader_b: Reader,
+    pixels_a: Pixels,
+    pixels_b: Pixels,
+}
+
+impl PairState {
+    fn new(max_pixels: usize) -> PairState {
+        PairState {
+            reader_a: Reader::new(max_pixels),
+            reader_b: Reader::new(max_pixels),
+            pixels_a: Pixels::U8(Vec::new()),
+            pixels_b: Pixels::U8(Vec::new()),
+        }
+    }
+}
+
+/// One counted pair.
+struct CountedPair {
+    table: Contingency<i64>,
+    /// Per label of A, whether it is at an edge pixel (empty without `options.edge`).
+    touching: Vec<bool>,
+    kinds: (Kind, Kind),
+    dims: (usize, usize),
+}
+
+/// Decode pair `k` and count it; `first` is the shape of A's first frame, once known.
+fn count_one(
+    state: &mut PairState,
+    a: &[Item],
+    b: &[Item],
+    k: usize,
+    first: Option<(usize, usize)>,
+    options: &CountOptions<'_>,
+) -> Result<CountedPair, DecodeError> {
+    let da = state.reader_a.read(&a[k], &mut state.pixels_a)?;
+    match (options.shape, first) {
+        (Some(want), _) if da != want => {
+            return Err(DecodeError {
+                unsupported: false,
+                message: format!(
+                    "{} has shape {}; expected {}",
+                    a[k].at,
+                    shape(da),
+                    shape(want)
+                ),
+            })
+        }
+        (None, Some(f)) => check_shape(da, &a[k], f, &a[0])?,
+        _ => {}
+    }
+    let db = state.reader_b.read(&b[k], &mut state.pixels_b)?;
+    check_pair(da, db, &a[k], &b[k], options.mask)?;
+    let (pa, pb) = (&state.pixels_a, &state.pixels_b);
+    let table = count_pair(pa, pb, options).map_err(|p| p.at(&a[k].at, a[k].page.is_some()))?;
+    let touching = match options.edge {
+        Some(edge) => edge_labels(pa, edge, &table.labels_a).ok_or_else(|| DecodeError {
+            unsupported: false,
+            message: format!(
+                "{}: an edge pixel lies outside the frame {}",
+                a[k].at,
+                shape(da)
+            ),
+        })?,
+        None => Vec::new(),
+    };
+    Ok(CountedPair {
+        table,
+        touching,
+        kinds: (pa.kind(), pb.kind()),
+        dims: da,
+    })
+}
+
+/// The frames of a pair must have one shape, and the mask that shape's pixels.
+fn check_pair(
+    da: (usize, usize),
+    db: (usize, usize),
+    item_a: &Item,
+    item_b: &Item,
+    mask: Option<&[bool]>,
+) -> Result<(), DecodeError> {
+    if da != db {
+        return Err(DecodeError {
+            unsupported: false,
+            message: format!(
+                "frames of different shapes: {} is {}, {} is {}",
+                item_a.at,
+                shape(da),
+                item_b.at,
+                shape(db)
+            ),
+        });
+    }
+    match mask {
+        Some(m) if m.len() != da.0 * da.1 => Err(DecodeError {
+            unsupported: false,
+            message: format!(
+                "{}: the mask has {} pixels, the frame {} x {} = {}",
+                item_a.at,
+                m.len(),
+                da.0,
+                da.1,
+                da.0 * da.1
+            ),
+        }),
+        _ => Ok(()),
+    }
 }
 
 /// For each of `labels` (sorted), whether it is the label of A at one of the `edge` pixels;
@@ -949,7 +1278,11 @@ fn edge_labels(a: &Pixels, edge: &[usize], labels: &[i64]) -> Option<Vec<bool>> 
 }
 
 /// The table of one pair, counted in the kind that holds both frames' labels.
-fn count_pair(a: &Pixels, b: &Pixels, options: &CountOptions<'_>) -> Contingency<i64> {
+fn count_pair(
+    a: &Pixels,
+    b: &Pixels,
+    options: &CountOptions<'_>,
+) -> Result<Contingency<i64>, Problem> {
     match a.kind().promote(b.kind()) {
         Kind {
             bits: 8,
@@ -983,16 +1316,17 @@ fn count_as<T: Cast + Into<i64>>(
     a: &Pixels,
     b: &Pixels,
     options: &CountOptions<'_>,
-) -> Contingency<i64> {
+) -> Result<Contingency<i64>, Problem> {
     // Frames already of the counting type are counted where they are; others are cast.
-    let cast = |p: &Pixels| {
-        T::slice(p).is_none().then(|| {
-            let mut v = vec![T::default(); p.len()];
-            T::cast_into(p, &mut v);
-            v
-        })
+    let cast = |p: &Pixels| -> Result<Option<Vec<T>>, Problem> {
+        if T::slice(p).is_some() {
+            return Ok(None);
+        }
+        let mut v = try_zeros(p.len())?;
+        T::cast_into(p, &mut v);
+        Ok(Some(v))
     };
-    let (ca, cb) = (cast(a), cast(b));
+    let (ca, cb) = (cast(a)?, cast(b)?);
     let a = ca.as_deref().or(T::slice(a)).unwrap_or_default();
     let b = cb.as_deref().or(T::slice(b)).unwrap_or_default();
     let ignore = |values: &[i64]| {
@@ -1017,7 +1351,7 @@ fn count_as<T: Cast + Into<i64>>(
     .ok()
     .and_then(|mut tables| tables.pop())
     .unwrap_or_default();
-    widen(table)
+    Ok(widen(table))
 }
 
 fn widen<T: Copy + Into<i64>>(t: Contingency<T>) -> Contingency<i64> {
@@ -1210,7 +1544,7 @@ mod tests {
             ("packbits", Compression::Packbits),
         ] {
             let bytes = tiff_bytes::<colortype::Gray16>(37, 19, &refs, c);
-            let mut t = Tiff::new(Cursor::new(&bytes[..])).unwrap();
+            let mut t = Tiff::new(Cursor::new(&bytes[..]), DEFAULT_MAX_PIXELS).unwrap();
             assert_eq!(t.pages().unwrap(), 3);
             for k in [2, 0, 1] {
                 assert_eq!(
@@ -1220,7 +1554,7 @@ mod tests {
                 );
             }
             let path = file("stack.tif", &bytes);
-            match read_file(&path) {
+            match read_file(&path, DEFAULT_MAX_PIXELS) {
                 Err(Problem::Labels(m)) => assert!(m.starts_with("has 3 pages;"), "{m}"),
                 other => panic!("{other:?}"),
             }
@@ -1230,19 +1564,21 @@ mod tests {
             .collect();
         let bytes = tiff_bytes::<colortype::GrayI32>(37, 19, &[&i32s], Compression::Lzw);
         assert_eq!(
-            read_file(&file("a.tif", &bytes)).unwrap().pixels,
+            read_file(&file("a.tif", &bytes), DEFAULT_MAX_PIXELS)
+                .unwrap()
+                .pixels,
             Pixels::I32(i32s)
         );
         let floats = vec![0.5f32; w * h];
         let bytes =
             tiff_bytes::<colortype::Gray32Float>(37, 19, &[&floats], Compression::Uncompressed);
         assert!(matches!(
-            read_file(&file("f.tif", &bytes)),
+            read_file(&file("f.tif", &bytes), DEFAULT_MAX_PIXELS),
             Err(Problem::Unsupported(_))
         ));
         let truncated = &tiff_bytes::<colortype::Gray16>(37, 19, &[&v16], Compression::Lzw)[..300];
         assert!(matches!(
-            read_file(&file("t.tif", truncated)),
+            read_file(&file("t.tif", truncated), DEFAULT_MAX_PIXELS),
             Err(Problem::Corrupt { .. })
         ));
     }
@@ -1260,7 +1596,7 @@ mod tests {
             Item::file(&p16, "b (frame 1)"),
         ];
         for threads in [1, 2] {
-            let s = read_stack(&items, threads).unwrap();
+            let s = read_stack(&items, threads, DEFAULT_MAX_PIXELS).unwrap();
             let want: Vec<u16> = small
                 .iter()
                 .map(|&v| v as u16)
@@ -1275,7 +1611,7 @@ mod tests {
             Item::file(&p8, "a (frame 1)"),
             Item::file(&wide, "c (frame 2)"),
         ];
-        let err = read_stack(&items, 2).unwrap_err();
+        let err = read_stack(&items, 2, DEFAULT_MAX_PIXELS).unwrap_err();
         assert_eq!(
             err.message,
             "c (frame 2) has shape (4, 3) but a (frame 0) has shape (3, 4); all frames of one \
@@ -1285,7 +1621,7 @@ mod tests {
             Item::file(&p8, "a (frame 0)"),
             Item::file("/nonexistent/x.png", "x (frame 1)"),
         ];
-        let err = read_stack(&missing, 2).unwrap_err();
+        let err = read_stack(&missing, 2, DEFAULT_MAX_PIXELS).unwrap_err();
         assert!(
             err.message
                 .starts_with("x (frame 1): cannot read the PNG file ("),

@@ -13,7 +13,9 @@ use pyo3::exceptions::{PyNotImplementedError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use crate::decode::{count_files, read_stack, CountOptions, DecodeError, Item, Pixels, Tiff};
+use crate::decode::{
+    count_files, read_stack, CountOptions, DecodeError, Item, Pixels, Tiff, DEFAULT_MAX_PIXELS,
+};
 use crate::py::{threads_arg, to_python};
 
 fn py_error(e: DecodeError) -> PyErr {
@@ -45,22 +47,25 @@ fn items(
         .collect())
 }
 
-/// decode_frames(paths, pages, wheres, threads) -> ndarray (T, H, W)
+/// decode_frames(paths, pages, wheres, threads, max_pixels=DEFAULT_MAX_PIXELS) -> ndarray (T, H, W)
 ///
 /// Decode frame files (page None) or pages of TIFF stacks into one stack, in the dtype that
-/// holds every frame's; `wheres[k]` names frame k in messages.
+/// holds every frame's; `wheres[k]` names frame k in messages. A frame of more than
+/// `max_pixels` pixels is refused before anything is allocated for it.
 #[pyfunction]
+#[pyo3(signature = (paths, pages, wheres, threads, max_pixels=DEFAULT_MAX_PIXELS))]
 fn decode_frames<'py>(
     py: Python<'py>,
     paths: Vec<PathBuf>,
     pages: Vec<Option<usize>>,
     wheres: Vec<String>,
     threads: usize,
+    max_pixels: usize,
 ) -> PyResult<Bound<'py, PyAny>> {
     let items = items(paths, pages, wheres)?;
     let threads = threads_arg(threads)?;
     let stack = py
-        .detach(|| read_stack(&items, threads))
+        .detach(|| read_stack(&items, threads, max_pixels))
         .map_err(py_error)?;
     to_numpy(py, stack.pixels, &[stack.frames, stack.height, stack.width])
 }
@@ -83,7 +88,7 @@ fn to_numpy<'py>(py: Python<'py>, pixels: Pixels, dims: &[usize]) -> PyResult<Bo
 }
 
 /// decode_count(paths_a, pages_a, wheres_a, paths_b, pages_b, wheres_b, ignore_a, ignore_b,
-///              mask, threads, shape=None, edge=None)
+///              mask, threads, shape=None, edge=None, max_pixels=DEFAULT_MAX_PIXELS)
 ///
 /// Decode frame files (page None) or pages of TIFF stacks pair by pair and count each pair's
 /// contingency table; no frame reaches Python. Every frame must have `shape` (height, width)
@@ -93,7 +98,7 @@ fn to_numpy<'py>(py: Python<'py>, pixels: Pixels, dims: &[usize]) -> PyResult<Bo
 #[pyfunction]
 #[pyo3(signature = (
     paths_a, pages_a, wheres_a, paths_b, pages_b, wheres_b, ignore_a, ignore_b, mask, threads,
-    shape=None, edge=None
+    shape=None, edge=None, max_pixels=DEFAULT_MAX_PIXELS
 ))]
 #[allow(clippy::too_many_arguments)]
 fn decode_count<'py>(
@@ -110,6 +115,7 @@ fn decode_count<'py>(
     threads: usize,
     shape: Option<(usize, usize)>,
     edge: Option<Vec<usize>>,
+    max_pixels: usize,
 ) -> PyResult<Bound<'py, PyTuple>> {
     let a = items(paths_a, pages_a, wheres_a)?;
     let b = items(paths_b, pages_b, wheres_b)?;
@@ -128,6 +134,7 @@ fn decode_count<'py>(
         threads,
         shape,
         edge: edge.as_deref(),
+        max_pixels: Some(max_pixels),
     };
     let counted = py
         .detach(|| count_files(&a, &b, &options))
@@ -151,8 +158,8 @@ fn decode_count<'py>(
     )
 }
 
-/// TiffPages(path, where): an open TIFF whose pages are decoded one at a time, in any order;
-/// the chain of pages is walked once, not once per page.
+/// TiffPages(path, where, max_pixels=DEFAULT_MAX_PIXELS): an open TIFF whose pages are decoded
+/// one at a time, in any order; the chain of pages is walked once, not once per page.
 #[pyclass(frozen)]
 struct TiffPages {
     tiff: Mutex<Tiff<BufReader<File>>>,
@@ -161,8 +168,9 @@ struct TiffPages {
 #[pymethods]
 impl TiffPages {
     #[new]
-    fn new(path: PathBuf, at: &str) -> PyResult<Self> {
-        let tiff = Tiff::open(&path).map_err(|p| py_error(p.at(at, false)))?;
+    #[pyo3(signature = (path, at, max_pixels=DEFAULT_MAX_PIXELS))]
+    fn new(path: PathBuf, at: &str, max_pixels: usize) -> PyResult<Self> {
+        let tiff = Tiff::open(&path, max_pixels).map_err(|p| py_error(p.at(at, false)))?;
         Ok(TiffPages {
             tiff: Mutex::new(tiff),
         })
@@ -183,5 +191,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<TiffPages>()?;
     m.add_function(wrap_pyfunction!(decode_frames, m)?)?;
     m.add_function(wrap_pyfunction!(decode_count, m)?)?;
+    m.add("DEFAULT_MAX_PIXELS", DEFAULT_MAX_PIXELS)?;
     Ok(())
 }

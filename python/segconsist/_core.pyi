@@ -75,6 +75,7 @@ def decode_frames(
     pages: Sequence[int | None],
     wheres: Sequence[str],
     threads: int,
+    max_pixels: int = ...,
 ) -> np.ndarray: ...
 def decode_count(
     paths_a: Sequence[str],
@@ -89,10 +90,13 @@ def decode_count(
     threads: int,
     shape: tuple[int, int] | None = None,
     edge: Sequence[int] | None = None,
+    max_pixels: int = ...,
 ) -> tuple[FrameTables, str, str, np.ndarray | None]: ...
 
+DEFAULT_MAX_PIXELS: int
+
 class TiffPages:
-    def __init__(self, path: str, at: str) -> None: ...
+    def __init__(self, path: str, at: str, max_pixels: int = ...) -> None: ...
     def read(self, page: int, at: str) -> np.ndarray: ...
 
 def boundary_counts(

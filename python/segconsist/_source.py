@@ -48,9 +48,11 @@ class FrameSource:
 
     format = "?"
     decoder: str | None = None
+    #: The most pixels a decoded frame may have (folders and TIFF files).
+    max_pixels: int = 178_956_970
 
     def __init__(self, numbers: Sequence[int], *, name: str, offset: int = 0):
-        numbers = np.asarray(numbers, dtype=np.int64) + np.int64(offset)
+        numbers = _shifted(numbers, int(offset), name)
         numbers.setflags(write=False)
         self._numbers = numbers
         self._offset = int(offset)
@@ -269,3 +271,26 @@ def frame_shape(shape: Any) -> tuple[int, int]:
     if len(shape) != 2 or min(shape) <= 0:
         raise ValueError(f"shape={shape}: expected (height, width), both positive")
     return shape  # type: ignore[return-value]
+
+
+_INT64 = (-(2**63), 2**63 - 1)
+
+
+def _shifted(numbers: Sequence[int], offset: int, name: str) -> np.ndarray:
+    """Frame numbers plus ``offset`` as int64, refused (not wrapped) past int64's range."""
+    try:
+        values = np.asarray(numbers, dtype=np.int64)
+    except OverflowError:
+        raise FrameReadError(
+            f"{name}: a frame number does not fit a 64-bit integer (numbers go up to {_INT64[1]})"
+        ) from None
+    if len(values):
+        low, high = int(values.min()) + offset, int(values.max()) + offset
+        if low < _INT64[0] or high > _INT64[1]:
+            raise FrameReadError(
+                f"{name}: offset={offset} takes frame numbers past the 64-bit range "
+                f"({int(values.min())}..{int(values.max())} become {low}..{high})"
+            )
+    # In uint64, modulo 2**64: exact whenever the result fits, even for an offset that doesn't.
+    shifted = values.view(np.uint64) + np.uint64(offset % 2**64)
+    return shifted.view(np.int64)

@@ -34,7 +34,9 @@ from typing import Any
 import numpy as np
 
 from ._decoding import (
+    DEFAULT_MAX_PIXELS,
     LAST_DIGITS,
+    check_max_pixels,
     count_files,
     probe_image_file,
     read_ahead,
@@ -89,11 +91,20 @@ DECODERS = ("auto", "rust", "pillow")
 class _FolderSource(FrameSource):
     format = "folder"
 
-    def __init__(self, folder: Path, files: dict, *, offset: int, decoder: str = "auto"):
+    def __init__(
+        self,
+        folder: Path,
+        files: dict,
+        *,
+        offset: int,
+        decoder: str = "auto",
+        max_pixels: int = DEFAULT_MAX_PIXELS,
+    ):
         self._folder = folder
-        self._files = {number + offset: path for number, path in files.items()}
         self.decoder = decoder
+        self.max_pixels = max_pixels
         super().__init__(sorted(files), name=str(folder), offset=offset)
+        self._files = {number + offset: path for number, path in files.items()}
 
     def path(self, number: int) -> Path | None:
         return self._files.get(int(number))
@@ -103,7 +114,7 @@ class _FolderSource(FrameSource):
         return f"{path} (frame {number})" if path is not None else super().describe(number)
 
     def _read(self, number: int) -> np.ndarray:
-        return read_image_file(self._files[number], number, self.decoder)
+        return read_image_file(self._files[number], number, self.decoder, self.max_pixels)
 
     def decode_items(self, numbers: Iterable[int]) -> list[tuple[str, int | None, str]] | None:
         if self.decoder == "pillow":
@@ -116,10 +127,13 @@ class _FolderSource(FrameSource):
 
 def _scan_folder(folder: Path, pattern: str | None) -> dict:
     """Map frame number -> file for the label images in a folder."""
-    entries = [entry for entry in os.scandir(folder) if not entry.name.startswith(".")]
+    try:
+        entries = [entry for entry in os.scandir(folder) if not entry.name.startswith(".")]
+    except OSError as error:
+        raise FrameReadError(f"{folder}: cannot list the folder ({error.strerror})") from None
     if not entries:
         raise FrameReadError(f"{folder}: the folder is empty")
-    files = [entry.name for entry in entries if entry.is_file()]
+    files = [entry.name for entry in entries if _is_file(entry, folder)]
     if pattern is not None:
         chosen = sorted(Path(name) for name in files if Path(name).match(pattern))
         if not chosen:
@@ -144,6 +158,11 @@ def _scan_folder(folder: Path, pattern: str | None) -> dict:
             unnumbered.append(name.name)
             continue
         number = int(match.group(1))
+        if number >= 2**63:
+            raise FrameReadError(
+                f"{folder}: {name.name} is numbered {match.group(1)}, past the largest frame "
+                f"number {2**63 - 1} (rename it, or pass pattern= to leave it out)"
+            )
         if number in by_number:
             raise FrameReadError(
                 f"{folder}: {by_number[number].name} and {name.name} both name frame {number}; "
@@ -158,12 +177,32 @@ def _scan_folder(folder: Path, pattern: str | None) -> dict:
     return {number: folder / name for number, name in by_number.items()}
 
 
+def _is_file(entry: os.DirEntry, folder: Path) -> bool:
+    """Whether a folder entry is a file; a link that leads nowhere is an error naming it (it
+    is a frame the user meant to be there), rather than a file left out without a word."""
+    try:
+        if entry.is_file():
+            return True
+        if not entry.is_symlink() or entry.is_dir():
+            return False
+        if not entry.name.lower().endswith(IMAGE_SUFFIXES):
+            return False
+        os.stat(entry.path)
+    except OSError as error:
+        raise FrameReadError(
+            f"{folder}: {entry.name} is a link that cannot be followed ({error.strerror}); "
+            "point it at its file or remove it"
+        ) from None
+    return False
+
+
 def read_frames(
     path: Any,
     *,
     frames: slice | range | Iterable[int] | None = None,
     threads: int | None = None,
     decoder: str = "auto",
+    max_pixels: int | None = None,
 ) -> np.ndarray:
     """Read label frames into one (T, H, W) array, decoding them in parallel.
 
@@ -177,6 +216,8 @@ def read_frames(
     threads : int, optional
         Decoding threads; default every core this process may use.
     decoder : {"auto", "rust", "pillow"}, default "auto"
+        As in :func:`open_frames`.
+    max_pixels : int, optional
         As in :func:`open_frames`.
 
     Returns
@@ -201,11 +242,11 @@ def read_frames(
     if isinstance(path, FrameSource):
         source = open_frames(path, frames=frames)
     else:
-        source = open_frames(path, frames=frames, decoder=decoder)
+        source = open_frames(path, frames=frames, decoder=decoder, max_pixels=max_pixels)
     numbers = [int(number) for number in source.numbers]
     items = source.decode_items(numbers)
     if items is not None:
-        stack = rust_decode(items, threads, source.decoder)
+        stack = rust_decode(items, threads, source.decoder, source.max_pixels)
         if stack is not None:
             return stack
     with concurrent.futures.ThreadPoolExecutor(threads) as pool:
@@ -274,11 +315,19 @@ class _TiffStackSource(FrameSource):
 
     format = "tiff"
 
-    def __init__(self, path: Path, *, offset: int, decoder: str = "auto"):
+    def __init__(
+        self,
+        path: Path,
+        *,
+        offset: int,
+        decoder: str = "auto",
+        max_pixels: int = DEFAULT_MAX_PIXELS,
+    ):
         import tifffile
 
         self._file = path
         self.decoder = decoder
+        self.max_pixels = max_pixels
         try:
             with tifffile.TiffFile(path) as tiff:
                 count = len(tiff.pages)
@@ -306,7 +355,7 @@ class _TiffStackSource(FrameSource):
         if pages is None:
             from . import _core
 
-            pages = _core.TiffPages(str(self._file), str(self._file))
+            pages = _core.TiffPages(str(self._file), str(self._file), self.max_pixels)
             self._local.rust = pages
         return pages
 
@@ -337,7 +386,8 @@ class _TiffStackSource(FrameSource):
             except ValueError as error:
                 raise FrameReadError(str(error)) from None
         try:
-            return tiff_page_labels(self._handle().pages[number - self._offset], where)
+            page = self._handle().pages[number - self._offset]
+            return tiff_page_labels(page, where, self.max_pixels)
         except Exception as error:
             reraise_fatal(error)
             raise FrameReadError(f"{where}: cannot read ({error})") from error
@@ -457,6 +507,7 @@ def open_frames(
     origin: int = 0,
     span: tuple[int, int] | None = None,
     decoder: str = "auto",
+    max_pixels: int | None = None,
 ) -> FrameSource:
     """Open label frames from a folder, a stack file, a zarr array, tracker output or an array.
 
@@ -514,6 +565,12 @@ def open_frames(
         Pillow or tifffile for the rest; ``"pillow"`` always uses Pillow and tifffile;
         ``"rust"`` refuses what the Rust decoder cannot read. The frames are the same arrays
         either way.
+    max_pixels : int, optional
+        Folders and TIFF files: the most pixels a frame may have, checked on the file's header
+        before anything is allocated (a 150-byte PNG may claim 65535 x 65535 pixels). The
+        default, ``DEFAULT_MAX_PIXELS`` = 178,956,970, is Pillow's decompression-bomb
+        threshold; Pillow keeps its own limit (``PIL.Image.MAX_IMAGE_PIXELS``) with
+        ``decoder="pillow"``.
 
     Returns
     -------
@@ -557,8 +614,17 @@ def open_frames(
     >>> source.numbers.tolist(), source.shape, source.dtype
     ([10, 11, 12], (4, 5), dtype('uint16'))
     """
-    options = {"pattern": pattern, "min_conf": min_conf, "span": span, "decoder": decoder}
+    options = {
+        "pattern": pattern,
+        "min_conf": min_conf,
+        "span": span,
+        "decoder": decoder,
+        "max_pixels": max_pixels,
+    }
     defaults = {"pattern": None, "min_conf": None, "span": None, "decoder": "auto"}
+    defaults["max_pixels"] = None
+    if max_pixels is not None:
+        check_max_pixels(max_pixels)
     if decoder not in DECODERS:
         raise ValueError(f"decoder={decoder!r}: expected one of {', '.join(DECODERS)}")
     if order != "file":
@@ -595,6 +661,7 @@ def open_frames(
             span=span,
             pattern=pattern,
             decoder=decoder,
+            max_pixels=check_max_pixels(max_pixels),
         )
     opened = opened.select(frames)
     if shape is not None and opened.format not in ("mot", "polygons"):
@@ -628,6 +695,7 @@ def _open_path(
     span,
     pattern,
     decoder="auto",
+    max_pixels=DEFAULT_MAX_PIXELS,
 ) -> FrameSource:
     text = os.fspath(source)
     path, member = Path(text), None
@@ -656,13 +724,13 @@ def _open_path(
             span=span,
         )
     if format == "folder":
-        _refuse(options, defaults, keep=("pattern", "decoder"), what="a folder")
+        _refuse(options, defaults, keep=("pattern", "decoder", "max_pixels"), what="a folder")
         if not path.is_dir():
             raise FrameReadError(f"{path}: is not a folder")
-        return _FolderSource(path, _scan_folder(path, pattern), offset=offset, decoder=decoder)
-    _refuse(
-        options, defaults, keep=("decoder",) if format == "tiff" else (), what=f"a {format} source"
-    )
+        files = _scan_folder(path, pattern)
+        return _FolderSource(path, files, offset=offset, decoder=decoder, max_pixels=max_pixels)
+    keep = ("decoder", "max_pixels") if format == "tiff" else ()
+    _refuse(options, defaults, keep=keep, what=f"a {format} source")
     if format == "zarr":
         return _open_zarr(path, member, offset=offset)
     if path.is_dir():
@@ -672,7 +740,7 @@ def _open_path(
     if format == "npz":
         return _open_npz(path, member, offset=offset)
     if format == "tiff":
-        return _TiffStackSource(path, offset=offset, decoder=decoder)
+        return _TiffStackSource(path, offset=offset, decoder=decoder, max_pixels=max_pixels)
     raise FrameReadError(f"{path}: format {format!r} is for in-memory arrays, not files")
 
 

@@ -310,7 +310,8 @@ class ObjectsOfA:
             self.mode = "link-components" if components else "link-labels"
         else:
             self.mode = "components" if components else "labels"
-        self.ignore = np.array(ignore, dtype=np.int64)
+        # Python ints: an ignored uint64 label may lie past int64 (2**63 and more).
+        self.ignore = tuple(int(value) for value in ignore)
         self.foreground = np.array(foreground, dtype=np.int64)
         self.background = background
         self.min_size = min_size
@@ -334,7 +335,10 @@ class ObjectsOfA:
         return [int(v) for v in self.ignore] if self.mode == "labels" else [int(IGNORED)]
 
     def _ignored(self, raw: np.ndarray) -> np.ndarray | None:
-        return np.isin(raw, self.ignore) if self.ignore.size else None
+        # Only the values raw's dtype holds can be in it (and np.isin must not wrap the others).
+        kind = np.iinfo(raw.dtype) if raw.dtype.kind in "iu" else None
+        held = [v for v in self.ignore if kind is None or kind.min <= v <= kind.max]
+        return np.isin(raw, np.array(held, dtype=raw.dtype)) if held else None
 
     def _foreground(self, raw: np.ndarray, ignored: np.ndarray | None) -> np.ndarray:
         if self.foreground.size:
