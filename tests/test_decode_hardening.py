@@ -275,12 +275,13 @@ def test_the_bomb_costs_little_memory(tmp_path):
     folder = frame_folder(tmp_path, {f"f{k}.png": bomb() for k in range(4)})
     script = textwrap.dedent(
         f"""
-        import resource, segconsist
+        import resource
+        from segconsist.io import FrameReadError, read_frames
         before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         for decoder in ("rust", "auto", "pillow"):
             try:
-                segconsist.read_frames({str(folder)!r}, decoder=decoder, threads=2)
-            except segconsist.FrameReadError:
+                read_frames({str(folder)!r}, decoder=decoder, threads=2)
+            except FrameReadError:
                 pass
             else:
                 raise SystemExit("the bomb was read")

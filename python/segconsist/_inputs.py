@@ -10,6 +10,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -67,35 +69,141 @@ def side_options(settings: Settings, side: str, shape=None) -> dict[str, Any]:
 
 
 def _frames_of(value: Any, side: str) -> Any:
-    """What open_frames reads: a list or iterator of frames becomes one (T, H, W) stack."""
+    """What open_frames reads: a list or tuple of frames is taken as it is (no copy), any other
+    iterable of frames is read once into a temporary spool file (see :class:`SpooledFrames`);
+    either way memory does not grow with the number of frames."""
     from .io import FrameSource
 
     if is_path(value) or isinstance(value, FrameSource) or hasattr(value, "shape"):
         return value
+    if isinstance(value, (list, tuple)):
+        return FrameList(value, side)
     try:
-        frames = [np.asarray(frame) for frame in value]
+        frames = iter(value)
     except TypeError:
         raise TypeError(
             f"{side.upper()}: a {type(value).__name__} is no segmentation; pass a path, an array, "
             "a FrameSource or an iterable of frames"
         ) from None
-    if not frames:
-        raise ComparisonError(f"{side.upper()}: the iterable holds no frames")
-    shapes = {frame.shape for frame in frames}
-    if len(shapes) > 1:
-        raise ComparisonError(f"{side.upper()}: frames of different shapes {sorted(shapes)}")
-    return np.stack(frames)
+    return SpooledFrames(frames, side)
+
+
+class _FrameCheck:
+    """Frames of one side checked as they come: 2-D, one shape, one dtype; and a digest of them
+    all, so that a run's key (and its resume) follows their content."""
+
+    def __init__(self, side: str):
+        self.side = side.upper()
+        self.shape: tuple[int, ...] | None = None
+        self.dtype: np.dtype | None = None
+        self.count = 0
+        self.digest = hashlib.sha256()
+
+    def add(self, frame: Any) -> np.ndarray:
+        frame = np.ascontiguousarray(frame)
+        where = f"{self.side}: frame {self.count} of the iterable"
+        if frame.ndim != 2:
+            raise ComparisonError(f"{where} has shape {frame.shape}; expected (height, width)")
+        if self.shape is None:
+            self.shape, self.dtype = frame.shape, frame.dtype
+            self.digest.update(repr((frame.shape, frame.dtype.str)).encode())
+        elif frame.shape != self.shape:
+            raise ComparisonError(
+                f"{where} has shape {frame.shape} but frame 0 has {self.shape}; frames of "
+                "different shapes"
+            )
+        elif frame.dtype != self.dtype:
+            raise ComparisonError(
+                f"{where} has dtype {frame.dtype} but frame 0 has {self.dtype}; give every "
+                "frame one dtype"
+            )
+        self.digest.update(frame.data)
+        self.count += 1
+        return frame
+
+    def finish(self) -> None:
+        if self.count == 0:
+            raise ComparisonError(f"{self.side}: the iterable holds no frames")
+
+    def described(self, kind: str) -> str:
+        return (
+            f"{kind} of {self.count} frames {self.shape} {self.dtype} "
+            f"sha256:{self.digest.hexdigest()}"
+        )
+
+
+class FrameList:
+    """A list of equal frames as a (T, H, W) array-like for open_frames, without a copy."""
+
+    def __init__(self, frames: list | tuple, side: str):
+        check = _FrameCheck(side)
+        self._frames = [check.add(frame) for frame in frames]
+        check.finish()
+        self.shape = (check.count, *check.shape)
+        self.dtype = check.dtype
+        self.described = check.described("a list")
+
+    def __getitem__(self, index: int) -> np.ndarray:
+        return self._frames[index]
+
+
+class SpooledFrames:
+    """An iterator of frames, read once into a temporary file and then read back a frame at a
+    time (not memory-mapped, so that reading it does not grow the resident memory either).
+
+    The count need not be known in advance. The file is removed when this object goes. An
+    iterator cannot be read twice: a run into ``out=`` resumes over one only when it yields
+    the same frames again (their digest is part of the run's key); they are read whole each
+    time, and the chunks already done are not computed again.
+    """
+
+    def __init__(self, frames: Iterator, side: str):
+        check = _FrameCheck(side)
+        self._folder = tempfile.TemporaryDirectory(prefix="segconsist-frames-")
+        self._path = Path(self._folder.name) / "frames.bin"
+        try:
+            with open(self._path, "wb") as file:
+                for frame in frames:
+                    file.write(check.add(frame).data)
+        except OSError as error:
+            self._folder.cleanup()
+            raise ComparisonError(
+                f"{side.upper()}: cannot spool the iterable of frames to {self._path} "
+                f"({error.strerror}); pass the frames as a list, a stack or a folder"
+            ) from None
+        check.finish()
+        self.shape = (check.count, *check.shape)
+        self.dtype = check.dtype
+        self.described = check.described("an iterator")
+        self._frame_bytes = int(np.prod(check.shape)) * check.dtype.itemsize
+
+    def __getitem__(self, index: int) -> np.ndarray:
+        index = int(index)
+        if not 0 <= index < self.shape[0]:
+            raise IndexError(f"frame {index} of {self.shape[0]}")
+        with open(self._path, "rb") as file:
+            file.seek(index * self._frame_bytes)
+            values = np.fromfile(
+                file, dtype=self.dtype, count=self._frame_bytes // self.dtype.itemsize
+            )
+        return values.reshape(self.shape[1:])
 
 
 def _open_source(settings: Settings, side: str, shape=None):
     from .io import FrameSource, open_frames
 
     value = _frames_of(getattr(settings, side), side)
+    if isinstance(value, (FrameList, SpooledFrames)):
+        # An iterator is read once: what the run describes (and reads again) is its spool.
+        setattr(settings, side, value)
     options = side_options(settings, side, shape)
     source = open_frames(value, **options)
-    if source.decoder not in (None, settings.decoder) and not isinstance(value, FrameSource):
-        # who decodes applies to folders and TIFF files only, which the source knows
-        source = open_frames(value, decoder=settings.decoder, **options)
+    decoding = dict(decoder=settings.decoder, max_pixels=settings.max_pixels)
+    if source.decoder is not None and not isinstance(value, FrameSource):
+        # who decodes, and how large a frame may be, apply to folders and TIFF files only,
+        # which the source knows
+        if decoding != dict(decoder=source.decoder, max_pixels=None):
+            source = open_frames(value, **decoding, **options)
     if settings.frames is not None:
         source = source.select(slice(*settings.frames))
     return source
@@ -229,6 +337,8 @@ def _described(value: Any) -> Any:
     """A path as an absolute path; an array by a digest of its values; else what it is."""
     if is_path(value):
         return str(Path(value).resolve())
+    if isinstance(value, (FrameList, SpooledFrames)):
+        return value.described
     if isinstance(value, np.ndarray):
         digest = hashlib.sha256(repr((value.shape, value.dtype.str)).encode())
         digest.update(np.ascontiguousarray(value).tobytes())

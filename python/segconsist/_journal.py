@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import errno
 import hashlib
 import json
 import os
+import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -320,6 +322,9 @@ class OutputFolder:
         self.parts = path / PARTS
         self.manifest: dict[str, Any] = {}
         self._lock = None
+        #: Why the folder cannot be written (a read-only mount, no permission), if it cannot:
+        #: a finished comparison is then read back without the lock, and nothing is written.
+        self.read_only: str | None = None
 
     # -- claiming --------------------------------------------------------------------------
 
@@ -369,7 +374,6 @@ class OutputFolder:
         It ends with the process however that ends (kill -9 included), and no forked child
         (the drawing workers) holds it.
         """
-        self.path.mkdir(parents=True, exist_ok=True)
         name = os.path.realpath(self.path / LOCK)
         busy = ComparisonError(
             f"--out {self.path}: another segconsist run is writing to this folder"
@@ -380,7 +384,16 @@ class OutputFolder:
             import fcntl
         except ImportError:  # pragma: no cover - not POSIX: runs are kept apart in-process only
             fcntl = None
-        descriptor = os.open(name, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0)
+            descriptor = os.open(name, flags, 0o644)
+        except OSError as error:
+            if error.errno not in (errno.EROFS, errno.EACCES, errno.EPERM):
+                raise
+            # No one can take a lock where no one may write: what is there stays as it is.
+            self.read_only = error.strerror or str(error)
+            return
         if fcntl is not None:
             try:
                 fcntl.lockf(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -508,9 +521,26 @@ class OutputFolder:
         }
         self.save()
 
+    def refuse_writing(self, what: str) -> None:
+        """A ComparisonError if the folder cannot be written, saying what cannot be done."""
+        if self.read_only is not None:
+            raise ComparisonError(
+                f"--out {self.path}: cannot {what} here, the folder cannot be written "
+                f"({self.read_only}); a finished comparison can be read back from it, but "
+                "this one needs new files: choose another --out, or copy the folder to a "
+                "writable place and run there"
+            )
+
     def read_chunk(self, index: int) -> dict[str, np.ndarray]:
         entry = self.manifest["chunks"][str(index)]
         path = self.path / entry["file"]
+        if not zipfile.is_zipfile(path):
+            # np.load would try it as a pickle and say so, which helps no one.
+            raise ComparisonError(
+                f"{path}: this stored chunk is damaged (it is not the .npz archive segconsist "
+                "wrote); delete it and run the same command again to compute it anew, or pass "
+                "--restart"
+            )
         try:
             with np.load(path, allow_pickle=False) as archive:
                 return {name: archive[name] for name in archive.files}

@@ -194,10 +194,11 @@ class ChunkReader:
                     threads=self.threads,
                     shape=inputs.shape,
                     edge=self.edge,
+                    max_pixels=inputs.source_a.max_pixels,
                 )
                 return chunk_arrays(numbers, tables, touching)
             stacks = [
-                rust_decode(items, self.threads, source.decoder)
+                rust_decode(items, self.threads, source.decoder, source.max_pixels)
                 for items, source in ((items_a, inputs.source_a), (items_b, inputs.source_b))
             ]
         except (FrameReadError, NotImplementedError):
@@ -247,4 +248,6 @@ def _score_on_dask(settings, inputs, chunks, todo, bar, finished) -> None:
 
 def _opened_as(source, options: dict[str, Any]) -> dict[str, Any]:
     """The keywords that open ``source`` again on a worker, its decoder included."""
-    return options if source.decoder is None else dict(options, decoder=source.decoder)
+    if source.decoder is None:
+        return options
+    return dict(options, decoder=source.decoder, max_pixels=source.max_pixels)

@@ -86,6 +86,8 @@ class Settings:
     notes: list[str] = field(default_factory=list)
     # who decodes PNG and TIFF files (segconsist.io.open_frames's decoder=)
     decoder: str = "auto"
+    # the most pixels of one decoded frame (open_frames's max_pixels=; None: the default)
+    max_pixels: int | None = None
 
     @property
     def mode(self) -> str:
@@ -148,6 +150,10 @@ def check(settings: Settings) -> None:
         if not _is_int(value):
             raise TypeError(f"{name}={value!r}: expected an integer")
         _refuse(least is not None and value < least, f"{name}={value}: must be {least} or more")
+    if s.max_pixels is not None:
+        if not _is_int(s.max_pixels):
+            raise TypeError(f"max_pixels={s.max_pixels!r}: expected an integer or None")
+        _refuse(s.max_pixels < 1, f"max_pixels={s.max_pixels}: must be 1 or more")
     if s.threads is not None:
         if not _is_int(s.threads):
             raise TypeError(f"threads={s.threads!r}: expected an integer or None")

@@ -10,6 +10,7 @@ comparison's own pass over the truth frames (:mod:`segconsist._calibrating`) cou
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Iterable, Iterator, Sequence
 from typing import Any
 
@@ -97,7 +98,14 @@ def truth_overlaps(
     )
     if isinstance(frames, np.ndarray) != isinstance(truth_frames, np.ndarray):
         frames, truth_frames = iter(frames), iter(truth_frames)
-    fo = overlap_frames(frames, truth_frames, ignore_b=ignore, threads=options["threads"])
+    truth_name = "truth" if who == "A" else "truth_b"
+    try:
+        fo = overlap_frames(frames, truth_frames, ignore_b=ignore, threads=options["threads"])
+    except ValueError as error:
+        # overlap_frames names its arguments a and b; here they are the segmentation and its truth
+        names = {"a": name, "b": truth_name}
+        message = re.sub(r"\b([ab]) has shape", lambda m: f"{names[m[1]]} has shape", str(error))
+        raise ValueError(f"{who} against its truth ({truth_name}=): {message}") from None
     if len(fo) != len(numbers):
         raise ValueError(
             f"{who} and its truth have {len(fo)} frames, the consistency has {len(numbers)}"

@@ -265,26 +265,44 @@ def stretch_consistency(values, objects, positions, min_frames):
 
     ``values`` per row, rows sorted by (object, frame position); a step is good at threshold t
     exactly when ``s_m > t``. Rows whose run of consecutive frames is shorter than ``min_frames``
-    get ``-inf``.
+    get ``-inf``. A NaN value is never above a threshold, as in
+    :meth:`Consistency.review_list`: a window holding one is never good. O(rows) whatever
+    ``min_frames`` is.
     """
     values = np.asarray(values, dtype=np.float64)
+    values = np.where(np.isnan(values), -np.inf, values)
     n = values.size
     run, starts, lengths = _runs_of(objects, positions)
     if min_frames == 1:
-        return values.copy()
+        return values
+    if n == 0 or min_frames > lengths.max():
+        return np.full(n, -np.inf)
     offset_in_run = np.arange(n) - starts[run]
     room = lengths[run] - offset_in_run  # rows from this one to the end of its run
-    window_min = values.copy()
-    for k in range(1, min_frames):
-        inside = room > k
-        window_min[inside] = np.minimum(window_min[inside], values[np.flatnonzero(inside) + k])
+    # The least value of the window of min_frames rows starting at each row ...
+    window_min = _window_min(values, min_frames)
     window_min[room < min_frames] = -np.inf  # no full window starts here
-    score = window_min.copy()
-    for k in range(1, min_frames):
-        can = offset_in_run >= k  # a window starting k rows earlier, in the same run
-        rows = np.flatnonzero(can)
-        score[rows] = np.maximum(score[rows], window_min[rows - k])
-    return score
+    # ... and the best window holding each row: one starting at most min_frames - 1 rows
+    # earlier (a window reaching back into another run was made -inf above).
+    before = np.concatenate([np.full(min_frames - 1, np.inf), -window_min])
+    return -_window_min(before, min_frames)[:n]
+
+
+def _window_min(values, width):
+    """``min(values[i : i + width])`` for every ``i`` with a full window (the last
+    ``width - 1`` entries are +inf), in O(len) by van Herk and Gil-Werman: blocks of
+    ``width``, the minima from each block's start and to each block's end."""
+    n = values.size
+    blocks = -(-n // width)
+    padded = np.full(blocks * width, np.inf)
+    padded[:n] = values
+    padded = padded.reshape(blocks, width)
+    from_start = np.minimum.accumulate(padded, axis=1).ravel()
+    to_end = np.minimum.accumulate(padded[:, ::-1], axis=1)[:, ::-1].ravel()
+    out = np.full(n, np.inf)
+    first = np.arange(n - width + 1)
+    out[: first.size] = np.minimum(to_end[first], from_start[first + width - 1])
+    return out
 
 
 def _curve(score, failure, grid):

@@ -176,6 +176,14 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         "and tifffile (pillow); the results are the same",
     )
     run.add_argument(
+        "--max-pixels",
+        type=_positive_int,
+        metavar="N",
+        default=None,
+        help="the most pixels a frame file may have, checked on its header before it is "
+        "decoded (default 178956970, Pillow's decompression-bomb threshold)",
+    )
+    run.add_argument(
         "--quiet",
         action="store_true",
         help="no progress bar and no progress messages (the summary is still "
@@ -628,6 +636,8 @@ def _demo_command(args: argparse.Namespace) -> Comparison:
     options.update(frames=args.frames, threads=args.threads)
     if args.decoder != "auto":
         options["decoder"] = args.decoder
+    if args.max_pixels is not None:
+        options["max_pixels"] = args.max_pixels
     if (data / "input").is_dir():  # the video frames of the demo's range, for the crops
         options["video"] = str(data / "input")
     run_flags = {name: getattr(args, name) for name in ("quiet", "restart", "force")}

@@ -14,6 +14,7 @@ compare`` command is this function behind argparse.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -380,6 +381,7 @@ class Comparison:
             folder.check(table_key(settings, self._inputs)[0], restart=False, force=False)
             folder.lock()
             try:
+                folder.refuse_writing("write the report")
                 key = final_key(settings, self._inputs)
                 written = _finish(settings, self._inputs, folder, self._tables, analysis, key)
             finally:
@@ -441,52 +443,72 @@ def _in_folder(settings: Settings, inputs: Inputs) -> tuple[StoredTables, Analys
     _announce(settings, inputs)
     folder.lock()
     try:
+        return _journaled(settings, inputs, folder, action, key, described, final)
+    except OSError as error:
+        if error.errno not in _WRITE_ERRNOS:
+            raise
+        raise ComparisonError(
+            f"{error.filename or settings.out}: cannot write ({error.strerror}); the finished "
+            "chunks are kept: make room (or make the folder writable) and run the same "
+            "command again to resume"
+        ) from None
+    finally:
+        folder.unlock()
+
+
+#: A write that failed for want of room or permission: the user can act on these.
+_WRITE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS)
+
+
+def _journaled(settings, inputs, folder: OutputFolder, action: str, key, described, final):
+    """The body of :func:`_in_folder`, with the folder locked (if it can be written)."""
+    if action != "resume":
+        folder.refuse_writing("start a comparison" if action == "new" else "restart")
+    if folder.read_only is None:
         if action == "restart":
             folder.clear()
         folder.remove_stale_temporaries()
-        chunks = chunks_of(inputs.numbers, settings.chunk_frames)
-        identities = chunk_identities(inputs.source_a, inputs.source_b, chunks)
-        manifest = folder.manifest
-        done = folder.done_chunks(identities, prefix=settings.link)
-        if (
-            action == "resume"
-            and len(done) == len(chunks)
-            and manifest.get("complete")
-            and manifest.get("final_key") == final
-            and all((folder.path / name).exists() for name in manifest.get("outputs", []))
-        ):
-            say(
-                f"{settings.out} already holds this comparison (pass --restart to compute it "
-                "again)",
-                quiet=settings.quiet,
-            )
-            tables = folder.load(len(chunks))
-            return tables, _analyse(settings, inputs, tables), list(manifest["outputs"])
-        attempt = folder.start(
-            key,
-            described,
-            command=settings.command,
-            numbers=inputs.numbers,
-            shape=inputs.shape,
-            only_a=inputs.only_a,
-            only_b=inputs.only_b,
-            n_chunks=len(chunks),
+    chunks = chunks_of(inputs.numbers, settings.chunk_frames)
+    identities = chunk_identities(inputs.source_a, inputs.source_b, chunks)
+    manifest = folder.manifest
+    done = folder.done_chunks(identities, prefix=settings.link)
+    if (
+        action == "resume"
+        and len(done) == len(chunks)
+        and manifest.get("complete")
+        and manifest.get("final_key") == final
+        and all((folder.path / name).exists() for name in manifest.get("outputs", []))
+    ):
+        say(
+            f"{settings.out} already holds this comparison (pass --restart to compute it again)",
+            quiet=settings.quiet,
         )
-        _compute_missing(settings, inputs, folder, attempt, chunks, identities)
-        try:
-            tables = folder.load(len(chunks))
-            analysis = _analyse(settings, inputs, tables)
-            if not settings.report:
-                return tables, analysis, []
-            written = _finish(settings, inputs, folder, tables, analysis, final)
-        except KeyboardInterrupt:
-            raise Interrupted(
-                f"interrupted while writing the report; every frame is computed and kept in "
-                f"{settings.out}: run the same command again to write it"
-            ) from None
-        return tables, analysis, written
-    finally:
-        folder.unlock()
+        tables = folder.load(len(chunks))
+        return tables, _analyse(settings, inputs, tables), list(manifest["outputs"])
+    folder.refuse_writing(f"finish this comparison ({len(done)} of {len(chunks)} chunks are done)")
+    attempt = folder.start(
+        key,
+        described,
+        command=settings.command,
+        numbers=inputs.numbers,
+        shape=inputs.shape,
+        only_a=inputs.only_a,
+        only_b=inputs.only_b,
+        n_chunks=len(chunks),
+    )
+    _compute_missing(settings, inputs, folder, attempt, chunks, identities)
+    try:
+        tables = folder.load(len(chunks))
+        analysis = _analyse(settings, inputs, tables)
+        if not settings.report:
+            return tables, analysis, []
+        written = _finish(settings, inputs, folder, tables, analysis, final)
+    except KeyboardInterrupt:
+        raise Interrupted(
+            f"interrupted while writing the report; every frame is computed and kept in "
+            f"{settings.out}: run the same command again to write it"
+        ) from None
+    return tables, analysis, written
 
 
 def _compute_missing(settings, inputs, folder: OutputFolder, attempt, chunks, identities) -> None:
@@ -621,6 +643,7 @@ def compare(
     command: str | None = None,
     chunk_frames: int = CHUNK_FRAMES,
     decoder: str = "auto",
+    max_pixels: int | None = None,
 ) -> Comparison:
     """Compare segmentation A (objects) with segmentation B (segments), frame by frame.
 
@@ -740,6 +763,11 @@ def compare(
         tifffile (``"pillow"``); the results are the same. With the Rust decoder, plain
         labels in files are decoded and counted a chunk at a time without a Python object
         per frame (see :func:`segconsist.io.open_frames`).
+    max_pixels : int, optional
+        The most pixels a frame file may have, checked on its header before it is decoded
+        (default 178,956,970, Pillow's decompression-bomb threshold; see
+        :func:`segconsist.io.open_frames`). It changes no result, so a run may resume with
+        another value.
 
     Returns
     -------
@@ -822,5 +850,6 @@ def compare(
         title=title,
         notes=list(notes),
         decoder=decoder,
+        max_pixels=max_pixels,
     )
     return run(settings)
