@@ -505,8 +505,80 @@ fn grey_from_colour(raw: &[u8], channels: usize, out: &mut [u8]) -> Result<(), P
 
 /// An open TIFF file; pages are decoded one at a time, in any order.
 pub struct Tiff<R: Read + Seek> {
-    decoder: tiff::decoder::Decoder<R>,
+    decoder: tiff::decoder::Decoder<Bounded<R>>,
     max_pixels: usize,
+}
+
+/// A reader that ends each strip or tile at its byte count. The `tiff` crate reads an
+/// uncompressed or Deflate segment from its offset on without a limit, so a byte count that
+/// is too small would go unnoticed (the pixels read from whatever follows); tifffile refuses
+/// such a file, and with this reader so does this decoder. Limits apply while `segments` is
+/// set (during the image data only): a seek to a segment's offset starts it (the decoder
+/// seeks to each segment, even to one that follows the last), a read stops at its end, any
+/// other seek lifts the limit.
+pub struct Bounded<R> {
+    inner: R,
+    position: u64,
+    /// (offset, end) of every stored segment, sorted.
+    segments: Vec<(u64, u64)>,
+    end: Option<u64>,
+}
+
+impl<R> Bounded<R> {
+    fn new(inner: R) -> Bounded<R> {
+        Bounded {
+            inner,
+            position: 0,
+            segments: Vec::new(),
+            end: None,
+        }
+    }
+
+    /// The length of the stream (the position is kept).
+    fn length(&mut self) -> std::io::Result<u64>
+    where
+        R: Seek,
+    {
+        let end = self.inner.seek(std::io::SeekFrom::End(0))?;
+        self.inner.seek(std::io::SeekFrom::Start(self.position))?;
+        Ok(end)
+    }
+
+    fn set_segments(&mut self, segments: Vec<(u64, u64)>) {
+        self.segments = segments;
+        self.segments.sort_unstable();
+        self.end = None;
+    }
+}
+
+impl<R: Read> Read for Bounded<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let room = match self.end {
+            Some(end) => usize::try_from(end.saturating_sub(self.position)).unwrap_or(usize::MAX),
+            None => buf.len(),
+        };
+        let take = room.min(buf.len());
+        let got = self.inner.read(&mut buf[..take])?;
+        self.position += got as u64;
+        Ok(got)
+    }
+}
+
+impl<R: Seek> Seek for Bounded<R> {
+    fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
+        let position = self.inner.seek(to)?;
+        // Of segments sharing an offset (writers may share identical data), the longest.
+        let first = self
+            .segments
+            .partition_point(|&(start, _)| start < position);
+        self.end = self.segments[first..]
+            .iter()
+            .take_while(|&&(start, _)| start == position)
+            .map(|&(_, end)| end)
+            .max();
+        self.position = position;
+        Ok(position)
+    }
 }
 
 impl Tiff<BufReader<File>> {
@@ -525,7 +597,7 @@ impl<R: Read + Seek> Tiff<R> {
         let mut limits = tiff::decoder::Limits::default();
         limits.decoding_buffer_size = MAX_BYTES;
         let decoder = guarded("TIFF", || {
-            tiff::decoder::Decoder::new(reader)
+            tiff::decoder::Decoder::new(Bounded::new(reader))
                 .map(|d| d.with_limits(limits))
                 .map_err(tiff_problem)
         })?;
@@ -554,6 +626,7 @@ impl<R: Read + Seek> Tiff<R> {
     pub fn page(&mut self, page: usize) -> Result<Frame, Problem> {
         let (d, max_pixels) = (&mut self.decoder, self.max_pixels);
         guarded("TIFF", || {
+            d.inner().set_segments(Vec::new()); // in case a panic left limits behind
             d.seek_to_image(page).map_err(tiff_problem)?;
             tiff_frame(d, max_pixels)
         })
@@ -561,7 +634,7 @@ impl<R: Read + Seek> Tiff<R> {
 }
 
 fn tiff_frame<R: Read + Seek>(
-    d: &mut tiff::decoder::Decoder<R>,
+    d: &mut tiff::decoder::Decoder<Bounded<R>>,
     max_pixels: usize,
 ) -> Result<Frame, Problem> {
     use tiff::tags::Tag;
@@ -596,14 +669,17 @@ fn tiff_frame<R: Read + Seek>(
     let segments = Segments::read(d)?;
     let mut pixels = Pixels::zeros(kind, n)
         .ok_or_else(|| Problem::Unsupported(format!("TIFF of {} samples", kind.code())))??;
-    with_pixels!(&mut pixels, v => {
+    d.inner().set_segments(segments.stored());
+    let read = with_pixels!(&mut pixels, v => {
         let bytes = as_bytes_mut(v);
         if segments.sparse() {
-            read_sparse(d, &segments, bytes, width, usize::from(bits / 8))?;
+            read_sparse(d, &segments, bytes, width, usize::from(bits / 8))
         } else {
-            d.read_image_bytes(bytes).map_err(tiff_problem)?;
+            d.read_image_bytes(bytes).map_err(tiff_problem)
         }
     });
+    d.inner().set_segments(Vec::new());
+    read?;
     Ok(Frame {
         height,
         width,
@@ -670,7 +746,9 @@ struct Segments {
 impl Segments {
     /// The page's segments, checked: an uncompressed one must hold all its bytes (tifffile
     /// refuses a shorter one too, where the decoder would read past it).
-    fn read<R: Read + Seek>(d: &mut tiff::decoder::Decoder<R>) -> Result<Segments, Problem> {
+    fn read<R: Read + Seek>(
+        d: &mut tiff::decoder::Decoder<Bounded<R>>,
+    ) -> Result<Segments, Problem> {
         use tiff::tags::Tag;
         let tiled = d.get_chunk_type() == tiff::decoder::ChunkType::Tile;
         let (offset_tag, count_tag) = if tiled {
@@ -694,6 +772,18 @@ impl Segments {
                 segments.counts.len()
             )));
         }
+        let length = d
+            .inner()
+            .length()
+            .map_err(|e| corrupt_tiff(e.to_string()))?;
+        for (k, &end) in segments.stored().iter().map(|(_, end)| end).enumerate() {
+            if end > length {
+                return Err(corrupt_tiff(format!(
+                    "a segment ends at byte {end}, past the end of the file ({length} bytes; \
+                     segment {k} of those stored)"
+                )));
+            }
+        }
         let compression: u16 = d
             .find_tag_unsigned(Tag::Compression)
             .map_err(tiff_problem)?
@@ -701,7 +791,15 @@ impl Segments {
         let bytes = u64::from(d.colortype().map_err(tiff_problem)?.bit_depth() / 8);
         if compression == 1 {
             for (k, &count) in segments.counts.iter().enumerate() {
-                let (w, h) = chunk_size(d, k)?;
+                // A tile is stored whole, padding included (as tifffile requires); a strip has
+                // the rows of the image it holds.
+                let (w, h) = match d.get_chunk_type() {
+                    tiff::decoder::ChunkType::Tile => {
+                        chunk_size(d, k)?;
+                        d.chunk_dimensions()
+                    }
+                    tiff::decoder::ChunkType::Strip => chunk_size(d, k)?,
+                };
                 let want = u64::from(w) * u64::from(h) * bytes;
                 if count < want && !segments.is_sparse(k) {
                     return Err(corrupt_tiff(format!(
@@ -720,6 +818,15 @@ impl Segments {
 
     fn sparse(&self) -> bool {
         (0..self.offsets.len()).any(|k| self.is_sparse(k))
+    }
+
+    /// (offset, end) of the segments that are stored.
+    fn stored(&self) -> Vec<(u64, u64)> {
+        let pairs = self.offsets.iter().zip(&self.counts);
+        pairs
+            .filter(|&(&offset, &count)| offset != 0 && count != 0)
+            .map(|(&offset, &count)| (offset, offset.saturating_add(count)))
+            .collect()
     }
 }
 
