@@ -654,11 +654,16 @@ def compare(
 
     Parameters
     ----------
-    a, b : str, Path, ndarray, array-like or FrameSource
+    a, b : str, Path, ndarray, array-like, FrameSource or iterable of frames
         The two segmentations, as :func:`segconsist.io.open_frames` reads them: a folder of
         label images, a multi-page TIFF, a .npy/.npz stack, a zarr array, an array (T, H, W),
         or (for A) tracker output: MOT boxes (.txt/.csv) or polygons (.json), drawn into
-        frames of B's size. Frames are paired by number.
+        frames of B's size. Frames are paired by number. A list of frames is used as it is;
+        any other iterable (a generator yielding a model's masks) is read once into a
+        temporary file, so memory does not grow with the number of frames, which need not
+        be known in advance; frames of an iterable are numbered 0, 1, ... (plus the offset).
+        With ``out``, a run over a generator resumes when it yields the same frames again
+        (their digest is in the run's key): it is read whole, the chunks done are kept.
     out : str or Path, optional
         The output folder: tables, figures, crops, ``report.html``, and the journal that lets
         an interrupted call resume (call again with the same arguments). Without it the
