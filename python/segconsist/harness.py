@@ -14,6 +14,7 @@ compare`` command is this function behind argparse.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -451,6 +452,7 @@ class Comparison:
             folder.check(table_key(settings, self._inputs)[0], restart=False, force=False)
             folder.lock()
             try:
+                folder.refuse_writing("write the report")
                 key = final_key(settings, self._inputs)
                 written = _finish(settings, self._inputs, folder, self._tables, analysis, key)
             finally:
@@ -514,52 +516,72 @@ def _in_folder(settings: Settings, inputs: Inputs) -> tuple[StoredTables, Analys
     _announce(settings, inputs)
     folder.lock()
     try:
+        return _journaled(settings, inputs, folder, action, key, described, final)
+    except OSError as error:
+        if error.errno not in _WRITE_ERRNOS:
+            raise
+        raise ComparisonError(
+            f"{error.filename or settings.out}: cannot write ({error.strerror}); the finished "
+            "chunks are kept: make room (or make the folder writable) and run the same "
+            "command again to resume"
+        ) from None
+    finally:
+        folder.unlock()
+
+
+#: A write that failed for want of room or permission: the user can act on these.
+_WRITE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS)
+
+
+def _journaled(settings, inputs, folder: OutputFolder, action: str, key, described, final):
+    """The body of :func:`_in_folder`, with the folder locked (if it can be written)."""
+    if action != "resume":
+        folder.refuse_writing("start a comparison" if action == "new" else "restart")
+    if folder.read_only is None:
         if action == "restart":
             folder.clear()
         folder.remove_stale_temporaries()
-        chunks = chunks_of(inputs.numbers, settings.chunk_frames)
-        identities = chunk_identities(inputs.source_a, inputs.source_b, chunks)
-        manifest = folder.manifest
-        done = folder.done_chunks(identities, prefix=settings.link)
-        if (
-            action == "resume"
-            and len(done) == len(chunks)
-            and manifest.get("complete")
-            and manifest.get("final_key") == final
-            and all((folder.path / name).exists() for name in manifest.get("outputs", []))
-        ):
-            say(
-                f"{settings.out} already holds this comparison (pass --restart to compute it "
-                "again)",
-                quiet=settings.quiet,
-            )
-            tables = folder.load(len(chunks))
-            return tables, _analyse(settings, inputs, tables), list(manifest["outputs"])
-        attempt = folder.start(
-            key,
-            described,
-            command=settings.command,
-            numbers=inputs.numbers,
-            shape=inputs.shape,
-            only_a=inputs.only_a,
-            only_b=inputs.only_b,
-            n_chunks=len(chunks),
+    chunks = chunks_of(inputs.numbers, settings.chunk_frames)
+    identities = chunk_identities(inputs.source_a, inputs.source_b, chunks)
+    manifest = folder.manifest
+    done = folder.done_chunks(identities, prefix=settings.link)
+    if (
+        action == "resume"
+        and len(done) == len(chunks)
+        and manifest.get("complete")
+        and manifest.get("final_key") == final
+        and all((folder.path / name).exists() for name in manifest.get("outputs", []))
+    ):
+        say(
+            f"{settings.out} already holds this comparison (pass --restart to compute it again)",
+            quiet=settings.quiet,
         )
-        _compute_missing(settings, inputs, folder, attempt, chunks, identities)
-        try:
-            tables = folder.load(len(chunks))
-            analysis = _analyse(settings, inputs, tables)
-            if not settings.report:
-                return tables, analysis, []
-            written = _finish(settings, inputs, folder, tables, analysis, final)
-        except KeyboardInterrupt:
-            raise Interrupted(
-                f"interrupted while writing the report; every frame is computed and kept in "
-                f"{settings.out}: run the same command again to write it"
-            ) from None
-        return tables, analysis, written
-    finally:
-        folder.unlock()
+        tables = folder.load(len(chunks))
+        return tables, _analyse(settings, inputs, tables), list(manifest["outputs"])
+    folder.refuse_writing(f"finish this comparison ({len(done)} of {len(chunks)} chunks are done)")
+    attempt = folder.start(
+        key,
+        described,
+        command=settings.command,
+        numbers=inputs.numbers,
+        shape=inputs.shape,
+        only_a=inputs.only_a,
+        only_b=inputs.only_b,
+        n_chunks=len(chunks),
+    )
+    _compute_missing(settings, inputs, folder, attempt, chunks, identities)
+    try:
+        tables = folder.load(len(chunks))
+        analysis = _analyse(settings, inputs, tables)
+        if not settings.report:
+            return tables, analysis, []
+        written = _finish(settings, inputs, folder, tables, analysis, final)
+    except KeyboardInterrupt:
+        raise Interrupted(
+            f"interrupted while writing the report; every frame is computed and kept in "
+            f"{settings.out}: run the same command again to write it"
+        ) from None
+    return tables, analysis, written
 
 
 def _compute_missing(settings, inputs, folder: OutputFolder, attempt, chunks, identities) -> None:
@@ -695,6 +717,7 @@ def compare(
     command: str | None = None,
     chunk_frames: int = CHUNK_FRAMES,
     decoder: str = "auto",
+    max_pixels: int | None = None,
 ) -> Comparison:
     """Compare segmentation A (objects) with segmentation B (segments), frame by frame.
 
@@ -705,11 +728,16 @@ def compare(
 
     Parameters
     ----------
-    a, b : str, Path, ndarray, array-like or FrameSource
+    a, b : str, Path, ndarray, array-like, FrameSource or iterable of frames
         The two segmentations, as :func:`segconsist.io.open_frames` reads them: a folder of
         label images, a multi-page TIFF, a .npy/.npz stack, a zarr array, an array (T, H, W),
         or (for A) tracker output: MOT boxes (.txt/.csv) or polygons (.json), drawn into
-        frames of B's size. Frames are paired by number.
+        frames of B's size. Frames are paired by number. A list of frames is used as it is;
+        any other iterable (a generator yielding a model's masks) is read once into a
+        temporary file, so memory does not grow with the number of frames, which need not
+        be known in advance; frames of an iterable are numbered 0, 1, ... (plus the offset).
+        With ``out``, a run over a generator resumes when it yields the same frames again
+        (their digest is in the run's key): it is read whole, the chunks done are kept.
     out : str or Path, optional
         The output folder: tables, figures, crops, ``report.html``, and the journal that lets
         an interrupted call resume (call again with the same arguments). Without it the
@@ -814,6 +842,11 @@ def compare(
         tifffile (``"pillow"``); the results are the same. With the Rust decoder, plain
         labels in files are decoded and counted a chunk at a time without a Python object
         per frame (see :func:`segconsist.io.open_frames`).
+    max_pixels : int, optional
+        The most pixels a frame file may have, checked on its header before it is decoded
+        (default 178,956,970, Pillow's decompression-bomb threshold; see
+        :func:`segconsist.io.open_frames`). It changes no result, so a run may resume with
+        another value.
 
     Returns
     -------
@@ -896,5 +929,6 @@ def compare(
         title=title,
         notes=list(notes),
         decoder=decoder,
+        max_pixels=max_pixels,
     )
     return run(settings)
