@@ -17,18 +17,18 @@
 //! not the frame's area, and the bitsets of a label serve every pair it is in.
 
 use std::borrow::Cow;
-use std::ops::{BitOr, BitXor};
 
-use rayon::prelude::*;
+use crate::parallel::map_jobs;
+use crate::table::Label;
 
 /// A structuring element: for each row offset `dy`, the column offsets `lo..=hi`.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Element {
+pub struct StructuringElement {
     /// (dy, lo, hi), nearest rows first: most points find a partner close by.
     rows: Vec<(i64, i64, i64)>,
 }
 
-impl Element {
+impl StructuringElement {
     /// The rows of an element as (dy, lo, hi), `lo <= hi`; empty rows are left out.
     pub fn new(rows: impl IntoIterator<Item = (i64, i64, i64)>) -> Result<Self, String> {
         let mut rows: Vec<(i64, i64, i64)> = rows.into_iter().collect();
@@ -43,7 +43,7 @@ impl Element {
         if rows.windows(2).any(|w| w[0].0 == w[1].0) {
             return Err("element rows must have distinct row offsets".into());
         }
-        Ok(Element { rows })
+        Ok(StructuringElement { rows })
     }
 
     /// The disk `dx² + dy² <= r²` of an integer radius.
@@ -56,7 +56,7 @@ impl Element {
             }
             (dy, -half, half)
         });
-        Element::new(rows).expect("a disk's rows are valid")
+        StructuringElement::new(rows).expect("a disk's rows are valid")
     }
 
     /// Offsets that reach furthest: (min dy, max dy, min dx, max dx), or None if empty.
@@ -140,13 +140,9 @@ impl Builder {
 /// Pixels per chunk tested at once for a uniform stretch.
 const CHUNK: usize = 32;
 
-/// The label types the kernel counts: compared with XOR so that the uniform test of a
-/// chunk is branch-free and vectorises.
-pub trait Label: Copy + PartialEq + Default + BitXor<Output = Self> + BitOr<Output = Self> {}
-impl<T: Copy + PartialEq + Default + BitXor<Output = T> + BitOr<Output = T>> Label for T {}
-
 /// Bit k set when the 2×2 block starting at `x + k` (rows r0, r1) is not uniform;
-/// None when the chunk does not fit before the last column.
+/// None when the chunk does not fit before the last column. Labels are compared with XOR
+/// so that the test of a whole chunk is branch-free and vectorises.
 #[inline]
 fn chunk_edges<T: Label>(r0: &[T], r1: &[T], x: usize) -> Option<u32> {
     let (Some(a), Some(b), Some(c), Some(d)) = (
@@ -257,7 +253,7 @@ fn set_bits(row: &mut [u64], c0: usize, c1: usize) {
 }
 
 impl Reach {
-    fn new(boundary: &Boundary, element: &Element, h: usize, w: usize) -> Option<Reach> {
+    fn new(boundary: &Boundary, element: &StructuringElement, h: usize, w: usize) -> Option<Reach> {
         let (dy0, dy1, dx0, dx1) = element.reach()?;
         if boundary.len() == 0 {
             return None;
@@ -357,7 +353,7 @@ pub fn frame_counts<T: Label>(
     w: usize,
     pairs_a: &[T],
     pairs_b: &[T],
-    element: &Element,
+    element: &StructuringElement,
 ) -> Vec<PairCounts> {
     let dedup = |labels: &[T]| {
         let mut out: Vec<T> = Vec::new();
@@ -416,8 +412,8 @@ pub enum BoundaryError {
     },
     /// The pair lists differ in length.
     Pairs { a: usize, b: usize },
-    /// The worker threads could not be started.
-    Threads(String),
+    /// `threads` is out of bounds, or the worker threads could not be started.
+    Parallel(crate::parallel::Error),
 }
 
 impl std::fmt::Display for BoundaryError {
@@ -435,19 +431,19 @@ impl std::fmt::Display for BoundaryError {
             BoundaryError::Pairs { a, b } => {
                 write!(f, "{a} labels of A for {b} labels of B: pairs must match")
             }
-            BoundaryError::Threads(m) => write!(f, "cannot start worker threads: {m}"),
+            BoundaryError::Parallel(e) => e.fmt(f),
         }
     }
 }
 
 /// Counts of every pair in every frame (frame-major), frames spread over `threads`.
-pub fn boundary_counts<T: Label + Send + Sync>(
+pub fn boundary_counts<T: Label>(
     frames: &[Frame<'_, T>],
     h: usize,
     w: usize,
     pairs_a: &[T],
     pairs_b: &[T],
-    element: &Element,
+    element: &StructuringElement,
     threads: usize,
 ) -> Result<Vec<Vec<PairCounts>>, BoundaryError> {
     if pairs_a.len() != pairs_b.len() {
@@ -472,17 +468,9 @@ pub fn boundary_counts<T: Label + Send + Sync>(
             }
         }
     }
-    let one = |fr: &Frame<'_, T>| frame_counts(fr, h, w, pairs_a, pairs_b, element);
-    if threads <= 1 || frames.len() <= 1 {
-        return Ok(frames.iter().map(one).collect());
-    }
-    // A pool for this call only: it ends with the call, so none outlives a fork.
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.min(frames.len()))
-        .thread_name(|i| format!("segconsist-boundary-{i}"))
-        .build()
-        .map_err(|e| BoundaryError::Threads(e.to_string()))?;
-    Ok(pool.install(|| frames.par_iter().map(one).collect()))
+    // Frames on the crate's one pool, the workers capped by the frames, pixels and cores.
+    let one = |(): &mut (), f: usize| frame_counts(&frames[f], h, w, pairs_a, pairs_b, element);
+    map_jobs(frames.len(), frames.len() * n, threads, || (), one).map_err(BoundaryError::Parallel)
 }
 
 #[cfg(test)]
@@ -491,7 +479,15 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     /// The definition, pixel by pixel: boundary maps, then a brute-force dilation.
-    fn brute(a: &[u8], b: &[u8], h: usize, w: usize, la: u8, lb: u8, el: &Element) -> PairCounts {
+    fn brute(
+        a: &[u8],
+        b: &[u8],
+        h: usize,
+        w: usize,
+        la: u8,
+        lb: u8,
+        el: &StructuringElement,
+    ) -> PairCounts {
         let bmap = |img: &[u8], l: u8| -> Vec<bool> {
             let m = |y: usize, x: usize| img[y * w + x] == l;
             let mut out = vec![false; h * w];
@@ -568,9 +564,9 @@ mod tests {
             let a = blobs(&mut rng, h, w, 3);
             let b = blobs(&mut rng, h, w, 3);
             let el = if case % 3 == 0 {
-                Element::new([(0, -1, 0), (-1, -1, 0)]).unwrap() // an even element
+                StructuringElement::new([(0, -1, 0), (-1, -1, 0)]).unwrap() // an even element
             } else {
-                Element::disk(rng.gen_range(0..6))
+                StructuringElement::disk(rng.gen_range(0..6))
             };
             let pairs_a: Vec<u8> = vec![1, 2, 3, 1];
             let pairs_b: Vec<u8> = vec![1, 2, 3, 3];
@@ -597,7 +593,7 @@ mod tests {
             let (h, w) = (rng.gen_range(1..14), rng.gen_range(60..200));
             let a = blobs(&mut rng, h, w, 2);
             let b = blobs(&mut rng, h, w, 2);
-            let el = Element::disk(rng.gen_range(30..90));
+            let el = StructuringElement::disk(rng.gen_range(30..90));
             let frame = Frame {
                 a: &a,
                 b: &b,
@@ -622,7 +618,7 @@ mod tests {
                 .map(|(&l, &v)| if v { 0 } else { l })
                 .collect()
         };
-        let el = Element::disk(2);
+        let el = StructuringElement::disk(2);
         let frame = Frame {
             a: &a,
             b: &b,
@@ -647,7 +643,7 @@ mod tests {
                 void: None,
             })
             .collect();
-        let el = Element::disk(3);
+        let el = StructuringElement::disk(3);
         let one = boundary_counts(&frames, h, w, &[1, 2], &[2, 2], &el, 1).unwrap();
         let two = boundary_counts(&frames, h, w, &[1, 2], &[2, 2], &el, 2).unwrap();
         assert_eq!(one, two);
@@ -670,11 +666,11 @@ mod tests {
 
     #[test]
     fn disk_rows() {
-        assert_eq!(Element::disk(0).rows, vec![(0, 0, 0)]);
-        let d = Element::disk(2);
+        assert_eq!(StructuringElement::disk(0).rows, vec![(0, 0, 0)]);
+        let d = StructuringElement::disk(2);
         assert_eq!(d.rows.len(), 5);
         assert!(d.rows.contains(&(2, 0, 0)) && d.rows.contains(&(1, -1, 1)));
         assert!(d.rows.contains(&(0, -2, 2)));
-        assert!(Element::new([(0, 1, 0)]).is_err());
+        assert!(StructuringElement::new([(0, 1, 0)]).is_err());
     }
 }

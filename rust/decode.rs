@@ -13,7 +13,7 @@
 //! whose message names the file and the frame, worded as the Python readers word
 //! them. Nothing here panics on bad input: a decoder panic becomes an error too.
 //!
-//! The batch functions decode frames on a rayon pool: [`read_stack`] into one
+//! The batch functions decode frames on the crate's one pool (`parallel::map_jobs`): [`read_stack`] into one
 //! (T, H, W) array, [`count_files`] straight into the contingency tables of frame
 //! pairs, each pair decoded and counted by one worker with no frame kept.
 
@@ -22,9 +22,7 @@ use std::io::{BufReader, Cursor, Read, Seek};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 
-use rayon::prelude::*;
-
-use crate::parallel::{contingency_frames, FramePair};
+use crate::parallel::{contingency_frames, map_jobs, FramePair};
 use crate::table::{Contingency, Label};
 
 /// Largest decoded image accepted, in bytes (a forged header cannot ask for more).
@@ -380,6 +378,9 @@ fn png_into(
             }
         }
         _ => {
+            // Zeroed, not only sized: the interlaced passes of 1-, 2- and 4-bit images are
+            // merged into the buffer bit by bit, so a reused buffer's old bits would stay.
+            scratch.clear();
             scratch.resize(size, 0);
             let line = reader.next_frame(scratch).map_err(png_problem)?.line_size;
             let raw = &scratch[..];
@@ -676,32 +677,19 @@ fn check_shape(
     })
 }
 
-/// Run `work` over `0..n` on `threads` threads (in this thread when one), results in order.
+/// Run `work` over `0..n` on the crate's one pool, results in order: at most `threads`
+/// workers, and no more than the `pixels` of the frames and the cores can use.
 fn run_parallel<T: Send, S>(
     n: usize,
+    pixels: usize,
     threads: usize,
-    init: impl Fn() -> S + Send + Sync,
-    work: impl Fn(&mut S, usize) -> T + Send + Sync,
+    init: impl Fn() -> S + Sync,
+    work: impl Fn(&mut S, usize) -> T + Sync,
 ) -> Result<Vec<T>, DecodeError> {
-    if threads <= 1 || n <= 1 {
-        let mut state = init();
-        return Ok((0..n).map(|k| work(&mut state, k)).collect());
-    }
-    // A pool per call: a call decodes many frames, and a pool made now survives no fork.
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .thread_name(|i| format!("segconsist-decode-{i}"))
-        .build()
-        .map_err(|e| DecodeError {
-            unsupported: false,
-            message: format!("cannot start {threads} decoding threads ({e})"),
-        })?;
-    Ok(pool.install(|| {
-        (0..n)
-            .into_par_iter()
-            .map_init(&init, |state, k| work(state, k))
-            .collect()
-    }))
+    map_jobs(n, pixels, threads, init, work).map_err(|e| DecodeError {
+        unsupported: false,
+        message: format!("cannot decode in parallel: {e}"),
+    })
 }
 
 /// The first error in item order, or every value.
@@ -769,19 +757,25 @@ fn fill<T: Cast>(
         .map(std::sync::Mutex::new)
         .collect();
     let init = || (Reader::default(), Pixels::U8(Vec::new()));
-    let results = run_parallel(items.len(), threads, init, |(reader, pixels), k| {
-        let dims = reader.read(&items[k], pixels)?;
-        check_shape(dims, &items[k], first.dims(), &items[0])?;
-        let kind = pixels.kind();
-        if kind.promote(T::KIND) != T::KIND {
-            return Ok(Some(kind));
-        }
-        if len > 0 {
-            let mut slot = slots[k].lock().unwrap_or_else(|e| e.into_inner());
-            T::cast_into(pixels, &mut slot);
-        }
-        Ok(None)
-    })?;
+    let results = run_parallel(
+        items.len(),
+        items.len() * len,
+        threads,
+        init,
+        |(reader, pixels), k| {
+            let dims = reader.read(&items[k], pixels)?;
+            check_shape(dims, &items[k], first.dims(), &items[0])?;
+            let kind = pixels.kind();
+            if kind.promote(T::KIND) != T::KIND {
+                return Ok(Some(kind));
+            }
+            if len > 0 {
+                let mut slot = slots[k].lock().unwrap_or_else(|e| e.into_inner());
+                T::cast_into(pixels, &mut slot);
+            }
+            Ok(None)
+        },
+    )?;
     first_error(results)
 }
 
@@ -913,7 +907,9 @@ pub fn count_files(
         (kind_a, kind_b) = (Some(kinds.0), Some(kinds.1));
         first = Some(dims);
     }
-    let rest = run_parallel(a.len().saturating_sub(1), threads, new_state, |r, k| {
+    let rest_n = a.len().saturating_sub(1);
+    let pixels = first.map_or(0, |(h, w)| rest_n * h * w);
+    let rest = run_parallel(rest_n, pixels, threads, new_state, |r, k| {
         pair(r, k + 1, first).map(|(t, kinds, _)| (t, kinds))
     })?;
     for ((table, on_edge), (ka, kb)) in first_error(rest)? {

@@ -1,9 +1,9 @@
 //! segconsist's core: single-pass contingency tables of label images.
 //!
 //! The kernels (`table`, `finish`, `parallel`, `decode`, `boundary`) hold no Python types
-//! and are tested with `cargo test --no-default-features`; `py`, `py_decode` and
-//! `py_boundary` are the thin binding layers, built only with the `python` feature (which
-//! maturin enables).
+//! and are tested with `cargo test --no-default-features`; `py/` holds the thin binding
+//! layers, built only with the `python` feature (which maturin enables), and this file the
+//! one Python module, `segconsist._core`, that registers them.
 
 pub mod boundary;
 pub mod decode;
@@ -16,7 +16,15 @@ mod proptests;
 
 #[cfg(feature = "python")]
 mod py;
+
 #[cfg(feature = "python")]
-mod py_boundary;
-#[cfg(feature = "python")]
-mod py_decode;
+#[pyo3::pymodule]
+fn _core(m: &pyo3::Bound<'_, pyo3::types::PyModule>) -> pyo3::PyResult<()> {
+    use pyo3::types::PyModuleMethods;
+    py::kernel::register(m)?;
+    py::decode::register(m)?;
+    py::boundary::register(m)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("MAX_THREADS", parallel::MAX_THREADS)?;
+    Ok(())
+}

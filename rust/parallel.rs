@@ -124,6 +124,7 @@ pub fn contingency_frames<T: Label>(
     interrupted: &mut dyn FnMut() -> bool,
 ) -> Result<Vec<Contingency<T>>, Error> {
     check_threads(threads)?;
+    let threads = threads.min(usable_cores());
     let pixels: usize = frames.iter().map(|f| f.a.len()).sum();
     let workers = workers_for(pixels, units(frames, threads).len(), threads);
     let work = units(frames, workers);
@@ -303,6 +304,72 @@ impl<P: PairTableAny> Drop for Pooled<P> {
     }
 }
 
+/// Results of `work(state, k)` for the jobs `k` in `0..n`, in job order, on the one pool:
+/// the decoders and the boundary measure run here. The workers (the calling thread is one)
+/// are at most `threads`, the jobs, the cores this process may use, and one per `MIN_WORK`
+/// of the `pixels` the jobs hold in all, so a call starts no thread its work cannot use.
+/// Each worker makes its state once with `init` and takes jobs in increasing order.
+pub fn map_jobs<S, R: Send>(
+    n: usize,
+    pixels: usize,
+    threads: usize,
+    init: impl Fn() -> S + Sync,
+    work: impl Fn(&mut S, usize) -> R + Sync,
+) -> Result<Vec<R>, Error> {
+    check_threads(threads)?;
+    let workers = workers_for(pixels, n, threads.min(usable_cores()));
+    let pool = if workers > 1 {
+        Some(pool(workers - 1)?)
+    } else {
+        None
+    };
+    let done: Vec<Vec<(usize, R)>> = jobs(
+        n,
+        pool.as_deref().map(|p| (p, workers - 1)),
+        &mut || false,
+        || (init(), Vec::new()),
+        |(state, out), k| out.push((k, work(state, k))),
+        |(_, out)| out,
+    )?;
+    // Each worker's results are in job order: put them in their places.
+    let mut slots: Vec<Option<R>> = (0..n).map(|_| None).collect();
+    for (k, r) in done.into_iter().flatten() {
+        slots[k] = Some(r);
+    }
+    Ok(slots.into_iter().flatten().collect())
+}
+
+/// The cores this process may run on: its CPU affinity where the OS reports one (as
+/// `segconsist.overlap.usable_cores` reads it), else what the standard library says. Read
+/// at every call, which costs a system call: affinity can change while a process runs.
+pub fn usable_cores() -> usize {
+    #[cfg(test)]
+    if let Some(n) = tests::CORES.with(|c| c.get()) {
+        return n;
+    }
+    affinity().unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
+#[cfg(target_os = "linux")]
+fn affinity() -> Option<usize> {
+    // SAFETY: `set` is a plain bit set that sched_getaffinity fills for this process (pid
+    // 0); its size is passed, and CPU_COUNT only reads it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return None;
+        }
+        usize::try_from(libc::CPU_COUNT(&set))
+            .ok()
+            .filter(|&n| n > 0)
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn affinity() -> Option<usize> {
+    None
+}
+
 /// `threads` if it is a thread count any of the crate's parallel calls accepts (1 to
 /// `MAX_THREADS`), the same bound for counting, decoding and the boundary measure.
 pub fn check_threads(threads: usize) -> Result<usize, Error> {
@@ -351,6 +418,13 @@ fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, Error> {
 mod tests {
     use super::*;
     use crate::table::contingency;
+    use std::cell::Cell;
+
+    thread_local! {
+        /// `usable_cores` on this test's thread: a test that checks how work is spread over
+        /// more workers than the machine has cores sets it.
+        pub(super) static CORES: Cell<Option<usize>> = const { Cell::new(None) };
+    }
 
     fn count<T: Label>(
         frames: &[FramePair<'_, T>],
@@ -363,6 +437,8 @@ mod tests {
 
     #[test]
     fn split_and_parallel_equal_single_thread() {
+        // More workers than a small machine's cores, to see partial tables merged.
+        CORES.with(|c| c.set(Some(8)));
         // Big enough that one frame is cut into blocks.
         let n = 5 * MIN_BLOCK + 123;
         let a: Vec<u32> = (0..n).map(|i| ((i / 97) % 13) as u32 * 1_000_003).collect();
@@ -453,6 +529,7 @@ mod tests {
 
     #[test]
     fn an_interruption_stops_every_worker_and_gives_no_tables() {
+        CORES.with(|c| c.set(Some(3)));
         let n = 4 * MAX_UNIT;
         let a: Vec<u32> = (0..n).map(|i| (i / 7) as u32).collect();
         let frames: Vec<_> = (0..6)
@@ -492,6 +569,54 @@ mod tests {
             let size = pool(1).unwrap().current_num_threads();
             assert!(size <= 11, "threads={threads}: a pool of {size}");
         }
+    }
+
+    /// The distinct threads that ran `map_jobs`'s jobs, and its results.
+    fn threads_of_map_jobs(n: usize, pixels: usize, threads: usize) -> (usize, Vec<usize>) {
+        let ids = Mutex::new(std::collections::BTreeSet::new());
+        let got = map_jobs(n, pixels, threads, Vec::new, |seen: &mut Vec<usize>, k| {
+            ids.lock()
+                .unwrap()
+                .insert(format!("{:?}", std::thread::current().id()));
+            // Long enough that a helper wakes before the caller has taken every job.
+            std::thread::sleep(std::time::Duration::from_millis(5));
+            seen.push(k);
+            // Each worker sees its jobs in increasing order.
+            assert!(seen.windows(2).all(|w| w[0] < w[1]));
+            k * k
+        })
+        .unwrap();
+        let n_ids = ids.lock().unwrap().len();
+        (n_ids, got)
+    }
+
+    #[test]
+    fn map_jobs_keeps_job_order_and_caps_workers_by_work_and_cores() {
+        let want: Vec<usize> = (0..40).map(|k| k * k).collect();
+        CORES.with(|c| c.set(Some(3)));
+        let (n_ids, got) = threads_of_map_jobs(40, 40 * MIN_WORK, 8);
+        assert_eq!(got, want);
+        assert_eq!(n_ids, 3, "three cores: the caller and two helpers");
+        // The cores this process may use bound the workers whatever `threads` asks.
+        CORES.with(|c| c.set(Some(2)));
+        let (n_ids, got) = threads_of_map_jobs(40, 40 * MIN_WORK, MAX_THREADS);
+        assert_eq!(got, want);
+        assert!(n_ids <= 2, "{n_ids} threads for two cores");
+        // So do the jobs and the pixels: three small files are decoded on the caller.
+        CORES.with(|c| c.set(Some(8)));
+        assert_eq!(threads_of_map_jobs(3, 3 * 1000, MAX_THREADS).0, 1);
+        assert!(threads_of_map_jobs(2, 2 * MIN_WORK, MAX_THREADS).0 <= 2);
+        assert_eq!(threads_of_map_jobs(0, 0, 4), (0, vec![]));
+        assert!(matches!(
+            map_jobs(3, 0, 0, || (), |_, k| k),
+            Err(Error::Threads(0))
+        ));
+        assert!(usable_cores_of_this_process() >= 1);
+    }
+
+    fn usable_cores_of_this_process() -> usize {
+        CORES.with(|c| c.set(None));
+        usable_cores()
     }
 
     #[test]

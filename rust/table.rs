@@ -15,12 +15,25 @@
 //! can be reused frame after frame without touching fresh memory.
 
 use std::hash::Hash;
+use std::ops::{BitOr, BitXor};
 
 pub use crate::finish::{finish, Contingency};
 
-/// A label type the kernel can count: the eight integer widths, signed or not.
+/// A label type the kernels count: the eight integer widths, signed or not. The bit
+/// operations serve the boundary measure (`boundary.rs`), whose uniform-block test is a
+/// branch-free XOR.
 pub trait Label:
-    Copy + Ord + Eq + Hash + Send + Sync + Default + std::fmt::Debug + 'static
+    Copy
+    + Ord
+    + Eq
+    + Hash
+    + Send
+    + Sync
+    + Default
+    + std::fmt::Debug
+    + BitXor<Output = Self>
+    + BitOr<Output = Self>
+    + 'static
 {
     /// The table that suits this type.
     type Table: PairTable<Self> + Footprint + 'static;

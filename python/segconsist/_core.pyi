@@ -68,7 +68,7 @@ def contingency_frames(
     one bool frame shared by all frames, or bool arrays laid out like `a`.
     """
 
-# The decoders (rust/py_decode.rs): ValueError for a file that cannot be read as labels,
+# The decoders (rust/py/decode.rs): ValueError for a file that cannot be read as labels,
 # NotImplementedError for one the Python readers may still read.
 def decode_frames(
     paths: Sequence[str],

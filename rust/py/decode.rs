@@ -8,29 +8,18 @@ use std::io::BufReader;
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyNotImplementedError, PyValueError};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
-use pyo3::types::PyTuple;
+use pyo3::types::{PyString, PyTuple};
 
-use crate::decode::{count_files, read_stack, CountOptions, DecodeError, Item, Pixels, Tiff};
-use crate::py::{threads_arg, to_python};
+use super::error::{Error, Result};
+use super::kernel::to_python;
+use super::{slice, threads_arg};
+use crate::decode::{count_files, read_stack, CountOptions, Item, Pixels, Tiff};
 
-fn py_error(e: DecodeError) -> PyErr {
-    if e.unsupported {
-        PyNotImplementedError::new_err(e.message)
-    } else {
-        PyValueError::new_err(e.message)
-    }
-}
-
-fn items(
-    paths: Vec<PathBuf>,
-    pages: Vec<Option<usize>>,
-    wheres: Vec<String>,
-) -> PyResult<Vec<Item>> {
+fn items(paths: Vec<PathBuf>, pages: Vec<Option<usize>>, wheres: Vec<String>) -> Result<Vec<Item>> {
     if paths.len() != pages.len() || paths.len() != wheres.len() {
-        return Err(PyValueError::new_err(format!(
+        return Err(Error::Value(format!(
             "{} paths, {} pages and {} names",
             paths.len(),
             pages.len(),
@@ -56,16 +45,14 @@ fn decode_frames<'py>(
     pages: Vec<Option<usize>>,
     wheres: Vec<String>,
     threads: usize,
-) -> PyResult<Bound<'py, PyAny>> {
+) -> Result<Bound<'py, PyAny>> {
     let items = items(paths, pages, wheres)?;
     let threads = threads_arg(threads)?;
-    let stack = py
-        .detach(|| read_stack(&items, threads))
-        .map_err(py_error)?;
+    let stack = py.detach(|| read_stack(&items, threads))?;
     to_numpy(py, stack.pixels, &[stack.frames, stack.height, stack.width])
 }
 
-fn to_numpy<'py>(py: Python<'py>, pixels: Pixels, dims: &[usize]) -> PyResult<Bound<'py, PyAny>> {
+fn to_numpy<'py>(py: Python<'py>, pixels: Pixels, dims: &[usize]) -> Result<Bound<'py, PyAny>> {
     macro_rules! array {
         ($v:expr) => {
             PyArray1::from_vec(py, $v).reshape(dims)?.into_any()
@@ -110,17 +97,11 @@ fn decode_count<'py>(
     threads: usize,
     shape: Option<(usize, usize)>,
     edge: Option<Vec<usize>>,
-) -> PyResult<Bound<'py, PyTuple>> {
+) -> Result<Bound<'py, PyTuple>> {
     let a = items(paths_a, pages_a, wheres_a)?;
     let b = items(paths_b, pages_b, wheres_b)?;
     let threads = threads_arg(threads)?;
-    let mask = match &mask {
-        Some(m) if !m.is_c_contiguous() => {
-            return Err(PyValueError::new_err("mask must be C-contiguous"))
-        }
-        Some(m) => Some(m.as_slice()?),
-        None => None,
-    };
+    let mask = mask.as_ref().map(|m| slice(m, "mask")).transpose()?;
     let options = CountOptions {
         ignore_a: &ignore_a,
         ignore_b: &ignore_b,
@@ -129,9 +110,7 @@ fn decode_count<'py>(
         shape,
         edge: edge.as_deref(),
     };
-    let counted = py
-        .detach(|| count_files(&a, &b, &options))
-        .map_err(py_error)?;
+    let counted = py.detach(|| count_files(&a, &b, &options))?;
     let touching = match edge {
         Some(_) => {
             let flat: Vec<bool> = counted.touching.into_iter().flatten().collect();
@@ -140,15 +119,15 @@ fn decode_count<'py>(
         None => py.None().into_bound(py),
     };
     let tables = Bound::new(py, to_python(py, counted.tables))?;
-    PyTuple::new(
+    Ok(PyTuple::new(
         py,
         [
             tables.into_any(),
-            counted.kind_a.code().into_pyobject(py)?.into_any(),
-            counted.kind_b.code().into_pyobject(py)?.into_any(),
+            PyString::new(py, &counted.kind_a.code()).into_any(),
+            PyString::new(py, &counted.kind_b.code()).into_any(),
             touching,
         ],
-    )
+    )?)
 }
 
 /// TiffPages(path, where): an open TIFF whose pages are decoded one at a time, in any order;
@@ -161,24 +140,25 @@ struct TiffPages {
 #[pymethods]
 impl TiffPages {
     #[new]
-    fn new(path: PathBuf, at: &str) -> PyResult<Self> {
-        let tiff = Tiff::open(&path).map_err(|p| py_error(p.at(at, false)))?;
+    fn new(path: PathBuf, at: &str) -> Result<Self> {
+        let tiff = Tiff::open(&path).map_err(|p| p.at(at, false))?;
         Ok(TiffPages {
             tiff: Mutex::new(tiff),
         })
     }
 
     /// read(page, where) -> ndarray (H, W)
-    fn read<'py>(&self, py: Python<'py>, page: usize, at: &str) -> PyResult<Bound<'py, PyAny>> {
+    fn read<'py>(&self, py: Python<'py>, page: usize, at: &str) -> Result<Bound<'py, PyAny>> {
         let frame = py.detach(|| {
             let mut tiff = self.tiff.lock().unwrap_or_else(|e| e.into_inner());
             tiff.page(page).map_err(|p| p.at(at, true))
         });
-        let frame = frame.map_err(py_error)?;
+        let frame = frame?;
         to_numpy(py, frame.pixels, &[frame.height, frame.width])
     }
 }
 
+/// Adds the decoders to the extension module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<TiffPages>()?;
     m.add_function(wrap_pyfunction!(decode_frames, m)?)?;

@@ -4,33 +4,30 @@
 //! returns one flat int64 array. Whatever still goes wrong is a Python exception.
 
 use numpy::{Element, PyArray1, PyReadonlyArrayDyn};
-use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-use crate::boundary::{boundary_counts, BoundaryError, Element as Footprint, Frame, Label};
-use crate::py::threads_arg;
+use super::error::{Error, Result};
+use super::{slice, threads_arg};
+use crate::boundary::{boundary_counts, Frame, StructuringElement};
+use crate::table::Label;
 
 fn slices<'a, T: Element>(
     items: &'a [PyReadonlyArrayDyn<'_, T>],
     what: &str,
-) -> PyResult<Vec<&'a [T]>> {
+) -> Result<Vec<&'a [T]>> {
     items
         .iter()
         .enumerate()
-        .map(|(f, x)| {
-            x.as_slice().map_err(|_| {
-                PyValueError::new_err(format!("{what} frame {f} must be C-contiguous"))
-            })
-        })
+        .map(|(f, x)| slice(x, &format!("{what} frame {f}")))
         .collect()
 }
 
-fn labels<T: TryFrom<u64>>(values: &[u64], what: &str) -> PyResult<Vec<T>> {
+fn labels<T: TryFrom<u64>>(values: &[u64], what: &str) -> Result<Vec<T>> {
     values
         .iter()
         .map(|&v| {
             T::try_from(v).map_err(|_| {
-                PyValueError::new_err(format!("{what}: label {v} does not fit the image dtype"))
+                Error::Value(format!("{what}: label {v} does not fit the image dtype"))
             })
         })
         .collect()
@@ -44,11 +41,11 @@ fn run<'py, T>(
     void: Option<&Bound<'py, PyAny>>,
     shape: (usize, usize),
     pairs: (Vec<u64>, Vec<u64>),
-    element: &Footprint,
+    element: &StructuringElement,
     threads: usize,
-) -> PyResult<Bound<'py, PyArray1<i64>>>
+) -> Result<Bound<'py, PyArray1<i64>>>
 where
-    T: Element + Label + Send + Sync + TryFrom<u64> + 'static,
+    T: Element + Label + TryFrom<u64>,
 {
     let a: Vec<PyReadonlyArrayDyn<'py, T>> = a.extract()?;
     let b: Vec<PyReadonlyArrayDyn<'py, T>> = b.extract()?;
@@ -56,7 +53,7 @@ where
     let (sa, sb) = (slices(&a, "a")?, slices(&b, "b")?);
     let sv = void.as_ref().map(|v| slices(v, "void")).transpose()?;
     if sa.len() != sb.len() || sv.as_ref().is_some_and(|v| v.len() != sa.len()) {
-        return Err(PyValueError::new_err(format!(
+        return Err(Error::Value(format!(
             "{} frames of a, {} of b and {} void masks: the counts must match",
             sa.len(),
             sb.len(),
@@ -72,16 +69,11 @@ where
         .collect();
     let pairs_a: Vec<T> = labels(&pairs.0, "pairs_a")?;
     let pairs_b: Vec<T> = labels(&pairs.1, "pairs_b")?;
-    let counts = py
-        .detach(|| {
-            boundary_counts(
-                &frames, shape.0, shape.1, &pairs_a, &pairs_b, element, threads,
-            )
-        })
-        .map_err(|e| match e {
-            BoundaryError::Threads(_) => PyRuntimeError::new_err(e.to_string()),
-            _ => PyValueError::new_err(e.to_string()),
-        })?;
+    let counts = py.detach(|| {
+        boundary_counts(
+            &frames, shape.0, shape.1, &pairs_a, &pairs_b, element, threads,
+        )
+    })?;
     let flat: Vec<i64> = counts
         .iter()
         .flatten()
@@ -113,9 +105,9 @@ fn py_boundary_counts<'py>(
     pairs_b: Vec<u64>,
     rows: Vec<(i64, i64, i64)>,
     threads: usize,
-) -> PyResult<Bound<'py, PyArray1<i64>>> {
+) -> Result<Bound<'py, PyArray1<i64>>> {
     let threads = threads_arg(threads)?;
-    let element = Footprint::new(rows).map_err(PyValueError::new_err)?;
+    let element = StructuringElement::new(rows).map_err(Error::Value)?;
     let shape = (height, width);
     let pairs = (pairs_a, pairs_b);
     match dtype {
@@ -123,7 +115,7 @@ fn py_boundary_counts<'py>(
         "u16" => run::<u16>(py, a, b, void, shape, pairs, &element, threads),
         "u32" => run::<u32>(py, a, b, void, shape, pairs, &element, threads),
         "u64" => run::<u64>(py, a, b, void, shape, pairs, &element, threads),
-        other => Err(PyTypeError::new_err(format!(
+        other => Err(Error::Type(format!(
             "unsupported label dtype code {other:?} (u8, u16, u32 or u64)"
         ))),
     }

@@ -1,42 +1,21 @@
-//! Python bindings. The Python wrapper (`segconsist/overlap.py`) has already
-//! validated shapes, dtypes and thread counts and brought both images to one
-//! C-contiguous, native-order label dtype; this layer borrows the arrays, releases
-//! the GIL for the whole computation and builds numpy arrays from the results.
-//! Whatever still goes wrong becomes a Python exception, never a panic.
+//! Python bindings of the kernel (`parallel.rs`). The Python wrapper
+//! (`segconsist/overlap.py`) has already validated shapes, dtypes and thread counts and
+//! brought both images to one C-contiguous, native-order label dtype; this layer borrows
+//! the arrays, releases the GIL for the whole computation and builds numpy arrays from the
+//! results.
 
 use numpy::{Element, PyArray1, PyReadonlyArrayDyn};
-use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
 use std::time::{Duration, Instant};
 
-use crate::parallel::{
-    check_threads, contingency_frames, Error as KernelError, FramePair, MAX_THREADS,
-};
+use super::error::{Error, Result};
+use super::{slice, threads_arg};
+use crate::parallel::{contingency_frames, Error as KernelError, FramePair};
 use crate::table::{Contingency, Label};
 
 /// How often a long call looks at Python's signals.
 const SIGNAL_EVERY: Duration = Duration::from_millis(20);
-
-/// Everything that can go wrong at the boundary, mapped to Python once.
-enum Error {
-    Value(String),
-    Type(String),
-}
-
-impl From<Error> for PyErr {
-    fn from(e: Error) -> PyErr {
-        match e {
-            Error::Value(m) => PyValueError::new_err(m),
-            Error::Type(m) => PyTypeError::new_err(m),
-        }
-    }
-}
-
-fn slice<'a, T: Element>(arr: &'a PyReadonlyArrayDyn<'_, T>, what: &str) -> Result<&'a [T], Error> {
-    arr.as_slice()
-        .map_err(|_| Error::Value(format!("{what} must be C-contiguous")))
-}
 
 /// Cut the listed arrays into frames of `frame_len` pixels; item `i` holds
 /// `frames_per_item[i]` frames.
@@ -45,7 +24,7 @@ fn cut<'a, T: Element>(
     frames_per_item: &[usize],
     frame_len: usize,
     what: &str,
-) -> Result<Vec<&'a [T]>, Error> {
+) -> Result<Vec<&'a [T]>> {
     if items.len() != frames_per_item.len() {
         return Err(Error::Value(format!(
             "{what}: {} arrays for {} frame counts",
@@ -80,7 +59,7 @@ fn run<'py, T: Label + Element + for<'a> FromPyObject<'a, 'py>>(
     ignore_a: Vec<T>,
     ignore_b: Vec<T>,
     threads: usize,
-) -> PyResult<FrameTables> {
+) -> Result<FrameTables> {
     let a: Vec<PyReadonlyArrayDyn<'py, T>> = a.extract()?;
     let b: Vec<PyReadonlyArrayDyn<'py, T>> = b.extract()?;
     let masks: Option<Vec<PyReadonlyArrayDyn<'py, bool>>> =
@@ -130,11 +109,11 @@ fn run<'py, T: Label + Element + for<'a> FromPyObject<'a, 'py>>(
         py.detach(|| contingency_frames(&pairs, &ignore_a, &ignore_b, threads, &mut interrupted));
     match tables {
         Ok(tables) => Ok(to_python(py, tables)),
+        // The signal handler's own exception, if it raised one.
         Err(KernelError::Interrupted) => {
-            Err(signal.unwrap_or_else(|| PyKeyboardInterrupt::new_err("interrupted")))
+            Err(signal.map_or(KernelError::Interrupted.into(), Error::Python))
         }
-        Err(e @ KernelError::Threads(_)) => Err(PyValueError::new_err(e.to_string())),
-        Err(e @ KernelError::Spawn { .. }) => Err(PyRuntimeError::new_err(e.to_string())),
+        Err(e) => Err(e.into()),
     }
 }
 
@@ -183,13 +162,8 @@ impl FrameTables {
     }
 }
 
-/// `threads` checked against the crate's one bound, as a Python ValueError.
-pub(crate) fn threads_arg(threads: usize) -> PyResult<usize> {
-    check_threads(threads).map_err(|e| PyValueError::new_err(e.to_string()))
-}
-
 /// Concatenate per-frame tables into flat arrays with offsets, indices global.
-pub(crate) fn to_python<T: Label + Element>(
+pub(super) fn to_python<T: Label + Element>(
     py: Python<'_>,
     tables: Vec<Contingency<T>>,
 ) -> FrameTables {
@@ -261,14 +235,14 @@ fn py_contingency_frames<'py>(
     ignore_a: &Bound<'py, PyAny>,
     ignore_b: &Bound<'py, PyAny>,
     threads: usize,
-) -> PyResult<FrameTables> {
+) -> Result<FrameTables> {
     let threads = threads_arg(threads)?;
     macro_rules! dispatch {
         ($($name:literal => $t:ty),*) => {
             match dtype {
                 $($name => run::<$t>(py, a, b, frames_per_item, frame_len, masks,
                                      ignore_a.extract()?, ignore_b.extract()?, threads),)*
-                other => Err(Error::Type(format!("unsupported label dtype code {other:?}")).into()),
+                other => Err(Error::Type(format!("unsupported label dtype code {other:?}"))),
             }
         };
     }
@@ -276,13 +250,9 @@ fn py_contingency_frames<'py>(
               "u32" => u32, "i32" => i32, "u64" => u64, "i64" => i64)
 }
 
-#[pymodule]
-fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+/// Adds the kernel's function and its result class to the extension module.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(py_contingency_frames, m)?)?;
     m.add_class::<FrameTables>()?;
-    crate::py_decode::register(m)?;
-    crate::py_boundary::register(m)?;
-    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
-    m.add("MAX_THREADS", MAX_THREADS)?;
     Ok(())
 }
