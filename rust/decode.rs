@@ -13,8 +13,8 @@
 //! whose message names the file and the frame, worded as the Python readers word
 //! them. Nothing here panics on bad input: a decoder panic becomes an error too.
 //!
-//! The batch functions decode frames on the crate's one pool (`parallel::map_jobs`): [`read_stack`] into one
-//! (T, H, W) array, [`count_files`] straight into the contingency tables of frame
+//! The batch functions decode frames on the crate's one pool ([`map_jobs`]): [`read_stack`]
+//! into one (T, H, W) array, [`count_files`] straight into the contingency tables of frame
 //! pairs, each pair decoded and counted by one worker with no frame kept.
 
 use std::fs::File;
@@ -757,25 +757,20 @@ fn fill<T: Cast>(
         .map(std::sync::Mutex::new)
         .collect();
     let init = || (Reader::default(), Pixels::U8(Vec::new()));
-    let results = run_parallel(
-        items.len(),
-        items.len() * len,
-        threads,
-        init,
-        |(reader, pixels), k| {
-            let dims = reader.read(&items[k], pixels)?;
-            check_shape(dims, &items[k], first.dims(), &items[0])?;
-            let kind = pixels.kind();
-            if kind.promote(T::KIND) != T::KIND {
-                return Ok(Some(kind));
-            }
-            if len > 0 {
-                let mut slot = slots[k].lock().unwrap_or_else(|e| e.into_inner());
-                T::cast_into(pixels, &mut slot);
-            }
-            Ok(None)
-        },
-    )?;
+    let area = items.len() * len;
+    let results = run_parallel(items.len(), area, threads, init, |(reader, pixels), k| {
+        let dims = reader.read(&items[k], pixels)?;
+        check_shape(dims, &items[k], first.dims(), &items[0])?;
+        let kind = pixels.kind();
+        if kind.promote(T::KIND) != T::KIND {
+            return Ok(Some(kind));
+        }
+        if len > 0 {
+            let mut slot = slots[k].lock().unwrap_or_else(|e| e.into_inner());
+            T::cast_into(pixels, &mut slot);
+        }
+        Ok(None)
+    })?;
     first_error(results)
 }
 
