@@ -1,11 +1,14 @@
 """The DAVIS 2017 semi-supervised evaluation, end to end: segconsist against the official path.
 
-Input: a synthetic DAVIS-sized set, made once from a fixed seed (30 sequences × 70
-frames of 480×854, 1 to 5 objects each: moving ellipses, some with holes, with void
-bands; results shifted by a few pixels, resized, sometimes missed for a frame, with
-stray blobs), written as palette PNGs in the DAVIS layout.
+Two synthetic DAVIS-sized sets, each made once from a fixed seed and written as palette PNGs
+in the DAVIS layout (moving ellipses, some with holes, with void bands; results shifted by
+a few pixels, resized, sometimes missed for a frame, with stray blobs):
 
-Timed, from the PNGs to the metrics:
+* many objects: 30 sequences × 70 frames of 480×854, 1 to 5 objects each;
+* one object: 4 sequences × 70 frames of 480×854, one object each, where the per-frame
+  costs that do not grow with the objects (decoding the PNGs, the tables) weigh most.
+
+Timed for each, from the PNGs to the metrics:
 
 * the reference, ``tests/davis_reference.py``: the official code path (float64 stacks,
   one boolean stack per object, ``_seg2bmap`` and a full-frame ``cv2.dilate`` by
@@ -18,9 +21,10 @@ machine's load. Each run's CPU time (user + system, all threads) is printed besi
 wall time: on a shared machine the CPU time is what a run cost and the wall time what
 the scheduler gave it, so the one-thread ratio is also given on CPU time.
 
-    python benches/bench_davis.py                   # the full set (a few minutes on 2 cores)
-    python benches/bench_davis.py --quick           # 4 sequences × 20 frames, to try it out
-    python benches/bench_davis.py --keep /tmp/davis # keep (and reuse) the generated set
+    python benches/bench_davis.py                   # both sets (a few minutes on 2 cores)
+    python benches/bench_davis.py --quick           # 4 sequences × 20 frames each, to try it out
+    python benches/bench_davis.py --keep /tmp/davis # keep (and reuse) the generated sets
+    python benches/bench_davis.py --case one        # only the one-object set
 """
 
 from __future__ import annotations
@@ -60,9 +64,16 @@ def timed(fn):
     return time.perf_counter() - t0, cpu_seconds() - c0, out
 
 
-def make(folder: Path, n_sequences: int, n_frames: int) -> tuple[Path, Path]:
+#: The sets timed: (sequences, frames, most objects per sequence), full and --quick.
+CASES = {
+    "many": {"full": (30, 70, 5), "quick": (4, 20, 5)},
+    "one": {"full": (4, 70, 1), "quick": (4, 20, 1)},
+}
+
+
+def make(folder: Path, n_sequences: int, n_frames: int, max_objects: int) -> tuple[Path, Path]:
     root, results = folder / "DAVIS", folder / "results"
-    stamp = folder / f"made-{n_sequences}x{n_frames}"
+    stamp = folder / f"made-{n_sequences}x{n_frames}x{max_objects}"
     if not stamp.exists():
         t0 = time.perf_counter()
         ref.make_dataset(
@@ -71,7 +82,7 @@ def make(folder: Path, n_sequences: int, n_frames: int) -> tuple[Path, Path]:
             n_sequences=n_sequences,
             n_frames=n_frames,
             shape=(480, 854),
-            max_objects=5,
+            max_objects=max_objects,
             seed=2017,
         )
         stamp.touch()
@@ -79,59 +90,89 @@ def make(folder: Path, n_sequences: int, n_frames: int) -> tuple[Path, Path]:
     return root, results
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="4 sequences × 20 frames")
-    parser.add_argument("--keep", type=Path, help="make (or reuse) the set in this folder")
-    parser.add_argument("--repeat", type=int, default=3, help="timed runs of segconsist")
-    args = parser.parse_args(argv)
-    n_seq, n_frames = (4, 20) if args.quick else (30, 70)
-    with tempfile.TemporaryDirectory() as tmp:
-        folder = args.keep if args.keep is not None else Path(tmp)
-        folder.mkdir(parents=True, exist_ok=True)
-        root, results = make(folder, n_seq, n_frames)
-        print(f"before: {load()}")
-
-        ours = {}
-        for threads in (1, 2):
-            davis.evaluate_semisupervised(results, root, threads=threads)  # warm the file cache
-            runs = [
-                timed(lambda t=threads: davis.evaluate_semisupervised(results, root, threads=t))
-                for _ in range(args.repeat)
-            ]
-            wall = statistics.median(r[0] for r in runs)
-            cpu = statistics.median(r[1] for r in runs)
-            ours[threads] = (wall, cpu, runs[-1][2])
-            print(
-                f"segconsist, {threads} thread(s): median wall {wall:.2f} s, CPU {cpu:.2f} s "
-                f"(walls {[round(r[0], 2) for r in runs]}), {load()}"
-            )
-
-        n_objects = len(ours[1][2].metrics["J"]["M"])
-        print(f"{n_seq} sequences × {n_frames} frames of 480×854, {n_objects} objects")
-        t_ref, c_ref, want = timed(lambda: ref.evaluate(str(results), str(root), "semi-supervised"))
-        print(f"reference (official code path), one process: wall {t_ref:.1f} s, CPU {c_ref:.1f} s")
-        print(f"after: {load()}")
-
+def run_case(name: str, folder: Path, size: tuple[int, int, int], repeat: int) -> dict | None:
+    """Time one set: the reference once, segconsist on 1 and 2 threads; None on a mismatch."""
+    n_seq, n_frames, max_objects = size
+    folder.mkdir(parents=True, exist_ok=True)
+    root, results = make(folder, n_seq, n_frames, max_objects)
+    print(f"[{name}] before: {load()}")
+    ours = {}
+    for threads in (1, 2):
+        davis.evaluate_semisupervised(results, root, threads=threads)  # warm the file cache
+        runs = [
+            timed(lambda t=threads: davis.evaluate_semisupervised(results, root, threads=t))
+            for _ in range(repeat)
+        ]
+        wall = statistics.median(r[0] for r in runs)
+        cpu = statistics.median(r[1] for r in runs)
+        ours[threads] = (wall, cpu, runs[-1][2])
+        print(
+            f"[{name}] segconsist, {threads} thread(s): median wall {wall:.2f} s, CPU {cpu:.2f} s "
+            f"(walls {[round(r[0], 2) for r in runs]}), {load()}"
+        )
+    n_objects = len(ours[1][2].metrics["J"]["M"])
+    print(f"[{name}] {n_seq} sequences × {n_frames} frames of 480×854, {n_objects} objects")
+    t_ref, c_ref, want = timed(lambda: ref.evaluate(str(results), str(root), "semi-supervised"))
+    print(f"[{name}] reference (official code path): wall {t_ref:.1f} s, CPU {c_ref:.1f} s")
+    print(f"[{name}] after: {load()}")
     for m in "JF":
         for s in "MRD":
             for threads in (1, 2):
                 got = np.asarray(ours[threads][2].metrics[m][s])
                 if not np.allclose(got, want[m][s], rtol=0, atol=1e-12, equal_nan=True):
-                    print(f"MISMATCH in {m}-{s} ({threads} threads)")
-                    return 1
-    print("metrics equal to 1e-12")
-    (w1, c1, _), (w2, c2, _) = ours[1], ours[2]
-    print("\n| | wall | CPU | wall vs reference | CPU vs reference |")
-    print("|---|---:|---:|---:|---:|")
-    print(f"| reference (official code path) | {t_ref:.1f} s | {c_ref:.1f} s | 1× | 1× |")
+                    print(f"[{name}] MISMATCH in {m}-{s} ({threads} threads)")
+                    return None
+    print(f"[{name}] metrics equal to 1e-12")
+    return {
+        "name": f"{name}: {n_seq} seq × {n_frames} frames, {n_objects} objects",
+        "ref": (t_ref, c_ref),
+        "ours": {t: ours[t][:2] for t in ours},
+    }
+
+
+def table(rows: list[dict]) -> None:
+    print("\n| set | run | wall | CPU | wall vs reference | CPU vs reference |")
+    print("|---|---|---:|---:|---:|---:|")
+    for row in rows:
+        t_ref, c_ref = row["ref"]
+        (w1, c1), (w2, c2) = row["ours"][1], row["ours"][2]
+        print(
+            f"| {row['name']} | reference (official code path) | {t_ref:.1f} s "
+            f"| {c_ref:.1f} s | 1× | 1× |"
+        )
+        print(
+            f"| | segconsist, 1 thread | {w1:.2f} s | {c1:.2f} s | {t_ref / w1:.1f}× "
+            f"| {c_ref / c1:.1f}× |"
+        )
+        print(
+            f"| | segconsist, 2 threads | {w2:.2f} s | {c2:.2f} s | {t_ref / w2:.1f}× "
+            f"({w1 / w2:.2f}× 1 thread) | {c_ref / c2:.1f}× |"
+        )
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="4 sequences × 20 frames a set")
+    parser.add_argument("--keep", type=Path, help="make (or reuse) the sets in this folder")
+    parser.add_argument("--repeat", type=int, default=3, help="timed runs of segconsist")
+    parser.add_argument("--case", choices=[*CASES, "both"], default="both", help="sets to time")
+    args = parser.parse_args(argv)
+    names = list(CASES) if args.case == "both" else [args.case]
+    rows = []
+    c0, t0 = time.process_time(), time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        base = args.keep if args.keep is not None else Path(tmp)
+        for name in names:
+            size = CASES[name]["quick" if args.quick else "full"]
+            row = run_case(name, base / name, size, args.repeat)
+            if row is None:
+                return 1
+            rows.append(row)
+    table(rows)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     print(
-        f"| segconsist, 1 thread | {w1:.2f} s | {c1:.2f} s | {t_ref / w1:.1f}× "
-        f"| {c_ref / c1:.1f}× |"
-    )
-    print(
-        f"| segconsist, 2 threads | {w2:.2f} s | {c2:.2f} s | {t_ref / w2:.1f}× "
-        f"({w1 / w2:.2f}× 1 thread) | – |"
+        f"\nwhole run: wall {wall:.0f} s, CPU {cpu:.0f} s of this process "
+        f"({cpu / wall:.2f} cores on average), {os.cpu_count()} cores, {load()}"
     )
     return 0
 

@@ -76,8 +76,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from .. import _core
 from .. import overlap_frames as _overlap_frames
-from ..overlap import resolve_threads
+from ..overlap import resolve_threads, usable_cores
 from ._davis_boundary import (
     BOUND_TH,
     boundary_counts,
@@ -510,6 +511,55 @@ def _label_png(path: str, what: str) -> np.ndarray:
     return arr
 
 
+#: The PNG signature and, at byte 25, the colour type in the IHDR chunk that must follow it.
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n\x00\x00\x00\x0dIHDR"
+_COLOUR_TYPE_AT = 25
+#: Grey levels (0) and palette indices (3): the PNGs whose pixels are object ids as they are.
+_ID_COLOUR_TYPES = (0, 3)
+
+
+def _holds_ids(path: str) -> bool:
+    """Whether ``path`` starts as a grey-level or palette PNG.
+
+    The Rust decoder also takes grey saved as RGB or grey+alpha (as one grey channel), which
+    Pillow gives as several channels and :func:`_label_png` refuses: those, and anything
+    that is not a PNG, are left to Pillow so that every file reads as it always has.
+    """
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(_COLOUR_TYPE_AT + 1)
+    except OSError:
+        return False
+    return (
+        len(head) > _COLOUR_TYPE_AT
+        and head.startswith(_PNG_SIGNATURE)
+        and head[_COLOUR_TYPE_AT] in _ID_COLOUR_TYPES
+    )
+
+
+def _label_pngs(paths: list[str], whats: list[str], threads: int, pool=None) -> list[np.ndarray]:
+    """The PNGs of object ids at ``paths``, each as :func:`_label_png` reads it.
+
+    Decoded by the Rust decoder in one call, on up to ``threads`` threads, when every file
+    is a grey-level or palette PNG of one size; any other file, or any error, sends the
+    whole list through :func:`_label_png` (on ``pool`` if given), whose arrays are the same
+    and whose messages name the file and the problem.
+    """
+    if paths and all(_holds_ids(p) for p in paths):
+        try:
+            stack = _core.decode_frames(paths, [None] * len(paths), whats, threads)
+        except (ValueError, NotImplementedError):
+            pass
+        else:
+            return list(stack)
+
+    def one(k):
+        return _label_png(paths[k], whats[k])
+
+    indices = range(len(paths))
+    return list(pool.map(one, indices) if pool is not None else map(one, indices))
+
+
 def _pixels(im) -> np.ndarray:
     """A decoded Pillow image as an array, the same values as ``np.array(im)``.
 
@@ -551,7 +601,8 @@ def _sequence_list(davis_root: str, task: str, gt_set: str, sequences) -> list[s
 
 
 class _Reader:
-    """Reads a sequence's ground truth and results, PNGs decoded on a thread pool."""
+    """Reads a sequence's ground truth and results, PNGs decoded in parallel by the Rust
+    decoder (or by Pillow on a thread pool, for files it does not take)."""
 
     def __init__(self, davis_root, results_dir, task, resolution, threads):
         folder = "Annotations" if task == "semi-supervised" else "Annotations_unsupervised"
@@ -563,10 +614,13 @@ class _Reader:
             )
         self.results_dir = results_dir
         self.task = task
-        self.pool = ThreadPoolExecutor(max_workers=threads) if threads > 1 else None
+        self.threads = threads
+        # Pillow's workers, for files the Rust decoder leaves to it: no more than the cores.
+        workers = min(threads, usable_cores())
+        self.pool = ThreadPoolExecutor(max_workers=workers) if workers > 1 else None
 
-    def _map(self, fn, items):
-        return list(self.pool.map(fn, items) if self.pool else map(fn, items))
+    def _read(self, paths, whats):
+        return _label_pngs(paths, whats, self.threads, self.pool)
 
     def close(self):
         if self.pool is not None:
@@ -582,7 +636,7 @@ class _Reader:
         if not names:
             raise FileNotFoundError(f"sequence {seq}: no .png annotations in {gt_dir}")
         paths = [os.path.join(gt_dir, f) for f in names]
-        gt = self._map(lambda p: _label_png(p, f"sequence {seq}: annotation"), paths)
+        gt = self._read(paths, [f"sequence {seq}: annotation"] * len(paths))
         for p, g in zip(paths, gt):
             if g.shape != gt[0].shape:
                 raise ValueError(
@@ -600,11 +654,10 @@ class _Reader:
         else:
             void = [g == VOID_LABEL for g in gt]
 
-        def result(fid):
-            path = os.path.join(self.results_dir, seq, f"{fid}.png")
-            return _label_png(path, f"sequence {seq}: result frame {fid}")
-
-        res = self._map(result, frame_ids)
+        res = self._read(
+            [os.path.join(self.results_dir, seq, f"{fid}.png") for fid in frame_ids],
+            [f"sequence {seq}: result frame {fid}" for fid in frame_ids],
+        )
         for fid, r, g in zip(frame_ids, res, gt):
             if r.shape != g.shape:
                 raise ValueError(
