@@ -95,10 +95,10 @@ def test_linking_uint64_labels_beyond_int64_replays_them_for_the_crops(tmp_path)
 
 
 def test_frames_of_mixed_label_dtypes_join_exactly_or_say_why_not():
-    from segconsist._journal import FrameTables
+    from segconsist._journal import ChunkTables
 
     def tables_of(*frames):
-        tables = FrameTables()
+        tables = ChunkTables()
         for number, frame in enumerate(frames):
             table = segconsist.overlap(frame, np.zeros_like(frame))
             tables.add(number, table, np.zeros(len(table.labels_a), bool), None)

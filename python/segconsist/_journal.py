@@ -132,7 +132,7 @@ _TABLE_FIELDS = (
 )
 
 
-class FrameTables:
+class ChunkTables:
     """The contingency tables of consecutive frames, gathered into one chunk's arrays.
 
     ``index_a``/``index_b`` point into the concatenated ``labels_a``/``labels_b``; the
@@ -191,7 +191,7 @@ class FrameTables:
 
 
 def chunk_arrays(numbers: np.ndarray, tables: Any, touching: np.ndarray) -> dict[str, np.ndarray]:
-    """A chunk's arrays as :meth:`FrameTables.arrays` stores them (the same names, order and
+    """A chunk's arrays as :meth:`ChunkTables.arrays` stores them (the same names, order and
     dtypes), from the FrameOverlaps of all its frames at once, without a link mapping."""
     whole = {name: getattr(tables, name) for name in _TABLE_FIELDS if hasattr(tables, name)}
     whole.update(touching=touching, map_keys=np.zeros(0, np.int64), map_ids=np.zeros(0, np.int64))
@@ -245,7 +245,7 @@ class StoredTables:
 
     @classmethod
     def from_chunks(cls, chunks: Sequence[dict[str, np.ndarray]]) -> StoredTables:
-        """Join the arrays of consecutive chunks (at least one), as :meth:`FrameTables.arrays`
+        """Join the arrays of consecutive chunks (at least one), as :meth:`ChunkTables.arrays`
         gives them."""
         dtypes = _label_dtypes(chunks)
         chunks = [

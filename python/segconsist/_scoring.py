@@ -1,7 +1,7 @@
 """Computing the per-frame tables of a comparison, chunk by chunk.
 
 :func:`score_chunks` turns each chunk of paired frames into the arrays the journal stores
-(:class:`segconsist._journal.FrameTables`): A's objects (:class:`Scorer`), the contingency
+(:class:`segconsist._journal.ChunkTables`): A's objects (:class:`Scorer`), the contingency
 table of every pair, and which objects touch the edge of the view. Folders and TIFF files
 are read through the Rust decoder a chunk at a time (:class:`ChunkReader`); plain labels are
 then decoded and counted in one call per chunk, without a Python object per frame. Other
@@ -22,7 +22,7 @@ from ._decoding import read_ahead
 from ._edges import edge_coordinates
 from ._errors import FrameReadError
 from ._inputs import Inputs, side_options
-from ._journal import FrameTables, chunk_arrays
+from ._journal import ChunkTables, chunk_arrays
 from ._settings import Settings, import_dask
 from .io import read_pairs
 from .overlap import overlap, usable_cores
@@ -42,7 +42,7 @@ class Scorer:
         # The edge of the view is the same in every frame: find its pixels once.
         self.edge = edge_coordinates(inputs.shape, inputs.mask)
 
-    def __call__(self, number: int, raw_a: np.ndarray, frame_b: np.ndarray, tables: FrameTables):
+    def __call__(self, number: int, raw_a: np.ndarray, frame_b: np.ndarray, tables: ChunkTables):
         objects, mapping = self.objects(raw_a)
         table = overlap(
             objects,
@@ -89,7 +89,7 @@ def score_chunks(
         for index in todo:
             if scorer.objects.linker is not None and index > 0 and computed != index - 1:
                 scorer.objects.restore(restore(index - 1))
-            tables, arrays = FrameTables(), None
+            tables, arrays = ChunkTables(), None
             numbers = chunks[index]
             while len(tables) < len(numbers) and arrays is None:
                 part = next(parts)
@@ -236,7 +236,7 @@ def _score_on_dask(settings, inputs, chunks, todo, bar, finished) -> None:
             expected = [int(number) for number in chunks[index]]
             if list(part.numbers) != expected:
                 raise RuntimeError(f"dask returned frames {part.numbers[:3]}... for chunk {index}")
-            tables = FrameTables()
+            tables = ChunkTables()
             for t, number in enumerate(part.numbers):
                 table = part.frame_overlaps[t]
                 touching = np.isin(np.asarray(table.labels_a), part.border_labels[t])
