@@ -526,10 +526,15 @@ def _holds_ids(path: str) -> bool:
     that is not a PNG, are left to Pillow so that every file reads as it always has.
     """
     try:
-        with open(path, "rb") as fh:
-            head = fh.read(_COLOUR_TYPE_AT + 1)
+        fd = os.open(path, os.O_RDONLY)
     except OSError:
         return False
+    try:
+        head = os.read(fd, _COLOUR_TYPE_AT + 1)
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
     return (
         len(head) > _COLOUR_TYPE_AT
         and head.startswith(_PNG_SIGNATURE)
@@ -537,21 +542,21 @@ def _holds_ids(path: str) -> bool:
     )
 
 
-def _label_pngs(paths: list[str], whats: list[str], threads: int, pool=None) -> list[np.ndarray]:
-    """The PNGs of object ids at ``paths``, each as :func:`_label_png` reads it.
+def _label_pngs(paths: list[str], whats: list[str], threads: int, pool=None):
+    """The PNGs of object ids at ``paths``, each as :func:`_label_png` reads it: a (T, H, W)
+    stack, or a list of frames.
 
-    Decoded by the Rust decoder in one call, on up to ``threads`` threads, when every file
-    is a grey-level or palette PNG of one size; any other file, or any error, sends the
-    whole list through :func:`_label_png` (on ``pool`` if given), whose arrays are the same
-    and whose messages name the file and the problem.
+    Decoded by the Rust decoder into one stack, on up to ``threads`` threads, when every
+    file is a grey-level or palette PNG of one size (a stack is also what the tables and the
+    boundary measure take fastest); any other file, or any error, sends the whole list
+    through :func:`_label_png` (on ``pool`` if given), whose arrays are the same and whose
+    messages name the file and the problem.
     """
     if paths and all(_holds_ids(p) for p in paths):
         try:
-            stack = _core.decode_frames(paths, [None] * len(paths), whats, threads)
+            return _core.decode_frames(paths, [None] * len(paths), whats, threads)
         except (ValueError, NotImplementedError):
             pass
-        else:
-            return list(stack)
 
     def one(k):
         return _label_png(paths[k], whats[k])
@@ -701,7 +706,7 @@ def _evaluate(results_dir, davis_root, task, gt_set, sequences, resolution, thre
                 more = i + 1 < len(names)
                 pending = prefetch.submit(reader.sequence, names[i + 1]) if more else None
             gt, void, n_obj, frame_ids, res, n_res = data
-            radius = disk_radius(gt[0].shape, BOUND_TH) if gt else 0.0
+            radius = disk_radius(gt[0].shape, BOUND_TH) if len(gt) else 0.0
             if task == "semi-supervised":
                 if n_res > n_obj:
                     raise ValueError(
