@@ -143,7 +143,7 @@ const CHUNK: usize = 32;
 /// Bit k set when the 2×2 block starting at `x + k` (rows r0, r1) is not uniform;
 /// None when the chunk does not fit before the last column. Labels are compared with XOR
 /// so that the test of a whole chunk is branch-free and vectorises.
-#[inline]
+#[inline(always)]
 fn chunk_edges<T: Label>(r0: &[T], r1: &[T], x: usize) -> Option<u32> {
     let (Some(a), Some(b), Some(c), Some(d)) = (
         r0.get(x..x + CHUNK),
@@ -168,8 +168,26 @@ fn chunk_edges<T: Label>(r0: &[T], r1: &[T], x: usize) -> Option<u32> {
     Some(edges)
 }
 
-/// The boundary pixels of each label in `wanted` (in that order) of an H×W image.
+/// The boundary pixels of each label in `wanted` (in that order) of an H×W image: the
+/// raster pass built for AVX2 where the CPU has it (a chunk's test is then one vector wide
+/// for 8-bit labels, two SSE2 halves otherwise), the same code either way.
 fn boundaries<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boundary> {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, the only feature the function is built with.
+        return unsafe { boundaries_avx2(img, h, w, wanted) };
+    }
+    boundaries_any(img, h, w, wanted)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn boundaries_avx2<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boundary> {
+    boundaries_any(img, h, w, wanted)
+}
+
+#[inline(always)]
+fn boundaries_any<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boundary> {
     let mut out = Builder {
         rows: vec![Vec::new(); wanted.len()],
     };
@@ -207,6 +225,16 @@ fn boundaries<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boun
                     edges &= edges - 1;
                 }
                 x += CHUNK;
+            } else if let Some(back) = (x + CHUNK + 1).checked_sub(w).filter(|&b| b <= x) {
+                // The row's tail: one chunk that ends at the last column, less the bits of
+                // the blocks already tested (`back` of them, fewer than CHUNK).
+                let mut edges = chunk_edges(r0, r1, x - back).unwrap_or(0) >> back;
+                while edges != 0 {
+                    let xx = x + edges.trailing_zeros() as usize;
+                    mark(y, xx, &[r0[xx], r0[xx + 1], r1[xx], r1[xx + 1]]);
+                    edges &= edges - 1;
+                }
+                x = w - 1;
             } else {
                 let v = [r0[x], r0[x + 1], r1[x], r1[x + 1]];
                 if v[0] != v[1] || v[0] != v[2] || v[0] != v[3] {

@@ -10,7 +10,8 @@ import numpy.typing as npt
 
 __version__: str
 #: The most threads a call accepts (a ValueError above it); a call starts no more threads than
-#: its work can use.
+#: its work can use or than the cores this process may run on, on one pool that every call
+#: (counting, decoding, the boundary measure) shares.
 MAX_THREADS: int
 
 #: A 1-d array of the call's label dtype (uint8 ... int64, as named by `dtype`).
