@@ -13,8 +13,8 @@
 //! whose message names the file and the frame, worded as the Python readers word
 //! them. Nothing here panics on bad input: a decoder panic becomes an error too.
 //!
-//! The batch functions decode frames on a rayon pool: [`read_stack`] into one
-//! (T, H, W) array, [`count_files`] straight into the contingency tables of frame
+//! The batch functions decode frames on the crate's one pool ([`map_jobs`]): [`read_stack`]
+//! into one (T, H, W) array, [`count_files`] straight into the contingency tables of frame
 //! pairs, each pair decoded and counted by one worker with no frame kept.
 
 use std::fs::File;
@@ -22,9 +22,7 @@ use std::io::{BufReader, Cursor, Read, Seek};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 
-use rayon::prelude::*;
-
-use crate::parallel::{contingency_frames, FramePair};
+use crate::parallel::{contingency_frames, map_jobs, FramePair};
 use crate::table::{Contingency, Label};
 
 /// Largest decoded image accepted, in bytes (a forged header cannot ask for more).
@@ -423,6 +421,9 @@ fn png_into(
             }
         }
         _ => {
+            // Zeroed, not only sized: the interlaced passes of 1-, 2- and 4-bit images are
+            // merged into the buffer bit by bit, so a reused buffer's old bits would stay.
+            scratch.clear();
             try_resize(scratch, size)?;
             let line = reader.next_frame(scratch).map_err(png_problem)?.line_size;
             let raw = &scratch[..];
@@ -1058,32 +1059,19 @@ fn check_shape(
     })
 }
 
-/// Run `work` over `0..n` on `threads` threads (in this thread when one), results in order.
+/// Run `work` over `0..n` on the crate's one pool, results in order: at most `threads`
+/// workers, and no more than the `pixels` of the frames and the cores can use.
 fn run_parallel<T: Send, S>(
     n: usize,
+    pixels: usize,
     threads: usize,
-    init: impl Fn() -> S + Send + Sync,
-    work: impl Fn(&mut S, usize) -> T + Send + Sync,
+    init: impl Fn() -> S + Sync,
+    work: impl Fn(&mut S, usize) -> T + Sync,
 ) -> Result<Vec<T>, DecodeError> {
-    if threads <= 1 || n <= 1 {
-        let mut state = init();
-        return Ok((0..n).map(|k| work(&mut state, k)).collect());
-    }
-    // A pool per call: a call decodes many frames, and a pool made now survives no fork.
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .thread_name(|i| format!("segconsist-decode-{i}"))
-        .build()
-        .map_err(|e| DecodeError {
-            unsupported: false,
-            message: format!("cannot start {threads} decoding threads ({e})"),
-        })?;
-    Ok(pool.install(|| {
-        (0..n)
-            .into_par_iter()
-            .map_init(&init, |state, k| work(state, k))
-            .collect()
-    }))
+    map_jobs(n, pixels, threads, init, work).map_err(|e| DecodeError {
+        unsupported: false,
+        message: format!("cannot decode in parallel: {e}"),
+    })
 }
 
 /// The first error in item order, or every value.
@@ -1158,7 +1146,8 @@ fn fill<T: Cast>(
         .map(std::sync::Mutex::new)
         .collect();
     let init = || (Reader::new(max_pixels), Pixels::U8(Vec::new()));
-    let results = run_parallel(items.len(), threads, init, |(reader, pixels), k| {
+    let area = items.len() * len;
+    let results = run_parallel(items.len(), area, threads, init, |(reader, pixels), k| {
         let dims = reader.read(&items[k], pixels)?;
         check_shape(dims, &items[k], first.dims(), &items[0])?;
         let kind = pixels.kind();
@@ -1236,7 +1225,9 @@ pub fn count_files(
         (kind_a, kind_b) = (Some(pair.kinds.0), Some(pair.kinds.1));
         first = Some(pair.dims);
     }
-    let rest = run_parallel(a.len().saturating_sub(1), threads, new_state, |state, k| {
+    let rest_n = a.len().saturating_sub(1);
+    let pixels = first.map_or(0, |(h, w)| rest_n * h * w);
+    let rest = run_parallel(rest_n, pixels, threads, new_state, |state, k| {
         count_one(state, a, b, k + 1, first, options)
     })?;
     for pair in first_error(rest)? {

@@ -10,7 +10,8 @@ import numpy.typing as npt
 
 __version__: str
 #: The most threads a call accepts (a ValueError above it); a call starts no more threads than
-#: its work can use.
+#: its work can use or than the cores this process may run on, on one pool that every call
+#: (counting, decoding, the boundary measure) shares.
 MAX_THREADS: int
 
 #: A 1-d array of the call's label dtype (uint8 ... int64, as named by `dtype`).
@@ -68,7 +69,7 @@ def contingency_frames(
     one bool frame shared by all frames, or bool arrays laid out like `a`.
     """
 
-# The decoders (rust/py_decode.rs): ValueError for a file that cannot be read as labels,
+# The decoders (rust/py/decode.rs): ValueError for a file that cannot be read as labels,
 # NotImplementedError for one the Python readers may still read.
 def decode_frames(
     paths: Sequence[str],
