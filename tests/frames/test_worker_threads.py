@@ -17,9 +17,9 @@ import pytest
 
 import segconsist
 from segconsist import _core
+from segconsist._shared.threads import usable_cores
 from segconsist.compat import davis
 from segconsist.io import read_frames
-from segconsist.overlap import usable_cores
 
 pytestmark = pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs /proc")
 
