@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from . import _davis_command
+from ._job import ctc_command
 from ._errors import ComparisonError, FrameReadError
 from ._journal import CHUNK_FRAMES
 from ._settings import DECODERS, DRAW_ORDERS, FORMATS, Settings
@@ -513,6 +514,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_run_options(demo)
     _davis_command.add_parser(commands)
+    ctc_command.add_parser(commands)
     return parser
 
 
@@ -723,6 +725,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exit_.code or 0)
     if args.command == "davis":  # handles its own errors and interruption
         return _davis_command.run(args)
+    if args.command == "ctc":  # likewise
+        return ctc_command.run(args)
     previous_handler = None
     if threading.current_thread() is threading.main_thread():
         previous_handler = signal.signal(signal.SIGTERM, _on_sigterm)

@@ -1,0 +1,1 @@
+"""The job: settings, inputs, journal, chunk scoring and the subcommands built on them."""
