@@ -59,8 +59,11 @@ def simulate(rng, *, frames: int, shape: tuple, cells: int, divide: float = 0.03
     """Cells moving and dividing in a box of ``shape`` (2-D or 3-D) for ``frames`` frames."""
     shape = np.asarray(shape, float)
     ndim = len(shape)
-    scale = float(np.sqrt(np.prod(shape) / max(cells, 1)) if ndim == 2 else
-                  np.cbrt(np.prod(shape) / max(cells, 1)))
+    scale = float(
+        np.sqrt(np.prod(shape) / max(cells, 1))
+        if ndim == 2
+        else np.cbrt(np.prod(shape) / max(cells, 1))
+    )
     base_radius = max(2.5, 0.28 * scale)
     truth, next_label, alive = Truth(), 1, []
 
@@ -68,8 +71,14 @@ def simulate(rng, *, frames: int, shape: tuple, cells: int, divide: float = 0.03
         nonlocal next_label
         if centre is None:
             centre = rng.uniform(base_radius, shape - base_radius)
-        cell = Cell(next_label, centre, rng.normal(0, 0.6, ndim),
-                    base_radius * rng.uniform(0.8, 1.2), t, parent)
+        cell = Cell(
+            next_label,
+            centre,
+            rng.normal(0, 0.6, ndim),
+            base_radius * rng.uniform(0.8, 1.2),
+            t,
+            parent,
+        )
         truth.parents[next_label] = parent
         next_label += 1
         return cell
@@ -79,13 +88,20 @@ def simulate(rng, *, frames: int, shape: tuple, cells: int, divide: float = 0.03
         if t:
             survivors = []
             for cell in alive:
-                cell.centre = np.clip(cell.centre + cell.velocity + rng.normal(0, 0.4, ndim),
-                                      cell.radius, shape - cell.radius)
+                cell.centre = np.clip(
+                    cell.centre + cell.velocity + rng.normal(0, 0.4, ndim),
+                    cell.radius,
+                    shape - cell.radius,
+                )
                 if t - cell.born > 4 and rng.random() < divide and len(alive) < 2 * cells:
                     offset = rng.normal(0, 1, ndim)
                     offset *= 0.9 * cell.radius / np.linalg.norm(offset)
-                    daughters = [new_cell(t, np.clip(cell.centre + s * offset, 1, shape - 1),
-                                          parent=cell.label) for s in (1, -1)]
+                    daughters = [
+                        new_cell(
+                            t, np.clip(cell.centre + s * offset, 1, shape - 1), parent=cell.label
+                        )
+                        for s in (1, -1)
+                    ]
                     truth.divisions.append((cell.label, [d.label for d in daughters], t))
                     survivors += daughters
                 elif rng.random() > 0.005:
@@ -170,7 +186,11 @@ def _result_objects(truth: Truth, rng, errors: Errors, ndim: int):
             centre = centre + rng.normal(0, errors.jitter, ndim)
             radius = radius * (1 + rng.normal(0, errors.radius_noise))
             mother = late.get(label)
-            if mother is not None and truth.parents[label] == mother and _first_frame(truth, label) == t:
+            if (
+                mother is not None
+                and truth.parents[label] == mother
+                and _first_frame(truth, label) == t
+            ):
                 # Found a frame late: the mother's label covers the first daughter; the other
                 # daughter is not segmented yet.
                 sisters = [d for m, ds, _ in truth.divisions if m == mother for d in ds]
@@ -183,8 +203,12 @@ def _result_objects(truth: Truth, rng, errors: Errors, ndim: int):
                 next_label += 1
                 continue
             for other, other_centre, other_radius in cells:
-                if (other > label and other not in merged_away and rng.random() < errors.merge
-                        and np.linalg.norm(other_centre - centre) < 1.3 * (radius + other_radius)):
+                if (
+                    other > label
+                    and other not in merged_away
+                    and rng.random() < errors.merge
+                    and np.linalg.norm(other_centre - centre) < 1.3 * (radius + other_radius)
+                ):
                     merged_away.add(other)
                     objects.append((ids[label], other_centre, other_radius, None))
                     break
@@ -272,8 +296,11 @@ def write_sequence(
             full = (full + (full > 0) * label_offset).astype(dtype)
             if seg_slices and ndim == 3:
                 for z in (shape[0] // 3, 2 * shape[0] // 3):
-                    _write(os.path.join(gt, "SEG"), f"man_seg_{fmt.format(t)}_{fmt.format(z)}.tif",
-                           full[z])
+                    _write(
+                        os.path.join(gt, "SEG"),
+                        f"man_seg_{fmt.format(t)}_{fmt.format(z)}.tif",
+                        full[z],
+                    )
             else:
                 _write(os.path.join(gt, "SEG"), f"man_seg{fmt.format(t)}.tif", full)
     _write_tracks(os.path.join(gt, "TRA", "man_track.txt"), gt_tracks, label_offset)

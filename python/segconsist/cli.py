@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 
 from . import _davis_command
-from ._job import ctc_command
 from ._errors import ComparisonError, FrameReadError
+from ._job import ctc_command
 from ._journal import CHUNK_FRAMES
 from ._settings import DECODERS, DRAW_ORDERS, FORMATS, Settings
 from .harness import Comparison, Interrupted, compare, say

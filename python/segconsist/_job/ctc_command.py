@@ -58,15 +58,23 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument("--res", required=True, help="the result folder (or root with -r)")
     parser.add_argument("--gt", required=True, help="the ground-truth folder (or root with -r)")
-    parser.add_argument("-r", "--recursive", action="store_true",
-                        help="evaluate every <challenge>/0N_RES under --res")
-    parser.add_argument("--csv-file", default=None, help="also write the results here (;-separated)")
-    parser.add_argument("-n", "--num-threads", type=_threads, default=0,
-                        help="threads (default 0: every core)")
+    parser.add_argument(
+        "-r",
+        "--recursive",
+        action="store_true",
+        help="evaluate every <challenge>/0N_RES under --res",
+    )
+    parser.add_argument(
+        "--csv-file", default=None, help="also write the results here (;-separated)"
+    )
+    parser.add_argument(
+        "-n", "--num-threads", type=_threads, default=0, help="threads (default 0: every core)"
+    )
     for flag, measure in _FLAGS:
         if flag == "bc":
-            parser.add_argument("--bc", type=int, default=0, metavar="I",
-                                help="BC(i) up to this i (at least 3)")
+            parser.add_argument(
+                "--bc", type=int, default=0, metavar="I", help="BC(i) up to this i (at least 3)"
+            )
         else:
             parser.add_argument(f"--{flag}", action="store_true", help=f"compute {measure}")
     return parser

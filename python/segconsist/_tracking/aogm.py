@@ -70,7 +70,9 @@ class GraphEdits:
         return 1 - min(self.aogm_links, empty) / empty
 
 
-def lineage_edges(frames, labels, tracks, *, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def lineage_edges(
+    frames, labels, tracks, *, what: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The edges of one lineage graph over its vertices (sorted by frame, then label).
 
     Returns
@@ -98,16 +100,19 @@ def lineage_edges(frames, labels, tracks, *, what: str) -> tuple[np.ndarray, np.
         parent_rows = order[at]
         missing = tracks[parent_rows, 0] != children[:, 3]
         if missing.any():
-            raise ValueError(f"{what}: parent {children[missing][0, 3]} of track "
-                             f"{children[missing][0, 0]} is not a track")
+            raise ValueError(
+                f"{what}: parent {children[missing][0, 3]} of track "
+                f"{children[missing][0, 0]} is not a track"
+            )
         parent_end = tracks[parent_rows, 2]
         try:
             source.append(_vertex(frames, labels, parent_end, children[:, 3]))
             target.append(_vertex(frames, labels, children[:, 1], children[:, 0]))
         except KeyError as error:
             raise ValueError(f"{what}: a parent link's end is not in the masks ({error})") from None
-    semantic = np.concatenate([np.zeros(len(source[0]), np.int8),
-                               np.ones(sum(len(s) for s in source[1:]), np.int8)])
+    semantic = np.concatenate(
+        [np.zeros(len(source[0]), np.int8), np.ones(sum(len(s) for s in source[1:]), np.int8)]
+    )
     return np.concatenate(source), np.concatenate(target), semantic
 
 

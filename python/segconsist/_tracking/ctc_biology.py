@@ -236,13 +236,17 @@ def validity_problems(tracks, masks_labels: Detections, n_masks: int) -> list[st
 
 def _mask_problems(tracks, found: Detections, n_masks: int) -> list[str]:
     span = np.maximum(tracks[:, 2] - tracks[:, 1] + 1, 0)
-    frame = np.repeat(tracks[:, 1], span) + (np.arange(span.sum()) - np.repeat(np.cumsum(span) - span, span))
+    frame = np.repeat(tracks[:, 1], span) + (
+        np.arange(span.sum()) - np.repeat(np.cumsum(span) - span, span)
+    )
     label = np.repeat(tracks[:, 0], span)
     inside = (frame >= 0) & (frame < n_masks)
     expected = {(f, v) for f, v in zip(frame[inside].tolist(), label[inside].tolist())}
     present = set(zip(found.comp_frame.tolist(), found.comp_label.tolist()))
-    problems = [f"label {v} in mask {f} but not in res_track.txt"
-                for f, v in sorted(present - expected)[:3]]
-    problems += [f"label {v} in res_track.txt but not in mask {f}"
-                 for f, v in sorted(expected - present)[:3]]
+    problems = [
+        f"label {v} in mask {f} but not in res_track.txt" for f, v in sorted(present - expected)[:3]
+    ]
+    problems += [
+        f"label {v} in res_track.txt but not in mask {f}" for f, v in sorted(expected - present)[:3]
+    ]
     return problems

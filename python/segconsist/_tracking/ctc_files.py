@@ -66,8 +66,11 @@ def mask_files(directory) -> list:
     directory = os.fspath(directory)
     if not os.path.isdir(directory):
         raise FileNotFoundError(f"{directory}: no such folder of masks")
-    return [os.path.join(directory, name) for name in sorted(os.listdir(directory))
-            if name.endswith(".tif")]
+    return [
+        os.path.join(directory, name)
+        for name in sorted(os.listdir(directory))
+        if name.endswith(".tif")
+    ]
 
 
 def read_tracks(path) -> np.ndarray | None:
@@ -95,7 +98,9 @@ def read_tracks(path) -> np.ndarray | None:
         try:
             values = [int(field) for field in fields]
         except ValueError:
-            raise ValueError(f"{path}, line {number}: {line.strip()!r} is not four integers") from None
+            raise ValueError(
+                f"{path}, line {number}: {line.strip()!r} is not four integers"
+            ) from None
         if len(values) != 4:
             raise ValueError(f"{path}, line {number}: {len(values)} fields, not 4 (L B E P)")
         rows.append(values)
@@ -107,7 +112,9 @@ def _seg_frame(name: str) -> int:
     try:
         return int(digits)
     except ValueError:
-        raise ValueError(f"{name}: a SEG file must be named man_seg<T>.tif or man_seg_<T>_<Z>.tif") from None
+        raise ValueError(
+            f"{name}: a SEG file must be named man_seg<T>.tif or man_seg_<T>_<Z>.tif"
+        ) from None
 
 
 def seg_entries(directory) -> list[SegEntry]:

@@ -48,8 +48,9 @@ def track_matrix(found: Detections) -> TrackMatrix:
     """The track matrix of matched detections (labels are the track numbers)."""
     size_ref = int(max(found.ref_label.max(initial=0), found.match_ref.max(initial=0))) + 1
     size_comp = int(max(found.comp_label.max(initial=0), found.match_comp.max(initial=0))) + 1
-    pair_codes, count = np.unique(found.match_ref * size_comp + found.match_comp,
-                                  return_counts=True)
+    pair_codes, count = np.unique(
+        found.match_ref * size_comp + found.match_comp, return_counts=True
+    )
     matched_ref = np.zeros(len(found.ref_label), bool)
     matched_ref[found.ref_vertex()] = True
     missed = np.bincount(found.ref_label[~matched_ref], minlength=size_ref).astype(np.float64)
@@ -105,7 +106,13 @@ def chota(matrix: TrackMatrix, ref_tracks: np.ndarray, comp_tracks: np.ndarray) 
     comp_cliques = _ancestry(comp_tracks, size_comp)
     inner = coo_array((matrix.count, (matrix.ref, matrix.comp)), shape=(size_ref, size_comp))
     shared = (ref_cliques @ inner.tocsr() @ comp_cliques.T).tocsr()
-    tpa = np.asarray(shared[matrix.ref, matrix.comp]).ravel()
+    shared.sum_duplicates()
+    shared = shared.tocoo()
+    codes = shared.row.astype(np.int64) * size_comp + shared.col
+    order = np.argsort(codes)
+    # Every entry of the track matrix lies in its own cliques, so it is among `codes`.
+    at = order[np.searchsorted(codes, matrix.ref * size_comp + matrix.comp, sorter=order)]
+    tpa = shared.data[at]
     row_sum = np.zeros(size_ref)
     row_sum[: len(matrix.row_sum)] = matrix.row_sum
     col_sum = np.zeros(size_comp)
@@ -168,7 +175,10 @@ def mtml(matrix: TrackMatrix) -> dict:
     total, largest = matrix.row_sum[1:], largest[1:]
     present = total > 0
     ratio = largest[present] / total[present]
-    return {"MT": np.sum(ratio >= 0.8) / np.sum(present), "ML": np.sum(ratio < 0.2) / np.sum(present)}
+    return {
+        "MT": np.sum(ratio >= 0.8) / np.sum(present),
+        "ML": np.sum(ratio < 0.2) / np.sum(present),
+    }
 
 
 def faf(found: Detections) -> dict:

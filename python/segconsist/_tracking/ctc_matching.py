@@ -143,8 +143,13 @@ def seg_score(result_masks: list, entries: list[SegEntry], *, volumes: bool, thr
         total_iou += float(np.sum(found.match_iou))
         n_cells += len(found.ref_label)
     for entry in sliced:
-        found = _from_tables(overlap_frames([_result_slices(result_masks, entry, threads)],
-                                            [_reference_slices(entry, threads)], threads=threads))
+        found = _from_tables(
+            overlap_frames(
+                [_result_slices(result_masks, entry, threads)],
+                [_reference_slices(entry, threads)],
+                threads=threads,
+            )
+        )
         total_iou += entry.weight * float(np.sum(found.match_iou))
         n_cells += entry.weight * len(found.ref_label)
     return total_iou / max(n_cells, 1)

@@ -33,8 +33,6 @@ from __future__ import annotations
 import os
 import warnings
 
-import numpy as np
-
 from .._tracking import ctc_biology, ctc_identity
 from .._tracking.aogm import graph_edits
 from .._tracking.ctc_files import read_sequence, seg_entries
@@ -159,7 +157,9 @@ def _scores(sequence, found, segmentation, metrics) -> dict:  # noqa: C901 - one
     metrics, largest_bc = _bc_tolerances(metrics)
     ref_tracks, comp_tracks = sequence.reference_tracks, sequence.result_tracks
     merged = merged_tracks = matrix = None
-    if found is not None and any(m in metrics for m in ("CHOTA", "MOTA", "HOTA", "IDF1", "MTML", "FAF")):
+    if found is not None and any(
+        m in metrics for m in ("CHOTA", "MOTA", "HOTA", "IDF1", "MTML", "FAF")
+    ):
         merged, merged_tracks = _merged(found, ref_tracks, comp_tracks)
         matrix = ctc_identity.track_matrix(merged)
     edits = None
@@ -195,8 +195,9 @@ def _scores(sequence, found, segmentation, metrics) -> dict:  # noqa: C901 - one
         results["CCA"] = ctc_biology.cca(ref_tracks, comp_tracks)
     if all(m in metrics for m in ("CT", "BC", "CCA", "TF")):
         for i in range(largest_bc + 1):
-            results[f"BIO({i})"] = _bio(results["CT"], results["TF"], results[f"BC({i})"],
-                                        results["CCA"])
+            results[f"BIO({i})"] = _bio(
+                results["CT"], results["TF"], results[f"BC({i})"], results["CCA"]
+            )
     if "BIO" in results and "LNK" in results and "BIO(0)" in results:
         for i in range(largest_bc + 1):
             results[f"OP_CLB({i})"] = 0.5 * results["LNK"] + 0.5 * results[f"BIO({i})"]
@@ -245,8 +246,9 @@ def evaluate_all(res_root, gt_root, metrics=None, threads=0) -> list:
     >>> rows = evaluate_all("results", "ground_truth", metrics=["DET", "TRA"])  # doctest: +SKIP
     """
     res_root, gt_root = os.fspath(res_root), os.fspath(gt_root)
-    challenges = [name for name in sorted(os.listdir(res_root))
-                  if os.path.isdir(os.path.join(res_root, name))]
+    challenges = [
+        name for name in sorted(os.listdir(res_root)) if os.path.isdir(os.path.join(res_root, name))
+    ]
     if not challenges:
         raise ValueError(f"{res_root}: no challenge folders")
     rows, seen = [], set()
@@ -295,8 +297,10 @@ def store_results(path, results, delimiter: str = ";") -> str:
         lines = [delimiter.join(results), delimiter.join(str(v) for v in results.values())]
     else:
         lines = ["dataset" + delimiter + delimiter.join(results[0][1])]
-        lines += [name + delimiter + delimiter.join(str(v) for v in scores.values())
-                  for name, scores in results]
+        lines += [
+            name + delimiter + delimiter.join(str(v) for v in scores.values())
+            for name, scores in results
+        ]
     with open(path, "w", encoding="utf-8") as handle:
         handle.write("\n".join(lines) + "\n")
     return path
