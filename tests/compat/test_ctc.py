@@ -258,13 +258,15 @@ def test_random_3d_sequences_equal_the_reference(tmp_path, seed):
 
 @pytest.mark.slow
 def test_evaluate_all_equals_the_reference(tmp_path):
+    from ctc_metrics.scripts import evaluate as reference_script
+
     for challenge, seed in (("A", 41), ("B", 42)):
         res, gt = ctc_sequences.write_sequence(tmp_path / "gt" / challenge, seed=seed)
         (tmp_path / "res" / challenge).mkdir(parents=True)
         shutil.move(res, tmp_path / "res" / challenge / "01_RES")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        want = ctc_metrics.evaluate_all(
+        want = reference_script.evaluate_all(
             str(tmp_path / "res"), str(tmp_path / "gt"), metrics=["DET", "TRA", "HOTA"], threads=1
         )
         got = ctc.evaluate_all(

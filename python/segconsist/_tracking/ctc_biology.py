@@ -14,7 +14,7 @@ import numpy as np
 
 from .ctc_matching import Detections
 
-__all__ = ["bc", "cca", "ct", "division_counts", "tf", "validity_problems"]
+__all__ = ["bc", "cca", "ct", "division_counts", "frame_matches", "tf", "validity_problems"]
 
 
 def _row_of(tracks: np.ndarray, labels) -> np.ndarray:
@@ -98,6 +98,11 @@ def _divisions(tracks: np.ndarray) -> np.ndarray:
     return parents[(parents > 0) & (counts > 1)]
 
 
+def frame_matches(found: Detections) -> _MatchesByFrame:
+    """The per-frame match lookups BC needs (build once for several tolerances)."""
+    return _MatchesByFrame(found)
+
+
 class _MatchesByFrame:
     """Frame t's matches as lookups: reference label -> result label, result label -> count."""
 
@@ -140,7 +145,9 @@ def _same_division(matches, ref, comp, i: int) -> bool:
     return len(found) == len(ref_children)
 
 
-def division_counts(found: Detections, ref_tracks, comp_tracks, i: int) -> tuple[int, int, int]:
+def division_counts(
+    found: Detections, ref_tracks, comp_tracks, i: int, *, matches=None
+) -> tuple[int, int, int]:
     """True positive, false positive and false negative divisions with a tolerance of i frames.
 
     A result division matches a reference division if the parents end at most i frames
@@ -152,7 +159,7 @@ def division_counts(found: Detections, ref_tracks, comp_tracks, i: int) -> tuple
         return 0, len(comp_div), 0
     if len(comp_div) == 0:
         return 0, 0, len(ref_div)
-    matches = _MatchesByFrame(found)
+    matches = matches or frame_matches(found)
     ref_events = [
         (label, int(ref_tracks[ref_tracks[:, 0] == label][0, 2]), _children(ref_tracks, label))
         for label in ref_div.tolist()

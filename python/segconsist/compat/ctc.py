@@ -215,8 +215,9 @@ def _scores(sequence, found, segmentation, metrics) -> dict:  # noqa: C901 - one
 
 
 def _division_scores(results, found, ref_tracks, comp_tracks, largest: int) -> None:
+    matches = ctc_biology.frame_matches(found)
     for i in range(largest + 1):
-        tp, fp, fn = ctc_biology.division_counts(found, ref_tracks, comp_tracks, i)
+        tp, fp, fn = ctc_biology.division_counts(found, ref_tracks, comp_tracks, i, matches=matches)
         results.setdefault("gt_divisions", tp + fn)
         results[f"tp_div({i})"] = tp
         results[f"fp_div({i})"] = fp
