@@ -12,7 +12,8 @@ Timed, from the files to the dictionary, in one run:
 * py-ctcmetrics' ``ctc_metrics.evaluate_sequence(res, gt, threads=1)``, run once;
 * for DET, TRA and LNK only: traccuracy's CTC matcher and metrics (``load_ctc_data`` +
   ``run_metrics(CTCMatcher, CTCMetrics)``) against segconsist's
-  ``evaluate_sequence(metrics=["DET", "TRA", "LNK"])``; skipped if traccuracy fails.
+  ``evaluate_sequence(metrics=["DET", "TRA", "LNK"])``, on the first ``--traccuracy-frames``
+  frames (25; traccuracy needs minutes for the whole sequence); skipped if traccuracy fails.
 
 Prints the ratios, whether the numbers agree, the machine's load and each run's CPU time
 beside its wall time (on a shared machine the CPU time is what a run cost).
@@ -48,7 +49,8 @@ def load() -> str:
 def timed(fn):
     """(wall seconds, CPU seconds of this process, result)."""
     c0, t0 = time.process_time(), time.perf_counter()
-    with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
+    quiet = contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO())
+    with warnings.catch_warnings(), quiet[0], quiet[1]:
         warnings.simplefilter("ignore")
         out = fn()
     return time.perf_counter() - t0, time.process_time() - c0, out
@@ -84,6 +86,28 @@ def traccuracy_ctc(res: str, gt: str):
     return out[0]["results"]
 
 
+def first_frames(res: str, gt: str, frames: int, into: str) -> tuple[str, str]:
+    """A copy of the sequence cut after ``frames`` frames (lineages cut to match)."""
+    import shutil
+
+    import numpy as np
+
+    out_res, out_gt = os.path.join(into, "01_RES"), os.path.join(into, "01_GT")
+    for source, target, track_file in (
+        (res, out_res, "res_track.txt"),
+        (os.path.join(gt, "TRA"), os.path.join(out_gt, "TRA"), "man_track.txt"),
+    ):
+        os.makedirs(target)
+        masks = sorted(name for name in os.listdir(source) if name.endswith(".tif"))
+        for name in masks[:frames]:
+            shutil.copy(os.path.join(source, name), target)
+        tracks = np.loadtxt(os.path.join(source, track_file), dtype=np.int64, ndmin=2)
+        tracks = tracks[tracks[:, 1] < frames]
+        tracks[:, 2] = np.minimum(tracks[:, 2], frames - 1)
+        np.savetxt(os.path.join(target, track_file), tracks, fmt="%d")
+    return out_res, out_gt
+
+
 def report(name: str, ours, theirs) -> None:
     (w1, c1, _), (w2, c2, _) = ours, theirs
     print(
@@ -98,6 +122,7 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=3, help="segconsist runs (median)")
     parser.add_argument("--keep", help="write (or reuse) the sequence here")
     parser.add_argument("--no-traccuracy", action="store_true")
+    parser.add_argument("--traccuracy-frames", type=int, default=25)
     args = parser.parse_args(argv)
     size = (
         dict(frames=20, shape=(256, 256), cells=40)
@@ -111,13 +136,17 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             ctc_sequences.write_sequence(root, seed=2026, seg_every=3, **size)
             print(f"generated {size} in {time.perf_counter() - t0:.1f} s")
+        import ctc_metrics
+
         print(load())
+        # One untimed run first: the imports of scipy and tifffile and the file cache are
+        # then paid before either side is timed.
+        timed(lambda: ctc.evaluate_sequence(res, gt, threads=1))
         runs = [
             timed(lambda: ctc.evaluate_sequence(res, gt, threads=1))
             for _ in range(max(args.repeat, 1))
         ]
         ours = sorted(runs, key=lambda run: run[0])[len(runs) // 2]
-        import ctc_metrics
 
         theirs = timed(lambda: ctc_metrics.evaluate_sequence(res, gt, threads=1))
         print(f"every measure, threads=1 ({size['frames']} frames of {size['shape']}):")
@@ -128,18 +157,21 @@ def main(argv=None) -> int:
             f"median {statistics.median(run[0] for run in runs):.2f}"
         )
         if not args.no_traccuracy:
+            part_res, part_gt = first_frames(
+                res, gt, args.traccuracy_frames, os.path.join(scratch, "part")
+            )
             try:
-                peer = timed(lambda: traccuracy_ctc(res, gt))
+                peer = timed(lambda: traccuracy_ctc(part_res, part_gt))
             except Exception as error:  # an optional peer; its failure is reported, not fatal
                 print(f"traccuracy skipped: {type(error).__name__}: {error}")
             else:
-                mine = timed(
-                    lambda: ctc.evaluate_sequence(res, gt, ["DET", "TRA", "LNK"], threads=1)
-                )
-                print("DET, TRA and LNK only:")
+                three = ["DET", "TRA", "LNK"]
+                mine = timed(lambda: ctc.evaluate_sequence(part_res, part_gt, three, threads=1))
+                n_part = min(args.traccuracy_frames, size["frames"])
+                print(f"DET, TRA and LNK only, first {n_part} frames:")
                 report("traccuracy", mine, peer)
-                same = {k: peer[2][k] for k in ("DET", "TRA", "LNK") if k in peer[2]}
-                print(f"  values: {agree(mine[2], same)}")
+                same = {k: peer[2][k] for k in three if k in peer[2]}
+                print(f"  values, segconsist vs traccuracy: {agree(mine[2], same)}")
         print(load())
     return 0
 
