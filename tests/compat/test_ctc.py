@@ -114,6 +114,32 @@ def test_mismatched_mask_counts_name_the_folder(small, tmp_path):
         ctc.evaluate_sequence(copy, gt)
 
 
+def test_threads_do_not_change_the_numbers(small):
+    res, gt, want = small
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert_same(ctc.evaluate_sequence(res, gt, threads=2), want)
+
+
+def test_missing_reference_lineage_names_the_file(small, tmp_path):
+    res, gt, _ = small
+    copy = tmp_path / "gt"
+    shutil.copytree(gt, copy)
+    os.remove(copy / "TRA" / "man_track.txt")
+    with pytest.raises(FileNotFoundError, match="man_track.txt"):
+        ctc.evaluate_sequence(res, copy, ["DET"])
+
+
+def test_a_mask_pair_of_different_shapes_is_an_error(small, tmp_path):
+    res, gt, _ = small
+    copy = tmp_path / "res"
+    shutil.copytree(res, copy)
+    first = sorted(copy.glob("mask*.tif"))[0]
+    tifffile.imwrite(first, np.zeros((5, 5), np.uint16))
+    with pytest.raises(ValueError, match="shape"):
+        ctc.evaluate_sequence(copy, gt, ["DET"])
+
+
 def test_malformed_lineage_names_the_line(tmp_path):
     from segconsist._tracking.ctc_files import read_tracks
 

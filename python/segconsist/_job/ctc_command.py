@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-EXIT_OK, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 130
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 #: (flag, measure) in the order ``ctc_evaluate`` lists the measures it was asked for.
 _FLAGS = [
@@ -36,16 +36,6 @@ example:
   segconsist ctc --res Fluo-N2DH-GOWT1/01_RES --gt Fluo-N2DH-GOWT1/01_GT --csv-file scores.csv"""
 
 
-def _threads(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value} must be 0 (every core) or more")
-    return value
-
-
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``ctc`` subcommand to an ``add_subparsers()`` object; returns its parser."""
     parser = subparsers.add_parser(
@@ -68,7 +58,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--csv-file", default=None, help="also write the results here (;-separated)"
     )
     parser.add_argument(
-        "-n", "--num-threads", type=_threads, default=0, help="threads (default 0: every core)"
+        "-n", "--num-threads", type=int, default=0, help="threads (default 0: every core)"
     )
     for flag, measure in _FLAGS:
         if flag == "bc":
@@ -93,6 +83,12 @@ def run(args) -> int:
     """Evaluate as parsed by :func:`add_parser`; print, write the CSV file, return the status."""
     from ..compat import ctc
 
+    if args.num_threads < 0:
+        print(
+            f"segconsist ctc: -n {args.num_threads}: must be 0 (every core) or more",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
     try:
         if args.recursive:
             results = ctc.evaluate_all(args.res, args.gt, _metrics(args), args.num_threads)

@@ -94,6 +94,13 @@ def evaluate_sequence(res, gt, metrics=None, threads=0) -> dict:
     threads = _threads(threads)
     sequence = read_sequence(res, gt)
     trajectory = metrics not in (["SEG"], ["CCA"])
+    if trajectory or "CCA" in metrics:
+        lineages = [(sequence.reference_tracks, sequence.reference_tracks_path)]
+        if not trajectory:  # a missing result lineage is otherwise an invalid result
+            lineages.append((sequence.result_tracks, sequence.result_tracks_path))
+        for tracks, path in lineages:
+            if tracks is None:
+                raise FileNotFoundError(f"{path}: no such lineage file")
     found, problems = None, []
     if trajectory:
         found = detections(
@@ -136,18 +143,27 @@ def _bc_tolerances(metrics: list) -> tuple[list, int]:
     return metrics, largest
 
 
-def _merged(found: Detections, ref_tracks, comp_tracks):
+def _merged(found: Detections, sequence):
     """The detections with gap links joined on both sides, and the joined lineages."""
-    ref_labels, ref_new, ref_merged = merge_gap_links(ref_tracks)
-    comp_labels, comp_new, comp_merged = merge_gap_links(comp_tracks)
+    ref_labels, ref_new, ref_merged = merge_gap_links(sequence.reference_tracks)
+    comp_labels, comp_new, comp_merged = merge_gap_links(sequence.result_tracks)
 
-    def through(labels, new):
-        return lambda values: new[positions(labels, values, what="track")]
+    def through(labels, new, lineage):
+        def relabel(values):
+            try:
+                return new[positions(labels, values, what="track")]
+            except KeyError as error:
+                raise ValueError(
+                    f"{lineage}: a label of the masks is not a track ({error})"
+                ) from None
 
-    return found.relabel(through(ref_labels, ref_new), through(comp_labels, comp_new)), (
-        ref_merged,
-        comp_merged,
+        return relabel
+
+    joined = found.relabel(
+        through(ref_labels, ref_new, sequence.reference_tracks_path),
+        through(comp_labels, comp_new, sequence.result_tracks_path),
     )
+    return joined, (ref_merged, comp_merged)
 
 
 def _scores(sequence, found, segmentation, metrics) -> dict:  # noqa: C901 - one key per branch
@@ -160,7 +176,7 @@ def _scores(sequence, found, segmentation, metrics) -> dict:  # noqa: C901 - one
     if found is not None and any(
         m in metrics for m in ("CHOTA", "MOTA", "HOTA", "IDF1", "MTML", "FAF")
     ):
-        merged, merged_tracks = _merged(found, ref_tracks, comp_tracks)
+        merged, merged_tracks = _merged(found, sequence)
         matrix = ctc_identity.track_matrix(merged)
     edits = None
     if "DET" in metrics or "TRA" in metrics:
