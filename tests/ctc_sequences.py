@@ -173,6 +173,10 @@ def _result_objects(truth: Truth, rng, errors: Errors, ndim: int):
     ids = dict(enumerate(ids.tolist()))  # true label -> result label, changed by switches
     next_label = 3 * n_labels + 1
     late = {d: m for m, ds, _ in truth.divisions if rng.random() < errors.late_division for d in ds}
+    first_frame: dict = {}
+    for t, cells in enumerate(truth.frames):
+        for label, _, _ in cells:
+            first_frame.setdefault(label, t)
     frames, fp_tracks = [], []
     for t, cells in enumerate(truth.frames):
         if len(cells) > 1 and rng.random() < errors.switch:
@@ -186,11 +190,7 @@ def _result_objects(truth: Truth, rng, errors: Errors, ndim: int):
             centre = centre + rng.normal(0, errors.jitter, ndim)
             radius = radius * (1 + rng.normal(0, errors.radius_noise))
             mother = late.get(label)
-            if (
-                mother is not None
-                and truth.parents[label] == mother
-                and _first_frame(truth, label) == t
-            ):
+            if mother is not None and first_frame[label] == t:
                 # Found a frame late: the mother's label covers the first daughter; the other
                 # daughter is not segmented yet.
                 sisters = [d for m, ds, _ in truth.divisions if m == mother for d in ds]
@@ -223,13 +223,6 @@ def _result_objects(truth: Truth, rng, errors: Errors, ndim: int):
         frames.append(objects)
     parents = {ids[d]: ids[m] for m, ds, _ in truth.divisions for d in ds}
     return frames, parents
-
-
-def _first_frame(truth: Truth, label: int) -> int:
-    for t, cells in enumerate(truth.frames):
-        if any(c[0] == label for c in cells):
-            return t
-    return -1
 
 
 def _write(folder, name, image):
