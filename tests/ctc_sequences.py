@@ -169,9 +169,9 @@ def _lineage(painted: list, parents: dict, rng, gap_link: float):
 def _result_objects(truth: Truth, rng, errors: Errors, ndim: int):
     """The result's objects per frame: (label, centre, radius, half) with result labels."""
     n_labels = max(truth.parents) + 1
-    ids = rng.permutation(np.arange(1, 3 * n_labels))[:n_labels]
+    ids = rng.permutation(np.arange(1, n_labels + 1))
     ids = dict(enumerate(ids.tolist()))  # true label -> result label, changed by switches
-    next_label = 3 * n_labels + 1
+    next_label = n_labels + 1
     late = {d: m for m, ds, _ in truth.divisions if rng.random() < errors.late_division for d in ds}
     first_frame: dict = {}
     for t, cells in enumerate(truth.frames):
