@@ -301,3 +301,29 @@ def test_evaluate_all_equals_the_reference(tmp_path):
     assert [name for name, _ in got] == [name for name, _ in want] == ["A_01", "B_01"]
     for (_, a), (_, b) in zip(got, want):
         assert_same(a, b)
+
+
+HEAVY = ctc_sequences.Errors(
+    miss=0.1, false_positive=1.0, split=0.05, merge=0.2, switch=0.3, late_division=0.6,
+    wrong_parent=0.4, jitter=2.0, radius_noise=0.25,
+)  # fmt: skip
+CLEAN = ctc_sequences.Errors(
+    miss=0, false_positive=0, split=0, merge=0, switch=0, late_division=0, wrong_parent=0,
+    jitter=0.3, radius_noise=0.02,
+)  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("seed", "options"),
+    [
+        (101, dict(errors=HEAVY)),
+        (102, dict(errors=HEAVY, cells=25)),
+        (103, dict(errors=CLEAN)),
+        (104, dict(errors=HEAVY, shape=(10, 48, 48), cells=6, seg_slices=True)),
+        (105, dict(dtype=np.uint32, label_offset=100_000)),
+    ],
+)
+def test_error_rates_and_label_ranges_equal_the_reference(tmp_path, seed, options):
+    res, gt = ctc_sequences.write_sequence(tmp_path, seed=seed, frames=20, **options)
+    assert_same(ours(res, gt), reference(res, gt))
