@@ -15,6 +15,8 @@ One submodule per origin, each with the original's signature and numbers, comput
                        ``evaluate_unsupervised``, ``evaluate_sequence``
                        (davis2017-evaluation, J and F, both protocols)
 ``compat.coco``        ``iou`` (``pycocotools.mask.iou`` on label images)
+``compat.ctc``         ``evaluate_sequence``, ``evaluate_all`` (py-ctcmetrics: the Cell
+                       Tracking Challenge's SEG, DET, TRA, ... of CTC folders)
 =====================  ===============================================================
 
 Switching is an import change::
@@ -28,7 +30,7 @@ the original package.
 
 import importlib
 
-__all__ = ["skimage", "sklearn", "stardist", "cellpose", "davis", "coco"]
+__all__ = ["skimage", "sklearn", "stardist", "cellpose", "davis", "coco", "ctc"]
 
 
 def __getattr__(name):
