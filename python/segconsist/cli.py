@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 
 from ._core import __version__
+from ._job import ctc_command, mots_command
 from ._job import davis_command as _davis_command
-from ._job import mots_command
 from ._job.settings import CHUNK_FRAMES, DECODERS, DRAW_ORDERS, FORMATS, Settings
 from ._report.page import plural
 from ._shared.errors import ComparisonError, FrameReadError
@@ -221,6 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_demo_parser(commands)
     _davis_command.add_parser(commands)
     mots_command.add_parser(commands)
+    ctc_command.add_parser(commands)
     return parser
 
 
@@ -799,6 +800,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _davis_command.run(args)
     if args.command == "mots":  # handles its own errors and interruption
         return mots_command.run(args)
+    if args.command == "ctc":  # likewise
+        return ctc_command.run(args)
     previous_handler = None
     if threading.current_thread() is threading.main_thread():
         previous_handler = signal.signal(signal.SIGTERM, _on_sigterm)

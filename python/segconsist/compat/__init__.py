@@ -17,6 +17,8 @@ One submodule per origin, each with the original's signature and numbers, comput
 ``compat.coco``        ``iou`` (``pycocotools.mask.iou`` on label images)
 ``compat.trackeval``   ``evaluate_mots``, ``evaluate_mots_benchmark`` (TrackEval's
                        HOTA, CLEAR, Identity and Count on KITTI-MOTS / MOTSChallenge)
+``compat.ctc``         ``evaluate_sequence``, ``evaluate_all`` (py-ctcmetrics: the Cell
+                       Tracking Challenge's SEG, DET, TRA, ... of CTC folders)
 =====================  ===============================================================
 
 Switching is an import change::
@@ -30,7 +32,7 @@ the original package.
 
 import importlib
 
-__all__ = ["skimage", "sklearn", "stardist", "cellpose", "davis", "coco", "trackeval"]
+__all__ = ["skimage", "sklearn", "stardist", "cellpose", "davis", "coco", "trackeval", "ctc"]
 
 
 def __getattr__(name):
