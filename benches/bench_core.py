@@ -5,7 +5,17 @@ Four deterministic inputs, the ones of the kernel issues' targets:
 1. traffic-like frames: 200 x 576x768 uint16 stacks (benches/synthetic.py);
 2. many labels: 20 x 1024x1024 uint32 frames, ~3,000 cell-like instances in each image;
 3. huge ids: one 128x512x512 uint64 volume, ~50,000 supervoxels with random 40-bit ids in A and B;
-4. random noise: one 2048x2048 uint32 pair of uniform random labels, every pixel a new pair.
+4. random noise: one 2048x2048 uint32 pair of uniform random labels at three cardinalities,
+   256 (``noise256``: 65,536 possible pairs), 65,536 (``noise65536``) and 2^32 - 1 labels a
+   side (``noise``: every pixel a new pair);
+5. ``memory`` (not timed against the peers): noise with ~10^6 ids a side, every pixel a new pair,
+   whose extra memory is compared with the size of the result (2000² by default, the issue's
+   8000² with 64 M pairs behind ``--full-memory``).
+
+Every case prints the strategy segconsist's "auto" chose for it (``--strategies`` also times each
+strategy forced). Peers: the read-both limit, numba, np.bincount, scikit-image, np.unique of the
+packed key, polars, bioimage-cpp (``bioimage_cpp.utils.segmentation_overlap``, the C++ count;
+only its construction is timed, and a peer that is not installed is skipped).
 
 Each method is warmed up once (numba compiles then), then timed ``--repeats`` times; the table shows
 the median as Mpx/s (pixels of one image per second) and as ratios to the read limit and to
@@ -17,6 +27,10 @@ tracemalloc does not see Rust's allocations.
     python benches/bench_core.py                   # the full run, a few minutes
     python benches/bench_core.py --quick           # smaller inputs, a smoke test
     python benches/bench_core.py --only many,huge --repeats 3
+    python benches/bench_core.py --only memory --full-memory   # the 8000² pair, ~8 GB of RAM
+    # instruction counts of the kernel alone on one case, repeatable whatever the load:
+    valgrind --tool=callgrind --collect-atstart=no --toggle-collect='*contingency_frames_with*' \
+        python benches/bench_core.py --callgrind noise256
 """
 
 from __future__ import annotations
@@ -50,8 +64,17 @@ TARGETS = {  # from the issue: single thread unless said otherwise
     "traffic": 2100.0,
     "many": 700.0,
     "huge": 300.0,
+    "noise256": 0.0,
+    "noise65536": 0.0,
     "noise": 50.0,
+    "memory": 0.0,
 }
+#: Labels per side of each noise case, and how many times np.unique's rate segconsist must reach.
+NOISE_LABELS = {"noise256": 256, "noise65536": 65_536, "noise": 2**32 - 1}
+TARGET_OVER_UNIQUE = {"noise256": 10.0, "noise65536": 3.0, "noise": 3.0}
+#: The memory case: extra memory at most this many times the result's own size.
+TARGET_MEMORY_OVER_RESULT = 1.5
+STRATEGIES = ("runs", "dense", "sort")
 TARGET_READ_FRACTION = 0.75
 TARGET_TWO_THREADS = 1.7
 TARGET_HUGE_MIB = 100.0
@@ -313,12 +336,12 @@ def run_read_limit(a, b, per_frame):
     return [np.bitwise_or.reduce(x.reshape(-1).view(np.uint64)) for x in (a, b)]
 
 
-def run_segconsist(a, b, per_frame, threads):
+def run_segconsist(a, b, per_frame, threads, strategy="auto"):
     import segconsist
 
     if per_frame:
-        return segconsist.overlap_frames(a, b, threads=threads)
-    return segconsist.overlap(a, b, threads=threads)
+        return segconsist.overlap_frames(a, b, threads=threads, strategy=strategy)
+    return segconsist.overlap(a, b, threads=threads, strategy=strategy)
 
 
 def run_segconsist_per_frame(a, b, per_frame, threads):
@@ -326,6 +349,12 @@ def run_segconsist_per_frame(a, b, per_frame, threads):
     import segconsist
 
     return [segconsist.overlap(x, y, threads=threads) for x, y in zip(a, b)]
+
+
+def strategies_of(result):
+    """{strategy: frames} of a segconsist result (an Overlap or FrameOverlaps)."""
+    names = getattr(result, "strategies", None) or (result.strategy,)
+    return {name: names.count(name) for name in sorted(set(names), key=str)}
 
 
 def table_numba_dense(a, b):
@@ -355,6 +384,12 @@ def table_unique_relabelled(a, b):
     labels_b, index_b = np.unique(b.reshape(-1), return_inverse=True)
     key, counts = table_unique_packed(index_a, index_b)
     return labels_a, labels_b, key, counts
+
+
+def table_bioimage_cpp(a, b):
+    from bioimage_cpp.utils import segmentation_overlap
+
+    return segmentation_overlap(a, b)
 
 
 def table_polars(a, b):
@@ -388,6 +423,9 @@ def canonical(name, table, dtype_a, dtype_b):
         pa, pb = labels_a[key >> np.uint64(32)], labels_b[key & np.uint64(0xFFFFFFFF)]
     elif name.startswith("polars"):
         pa, pb, counts = table
+    elif name.startswith("bioimage-cpp"):
+        rows = table.overlap_table()
+        pa, pb, counts = rows["label_a"], rows["label_b"], rows["count"]
     else:
         pa, pb, counts = table.pairs_a, table.pairs_b, table.intersections
     pa, pb = np.asarray(pa).astype(dtype_a), np.asarray(pb).astype(dtype_b)
@@ -402,6 +440,7 @@ PER_IMAGE = {
     "np.unique packed 64-bit key": table_unique_packed,
     "np.unique packed key, ids relabelled first": table_unique_relabelled,
     "polars group_by": table_polars,
+    "bioimage-cpp segmentation_overlap": table_bioimage_cpp,
 }
 
 
@@ -412,6 +451,9 @@ def method_runner(name, threads):
         return run_read_limit_numba
     if name == "segconsist":
         return lambda a, b, per_frame: run_segconsist(a, b, per_frame, threads)
+    if name.startswith("segconsist strategy="):
+        forced = name.split("=", 1)[1]
+        return lambda a, b, per_frame: run_segconsist(a, b, per_frame, threads, forced)
     if name == "segconsist per frame":
         return lambda a, b, per_frame: run_segconsist_per_frame(a, b, per_frame, threads)
     return per_image(PER_IMAGE[name])
@@ -478,11 +520,24 @@ def worker(args):
         np.savez(
             Path(args.worker_dir) / "check.npz", *canonical(args.worker, first, a.dtype, b.dtype)
         )
+    result["result_bytes"] = result_bytes(tables[0])
     tables.clear()
     if args.repeats:
         result["times"] = time_method(run, a, b, per_frame, args.repeats)
     result["threads"] = threads
     print(json.dumps(result))
+
+
+def result_bytes(result):
+    """Bytes of the numpy arrays a result holds (its attributes, items or tuple members)."""
+    if isinstance(result, np.ndarray):
+        return result.nbytes
+    if isinstance(result, (list, tuple)):
+        return sum(result_bytes(x) for x in result)
+    names = getattr(type(result), "__slots__", None) or vars(result)
+    return sum(
+        getattr(result, n).nbytes for n in names if isinstance(getattr(result, n, None), np.ndarray)
+    )
 
 
 def in_subprocess(method, directory, repeats, threads=1, env=None, check=False):
@@ -570,8 +625,14 @@ def time_interleaved(entries, a, b, per_frame, repeats):
                 entry["times"].append(timed(lambda run=entry["run"]: run(a, b, per_frame)))
 
 
-def run_case(name, title, a, b, per_frame, repeats, out):
-    """Time every method that can run on one case, print its table, add its rates to `out`."""
+#: Peers whose table is checked only up to this many pairs (bioimage-cpp hands its table over
+#: one Python object per pair).
+CHECK_PAIRS_UP_TO = 200_000
+
+
+def run_case(name, title, a, b, per_frame, repeats, out, strategies=False):
+    """Time every method that can run on one case, print its table, add its rates to `out`.
+    With `strategies`, segconsist is also timed with each strategy forced."""
     print(f"\n## {title}", flush=True)
     entries, notes = [], []
     with tempfile.TemporaryDirectory(prefix="bench_core_") as tmp:
@@ -597,6 +658,16 @@ def run_case(name, title, a, b, per_frame, repeats, out):
         import segconsist
 
         reference = canonical("segconsist", segconsist.overlap(first_a, first_b), a.dtype, b.dtype)
+        chosen = strategies_of(run_segconsist(a, b, per_frame, 1))
+        notes.append(
+            "strategy auto chose: "
+            + ", ".join(f"{k} ({v} frame{'s' * (v > 1)})" for k, v in chosen.items())
+        )
+        for forced in STRATEGIES if strategies else ():
+            label = f"segconsist strategy={forced}"
+            entries.append(
+                {"label": label, "threads": 1, "run": method_runner(label, 1), "extra": None}
+            )
         for threads in (1, 2):
             try:
                 extra = in_subprocess("segconsist", tmp, repeats=0, threads=threads)["extra_bytes"]
@@ -643,6 +714,15 @@ def run_case(name, title, a, b, per_frame, repeats, out):
                             "times": result["times"],
                             "extra": result["extra_bytes"],
                         }
+                    )
+                elif label.startswith("bioimage") and len(reference[2]) > CHECK_PAIRS_UP_TO:
+                    table_of(first_a[:1], first_b[:1])  # fails here if it is not installed
+                    table = reference
+                    notes.append(
+                        f"{label}: table not checked (more than {CHECK_PAIRS_UP_TO:,} pairs)"
+                    )
+                    entries.append(
+                        {"label": label, "threads": 1, "run": per_image(table_of), "extra": None}
                     )
                 else:
                     table = canonical(label, table_of(first_a, first_b), a.dtype, b.dtype)
@@ -721,6 +801,9 @@ def summary(results):
     for name, rates, rows, notes in results:
         if any(note.startswith("BUSY MACHINE") for note in notes):
             busy_cases.append(name)
+        if name == "memory":
+            memory_summary(rates)
+            continue
         ours = rates[("segconsist", 1)]
         read = rates.get(("read limit", 1))
         target = TARGETS[name]
@@ -728,10 +811,20 @@ def summary(results):
         met = "yes" if ours >= target else f"no: {ours / target:.0%} of the target"
         cpu = rates[("segconsist", 1, "cpu")]
         by_cpu = "yes" if cpu >= target else f"{cpu / target:.0%}"
-        print(
-            f"| {name}, 1 thread | {ours:,.0f} Mpx/s{share}; {cpu:,.0f} Mpx per CPU-second "
-            f"| ≥ {target:,.0f} Mpx/s | {met} (per CPU-second: {by_cpu}) |"
-        )
+        if target:
+            print(
+                f"| {name}, 1 thread | {ours:,.0f} Mpx/s{share}; {cpu:,.0f} Mpx per CPU-second "
+                f"| ≥ {target:,.0f} Mpx/s | {met} (per CPU-second: {by_cpu}) |"
+            )
+        unique = rates.get(("np.unique packed 64-bit key", 1))
+        if name in TARGET_OVER_UNIQUE and unique:
+            want = TARGET_OVER_UNIQUE[name]
+            over = ours / unique
+            print(
+                f"| {name}, 1 thread / np.unique of the packed key | {over:.1f}× "
+                f"({ours:,.0f} vs {unique:,.0f} Mpx/s) | ≥ {want:.0f}× | "
+                f"{'yes' if over >= want else 'no'} |"
+            )
         if name == "traffic" and read:
             wanted = TARGET_READ_FRACTION * read
             met = "yes" if ours >= wanted else f"no: {ours / wanted:.0%} of it"
@@ -785,13 +878,115 @@ def summary(results):
         )
 
 
+def memory_case(full, out):
+    """Extra memory of segconsist and np.unique on noise with ~10^6 ids a side (every pixel a new
+    pair), each in a fresh subprocess, against the size of segconsist's result."""
+    size, ids = (8000, 10**6) if full else (2000, 62_500)
+    print(f"\n## memory: one {size}² uint32 noise pair, {ids:,} ids a side", flush=True)
+    rng = np.random.default_rng(5)
+    a, b = (rng.integers(0, ids, (size, size), dtype=np.uint32) for _ in range(2))
+    rates, notes = {}, []
+    with tempfile.TemporaryDirectory(prefix="bench_core_") as tmp:
+        np.save(Path(tmp) / "a.npy", a)
+        np.save(Path(tmp) / "b.npy", b)
+        (Path(tmp) / "meta.json").write_text(json.dumps({"per_frame": False}))
+        input_bytes = a.nbytes + b.nbytes
+        del a, b
+        print("| method | seconds | extra memory (MiB) | result (MiB) | extra / result |")
+        print("|---|---:|---:|---:|---:|")
+        for label in ("segconsist", "np.unique packed 64-bit key"):
+            got = in_subprocess(label, tmp, repeats=1)
+            wall = got["times"][0][0]
+            extra, result = got["extra_bytes"], got["result_bytes"]
+            rates[label] = (wall, extra, result)
+            print(
+                f"| {label} | {wall:.2f} | {extra / MIB:,.0f} | {result / MIB:,.0f} "
+                f"| {extra / max(result, 1):.2f} |",
+                flush=True,
+            )
+    notes.append(f"input: {input_bytes / MIB:,.0f} MiB; extra = peak RSS over the loaded inputs")
+    for note in notes:
+        print(f"- {note}")
+    out.append(("memory", rates, [], notes))
+
+
+def memory_summary(rates):
+    wall, extra, result = rates["segconsist"]
+    over = extra / max(result, 1)
+    met = "yes" if over <= TARGET_MEMORY_OVER_RESULT else "no"
+    print(
+        f"| memory, extra over the result's own size | {over:.2f}× ({extra / MIB:,.0f} of "
+        f"{result / MIB:,.0f} MiB) | ≤ {TARGET_MEMORY_OVER_RESULT}× | {met} |"
+    )
+    unique_wall = rates["np.unique packed 64-bit key"][0]
+    print(f"| memory case, time vs np.unique | {unique_wall / wall:.2f}× faster | – | – |")
+
+
+def callgrind(case):
+    """One segconsist call on `case` (CASE or CASE:STRATEGY) and nothing else, for callgrind."""
+    name, _, strategy = case.partition(":")
+    a, b, per_frame = case_inputs(name, quick=False)
+    run_segconsist(a, b, per_frame, 1, strategy or "auto")
+    return 0
+
+
+def case_inputs(name, quick):
+    """(a, b, per_frame) of one timed case."""
+    if name == "traffic":
+        a, b = traffic_frames(n_frames=20 if quick else 200)
+        return a, b, True
+    if name == "many":
+        frames, size, n = (4, 512, 750) if quick else (20, 1024, 3000)
+        a, b = many_labels_frames(n_frames=frames, size=size, n_instances=n)
+        return a, b, True
+    if name == "huge":
+        shape, n = ((32, 256, 256), 3125) if quick else ((128, 512, 512), 50_000)
+        a, b = huge_ids_volume(shape=shape, n_supervoxels=n)
+        return a, b, False
+    size = 512 if quick else 2048
+    rng = np.random.default_rng(0)
+    labels = NOISE_LABELS[name]
+    a, b = (rng.integers(0, labels, (1, size, size), dtype=np.uint32) for _ in range(2))
+    return a, b, True
+
+
+def case_title(name, a, b, took):
+    generated = f"(generated in {took:.1f} s)"
+    if name == "traffic":
+        return f"traffic-like frames: {len(a)} × 576×768 uint16 {generated}"
+    if name == "many":
+        count = np.mean([len(np.unique(x)) - (x.min() == 0) for x in (a[0], b[0])])
+        return (
+            f"many labels: {len(a)} × {a.shape[1]}² uint32, ~{count:,.0f} instances per image "
+            f"{generated}"
+        )
+    if name == "huge":
+        return (
+            f"huge ids: one {'×'.join(map(str, a.shape))} uint64 volume, {len(np.unique(a)):,} "
+            f"supervoxels in A, {len(np.unique(b)):,} in B, ids < 2^40 {generated}"
+        )
+    return (
+        f"random noise: one {a.shape[1]}² uint32 pair, {NOISE_LABELS[name]:,} labels a side "
+        f"{generated}"
+    )
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5, help="timed runs per method (default 5)")
+    parser.add_argument("--repeats", type=int, default=3, help="timed runs per method (default 3)")
     parser.add_argument("--quick", action="store_true", help="smaller inputs, for a smoke test")
     parser.add_argument(
-        "--only", default="traffic,many,huge,noise", help="comma-separated cases to run"
+        "--only",
+        default="traffic,many,huge,noise256,noise65536,noise,memory",
+        help="comma-separated cases to run",
     )
+    parser.add_argument(
+        "--strategies", action="store_true", help="also time each segconsist strategy forced"
+    )
+    parser.add_argument(
+        "--full-memory", action="store_true", help="the memory case at the issue's 8000² size"
+    )
+    parser.add_argument("--callgrind", metavar="CASE[:STRATEGY]", help="one segconsist call only")
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     parser.add_argument("--worker-dir", help=argparse.SUPPRESS)
     parser.add_argument("--worker-threads", type=int, default=1, help=argparse.SUPPRESS)
@@ -799,6 +994,8 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.worker:
         return worker(args)
+    if args.callgrind:
+        return callgrind(args.callgrind)
     cases = [c.strip() for c in args.only.split(",") if c.strip()]
     unknown = set(cases) - set(TARGETS)
     if unknown:
@@ -837,46 +1034,23 @@ def main(argv=None):
     )
 
     results = []
-    if "traffic" in cases:
-        frames = 20 if args.quick else 200
+    for name in cases:
+        if name == "memory":
+            memory_case(args.full_memory, results)
+            continue
         start = time.perf_counter()
-        a, b = traffic_frames(n_frames=frames)
-        title = (
-            f"traffic-like frames: {frames} × 576×768 uint16 "
-            f"(generated in {time.perf_counter() - start:.1f} s)"
-        )
-        run_case("traffic", title, a, b, True, args.repeats, results)
-        del a, b
-    if "many" in cases:
-        frames, size, n = (4, 512, 750) if args.quick else (20, 1024, 3000)
-        start = time.perf_counter()
-        a, b = many_labels_frames(n_frames=frames, size=size, n_instances=n)
+        a, b, per_frame = case_inputs(name, args.quick)
         took = time.perf_counter() - start
-        count = np.mean([len(np.unique(x)) - (x.min() == 0) for x in (a[0], b[0])])
-        title = (
-            f"many labels: {frames} × {size}² uint32, ~{count:,.0f} instances per image "
-            f"(generated in {took:.1f} s)"
+        run_case(
+            name,
+            case_title(name, a, b, took),
+            a,
+            b,
+            per_frame,
+            args.repeats,
+            results,
+            strategies=args.strategies,
         )
-        run_case("many", title, a, b, True, args.repeats, results)
-        del a, b
-    if "huge" in cases:
-        shape, n = ((32, 256, 256), 3125) if args.quick else ((128, 512, 512), 50_000)
-        start = time.perf_counter()
-        a, b = huge_ids_volume(shape=shape, n_supervoxels=n)
-        took = time.perf_counter() - start
-        count = len(np.unique(a))
-        title = (
-            f"huge ids: one {'×'.join(map(str, shape))} uint64 volume, {count:,} supervoxels in A, "
-            f"{len(np.unique(b)):,} in B, ids < 2^40 (generated in {took:.1f} s)"
-        )
-        run_case("huge", title, a, b, False, args.repeats, results)
-        del a, b
-    if "noise" in cases:
-        size = 512 if args.quick else 2048
-        rng = np.random.default_rng(0)
-        a, b = (rng.integers(0, 2**32, (1, size, size), dtype=np.uint32) for _ in range(2))
-        title = f"random noise: one {size}² uint32 pair, every pixel a new pair"
-        run_case("noise", title, a, b, True, args.repeats, results)
         del a, b
     summary(results)
     return 0

@@ -130,51 +130,107 @@ fn radix_sort<I: Copy>(
     }
 }
 
+/// A pair as one sort key that orders like (a, b): one word for labels of up to 32 bits, a
+/// `PairKey` for wider ones.
+trait SortKey: Copy + Ord + Default {
+    /// Radix digits of the key.
+    const DIGITS: usize;
+    fn of<T: Label>(a: T, b: T) -> Self;
+    fn labels<T: Label>(self) -> (T, T);
+    fn digit(&self, d: usize) -> usize;
+}
+
+impl SortKey for u64 {
+    const DIGITS: usize = DIGITS_64;
+    #[inline(always)]
+    fn of<T: Label>(a: T, b: T) -> Self {
+        (a.key() << 32) | b.key()
+    }
+    #[inline(always)]
+    fn labels<T: Label>(self) -> (T, T) {
+        (T::from_key(self >> 32), T::from_key(self & 0xFFFF_FFFF))
+    }
+    #[inline(always)]
+    fn digit(&self, d: usize) -> usize {
+        digit(*self, d)
+    }
+}
+
+impl SortKey for PairKey {
+    const DIGITS: usize = 2 * DIGITS_64;
+    #[inline(always)]
+    fn of<T: Label>(a: T, b: T) -> Self {
+        PairKey::new(a, b)
+    }
+    #[inline(always)]
+    fn labels<T: Label>(self) -> (T, T) {
+        PairKey::labels(self)
+    }
+    #[inline(always)]
+    fn digit(&self, d: usize) -> usize {
+        PairKey::digit(self, d)
+    }
+}
+
 /// Sort raw (a, b, n) triples, sum duplicates (from merged partial tables), drop
 /// ignored labels and derive both marginals. `ignore_a` / `ignore_b` must be sorted.
 #[inline(never)]
 pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -> Contingency<T> {
+    if T::BYTES <= 4 {
+        finish_keyed::<T, u64>(raw, ignore_a, ignore_b)
+    } else {
+        finish_keyed::<T, PairKey>(raw, ignore_a, ignore_b)
+    }
+}
+
+fn finish_keyed<T: Label, K: SortKey>(
+    raw: Vec<(T, T, u64)>,
+    ignore_a: &[T],
+    ignore_b: &[T],
+) -> Contingency<T> {
     let filter = !ignore_a.is_empty() || !ignore_b.is_empty();
-    let mut items: Vec<(PairKey, u64)> = raw
+    // For 32-bit labels and narrower the items are as large as the triples: collected in place.
+    let mut items: Vec<(K, u64)> = raw
         .into_iter()
         .filter(|&(a, b, _)| {
             !filter || (ignore_a.binary_search(&a).is_err() && ignore_b.binary_search(&b).is_err())
         })
-        .map(|(a, b, n)| (PairKey::new(a, b), n))
+        .map(|(a, b, n)| (K::of(a, b), n))
         .collect();
-    if items.len() < RADIX_FROM {
-        items.sort_unstable_by_key(|x| x.0);
-    } else {
-        // Keys of 32-bit and narrower labels are one 64-bit word (`lo`).
-        let digits = if T::BYTES <= 4 {
-            DIGITS_64
+    // The dense strategy hands its table over already sorted: one pass sees it.
+    if !items.windows(2).all(|w| w[0].0 <= w[1].0) {
+        if items.len() < RADIX_FROM {
+            items.sort_unstable_by_key(|x| x.0);
         } else {
-            2 * DIGITS_64
-        };
-        let mut tmp = Vec::new();
-        radix_sort(&mut items, &mut tmp, digits, |x, d| x.0.digit(d));
-    }
-    let mut out = Contingency::default();
-    let mut keys: Vec<PairKey> = Vec::with_capacity(items.len());
-    out.counts.reserve(items.len());
-    for (k, n) in items {
-        if keys.last() == Some(&k) {
-            *out.counts.last_mut().unwrap() += n;
-        } else {
-            keys.push(k);
-            out.counts.push(n);
+            let mut tmp = Vec::new();
+            radix_sort(&mut items, &mut tmp, K::DIGITS, |x, d| x.0.digit(d));
         }
     }
-    let p = keys.len();
-    out.pairs_a.reserve(p);
-    out.pairs_b.reserve(p);
-    out.index_a.reserve(p);
-    for k in &keys {
+    // Sum repeats in place.
+    let mut kept = 0;
+    for i in 0..items.len() {
+        if kept > 0 && items[kept - 1].0 == items[i].0 {
+            items[kept - 1].1 += items[i].1;
+        } else {
+            items[kept] = items[i];
+            kept += 1;
+        }
+    }
+    items.truncate(kept);
+    let mut out = Contingency::default();
+    let p = items.len();
+    out.pairs_a.reserve_exact(p);
+    out.pairs_b.reserve_exact(p);
+    out.counts.reserve_exact(p);
+    for &(k, n) in &items {
         let (a, b) = k.labels::<T>();
         out.pairs_a.push(a);
         out.pairs_b.push(b);
+        out.counts.push(n);
     }
+    drop(items);
     // A's marginal follows the sort order directly.
+    out.index_a.reserve_exact(p);
     for (&a, &n) in out.pairs_a.iter().zip(&out.counts) {
         if out.labels_a.last() == Some(&a) {
             *out.areas_a.last_mut().unwrap() += n;
@@ -184,7 +240,44 @@ pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -
         }
         out.index_a.push((out.labels_a.len() - 1) as u32);
     }
-    // B's marginal needs B's own order: sort (b, pair) and walk it.
+    margin_b(&mut out);
+    out
+}
+
+/// B's marginal and `index_b`, which need B's own order: a direct array over B's key range
+/// where that range is small next to the pairs, else a sort of (b, pair).
+fn margin_b<T: Label>(out: &mut Contingency<T>) {
+    let p = out.pairs_b.len();
+    let (lo, hi) = out.pairs_b.iter().fold((u64::MAX, 0), |(lo, hi), b| {
+        (lo.min(b.key()), hi.max(b.key()))
+    });
+    out.index_b = vec![0; p];
+    if p == 0 {
+        return;
+    }
+    let span = hi - lo;
+    if span < (4 * p as u64).max(1 << 16) {
+        // Position of each present label among the present ones, by a prefix count.
+        let mut slot = vec![0u32; span as usize + 1];
+        for b in &out.pairs_b {
+            slot[(b.key() - lo) as usize] = 1;
+        }
+        let mut next = 0u32;
+        for (k, s) in slot.iter_mut().enumerate() {
+            if *s != 0 {
+                out.labels_b.push(T::from_key(lo + k as u64));
+                *s = next;
+                next += 1;
+            }
+        }
+        out.areas_b = vec![0; next as usize];
+        for (i, (b, &n)) in out.pairs_b.iter().zip(&out.counts).enumerate() {
+            let j = slot[(b.key() - lo) as usize];
+            out.index_b[i] = j;
+            out.areas_b[j as usize] += n;
+        }
+        return;
+    }
     let mut by_b: Vec<(u64, u32)> = out
         .pairs_b
         .iter()
@@ -197,7 +290,6 @@ pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -
         let mut tmp = Vec::new();
         radix_sort(&mut by_b, &mut tmp, DIGITS_64, |x, d| digit(x.0, d));
     }
-    out.index_b = vec![0; p];
     let mut last = None;
     for &(kb, i) in &by_b {
         if last != Some(kb) {
@@ -209,7 +301,6 @@ pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -
         out.index_b[i as usize] = j as u32;
         out.areas_b[j] += out.counts[i as usize];
     }
-    out
 }
 
 #[cfg(test)]

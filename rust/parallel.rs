@@ -20,6 +20,7 @@ use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
+use crate::strategy::{plan, Appended, DenseCounts, Plan, Strategy};
 use crate::table::{count_pairs, finish, Contingency, Footprint, Label, PairTable};
 
 /// One image pair: equal-length label slices and an optional mask of the same length.
@@ -114,8 +115,9 @@ fn workers_for(pixels: usize, jobs: usize, threads: usize) -> usize {
 }
 
 /// Tables of every frame pair, in frame order, with up to `threads` workers (the
-/// calling thread is one of them). `interrupted` is called on the calling thread
-/// between units; when it returns true the call stops and returns `Error::Interrupted`.
+/// calling thread is one of them), each frame counted the way a look at it suggests.
+/// `interrupted` is called on the calling thread between units; when it returns true the
+/// call stops and returns `Error::Interrupted`.
 pub fn contingency_frames<T: Label>(
     frames: &[FramePair<'_, T>],
     ignore_a: &[T],
@@ -123,7 +125,89 @@ pub fn contingency_frames<T: Label>(
     threads: usize,
     interrupted: &mut dyn FnMut() -> bool,
 ) -> Result<Vec<Contingency<T>>, Error> {
+    contingency_frames_with(
+        frames,
+        ignore_a,
+        ignore_b,
+        threads,
+        Strategy::Auto,
+        interrupted,
+    )
+    .map(|c| c.tables)
+}
+
+/// The tables of a call and the strategy that counted each.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Counted<T> {
+    pub tables: Vec<Contingency<T>>,
+    /// One per table, never `Strategy::Auto`.
+    pub strategies: Vec<Strategy>,
+}
+
+/// What one worker counts with: a table per strategy (leased from the pool, so grown
+/// tables are reused call after call), the frame it is on and the partial tables it has
+/// handed back.
+struct Worker<T: Label> {
+    runs: Pooled<T::Table>,
+    dense: Pooled<DenseCounts<T>>,
+    sort: Pooled<Appended<T>>,
+    frame: Option<usize>,
+    done: Vec<(usize, RawTable<T>)>,
+}
+
+impl<T: Label> Worker<T> {
+    fn new() -> Self {
+        Worker {
+            runs: Pooled::take(),
+            dense: Pooled::take(),
+            sort: Pooled::take(),
+            frame: None,
+            done: Vec::new(),
+        }
+    }
+
+    /// Hand back the partial table of the current frame, if any.
+    fn hand_back(&mut self, plans: &[Plan]) {
+        if let Some(f) = self.frame.take() {
+            let raw = match plans[f].strategy {
+                Strategy::Dense => drain(self.dense.get()),
+                Strategy::Sort => drain(self.sort.get()),
+                Strategy::Runs | Strategy::Auto => drain(self.runs.get()),
+            };
+            self.done.push((f, raw));
+        }
+    }
+
+    fn count(&mut self, frame: usize, pair: &FramePair<'_, T>, range: Range<usize>, plan: &Plan) {
+        if self.frame != Some(frame) {
+            self.frame = Some(frame);
+            if plan.strategy == Strategy::Dense {
+                self.dense.get().set_range(plan.range);
+            }
+        }
+        let (a, b) = (&pair.a[range.clone()], &pair.b[range.clone()]);
+        let mask = pair.mask.map(|m| &m[range]);
+        match plan.strategy {
+            Strategy::Dense if plan.per_pixel => self.dense.get().count_pixels(a, b, mask),
+            Strategy::Dense => count_pairs(a, b, mask, self.dense.get()),
+            Strategy::Sort => count_pairs(a, b, mask, self.sort.get()),
+            Strategy::Runs | Strategy::Auto => count_pairs(a, b, mask, self.runs.get()),
+        }
+    }
+}
+
+/// `contingency_frames` with the strategy chosen by the caller (`Strategy::Auto`: per frame
+/// from a look at it), saying which strategy counted each table.
+pub fn contingency_frames_with<T: Label>(
+    frames: &[FramePair<'_, T>],
+    ignore_a: &[T],
+    ignore_b: &[T],
+    threads: usize,
+    strategy: Strategy,
+    interrupted: &mut dyn FnMut() -> bool,
+) -> Result<Counted<T>, Error> {
     check_threads(threads)?;
+    let plans: Vec<Plan> = frames.iter().map(|f| plan(f.a, f.b, strategy)).collect();
     let pixels: usize = frames.iter().map(|f| f.a.len()).sum();
     let workers = workers_for(pixels, units(frames, threads).len(), threads);
     let work = units(frames, workers);
@@ -135,36 +219,24 @@ pub fn contingency_frames<T: Label>(
     };
     let pool = pool.as_deref().map(|p| (p, workers - 1));
 
-    // Count: each worker keeps one table and hands back a frame's partial table when
+    // Count: each worker keeps its tables and hands back a frame's partial table when
     // its next unit belongs to another frame (or at the end).
     let partials: Vec<Vec<(usize, RawTable<T>)>> = jobs(
         work.len(),
         pool,
         interrupted,
-        || (Pooled::<T::Table>::take(), None::<usize>, Vec::new()),
-        |(table, frame, done), j| {
+        Worker::<T>::new,
+        |w, j| {
             let u = &work[j];
-            if *frame != Some(u.frame) {
-                if let Some(f) = frame.replace(u.frame) {
-                    done.push((f, drain(table.get())));
-                }
+            if w.frame.is_some_and(|f| f != u.frame) {
+                w.hand_back(&plans);
             }
-            let fr = &frames[u.frame];
-            let r = u.range.clone();
-            count_pairs(
-                &fr.a[r.clone()],
-                &fr.b[r.clone()],
-                fr.mask.map(|m| &m[r]),
-                table.get(),
-            );
+            w.count(u.frame, &frames[u.frame], u.range.clone(), &plans[u.frame]);
         },
-        |(mut table, frame, mut done)| {
+        |mut w| {
             // Also after an interruption: a pooled table must go back empty.
-            let last = drain(table.get());
-            if let Some(f) = frame {
-                done.push((f, last));
-            }
-            done
+            w.hand_back(&plans);
+            w.done
         },
     )?;
     let per_frame: Vec<Mutex<RawTable<T>>> =
@@ -194,7 +266,10 @@ pub fn contingency_frames<T: Label>(
     for (f, c) in finished.into_iter().flatten() {
         tables[f] = Some(c);
     }
-    Ok(tables.into_iter().map(Option::unwrap_or_default).collect())
+    Ok(Counted {
+        tables: tables.into_iter().map(Option::unwrap_or_default).collect(),
+        strategies: plans.iter().map(|p| p.strategy).collect(),
+    })
 }
 
 fn drain<T, P: PairTable<T>>(table: &mut P) -> RawTable<T> {

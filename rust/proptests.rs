@@ -1,5 +1,6 @@
 //! Property tests: the kernel against a plain reference on random inputs, for every
-//! label type, with masks, ignored labels, several frames and thread counts.
+//! label type, with masks, ignored labels, several frames and thread counts, and every
+//! counting strategy forced (each case runs all of them).
 //! `PROPTEST_CASES=10000 cargo test --release --no-default-features proptests`
 //! runs a longer search than the default 64 cases per type.
 
@@ -7,8 +8,16 @@ use std::collections::BTreeMap;
 
 use proptest::prelude::*;
 
-use crate::parallel::{contingency_frames, FramePair};
+use crate::parallel::{contingency_frames_with, FramePair};
+use crate::strategy::Strategy;
 use crate::table::{Contingency, Label};
+
+const STRATEGIES: [Strategy; 4] = [
+    Strategy::Auto,
+    Strategy::Runs,
+    Strategy::Dense,
+    Strategy::Sort,
+];
 
 /// Cases per label type: `PROPTEST_CASES` or 64.
 fn cases() -> u32 {
@@ -82,7 +91,13 @@ macro_rules! kernel_proptest {
                 n_frames in 1usize..4,
                 n_ignore in 0usize..3,
                 threads in 1usize..5,
+                // runs of 1-3 pixels, as noise and crowded tables have
+                short_runs in any::<bool>(),
             ) {
+                let shorten = |r: &[(usize, usize)]| -> Vec<(usize, usize)> {
+                    r.iter().map(|&(k, n)| (k, if short_runs { n % 3 + 1 } else { n })).collect()
+                };
+                let (runs_a, runs_b) = (shorten(&runs_a), shorten(&runs_b));
                 let mut labels = pool.clone();
                 labels.extend([<$t>::MIN, <$t>::MAX, 0 as $t]);
                 let a = image(&labels, &runs_a, tile);
@@ -112,8 +127,15 @@ macro_rules! kernel_proptest {
                 ignore_a.sort_unstable();
                 let mut sorted_b = ignore_b.clone();
                 sorted_b.sort_unstable();
-                let got = contingency_frames(&frames, &ignore_a, &sorted_b, threads, &mut || false);
-                prop_assert_eq!(got, Ok(want));
+                for strategy in STRATEGIES {
+                    let got = contingency_frames_with(
+                        &frames, &ignore_a, &sorted_b, threads, strategy, &mut || false,
+                    ).unwrap();
+                    prop_assert_eq!(&got.tables, &want, "strategy {:?}", strategy);
+                    if strategy != Strategy::Auto {
+                        prop_assert!(got.strategies.iter().all(|&s| s == strategy));
+                    }
+                }
             }
         }
     };

@@ -11,8 +11,9 @@ use pyo3::prelude::*;
 use std::time::{Duration, Instant};
 
 use crate::parallel::{
-    check_threads, contingency_frames, Error as KernelError, FramePair, MAX_THREADS,
+    check_threads, contingency_frames_with, Counted, Error as KernelError, FramePair, MAX_THREADS,
 };
+use crate::strategy::Strategy;
 use crate::table::{Contingency, Label};
 
 /// How often a long call looks at Python's signals.
@@ -80,6 +81,7 @@ fn run<'py, T: Label + Element + for<'a> FromPyObject<'a, 'py>>(
     ignore_a: Vec<T>,
     ignore_b: Vec<T>,
     threads: usize,
+    strategy: Strategy,
 ) -> PyResult<FrameTables> {
     let a: Vec<PyReadonlyArrayDyn<'py, T>> = a.extract()?;
     let b: Vec<PyReadonlyArrayDyn<'py, T>> = b.extract()?;
@@ -126,10 +128,18 @@ fn run<'py, T: Label + Element + for<'a> FromPyObject<'a, 'py>>(
             }
         }
     };
-    let tables =
-        py.detach(|| contingency_frames(&pairs, &ignore_a, &ignore_b, threads, &mut interrupted));
+    let tables = py.detach(|| {
+        contingency_frames_with(
+            &pairs,
+            &ignore_a,
+            &ignore_b,
+            threads,
+            strategy,
+            &mut interrupted,
+        )
+    });
     match tables {
-        Ok(tables) => Ok(to_python(py, tables)),
+        Ok(counted) => Ok(counted_to_python(py, counted)),
         Err(KernelError::Interrupted) => {
             Err(signal.unwrap_or_else(|| PyKeyboardInterrupt::new_err("interrupted")))
         }
@@ -167,6 +177,9 @@ pub struct FrameTables {
     areas_b: Py<PyAny>,
     /// (T + 1,) int64: offsets of each frame's labels in `labels_b`.
     label_offsets_b: Py<PyAny>,
+    /// T names of the strategy that counted each frame ("runs", "dense", "sort"), or None
+    /// where the caller did not say.
+    strategies: Py<PyAny>,
 }
 
 #[pymethods]
@@ -186,6 +199,15 @@ impl FrameTables {
 /// `threads` checked against the crate's one bound, as a Python ValueError.
 pub(crate) fn threads_arg(threads: usize) -> PyResult<usize> {
     check_threads(threads).map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+/// `to_python` with each frame's strategy named.
+fn counted_to_python<T: Label + Element>(py: Python<'_>, counted: Counted<T>) -> FrameTables {
+    let names: Vec<&str> = counted.strategies.iter().map(|s| s.name()).collect();
+    let mut out = to_python(py, counted.tables);
+    out.strategies =
+        pyo3::types::PyTuple::new(py, names).map_or_else(|_| py.None(), |t| t.into_any().unbind());
+    out
 }
 
 /// Concatenate per-frame tables into flat arrays with offsets, indices global.
@@ -239,16 +261,19 @@ pub(crate) fn to_python<T: Label + Element>(
         labels_b: array(py, labels_b),
         areas_b: array(py, areas_b),
         label_offsets_b: array(py, off_b),
+        strategies: py.None(),
     }
 }
 
-/// contingency_frames(dtype, a, b, frames_per_item, frame_len, masks, ignore_a, ignore_b, threads)
+/// contingency_frames(dtype, a, b, frames_per_item, frame_len, masks, ignore_a, ignore_b, threads,
+///                    strategy="auto")
 ///
 /// Tables of every frame pair. `a` and `b` are lists of C-contiguous arrays of the
 /// label dtype named by `dtype` ("u8", "i16", ...); item i holds frames_per_item[i]
-/// frames of frame_len pixels. Returns the tables of all frames as a `FrameTables`.
+/// frames of frame_len pixels. `strategy` is "auto", "runs", "dense" or "sort". Returns the
+/// tables of all frames as a `FrameTables`.
 #[pyfunction]
-#[pyo3(name = "contingency_frames")]
+#[pyo3(name = "contingency_frames", signature = (dtype, a, b, frames_per_item, frame_len, masks, ignore_a, ignore_b, threads, strategy = "auto"))]
 #[allow(clippy::too_many_arguments)]
 fn py_contingency_frames<'py>(
     py: Python<'py>,
@@ -261,13 +286,19 @@ fn py_contingency_frames<'py>(
     ignore_a: &Bound<'py, PyAny>,
     ignore_b: &Bound<'py, PyAny>,
     threads: usize,
+    strategy: &str,
 ) -> PyResult<FrameTables> {
     let threads = threads_arg(threads)?;
+    let strategy = Strategy::from_name(strategy).ok_or_else(|| {
+        Error::Value(format!(
+            "unknown strategy {strategy:?}: expected \"auto\", \"runs\", \"dense\" or \"sort\""
+        ))
+    })?;
     macro_rules! dispatch {
         ($($name:literal => $t:ty),*) => {
             match dtype {
                 $($name => run::<$t>(py, a, b, frames_per_item, frame_len, masks,
-                                     ignore_a.extract()?, ignore_b.extract()?, threads),)*
+                                     ignore_a.extract()?, ignore_b.extract()?, threads, strategy),)*
                 other => Err(Error::Type(format!("unsupported label dtype code {other:?}")).into()),
             }
         };

@@ -8,6 +8,7 @@ cases, bad input, and two real frames of the CDnet highway sequence.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import re
 from pathlib import Path
@@ -35,6 +36,18 @@ FAST = (
     if settings.default.max_examples >= 10_000
     else settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 )
+
+#: Every way the kernel can count: tests marked with it run each one forced.
+STRATEGIES = overlap_module.STRATEGIES
+
+
+def forced(strategy):
+    """overlap and overlap_frames with `strategy` forced (a test shadows the imported names)."""
+    return (
+        functools.partial(overlap_module.overlap, strategy=strategy),
+        functools.partial(overlap_module.overlap_frames, strategy=strategy),
+    )
+
 
 FRAME_COLUMNS = [
     "pairs_a",
@@ -273,9 +286,11 @@ def no_common_type(a, b) -> bool:
 # ---------------------------------------------------------- hypothesis: against the reference
 
 
+@pytest.mark.parametrize("strategy", STRATEGIES)
 @FAST
 @given(data=st.data(), pair=image_pair(same_dtype=True), threads=st.sampled_from([1, 2, 3]))
-def test_overlap_matches_reference_same_dtype(data, pair, threads):
+def test_overlap_matches_reference_same_dtype(data, pair, threads, strategy):
+    overlap, overlap_frames = forced(strategy)
     a, b, mask = pair
     ignore_a = data.draw(ignore_values(a), label="ignore_a")
     ignore_b = data.draw(ignore_values(b), label="ignore_b")
@@ -294,9 +309,11 @@ def test_overlap_matches_reference_same_dtype(data, pair, threads):
     assert_same_overlap(fo[0], ov)
 
 
+@pytest.mark.parametrize("strategy", STRATEGIES)
 @FAST
 @given(data=st.data(), pair=image_pair(same_dtype=False), threads=st.sampled_from([1, 2]))
-def test_overlap_matches_reference_mixed_dtypes(data, pair, threads):
+def test_overlap_matches_reference_mixed_dtypes(data, pair, threads, strategy):
+    overlap, overlap_frames = forced(strategy)
     a, b, mask = pair
     ignore_a = data.draw(ignore_values(a), label="ignore_a")
     ignore_b = data.draw(ignore_values(b), label="ignore_b")
@@ -334,14 +351,16 @@ def draw_stacks(data, dtype, coarse, stretch):
     return a, b, ignore_a, ignore_b
 
 
+@pytest.mark.parametrize("strategy", STRATEGIES)
 @FAST
 @given_frame_stacks(
     n_frames=st.integers(0, 5),
     mask_kind=st.sampled_from([None, "shared", "stack", "list", "generator"]),
 )
 def test_overlap_frames_matches_reference(
-    data, dtype, n_frames, frame_shape, stretch, mask_kind, threads
+    data, dtype, n_frames, frame_shape, stretch, mask_kind, threads, strategy
 ):
+    overlap, overlap_frames = forced(strategy)
     coarse = (n_frames,) + frame_shape
     a, b, ignore_a, ignore_b = draw_stacks(data, dtype, coarse, stretch)
     masks = None
@@ -360,9 +379,11 @@ def test_overlap_frames_matches_reference(
 # -------------------------------------------------------------------- dtypes and label ids
 
 
+@pytest.mark.parametrize("strategy", STRATEGIES)
 @pytest.mark.parametrize("dtype", ALL_DTYPES, ids=DTYPE_IDS)
 @pytest.mark.parametrize("threads", [1, 2, 3])
-def test_every_dtype_at_its_extremes(dtype, threads):
+def test_every_dtype_at_its_extremes(dtype, threads, strategy):
+    overlap, overlap_frames = forced(strategy)
     rng = np.random.default_rng(1)
     values = extremes(dtype)
     a = piecewise(rng, (5, 7, 11), values, run=5, dtype=dtype)
@@ -446,9 +467,11 @@ def test_ignore_values_of_the_other_side_range_with_uint64_and_signed():
         assert_same_overlap(fo[0], ov)
 
 
+@pytest.mark.parametrize("strategy", STRATEGIES)
 @pytest.mark.parametrize("bits", [40, 63])
 @pytest.mark.parametrize("signed", [False, True])
-def test_random_wide_ids(bits, signed):
+def test_random_wide_ids(bits, signed, strategy):
+    overlap, overlap_frames = forced(strategy)
     rng = np.random.default_rng(bits + signed)
     dtype = np.int64 if signed else np.uint64
     lo = -(2**bits) if signed else 0
@@ -541,9 +564,11 @@ LAYOUTS = {
 }
 
 
+@pytest.mark.parametrize("strategy", STRATEGIES)
 @pytest.mark.parametrize("layout", list(LAYOUTS))
 @pytest.mark.parametrize("dtype", [np.uint8, np.int16, np.uint32, np.int64, np.bool_])
-def test_memory_layouts_give_the_reference_answer(layout, dtype, tmp_path):
+def test_memory_layouts_give_the_reference_answer(layout, dtype, tmp_path, strategy):
+    overlap, overlap_frames = forced(strategy)
     rng = np.random.default_rng(4)
     values = extremes(dtype) + ([] if dtype == np.bool_ else [3, 4, 5])
     x_a = piecewise(rng, (6, 9, 8), values, run=4, dtype=dtype)
@@ -622,6 +647,7 @@ def test_one_to_four_dimensions(shape, dtype):
     assert_frames_match_reference(fo, stack_a, stack_b, masks=[mask, mask])
 
 
+@pytest.mark.parametrize("strategy", STRATEGIES)
 @pytest.mark.parametrize(
     "dtype, ids",
     [
@@ -635,9 +661,10 @@ def test_one_to_four_dimensions(shape, dtype):
     ],
     ids=["u8-dense", "i8-dense", "u16-hash", "u64-hash-40bit"],
 )
-def test_large_frames_are_cut_into_blocks_with_identical_results(dtype, ids):
+def test_large_frames_are_cut_into_blocks_with_identical_results(dtype, ids, strategy):
     """One frame of 2**18 + ... pixels is split into blocks across threads; runs cross block
     boundaries. Every thread count gives the very same table, which is the reference."""
+    overlap, overlap_frames = forced(strategy)
     rng = np.random.default_rng(8)
     shape = (481, 601)  # 289,081 px > 2**18
     assert np.prod(shape) > 2**18
@@ -1316,6 +1343,7 @@ def tiles(shape, tile, ids, offset=(0, 0), shear=0):
     return ids[((y // tile[0]) * n_cols + x // tile[1]) % len(ids)]
 
 
+@pytest.mark.parametrize("strategy", STRATEGIES)
 @pytest.mark.parametrize(
     "width, dtype, shear",
     [
@@ -1329,10 +1357,11 @@ def tiles(shape, tile, ids, offset=(0, 0), shear=0):
     ],
     ids=lambda v: getattr(v, "__name__", str(v)),
 )
-def test_many_pairs_on_coherent_rows(width, dtype, shear):
+def test_many_pairs_on_coherent_rows(width, dtype, shear, strategy):
     """Thousands of pairs (a table too big for L1, where the kernel starts trusting the slot of
     the run above) on rows of every kind of width, straight or sheared (the run above is then
     often another pair). Every thread count, and frames cut into blocks, give the reference."""
+    overlap, overlap_frames = forced(strategy)
     rng = np.random.default_rng(width)
     info = np.iinfo(dtype)
     ids = np.unique(
@@ -1632,6 +1661,7 @@ HYPOTHESIS_SOURCES = {
 }
 
 
+@pytest.mark.parametrize("strategy", STRATEGIES)
 @FAST
 @given_frame_stacks(
     n_frames=st.integers(0, 4),
@@ -1641,8 +1671,19 @@ HYPOTHESIS_SOURCES = {
     garble=st.integers(0, 255),
 )
 def test_layouts_and_sources_match_reference(
-    data, dtype, n_frames, frame_shape, stretch, layouts, sources, mask_kind, garble, threads
+    data,
+    dtype,
+    n_frames,
+    frame_shape,
+    stretch,
+    layouts,
+    sources,
+    mask_kind,
+    garble,
+    threads,
+    strategy,
 ):
+    overlap, overlap_frames = forced(strategy)
     coarse = (n_frames,) + frame_shape
     a, b, ignore_a, ignore_b = draw_stacks(data, dtype, coarse, stretch)
     masks = None
@@ -1675,3 +1716,72 @@ def test_layouts_and_sources_match_reference(
     assert_frames_match_reference(
         fo, a, b, ignore_a, ignore_b, None if want_masks is None else list(want_masks)
     )
+
+
+# ------------------------------------------------------------------------------ strategies
+
+
+def _noise(rng, shape, labels, dtype):
+    return rng.integers(0, labels, size=shape, dtype=np.uint64).astype(dtype)
+
+
+@pytest.mark.parametrize("strategy", ["runs", "dense", "sort"])
+def test_a_forced_strategy_is_the_one_that_ran(strategy):
+    rng = np.random.default_rng(30)
+    a = piecewise(rng, (200, 300), [0, 5, 70000], run=20, dtype=np.uint32)
+    b = piecewise(rng, (200, 300), [1, 2, 3], run=7, dtype=np.uint32)
+    ov = overlap(a, b, strategy=strategy)
+    assert ov.strategy == strategy
+    assert_matches_reference(ov, a, b)
+    fo = overlap_frames(np.stack([a, b]), np.stack([b, a]), strategy=strategy, threads=2)
+    assert fo.strategies == (strategy, strategy)
+    assert [fo[t].strategy for t in range(2)] == [strategy, strategy]
+    assert_same_overlap(fo[0], ov)
+
+
+def test_auto_picks_by_the_look_of_each_frame():
+    """Small label ranges count densely, noise over wide ranges is sorted, long runs of wide
+    ids are hashed by runs; each frame of one call gets its own."""
+    rng = np.random.default_rng(31)
+    dense = _noise(rng, (256, 256), 256, np.uint32)
+    wide = _noise(rng, (256, 256), 2**32 - 1, np.uint32)
+    long_runs = piecewise(rng, (256, 256), rng.integers(0, 2**32, 50), run=400, dtype=np.uint32)
+    frames = [dense, wide, long_runs]
+    fo = overlap_frames(frames, [f[::-1].copy() for f in frames])
+    assert fo.strategies == ("dense", "sort", "runs")
+    assert_frames_match_reference(fo, frames, [f[::-1] for f in frames])
+    assert overlap(dense, wide).strategy in ("runs", "dense", "sort")
+
+
+@pytest.mark.parametrize("labels", [256, 65536, 2**32 - 1])
+@pytest.mark.parametrize("strategy", STRATEGIES)
+def test_noise_of_every_cardinality_under_every_strategy(labels, strategy):
+    rng = np.random.default_rng(labels % 1000)
+    a = _noise(rng, (300, 400), labels, np.uint32)
+    b = _noise(rng, (300, 400), labels, np.uint32)
+    mask = rng.random(a.shape) < 0.9
+    for threads in (1, 2):
+        assert_matches_reference(overlap(a, b, threads=threads, strategy=strategy), a, b)
+        ov = overlap(a, b, mask=mask, ignore_a=[int(a[0, 0])], threads=threads, strategy=strategy)
+        assert_matches_reference(ov, a, b, [int(a[0, 0])], (), mask)
+
+
+def test_tables_not_counted_here_say_no_strategy():
+    fo = overlap_frames(np.zeros((2, 3, 3), np.uint8), np.zeros((2, 3, 3), np.uint8))
+    assert len(fo.strategies) == 2
+    joined = FrameOverlaps.concatenate(
+        [fo, FrameOverlaps(*(getattr(fo, name) for name in FRAME_COLUMNS))]
+    )
+    assert joined.strategies == fo.strategies + (None, None)
+    assert joined[3].strategy is None
+
+
+@pytest.mark.parametrize("bad", ["hash", "", "AUTO"])
+def test_unknown_strategies_are_value_errors(bad):
+    a = np.zeros((4, 4), np.uint16)
+    with pytest.raises(ValueError, match="strategy must be one of"):
+        overlap(a, a, strategy=bad)
+    with pytest.raises(ValueError, match="strategy must be one of"):
+        overlap_frames(a[None], a[None], strategy=bad)
+    with pytest.raises(TypeError, match="strategy must be a str"):
+        overlap(a, a, strategy=None)

@@ -164,6 +164,7 @@ def _kernel_call(node: ast.FunctionDef, a, b, frames, frame_len, masks=None):
         "ignore_a": [],
         "ignore_b": [],
         "threads": 1,
+        "strategy": "auto",
     }
     return _core.contingency_frames(**{p: kwargs[p] for p, _ in _stub_parameters(node)})
 
@@ -190,6 +191,9 @@ def test_frame_tables_fields_are_the_stubs_with_their_dtypes_and_shapes():
     fields = _class_fields(names["FrameTables"])
     compiled = {n for n in dir(_core.FrameTables) if not n.startswith("_")}
     assert set(fields) == compiled
+    # the arrays, and the strategy that counted each frame
+    strategies = fields.pop("strategies")
+    assert strategies[0] == "tuple[str, ...] | None"
     assert len(fields) == 12
     # overlap.py reads the kernel's result by FrameOverlaps' column names
     assert set(fields) == set(importlib.import_module("segconsist.overlap")._COLUMNS)
@@ -207,6 +211,8 @@ def test_frame_tables_fields_are_the_stubs_with_their_dtypes_and_shapes():
         "B": len(out.labels_b),
     }
     assert sizes == {"P": 8, "T": 2, "A": 5, "B": 4}
+    assert isinstance(out.strategies, tuple) and len(out.strategies) == sizes["T"]
+    assert set(out.strategies) <= {"runs", "dense", "sort"}
     for name, (annotation, doc) in fields.items():
         value = getattr(out, name)
         assert isinstance(value, np.ndarray), name

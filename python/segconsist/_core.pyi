@@ -49,6 +49,9 @@ class FrameTables:
     """(B,) int64: the pixels of each label of B."""
     label_offsets_b: Int64s
     """(T + 1,) int64: frame t's labels of B are label_offsets_b[t]:label_offsets_b[t + 1]."""
+    strategies: tuple[str, ...] | None
+    """T names of the strategy that counted each frame ("runs", "dense" or "sort"); None from
+    the decoders, which do not record it."""
 
 def contingency_frames(
     dtype: str,
@@ -60,12 +63,14 @@ def contingency_frames(
     ignore_a: Sequence[int],
     ignore_b: Sequence[int],
     threads: int,
+    strategy: str = "auto",
 ) -> FrameTables:
     """The tables of every frame pair.
 
     `a` and `b` are lists of C-contiguous arrays of the label dtype named by `dtype` ("u8",
     "i16", ...); item i holds frames_per_item[i] frames of frame_len pixels. `masks` is None,
-    one bool frame shared by all frames, or bool arrays laid out like `a`.
+    one bool frame shared by all frames, or bool arrays laid out like `a`. `strategy` is
+    "auto" (chosen per frame), "runs", "dense" or "sort"; a ValueError names any other.
     """
 
 # The decoders (rust/py_decode.rs): ValueError for a file that cannot be read as labels,

@@ -70,6 +70,10 @@ class Overlap:
         ``areas_a[index_a]`` is the A-area of every pair.
     n_pixels : int
         The number of counted pixels.
+    strategy : str or None
+        How the kernel counted this table (one of :data:`STRATEGIES` but "auto"), or None
+        where it is not known (a table read back from a job folder, counted by Dask or by
+        the file decoders). Every strategy gives the same table.
     """
 
     __slots__ = (
@@ -82,6 +86,7 @@ class Overlap:
         "intersections",
         "index_a",
         "index_b",
+        "strategy",
     )
 
     def __init__(
@@ -95,6 +100,8 @@ class Overlap:
         intersections,
         index_a,
         index_b,
+        *,
+        strategy: str | None = None,
     ):
         self.labels_a = labels_a
         self.areas_a = areas_a
@@ -105,6 +112,7 @@ class Overlap:
         self.intersections = intersections
         self.index_a = index_a
         self.index_b = index_b
+        self.strategy = strategy
 
     @property
     def n_pixels(self) -> int:
@@ -198,6 +206,8 @@ class FrameOverlaps(Sequence):
         The same for B.
     label_frames_a, label_frames_b : ndarray of int64
         Frame index of every entry of ``labels_a`` / ``labels_b``.
+    strategies : tuple of (str or None)
+        How the kernel counted each frame's table (see :attr:`Overlap.strategy`).
     """
 
     #: The columns of the flat tables, in the order of the constructor's parameters.
@@ -217,6 +227,8 @@ class FrameOverlaps(Sequence):
         labels_b,
         areas_b,
         label_offsets_b,
+        *,
+        strategies: Sequence[str | None] | None = None,
     ):
         self.pairs_a = pairs_a
         self.pairs_b = pairs_b
@@ -230,6 +242,10 @@ class FrameOverlaps(Sequence):
         self.labels_b = labels_b
         self.areas_b = areas_b
         self.label_offsets_b = label_offsets_b
+        n = len(pair_offsets) - 1
+        self.strategies = (None,) * n if strategies is None else tuple(strategies)
+        if len(self.strategies) != n:
+            raise ValueError(f"{len(self.strategies)} strategies for {n} frames")
 
     def __len__(self) -> int:
         return len(self.pair_offsets) - 1
@@ -257,6 +273,7 @@ class FrameOverlaps(Sequence):
             self.intersections[p0:p1],
             self.index_a[p0:p1] - a0,
             self.index_b[p0:p1] - b0,
+            strategy=self.strategies[t],
         )
 
     @property
@@ -312,7 +329,8 @@ class FrameOverlaps(Sequence):
             base["pairs"] += len(part.intersections)
             base["a"] += len(part.labels_a)
             base["b"] += len(part.labels_b)
-        return cls(*(np.concatenate(columns[name]) for name in _COLUMNS))
+        strategies = [s for part in parts for s in part.strategies]
+        return cls(*(np.concatenate(columns[name]) for name in _COLUMNS), strategies=strategies)
 
     pair_areas_a = Overlap.pair_areas_a
     pair_areas_b = Overlap.pair_areas_b
@@ -473,7 +491,33 @@ def _contiguous(arrays: list[np.ndarray]) -> list[np.ndarray]:
 # ------------------------------------------------------------------------------ kernel
 
 
-def _count(dtype, a_items, b_items, frames_per_item, frame_len, masks, ignore_a, ignore_b, threads):
+#: The ways the kernel can count a table: "auto" chooses one per frame from a look at it
+#: (ranges of the labels, run lengths in a sample); "runs" hashes runs of equal pairs (few
+#: pairs, long runs); "dense" counts into an array of every possible pair (small label
+#: ranges); "sort" appends runs and sorts them (nearly every pixel a new pair).
+STRATEGIES = ("auto", "runs", "dense", "sort")
+
+
+def _strategy(strategy) -> str:
+    if not isinstance(strategy, str):
+        raise TypeError(f"strategy={strategy!r}: strategy must be a str, one of {STRATEGIES}")
+    if strategy not in STRATEGIES:
+        raise ValueError(f"strategy={strategy!r}: strategy must be one of {STRATEGIES}")
+    return strategy
+
+
+def _count(
+    dtype,
+    a_items,
+    b_items,
+    frames_per_item,
+    frame_len,
+    masks,
+    ignore_a,
+    ignore_b,
+    threads,
+    strategy,
+):
     return _core.contingency_frames(
         _CODES[np.dtype(dtype)],
         a_items,
@@ -484,6 +528,7 @@ def _count(dtype, a_items, b_items, frames_per_item, frame_len, masks, ignore_a,
         ignore_a,
         ignore_b,
         threads,
+        strategy,
     )
 
 
@@ -501,6 +546,7 @@ class _Assembler:
             columns[name] = columns[name].astype(dtype_a, copy=False)
         for name in ("pairs_b", "labels_b"):
             columns[name] = columns[name].astype(dtype_b, copy=False)
+        columns["strategies"] = tables.strategies
         self.parts.append(columns)
 
     def result(self, dtype_a, dtype_b) -> FrameOverlaps:
@@ -515,7 +561,7 @@ class _Assembler:
         return FrameOverlaps.concatenate([FrameOverlaps(**part) for part in self.parts])
 
 
-def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1) -> Overlap:
+def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1, strategy="auto") -> Overlap:
     """Count every pair of labels that shares a pixel in two label images.
 
     Parameters
@@ -533,6 +579,10 @@ def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1) -> Overlap:
     threads : int, optional
         Worker threads for this one image (it is cut into blocks). Default 1. At most
         1024 (a ValueError above); a call starts no more threads than its pixels can use.
+    strategy : {"auto", "runs", "dense", "sort"}, optional
+        How the kernel counts (:data:`STRATEGIES`): "auto" (default) chooses from a look at
+        the image; the others force one way, for tests and benchmarks. Every strategy gives
+        the same table; ``Overlap.strategy`` says which one ran.
 
     Returns
     -------
@@ -547,7 +597,8 @@ def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1) -> Overlap:
         or the mask is a ``numpy.ma`` array with masked values (its mask would be
         lost), or an ignore value is not an integer.
     ValueError
-        If the shapes differ, an image is 0-d, or ``threads`` < 1.
+        If the shapes differ, an image is 0-d, ``threads`` < 1, or ``strategy`` is not one
+        of :data:`STRATEGIES` (a TypeError if it is not a str).
 
     Examples
     --------
@@ -568,6 +619,7 @@ def overlap(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=1) -> Overlap:
         None if mask is None else [mask],
         resolve_threads(threads),
         single=True,
+        strategy=_strategy(strategy),
     )
     return frames[0]
 
@@ -580,7 +632,9 @@ def _check_pair(a: np.ndarray, b: np.ndarray, where: str) -> None:
         raise ValueError(f"{where}shapes differ: a has shape {a.shape}, b has shape {b.shape}")
 
 
-def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None) -> FrameOverlaps:
+def overlap_frames(
+    a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None, strategy="auto"
+) -> FrameOverlaps:
     """Contingency tables of every frame pair of two stacks or two streams of frames.
 
     Parameters
@@ -604,6 +658,9 @@ def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None) -
         over threads, and a frame is cut into blocks when there are fewer frames than
         threads. At most 1024 (a ValueError above); a call starts no more threads than
         its pixels can use.
+    strategy : {"auto", "runs", "dense", "sort"}, optional
+        How the kernel counts, as in :func:`overlap`: "auto" chooses per frame;
+        ``FrameOverlaps.strategies`` says which ran for each frame.
 
     Returns
     -------
@@ -619,7 +676,8 @@ def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None) -
     ValueError
         If a pair of frames differ in shape (the message names the frame), the two
         iterables differ in length (naming the frame index where one ran out), a mask
-        has the wrong shape, there are fewer or more masks than frames, or ``threads`` < 1.
+        has the wrong shape, there are fewer or more masks than frames, ``threads`` < 1, or
+        ``strategy`` is not one of :data:`STRATEGIES`.
 
     Examples
     --------
@@ -631,16 +689,17 @@ def overlap_frames(a, b, *, ignore_a=(), ignore_b=(), mask=None, threads=None) -
     (3, array([0, 0, 7], dtype=uint16), array([0, 2, 2], dtype=uint16))
     """
     threads = resolve_threads(threads)
+    strategy = _strategy(strategy)
     ignore_a, ignore_b = _ignore_list(ignore_a, "ignore_a"), _ignore_list(ignore_b, "ignore_b")
     # Per-frame masks from an iterator cannot be sliced like a stack: stream the stacks.
     mask_streams = mask is not None and not is_stack(mask) and not isinstance(mask, (list, tuple))
     if is_stack(a) and is_stack(b) and not mask_streams:
-        return _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads)
+        return _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads, strategy)
     if is_stack(a) or is_stack(b):
         # A stack next to an iterable (or a mask iterator): iterate the stack's frames too.
         a = _StackFrames(a) if is_stack(a) else a
         b = _StackFrames(b) if is_stack(b) else b
-    return _overlap_streams(a, b, ignore_a, ignore_b, mask, threads)
+    return _overlap_streams(a, b, ignore_a, ignore_b, mask, threads, strategy=strategy)
 
 
 class _StackFrames:
@@ -654,7 +713,7 @@ class _StackFrames:
         return iter(self.stack)
 
 
-def _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
+def _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads, strategy) -> FrameOverlaps:
     a_shape, b_shape = tuple(a.shape), tuple(b.shape)
     if len(a_shape) < 2 or len(b_shape) < 2:
         raise ValueError(
@@ -721,6 +780,7 @@ def _overlap_stacks(a, b, ignore_a, ignore_b, mask, threads) -> FrameOverlaps:
             _ignore_values(ignore_a, dtype),
             _ignore_values(ignore_b, dtype),
             threads,
+            strategy,
         )
         assembler.add(tables, out_a, out_b)
     return assembler.result(out_a, out_b)
@@ -771,7 +831,9 @@ def _gather(arrays: list[np.ndarray]) -> np.ndarray:
     return np.concatenate([x.reshape(-1) for x in arrays])
 
 
-def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads, single=False) -> FrameOverlaps:
+def _overlap_streams(
+    a, b, ignore_a, ignore_b, mask, threads, single=False, strategy="auto"
+) -> FrameOverlaps:
     """The tables of two iterables of frames; `single` words errors for one image pair."""
     if not isinstance(a, Iterable) or not isinstance(b, Iterable):
         raise TypeError("a and b must both be arrays shaped (T, ...) or iterables of frames")
@@ -831,6 +893,7 @@ def _overlap_streams(a, b, ignore_a, ignore_b, mask, threads, single=False) -> F
                 _ignore_values(ignore_a, dtype),
                 _ignore_values(ignore_b, dtype),
                 threads,
+                strategy,
             )
             assembler.add(tables, group[0][3], group[0][4])
         window = []

@@ -1,0 +1,486 @@
+//! How one frame's table is counted, chosen from a cheap look at the frame.
+//!
+//! Three ways to count the same table:
+//! - **runs**: runs of equal (a, b) along memory order, one lookup of the keyed pair hash per
+//!   run (`table::HashTable`, or the 256 x 256 array for 8-bit labels). Best for few pairs and
+//!   long runs: most pixels are skipped 64 bytes at a time.
+//! - **dense**: both label ranges are small enough that every possible pair has a counter in
+//!   an array of at most `DENSE_CELLS` (L2-sized): no hashing, no probing, and the cells come
+//!   out already sorted, so the finish does not sort. Labels outside the range (the look sees
+//!   a sample, not every pixel) are kept aside and sorted in with the rest.
+//! - **sort**: every run is appended to a buffer and the finish's radix sort sums repeats. When
+//!   nearly every run is a new pair (noise, crowded tables with short runs) a hash table only
+//!   scatters cache misses over a growing table; linear passes of a sort do not.
+//!
+//! The table is the same whichever way counted it (the tests check this for every strategy).
+
+use crate::table::{Label, PairTable};
+
+/// How a frame's table is counted. `Auto` chooses one of the other three per frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Strategy {
+    Auto,
+    Runs,
+    Dense,
+    Sort,
+}
+
+impl Strategy {
+    /// The name Python uses for it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Strategy::Auto => "auto",
+            Strategy::Runs => "runs",
+            Strategy::Dense => "dense",
+            Strategy::Sort => "sort",
+        }
+    }
+
+    /// The strategy called `name`, if there is one.
+    pub fn from_name(name: &str) -> Option<Strategy> {
+        [
+            Strategy::Auto,
+            Strategy::Runs,
+            Strategy::Dense,
+            Strategy::Sort,
+        ]
+        .into_iter()
+        .find(|s| s.name() == name)
+    }
+}
+
+/// Counters of the dense table at most: 1 MiB of u32, the L2 of the machines this was tuned on.
+pub const DENSE_CELLS: u64 = 1 << 18;
+/// Frames smaller than this are counted by runs without a look: the look would cost more than
+/// any strategy could save.
+const LOOK_FROM: usize = 1 << 14;
+/// The look reads this many windows of `WINDOW` pixels, spread evenly over the frame.
+const WINDOWS: usize = 16;
+const WINDOW: usize = 32;
+/// Mean run length (pixels) below which runs are "short": counting pixel by pixel then beats
+/// finding runs first, and a hash lookup per run is a lookup per pixel or two.
+const SHORT_RUN: usize = 3;
+
+/// Key ranges of both images as far as a look saw them (inclusive), and how the frame counts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Plan {
+    pub strategy: Strategy,
+    /// Dense only: the counted key ranges; labels outside them are kept aside.
+    pub range: KeyRange,
+    /// Dense only: count pixel by pixel (short runs) rather than run by run.
+    pub per_pixel: bool,
+}
+
+/// Inclusive ranges of the order-preserving keys (`Label::key`) of A and of B.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct KeyRange {
+    pub min_a: u64,
+    pub max_a: u64,
+    pub min_b: u64,
+    pub max_b: u64,
+}
+
+impl KeyRange {
+    /// Counters a dense table of these ranges needs (saturating).
+    pub fn cells(&self) -> u64 {
+        let na = (self.max_a - self.min_a).saturating_add(1);
+        let nb = (self.max_b - self.min_b).saturating_add(1);
+        na.saturating_mul(nb)
+    }
+}
+
+/// What the look saw: key ranges, pixels, run starts and distinct pairs among them.
+#[derive(Clone, Copy, Debug, Default)]
+struct Look {
+    range: KeyRange,
+    pixels: usize,
+    starts: usize,
+}
+
+/// Read `WINDOWS` windows of the frame (unmasked: the strategy only has to be fast, and a mask
+/// changes neither the ranges much nor the run lengths).
+fn look<T: Label>(a: &[T], b: &[T]) -> Look {
+    let n = a.len();
+    let mut range = KeyRange {
+        min_a: u64::MAX,
+        max_a: 0,
+        min_b: u64::MAX,
+        max_b: 0,
+    };
+    let (mut pixels, mut starts) = (0, 0);
+    for w in 0..WINDOWS {
+        let from = w * (n - WINDOW) / (WINDOWS - 1).max(1);
+        for i in from..from + WINDOW {
+            let (ka, kb) = (a[i].key(), b[i].key());
+            range.min_a = range.min_a.min(ka);
+            range.max_a = range.max_a.max(ka);
+            range.min_b = range.min_b.min(kb);
+            range.max_b = range.max_b.max(kb);
+            if i > from {
+                starts += (a[i] != a[i - 1] || b[i] != b[i - 1]) as usize;
+            }
+        }
+        pixels += WINDOW - 1;
+    }
+    Look {
+        range,
+        pixels,
+        starts,
+    }
+}
+
+/// The ranges a dense table of `T` needs at least: the whole type for 8-bit labels, else what
+/// the look saw with a margin for ids it missed, within the type's keys.
+fn dense_range<T: Label>(seen: KeyRange) -> KeyRange {
+    if T::BYTES == 1 {
+        return KeyRange {
+            min_a: 0,
+            max_a: 255,
+            min_b: 0,
+            max_b: 255,
+        };
+    }
+    let top = if T::BYTES == 8 {
+        u64::MAX
+    } else {
+        (1u64 << (8 * T::BYTES)) - 1
+    };
+    let widen = |lo: u64, hi: u64| {
+        let margin = (hi - lo) / 16 + 1;
+        (
+            lo.saturating_sub(margin),
+            hi.saturating_add(margin).min(top),
+        )
+    };
+    let (min_a, max_a) = widen(seen.min_a, seen.max_a);
+    let (min_b, max_b) = widen(seen.min_b, seen.max_b);
+    KeyRange {
+        min_a,
+        max_a,
+        min_b,
+        max_b,
+    }
+}
+
+/// Shrink `range` until its dense table has at most `DENSE_CELLS` counters (a forced dense
+/// count of wide ranges: what falls outside is kept aside, so the table is still right).
+fn fit(mut range: KeyRange) -> KeyRange {
+    while range.cells() > DENSE_CELLS {
+        let (na, nb) = (range.max_a - range.min_a, range.max_b - range.min_b);
+        if na >= nb {
+            range.max_a = range.min_a + na / 2;
+        } else {
+            range.max_b = range.min_b + nb / 2;
+        }
+    }
+    range
+}
+
+/// How to count the frame `a`, `b` when `asked` (Auto: from a look at it).
+pub fn plan<T: Label>(a: &[T], b: &[T], asked: Strategy) -> Plan {
+    let runs = Plan {
+        strategy: Strategy::Runs,
+        range: KeyRange::default(),
+        per_pixel: false,
+    };
+    if a.len() < WINDOW * WINDOWS {
+        // Too small for a look. A forced strategy still runs (the tests force every one on
+        // every input), with the whole type's ranges fitted.
+        return match asked {
+            Strategy::Auto | Strategy::Runs => runs,
+            s => Plan {
+                strategy: s,
+                range: fit(dense_range::<T>(full_range::<T>(a, b))),
+                per_pixel: a.len() % 2 == 0,
+            },
+        };
+    }
+    let seen = look(a, b);
+    let short = seen.starts * SHORT_RUN > seen.pixels;
+    let range = dense_range::<T>(seen.range);
+    let dense = Plan {
+        strategy: Strategy::Dense,
+        range: fit(range),
+        per_pixel: short,
+    };
+    match asked {
+        Strategy::Runs => runs,
+        Strategy::Dense => dense,
+        Strategy::Sort => Plan {
+            strategy: Strategy::Sort,
+            ..runs
+        },
+        Strategy::Auto if a.len() < LOOK_FROM => runs,
+        // The dense array must be small next to the frame, or clearing and draining it costs
+        // more than counting.
+        Strategy::Auto if range.cells() <= DENSE_CELLS && range.cells() <= 4 * a.len() as u64 => {
+            dense
+        }
+        // Nearly every pixel starts a run: appending beats hashing (a new pair almost every time).
+        Strategy::Auto if seen.starts * 10 > seen.pixels * 9 => Plan {
+            strategy: Strategy::Sort,
+            ..runs
+        },
+        Strategy::Auto => runs,
+    }
+}
+
+/// Exact key ranges of small images.
+fn full_range<T: Label>(a: &[T], b: &[T]) -> KeyRange {
+    let mut r = KeyRange {
+        min_a: u64::MAX,
+        max_a: 0,
+        min_b: u64::MAX,
+        max_b: 0,
+    };
+    for (x, y) in a.iter().zip(b) {
+        r.min_a = r.min_a.min(x.key());
+        r.max_a = r.max_a.max(x.key());
+        r.min_b = r.min_b.min(y.key());
+        r.max_b = r.max_b.max(y.key());
+    }
+    if a.is_empty() {
+        r = KeyRange::default();
+    }
+    r
+}
+
+/// The dense table: a counter for every (a, b) of a key range, A-major, so that the cells in
+/// order are the pairs in sorted order. Pairs outside the range go to `aside`.
+pub struct DenseCounts<T> {
+    counts: Vec<u32>,
+    range: KeyRange,
+    width: u64,
+    height: u64,
+    /// Pixels added since the counters were last emptied: u32 counters are emptied into
+    /// `emptied` before any could overflow.
+    added: u64,
+    emptied: Vec<(T, T, u64)>,
+    aside: Vec<(T, T, u64)>,
+}
+
+impl<T> Default for DenseCounts<T> {
+    fn default() -> Self {
+        DenseCounts {
+            counts: Vec::new(),
+            range: KeyRange::default(),
+            width: 0,
+            height: 0,
+            added: 0,
+            emptied: Vec::new(),
+            aside: Vec::new(),
+        }
+    }
+}
+
+impl<T> crate::table::Footprint for DenseCounts<T> {
+    fn bytes(&self) -> usize {
+        self.counts.capacity() * 4
+            + (self.emptied.capacity() + self.aside.capacity()) * std::mem::size_of::<(T, T, u64)>()
+    }
+}
+
+impl<T: Label> DenseCounts<T> {
+    /// Count the ranges of `range` from now on; the table must be empty (drained).
+    pub fn set_range(&mut self, range: KeyRange) {
+        debug_assert!(range.cells() <= DENSE_CELLS);
+        self.range = range;
+        self.height = range.max_a - range.min_a + 1;
+        self.width = range.max_b - range.min_b + 1;
+        let cells = (self.height * self.width) as usize;
+        if self.counts.len() < cells {
+            self.counts.resize(cells, 0);
+        }
+    }
+
+    /// The counter of (a, b), or None outside the range.
+    #[inline(always)]
+    fn cell(&self, a: T, b: T) -> Option<usize> {
+        let ia = a.key().wrapping_sub(self.range.min_a);
+        let ib = b.key().wrapping_sub(self.range.min_b);
+        (ia < self.height && ib < self.width).then(|| (ia * self.width + ib) as usize)
+    }
+
+    /// Make room for `n` more pixels in the u32 counters.
+    #[inline(always)]
+    fn reserve(&mut self, n: u64) {
+        if self.added + n > u32::MAX as u64 {
+            let mut out = std::mem::take(&mut self.emptied);
+            self.empty_into(&mut out);
+            self.emptied = out;
+        }
+        self.added += n;
+    }
+
+    /// Move every non-zero counter, in cell order, to `out`.
+    fn empty_into(&mut self, out: &mut Vec<(T, T, u64)>) {
+        let (w, cells) = (self.width as usize, (self.height * self.width) as usize);
+        for (i, c) in self.counts[..cells].iter_mut().enumerate() {
+            if *c != 0 {
+                let a = T::from_key(self.range.min_a + (i / w) as u64);
+                let b = T::from_key(self.range.min_b + (i % w) as u64);
+                out.push((a, b, std::mem::take(c) as u64));
+            }
+        }
+        self.added = 0;
+    }
+
+    /// Count every pixel of `a`, `b` (where `mask` says so) one by one: for short runs, where
+    /// finding runs first costs more than it saves.
+    pub fn count_pixels(&mut self, a: &[T], b: &[T], mask: Option<&[bool]>) {
+        // Pieces short enough for the u32 counters whatever was counted before.
+        const PIECE: usize = 1 << 30;
+        for start in (0..a.len()).step_by(PIECE) {
+            let end = (start + PIECE).min(a.len());
+            self.reserve((end - start) as u64);
+            let (a, b) = (&a[start..end], &b[start..end]);
+            match mask.map(|m| &m[start..end]) {
+                None => {
+                    for (&x, &y) in a.iter().zip(b) {
+                        self.add_one(x, y);
+                    }
+                }
+                Some(m) => {
+                    for ((&x, &y), &keep) in a.iter().zip(b).zip(m) {
+                        if keep {
+                            self.add_one(x, y);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn add_one(&mut self, a: T, b: T) {
+        match self.cell(a, b) {
+            Some(i) => self.counts[i] += 1,
+            None => self.aside.push((a, b, 1)),
+        }
+    }
+}
+
+impl<T: Label> PairTable<T> for DenseCounts<T> {
+    #[inline(always)]
+    fn add(&mut self, a: T, b: T, n: u64) {
+        match self.cell(a, b) {
+            Some(i) => {
+                self.reserve(n);
+                self.counts[i] += n as u32;
+            }
+            None => self.aside.push((a, b, n)),
+        }
+    }
+
+    fn drain_into(&mut self, out: &mut Vec<(T, T, u64)>) {
+        // Emptied counters first, then the counters, then pairs kept aside: with neither of
+        // the first and last, `out` is sorted and the finish sees it.
+        out.append(&mut self.emptied);
+        self.empty_into(out);
+        out.append(&mut self.aside);
+    }
+}
+
+/// The sort strategy's "table": runs appended as they come, summed by the finish's sort.
+#[derive(Default)]
+pub struct Appended<T> {
+    runs: Vec<(T, T, u64)>,
+}
+
+impl<T> crate::table::Footprint for Appended<T> {
+    fn bytes(&self) -> usize {
+        self.runs.capacity() * std::mem::size_of::<(T, T, u64)>()
+    }
+}
+
+impl<T: Label> PairTable<T> for Appended<T> {
+    #[inline(always)]
+    fn add(&mut self, a: T, b: T, n: u64) {
+        self.runs.push((a, b, n));
+    }
+
+    fn drain_into(&mut self, out: &mut Vec<(T, T, u64)>) {
+        if out.is_empty() {
+            // Hand the buffer over rather than copy it.
+            std::mem::swap(out, &mut self.runs);
+        } else {
+            out.append(&mut self.runs);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        for s in [
+            Strategy::Auto,
+            Strategy::Runs,
+            Strategy::Dense,
+            Strategy::Sort,
+        ] {
+            assert_eq!(Strategy::from_name(s.name()), Some(s));
+        }
+        assert_eq!(Strategy::from_name("hash"), None);
+    }
+
+    #[test]
+    fn the_look_picks_by_ranges_and_runs() {
+        let n = 1 << 16;
+        // 256 labels of noise: dense, pixel by pixel
+        let mut x = 12345u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let a: Vec<u32> = (0..n).map(|_| (next() % 256) as u32).collect();
+        let b: Vec<u32> = (0..n).map(|_| (next() % 256) as u32).collect();
+        let p = plan(&a, &b, Strategy::Auto);
+        assert_eq!((p.strategy, p.per_pixel), (Strategy::Dense, true));
+        // wide noise: sort
+        let a: Vec<u32> = (0..n).map(|_| next() as u32).collect();
+        let b: Vec<u32> = (0..n).map(|_| next() as u32).collect();
+        assert_eq!(plan(&a, &b, Strategy::Auto).strategy, Strategy::Sort);
+        // long runs of wide ids: runs
+        let a: Vec<u64> = (0..n).map(|i| (i as u64 / 500) << 40).collect();
+        assert_eq!(plan(&a, &a, Strategy::Auto).strategy, Strategy::Runs);
+        // forced dense on wide ids still fits the cache-sized array
+        let p = plan(&a, &a, Strategy::Dense);
+        assert!(p.range.cells() <= DENSE_CELLS);
+    }
+
+    #[test]
+    fn dense_counters_never_overflow_and_keep_outsiders() {
+        let mut t = DenseCounts::<u16>::default();
+        t.set_range(KeyRange {
+            min_a: 10,
+            max_a: 12,
+            min_b: 0,
+            max_b: 1,
+        });
+        t.add(11, 1, u32::MAX as u64);
+        t.add(11, 1, 7);
+        t.add(99, 0, 3);
+        t.count_pixels(&[10, 10, 500], &[0, 0, 0], None);
+        let mut out = Vec::new();
+        t.drain_into(&mut out);
+        out.sort_unstable();
+        assert_eq!(
+            out,
+            vec![
+                (10, 0, 2),
+                (11, 1, 7),
+                (11, 1, u32::MAX as u64),
+                (99, 0, 3),
+                (500, 0, 1)
+            ]
+        );
+        out.clear();
+        t.drain_into(&mut out);
+        assert!(out.is_empty(), "a drained table is empty");
+    }
+}
