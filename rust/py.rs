@@ -210,11 +210,48 @@ fn counted_to_python<T: Label + Element>(py: Python<'_>, counted: Counted<T>) ->
     out
 }
 
+/// One table as arrays, moving each vector into its array where the element type allows
+/// and freeing each before the next is made: a table of 10^8 pairs does not exist twice.
+fn one_to_python<T: Label + Element>(py: Python<'_>, t: Contingency<T>) -> FrameTables {
+    fn array<E: Element>(py: Python<'_>, v: Vec<E>) -> Py<PyAny> {
+        PyArray1::from_vec(py, v).into_any().unbind()
+    }
+    fn signed(py: Python<'_>, v: Vec<u64>) -> Py<PyAny> {
+        // Counts fit i64 (no frame has 2^63 pixels): the same bits, reused in place.
+        array(py, v.into_iter().map(|c| c as i64).collect::<Vec<i64>>())
+    }
+    fn widened(py: Python<'_>, v: Vec<u32>) -> Py<PyAny> {
+        let wide: Vec<i64> = v.iter().map(|&i| i as i64).collect();
+        drop(v);
+        array(py, wide)
+    }
+    let offsets = |n: usize| array(py, vec![0i64, n as i64]);
+    let (p, na, nb) = (t.counts.len(), t.labels_a.len(), t.labels_b.len());
+    FrameTables {
+        pairs_a: array(py, t.pairs_a),
+        pairs_b: array(py, t.pairs_b),
+        intersections: signed(py, t.counts),
+        index_a: widened(py, t.index_a),
+        index_b: widened(py, t.index_b),
+        pair_offsets: offsets(p),
+        labels_a: array(py, t.labels_a),
+        areas_a: signed(py, t.areas_a),
+        label_offsets_a: offsets(na),
+        labels_b: array(py, t.labels_b),
+        areas_b: signed(py, t.areas_b),
+        label_offsets_b: offsets(nb),
+        strategies: py.None(),
+    }
+}
+
 /// Concatenate per-frame tables into flat arrays with offsets, indices global.
 pub(crate) fn to_python<T: Label + Element>(
     py: Python<'_>,
-    tables: Vec<Contingency<T>>,
+    mut tables: Vec<Contingency<T>>,
 ) -> FrameTables {
+    if tables.len() == 1 {
+        return one_to_python(py, tables.pop().unwrap_or_default());
+    }
     let n_pairs: usize = tables.iter().map(|t| t.counts.len()).sum();
     let n_a: usize = tables.iter().map(|t| t.labels_a.len()).sum();
     let n_b: usize = tables.iter().map(|t| t.labels_b.len()).sum();

@@ -271,8 +271,9 @@ class FrameOverlaps(Sequence):
             self.pairs_a[p0:p1],
             self.pairs_b[p0:p1],
             self.intersections[p0:p1],
-            self.index_a[p0:p1] - a0,
-            self.index_b[p0:p1] - b0,
+            # no copy for the first frame (a single image's table is one frame)
+            self.index_a[p0:p1] - a0 if a0 else self.index_a[p0:p1],
+            self.index_b[p0:p1] - b0 if b0 else self.index_b[p0:p1],
             strategy=self.strategies[t],
         )
 
