@@ -21,8 +21,9 @@ import segconsist
 from reference import reference_overlap
 from segconsist import Overlap, _core, overlap
 
-# every column of an Overlap but the indices, which are checked through the labels
-COLUMNS = [c for c in Overlap.__slots__ if not c.startswith("index_")]
+# every column of an Overlap but the indices, which are checked through the labels, and
+# `strategy`, which says how the table was counted
+COLUMNS = [c for c in Overlap.__slots__ if not c.startswith("index_") and c != "strategy"]
 
 
 def assert_reference(ov, a, b, **options):
