@@ -11,7 +11,8 @@ use std::time::{Duration, Instant};
 
 use super::error::{Error, Result};
 use super::{slice, threads_arg};
-use crate::parallel::{contingency_frames, Error as KernelError, FramePair};
+use crate::parallel::{contingency_frames_with, Counted, Error as KernelError, FramePair};
+use crate::strategy::Strategy;
 use crate::table::{Contingency, Label};
 
 /// How often a long call looks at Python's signals.
@@ -59,6 +60,7 @@ fn run<'py, T: Label + Element + for<'a> FromPyObject<'a, 'py>>(
     ignore_a: Vec<T>,
     ignore_b: Vec<T>,
     threads: usize,
+    strategy: Strategy,
 ) -> Result<FrameTables> {
     let a: Vec<PyReadonlyArrayDyn<'py, T>> = a.extract()?;
     let b: Vec<PyReadonlyArrayDyn<'py, T>> = b.extract()?;
@@ -105,10 +107,18 @@ fn run<'py, T: Label + Element + for<'a> FromPyObject<'a, 'py>>(
             }
         }
     };
-    let tables =
-        py.detach(|| contingency_frames(&pairs, &ignore_a, &ignore_b, threads, &mut interrupted));
+    let tables = py.detach(|| {
+        contingency_frames_with(
+            &pairs,
+            &ignore_a,
+            &ignore_b,
+            threads,
+            strategy,
+            &mut interrupted,
+        )
+    });
     match tables {
-        Ok(tables) => Ok(to_python(py, tables)),
+        Ok(counted) => Ok(counted_to_python(py, counted)),
         // The signal handler's own exception, if it raised one.
         Err(KernelError::Interrupted) => {
             Err(signal.map_or(KernelError::Interrupted.into(), Error::Python))
@@ -146,6 +156,9 @@ pub struct FrameTables {
     areas_b: Py<PyAny>,
     /// (T + 1,) int64: offsets of each frame's labels in `labels_b`.
     label_offsets_b: Py<PyAny>,
+    /// T names of the strategy that counted each frame ("runs", "dense", "sort"), or None
+    /// where the caller did not say.
+    strategies: Py<PyAny>,
 }
 
 #[pymethods]
@@ -162,11 +175,57 @@ impl FrameTables {
     }
 }
 
+/// `to_python` with each frame's strategy named.
+fn counted_to_python<T: Label + Element>(py: Python<'_>, counted: Counted<T>) -> FrameTables {
+    let names: Vec<&str> = counted.strategies.iter().map(|s| s.name()).collect();
+    let mut out = to_python(py, counted.tables);
+    out.strategies =
+        pyo3::types::PyTuple::new(py, names).map_or_else(|_| py.None(), |t| t.into_any().unbind());
+    out
+}
+
+/// One table as arrays, moving each vector into its array where the element type allows
+/// and freeing each before the next is made: a table of 10^8 pairs does not exist twice.
+fn one_to_python<T: Label + Element>(py: Python<'_>, t: Contingency<T>) -> FrameTables {
+    fn array<E: Element>(py: Python<'_>, v: Vec<E>) -> Py<PyAny> {
+        PyArray1::from_vec(py, v).into_any().unbind()
+    }
+    fn signed(py: Python<'_>, v: Vec<u64>) -> Py<PyAny> {
+        // Counts fit i64 (no frame has 2^63 pixels): the same bits, reused in place.
+        array(py, v.into_iter().map(|c| c as i64).collect::<Vec<i64>>())
+    }
+    fn widened(py: Python<'_>, v: Vec<u32>) -> Py<PyAny> {
+        let wide: Vec<i64> = v.iter().map(|&i| i as i64).collect();
+        drop(v);
+        array(py, wide)
+    }
+    let offsets = |n: usize| array(py, vec![0i64, n as i64]);
+    let (p, na, nb) = (t.counts.len(), t.labels_a.len(), t.labels_b.len());
+    FrameTables {
+        pairs_a: array(py, t.pairs_a),
+        pairs_b: array(py, t.pairs_b),
+        intersections: signed(py, t.counts),
+        index_a: widened(py, t.index_a),
+        index_b: widened(py, t.index_b),
+        pair_offsets: offsets(p),
+        labels_a: array(py, t.labels_a),
+        areas_a: signed(py, t.areas_a),
+        label_offsets_a: offsets(na),
+        labels_b: array(py, t.labels_b),
+        areas_b: signed(py, t.areas_b),
+        label_offsets_b: offsets(nb),
+        strategies: py.None(),
+    }
+}
+
 /// Concatenate per-frame tables into flat arrays with offsets, indices global.
 pub(super) fn to_python<T: Label + Element>(
     py: Python<'_>,
-    tables: Vec<Contingency<T>>,
+    mut tables: Vec<Contingency<T>>,
 ) -> FrameTables {
+    if tables.len() == 1 {
+        return one_to_python(py, tables.pop().unwrap_or_default());
+    }
     let n_pairs: usize = tables.iter().map(|t| t.counts.len()).sum();
     let n_a: usize = tables.iter().map(|t| t.labels_a.len()).sum();
     let n_b: usize = tables.iter().map(|t| t.labels_b.len()).sum();
@@ -213,16 +272,19 @@ pub(super) fn to_python<T: Label + Element>(
         labels_b: array(py, labels_b),
         areas_b: array(py, areas_b),
         label_offsets_b: array(py, off_b),
+        strategies: py.None(),
     }
 }
 
-/// contingency_frames(dtype, a, b, frames_per_item, frame_len, masks, ignore_a, ignore_b, threads)
+/// contingency_frames(dtype, a, b, frames_per_item, frame_len, masks, ignore_a, ignore_b, threads,
+///                    strategy="auto")
 ///
 /// Tables of every frame pair. `a` and `b` are lists of C-contiguous arrays of the
 /// label dtype named by `dtype` ("u8", "i16", ...); item i holds frames_per_item[i]
-/// frames of frame_len pixels. Returns the tables of all frames as a `FrameTables`.
+/// frames of frame_len pixels. `strategy` is "auto", "runs", "dense" or "sort". Returns the
+/// tables of all frames as a `FrameTables`.
 #[pyfunction]
-#[pyo3(name = "contingency_frames")]
+#[pyo3(name = "contingency_frames", signature = (dtype, a, b, frames_per_item, frame_len, masks, ignore_a, ignore_b, threads, strategy = "auto"))]
 #[allow(clippy::too_many_arguments)]
 fn py_contingency_frames<'py>(
     py: Python<'py>,
@@ -235,13 +297,19 @@ fn py_contingency_frames<'py>(
     ignore_a: &Bound<'py, PyAny>,
     ignore_b: &Bound<'py, PyAny>,
     threads: usize,
+    strategy: &str,
 ) -> Result<FrameTables> {
     let threads = threads_arg(threads)?;
+    let strategy = Strategy::from_name(strategy).ok_or_else(|| {
+        Error::Value(format!(
+            "unknown strategy {strategy:?}: expected \"auto\", \"runs\", \"dense\" or \"sort\""
+        ))
+    })?;
     macro_rules! dispatch {
         ($($name:literal => $t:ty),*) => {
             match dtype {
                 $($name => run::<$t>(py, a, b, frames_per_item, frame_len, masks,
-                                     ignore_a.extract()?, ignore_b.extract()?, threads),)*
+                                     ignore_a.extract()?, ignore_b.extract()?, threads, strategy),)*
                 other => Err(Error::Type(format!("unsupported label dtype code {other:?}"))),
             }
         };
