@@ -110,8 +110,17 @@ def _object_name(object_id: Any) -> str:
 def listed_stretches(analysis: Any) -> Any:
     """The rows of ``review.csv``: the critical stretches, then the other patterns.
 
-    Columns as :meth:`Consistency.review_list`, then ``mean_best_union`` and ``kind``
-    (``critical``, or a kind of :meth:`Consistency.patterns`), index from 0.
+    Parameters
+    ----------
+    analysis : Consistency or Comparison
+        Anything with the ``review`` and ``table`` of a comparison (and, when found, its
+        ``patterns``).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns as :meth:`Consistency.review_list`, then ``mean_best_union`` and ``kind``
+        (``critical``, or a kind of :meth:`Consistency.patterns`), index from 0.
     """
     import pandas as pd
 

@@ -43,7 +43,7 @@ def _same(first, second) -> None:
             getattr(first._tables, name), getattr(second._tables, name), err_msg=name
         )
     overlaps = (first._tables.frame_overlaps, second._tables.frame_overlaps)
-    for name in vars(overlaps[0]):
+    for name in overlaps[0].COLUMNS:
         got, want = (getattr(o, name) for o in overlaps)
         assert got.dtype == want.dtype, name
         np.testing.assert_array_equal(got, want, err_msg=name)

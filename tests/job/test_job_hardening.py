@@ -77,7 +77,7 @@ def test_a_finished_comparison_reads_back_from_a_read_only_folder(tmp_path, monk
 
 
 def test_disk_full_is_a_comparison_error_and_the_resume_is_identical(tmp_path, monkeypatch):
-    from segconsist import _journal
+    from segconsist._job import journal as _journal
 
     a, b = moving_squares()
     whole = tmp_path / "whole"
