@@ -243,6 +243,7 @@ def flags_from_review_list(c, threshold, min_frames, column):
 
 
 @pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.slow
 def test_curve_counts_equal_the_review_list_at_every_threshold(seed):
     a, b, truth = random_consistency(seed)
     c = segconsist.consistency(a, b)
@@ -373,6 +374,7 @@ def test_bad_input_gets_a_clear_error():
         segconsist.calibrate(c, truth, a=a, truth_b=truth)
 
 
+@pytest.mark.slow
 def test_tables_csv_figure_and_report_section(tmp_path):
     a, b, truth = random_consistency(7)
     c = segconsist.consistency(a, b)
@@ -406,6 +408,7 @@ def test_tables_csv_figure_and_report_section(tmp_path):
 
 
 @pytest.mark.skipif(not (HIGHWAY / "mog2").is_dir(), reason="no bundled highway data")
+@pytest.mark.slow
 def test_highway_demo_runs_and_finds_failures():
     import importlib.util
 
@@ -468,6 +471,7 @@ def assert_same_calibration(left, right):
 
 
 @needs_highway
+@pytest.mark.slow
 def test_compare_with_truth_equals_calibrate_by_hand(tmp_path):
     c = highway_compare(tmp_path / "out")
     cal = c.calibration
@@ -553,6 +557,7 @@ def test_a_resumed_run_gives_the_same_calibration(tmp_path, capsys):
 
 
 @needs_highway
+@pytest.mark.slow
 def test_the_command_line_flags(tmp_path, capsys):
     # without --truth-b only A's failures count, at the given --failure-below
     out = tmp_path / "a-only"
@@ -603,6 +608,7 @@ def test_the_command_line_flags(tmp_path, capsys):
 
 
 @needs_highway
+@pytest.mark.slow
 def test_demo_calibrate_writes_the_section_and_the_tables(tmp_path, capsys):
     out = tmp_path / "demo"
     assert (
@@ -622,6 +628,7 @@ def test_demo_calibrate_writes_the_section_and_the_tables(tmp_path, capsys):
     assert set(summary["column"]) == set(COLUMNS)
 
 
+@pytest.mark.slow
 def test_compare_with_truth_in_memory_and_its_errors():
     a, b, truth = two_objects(12)
     b[3:5] = 0  # B misses both objects in frames 3, 4

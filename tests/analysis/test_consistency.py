@@ -284,6 +284,7 @@ def stacks(draw):
 
 @settings(max_examples=60, deadline=None)
 @given(stacks(), st.integers(0, 2), st.integers(0, 2), st.booleans())
+@pytest.mark.slow
 def test_agrees_with_reference_and_brute_force(ab, background_a, background_b, use_ignore):
     a, b = ab
     ignore_b = (5,) if use_ignore else ()

@@ -129,6 +129,7 @@ def assert_same_sparse(x, y):
 
 
 @pytest.mark.parametrize("seed", range(3))
+@pytest.mark.slow
 def test_skimage_contingency_table_bit_for_bit(seed):
     metrics = pytest.importorskip("skimage.metrics")
     for true, pred in image_pairs(seed, 12):
@@ -202,6 +203,7 @@ def test_skimage_contingency_coo_for_huge_ids():
 
 
 @pytest.mark.parametrize("seed", range(3))
+@pytest.mark.slow
 def test_skimage_vi_and_are(seed):
     metrics = pytest.importorskip("skimage.metrics")
     for true, pred in image_pairs(100 + seed, 15):
@@ -378,6 +380,7 @@ def test_sklearn_label_images_and_huge_ids():
     st.lists(st.tuples(st.integers(0, 6), st.integers(0, 4)), min_size=1, max_size=60),
     st.sampled_from([np.uint8, np.int32, np.uint64]),
 )
+@pytest.mark.slow
 def test_hypothesis_contingency_and_scores(pairs, dtype):
     cluster = pytest.importorskip("sklearn.metrics.cluster")
     metrics = pytest.importorskip("skimage.metrics")
@@ -428,6 +431,7 @@ THRESHOLDS = [0.0, 0.1, 0.5, 0.7, 0.9, 1.0, (0.3, 0.5, 0.75)]
 
 
 @pytest.mark.parametrize("criterion", ["iou", "iot", "iop"])
+@pytest.mark.slow
 def test_stardist_matching_random(criterion):
     sdm = pytest.importorskip("stardist.matching")
     compared = 0
@@ -457,6 +461,7 @@ def test_stardist_matching_random(criterion):
     st.sampled_from([0.0, 0.25, 0.5, 2 / 3, 1.0]),
     st.sampled_from(["iou", "iot", "iop"]),
 )
+@pytest.mark.slow
 def test_hypothesis_stardist_and_coco(true, pred, thresh, criterion):
     sdm = pytest.importorskip("stardist.matching")
     true = np.array(true, np.int32).reshape(3, 4)
@@ -1002,6 +1007,7 @@ def half_split_pairs(rng, n_images=30, shape=(12, 16)):
 MATCH_THRESHOLDS = [0.1, 1 / 3, 0.5, np.nextafter(0.5, 1), 0.50000001, 0.6, 2 / 3, 0.9]
 
 
+@pytest.mark.slow
 def test_threshold_matching_is_the_assignment_restricted_to_passing_pairs():
     from segconsist import overlap
     from segconsist._tracking.assignment import SparseAssignment, ThresholdMatching
@@ -1029,6 +1035,7 @@ def test_threshold_matching_is_the_assignment_restricted_to_passing_pairs():
     assert solved_somewhere  # the ties at 0.5 were met, not only the forced cases
 
 
+@pytest.mark.slow
 def test_stardist_matching_without_report_is_the_assignment_result(monkeypatch):
     from segconsist._tracking import assignment as _matching
 
@@ -1083,6 +1090,7 @@ def davis_sized_pair(rng, shape, noise=0.05):
 
 
 @pytest.mark.parametrize("shape", [(480, 854), (1080, 1920)], ids=["480p", "1080p"])
+@pytest.mark.slow
 def test_skimage_vi_within_1e_12_on_davis_sized_frames(shape):
     # The exact entropies differed from scikit-image's by up to 1.8e-12 on 1080p frames:
     # its normalised cells are float running sums of 1/n. Computed from the same cells,

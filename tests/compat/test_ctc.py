@@ -60,6 +60,7 @@ def small(tmp_path_factory):
     return res, gt, reference(res, gt)
 
 
+@pytest.mark.slow
 def test_all_metrics_equal_the_reference(small):
     res, gt, want = small
     assert_same(ours(res, gt), want)
@@ -90,6 +91,7 @@ def test_segmentation_only_needs_no_lineage(small, tmp_path):
     assert ours(copy, gt, ["SEG"]) == {"SEG": pytest.approx(want["SEG"], rel=1e-9)}
 
 
+@pytest.mark.slow
 def test_invalid_result_gives_none_and_valid_zero(small, tmp_path):
     res, gt, _ = small
     copy = tmp_path / "res"

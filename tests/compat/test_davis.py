@@ -64,6 +64,7 @@ def _perturb(rng, m):
 BOUND_THS = [0.008, 0.02, 0.05, 0.0, 1, 2, 3, 2.5, 4.7]
 
 
+@pytest.mark.slow
 def test_f_measure_equals_the_official_formula_on_random_masks():
     rng = np.random.default_rng(20240)
     for case in range(2500):
@@ -81,6 +82,7 @@ def test_f_measure_equals_the_official_formula_on_random_masks():
 
 
 @pytest.mark.parametrize("shape", [(1, 1), (1, 9), (9, 1), (2, 2), (480, 854), (1080, 1920)])
+@pytest.mark.slow
 def test_boundary_stack_matches_per_frame_official_on_every_frame_size(shape):
     # the radius follows the frame's diagonal: 1 px up to 3x3, 8 px at 480p, 18 px at 1080p
     rng = np.random.default_rng(sum(shape))
@@ -272,6 +274,7 @@ def _edge_sequences(root, results, task):
 
 @pytest.mark.parametrize("task", ["semi-supervised", "unsupervised"])
 @pytest.mark.parametrize(("shape", "seed"), [((48, 85), 1), ((120, 40), 2), ((9, 13), 3)])
+@pytest.mark.slow
 def test_protocols_equal_the_official_code_path(tmp_path, task, shape, seed):
     root, results = tmp_path / "davis", tmp_path / "results"
     ref.make_dataset(root, results, n_sequences=3, n_frames=8, shape=shape, seed=seed, task=task)

@@ -95,6 +95,7 @@ def test_overlap_frames_equals_in_memory(stacks, chunks_a, chunks_b):
 
 
 @pytest.mark.parametrize("split_every", [2, 3, {1: 2, 2: 5}, 64])
+@pytest.mark.slow
 def test_any_tree_fan_in_gives_the_same_tables(stacks, split_every):
     a, b = stacks
     got = sd.overlap_frames(da.from_array(a, chunks=(2, 3, 4)), b, split_every=split_every)
@@ -413,6 +414,7 @@ def zarr_stores(tmp_path_factory):
     return paths, {name: array for name, (array, _) in arrays.items()}
 
 
+@pytest.mark.slow
 def test_local_cluster_volume_from_zarr(client, zarr_stores):
     paths, arrays = zarr_stores
     a, b = da.from_zarr(paths["volume_a"]), da.from_zarr(paths["volume_b"])
@@ -420,6 +422,7 @@ def test_local_cluster_volume_from_zarr(client, zarr_stores):
     assert_same(got, segconsist.overlap(arrays["volume_a"], arrays["volume_b"]), IMAGE_COLUMNS)
 
 
+@pytest.mark.slow
 def test_local_cluster_frames_and_consistency_from_zarr(client, zarr_stores):
     paths, arrays = zarr_stores
     a, b = da.from_zarr(paths["frames_a"]), da.from_zarr(paths["frames_b"])
@@ -485,6 +488,7 @@ def test_local_cluster_reads_png_folders_by_frame_number(client, tmp_path):
     pd.testing.assert_frame_equal(got.table, expected.table)
 
 
+@pytest.mark.slow
 def test_batches_on_a_cluster_of_its_own_in_order(tmp_path):
     pytest.importorskip("distributed")
     rng = np.random.default_rng(12)

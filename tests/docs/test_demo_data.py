@@ -113,11 +113,13 @@ def test_groundtruth_is_the_cdnet_palette_image(number):
     assert set(np.unique(values).tolist()) <= {0, 50, 85, 170, 255}
 
 
+@pytest.mark.slow
 def test_every_groundtruth_frame_has_the_frame_shape():
     for number in FRAMES:
         assert groundtruth(number).shape == SHAPE, number
 
 
+@pytest.mark.slow
 def test_motion_is_uint16_with_frame_shape_and_unsegmented_border():
     for number, (shape, dtype, _, border_empty) in motion_facts().items():
         assert shape == SHAPE, number

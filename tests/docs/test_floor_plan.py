@@ -153,6 +153,7 @@ def test_every_module_has_a_room():
         rank_of(module)
 
 
+@pytest.mark.slow
 def test_no_room_imports_a_higher_one():
     wrong = [
         f"{path.relative_to(PACKAGE)}:{node.lineno}: {module} (rank {rank_of(module)}) imports "
@@ -163,6 +164,7 @@ def test_no_room_imports_a_higher_one():
     assert not wrong, "imports against the floor plan:\n" + "\n".join(wrong)
 
 
+@pytest.mark.slow
 def test_no_forbidden_arrow():
     wrong = [
         f"{path.relative_to(PACKAGE)}:{node.lineno}: {module} imports {target} ({why})"
@@ -173,6 +175,7 @@ def test_no_forbidden_arrow():
     assert not wrong, "\n".join(wrong)
 
 
+@pytest.mark.slow
 def test_function_level_imports_are_optional_dependencies_only():
     wrong = []
     for path in MODULES.values():

@@ -122,6 +122,7 @@ def test_the_rust_chunk_reader_is_used_and_counts_once_per_chunk(
     assert reads == [10]
 
 
+@pytest.mark.slow
 def test_synthetic_16_bit_frames(tmp_path):
     """Labels over the whole 16-bit range, a mask, ignored labels, several chunks."""
     rng = np.random.default_rng(7)
@@ -179,6 +180,7 @@ def test_synthetic_16_bit_frames(tmp_path):
     ],
     ids=["demo", "labels"],
 )
+@pytest.mark.slow
 def test_demo_data_through_both_decoders(options, no_frame_by_frame):
     frames = (470, 590)
     rust = segconsist.compare(
@@ -248,6 +250,7 @@ def test_bad_frames_give_the_errors_of_the_frame_by_frame_path(tmp_path, mode):
             )
 
 
+@pytest.mark.slow
 def test_decoder_option_on_the_command_and_in_python(tmp_path, capsys):
     a, b = traffic(n_frames=6)
     write_folder(tmp_path / "a", a, "png8")

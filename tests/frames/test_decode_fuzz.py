@@ -334,6 +334,7 @@ def frame_path(tmp_path_factory):
 
 @FUZZ
 @given(data=mutated(png_files(), fix=recompute_crcs))
+@pytest.mark.slow
 def test_png_rust_decoder_agrees_with_pillow(frame_path, data):
     path = frame_path / "f0.png"
     path.write_bytes(data)
@@ -342,6 +343,7 @@ def test_png_rust_decoder_agrees_with_pillow(frame_path, data):
 
 @FUZZ
 @given(data=mutated(tiff_files()))
+@pytest.mark.slow
 def test_tiff_rust_decoder_agrees_with_tifffile(frame_path, data):
     path = frame_path / "f0.tif"
     path.write_bytes(data)

@@ -630,6 +630,7 @@ def test_demo_without_frames_runs_every_frame_of_its_data(tmp_path):
 
 
 @pytest.mark.parametrize("objects", ["labels", "components"])
+@pytest.mark.slow
 def test_dask_gives_the_results_of_a_local_run(tmp_path, objects):
     pytest.importorskip("distributed")
     a, b = traffic(n_frames=12, shape=(32, 40))

@@ -61,6 +61,7 @@ def _assert_big_ids(out):
     assert str(BIG) in summary["object"].tolist()
 
 
+@pytest.mark.slow
 def test_uint64_labels_beyond_int64_keep_their_ids(tmp_path):
     a_folder, b_folder = _big_label_folders(tmp_path)
     stack_a = np.stack([tifffile.imread(a_folder / f"f{t:03d}.tif") for t in range(3)])
@@ -82,6 +83,7 @@ def test_uint64_labels_beyond_int64_keep_their_ids(tmp_path):
         _assert_big_ids(out)
 
 
+@pytest.mark.slow
 def test_linking_uint64_labels_beyond_int64_replays_them_for_the_crops(tmp_path):
     a_folder, b_folder = _big_label_folders(tmp_path)
     out = tmp_path / "out"
@@ -304,6 +306,7 @@ os.kill(os.getpid(), signal.SIGKILL)
 # --threads N: as many drawing processes as there is work and cores, never more
 
 
+@pytest.mark.slow
 def test_the_drawing_pool_is_sized_by_the_work_and_the_cores(tmp_path, monkeypatch):
     import concurrent.futures
 

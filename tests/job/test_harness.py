@@ -47,6 +47,7 @@ FAULTS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))
 @pytest.mark.parametrize(
     "kind", ["png8", "png16", "palette", "tiff", "multitiff", "npy", "npz", "zarr"]
 )
+@pytest.mark.slow
 def test_formats_give_the_table_of_consistency(tmp_path, kind):
     a, b = traffic()
     path_a = write_source(tmp_path / "a", a, kind)
@@ -72,6 +73,7 @@ def test_formats_give_the_table_of_consistency(tmp_path, kind):
     assert temporaries(out) == []
 
 
+@pytest.mark.slow
 def test_outputs_are_well_formed(tmp_path):
     a, b = traffic(n_frames=20)
     write_folder(tmp_path / "a", a, "png16", first=100)
@@ -110,6 +112,7 @@ def test_outputs_are_well_formed(tmp_path):
     assert all((out / name).is_file() for name in written)
 
 
+@pytest.mark.slow
 def test_threads_do_not_change_the_results(tmp_path):
     a, b = traffic(n_frames=15)
     write_folder(tmp_path / "a", a, "png16")
@@ -127,6 +130,7 @@ def test_threads_do_not_change_the_results(tmp_path):
     outputs_equal(tmp_path / "1", tmp_path / "2")
 
 
+@pytest.mark.slow
 def test_components_and_linking_of_a_foreground_mask(tmp_path):
     a, b = traffic(n_frames=14)
     mask = np.where(a > 0, 255, 0).astype(np.uint8)
@@ -155,6 +159,7 @@ def test_components_and_linking_of_a_foreground_mask(tmp_path):
     assert_matches_reference(read_table(out), reference)
 
 
+@pytest.mark.slow
 def test_mask_and_speeds(tmp_path):
     a, b = traffic(n_frames=12)
     write_folder(tmp_path / "a", a, "png16")
@@ -189,6 +194,7 @@ def test_mask_and_speeds(tmp_path):
     assert summary.loc["3", "standing"] > 0
 
 
+@pytest.mark.slow
 def test_mot_boxes_as_a(tmp_path):
     _, b = traffic(n_frames=6)
     write_folder(tmp_path / "b", b, "png16", first=1)
@@ -208,6 +214,7 @@ def test_mot_boxes_as_a(tmp_path):
     assert_matches_reference(read_table(out), reference)
 
 
+@pytest.mark.slow
 def test_polygons_as_a(tmp_path):
     _, b = traffic(n_frames=4)
     write_folder(tmp_path / "b", b, "png16", first=10)
@@ -225,6 +232,7 @@ def test_polygons_as_a(tmp_path):
     assert (table["area"] == 8 * 6).all()
 
 
+@pytest.mark.slow
 def test_frames_option_selects_numbers(tmp_path):
     a, b = traffic(n_frames=12)
     write_folder(tmp_path / "a", a, "png16", first=100)
@@ -246,6 +254,7 @@ def assert_same_comparison(first, second) -> None:
     pd.testing.assert_frame_equal(first.review, second.review)
 
 
+@pytest.mark.slow
 def test_in_memory_gives_the_numbers_of_the_folder_run(tmp_path):
     a, b = traffic(n_frames=13)
     write_folder(tmp_path / "a", a, "png16")
@@ -267,6 +276,7 @@ def test_in_memory_gives_the_numbers_of_the_folder_run(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a", "b", "out"]
 
 
+@pytest.mark.slow
 def test_in_memory_links_components_as_the_folder_run(tmp_path):
     a, b = traffic(n_frames=11)
     mask = np.where(a > 0, 255, 0).astype(np.uint8)
@@ -296,6 +306,7 @@ def test_progress_callable_sees_every_frame():
     assert [done for done, _ in seen] == sorted(done for done, _ in seen)
 
 
+@pytest.mark.slow
 def test_report_switches_and_rewriting_the_report(tmp_path):
     a, b = traffic(n_frames=9)
     out = tmp_path / "out"
@@ -357,6 +368,7 @@ def test_bad_input_raises_what_a_caller_can_catch(tmp_path):
 # Interrupted and resumed
 
 
+@pytest.mark.slow
 def test_an_interrupted_compare_resumes_to_the_same_tables(tmp_path, monkeypatch):
     a, b = traffic(n_frames=14)
     whole = segconsist.compare(a, b, tmp_path / "whole", chunk_frames=3, progress=False, **FAST)

@@ -76,6 +76,7 @@ def test_a_finished_comparison_reads_back_from_a_read_only_folder(tmp_path, monk
         run(out, a, b)
 
 
+@pytest.mark.slow
 def test_disk_full_is_a_comparison_error_and_the_resume_is_identical(tmp_path, monkeypatch):
     from segconsist._job import journal as _journal
 

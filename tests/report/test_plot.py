@@ -81,6 +81,7 @@ def test_plot_series_weak_curves_into_given_axes(scene, tmp_path):
     assert (np.abs(union[shown] - best[shown]) > 0.01).all()
 
 
+@pytest.mark.slow
 def test_weak_figure_two_panels_and_a_reused_canvas(scene, tmp_path):
     from segconsist.plot import BEST_TWO_NOTE, CurveCanvas
 

@@ -97,6 +97,7 @@ def scene(folder, n=14):
     return folder / "a", folder / "b", folder / "video"
 
 
+@pytest.mark.slow
 def test_compare_draws_over_the_video_and_steps_through_every_frame(tmp_path):
     a, b, video = scene(tmp_path)
     out = tmp_path / "out"
@@ -158,6 +159,7 @@ def test_video_errors_name_the_folder_or_the_file(tmp_path):
         segconsist.compare(a, b, video=3, progress=False)
 
 
+@pytest.mark.slow
 def test_the_command_takes_video(tmp_path):
     a, b, video = scene(tmp_path)
     out = tmp_path / "out"
@@ -168,6 +170,7 @@ def test_the_command_takes_video(tmp_path):
     assert "over the video frame" in (out / "report.html").read_text()
 
 
+@pytest.mark.slow
 def test_plurals_and_explanations_only_where_found(tmp_path):
     a, b, _ = scene(tmp_path)
     out = tmp_path / "out"
@@ -206,6 +209,7 @@ def test_render_html_takes_extra_sections(tmp_path):
     assert page.index('id="summary"') < page.index('id="calibration"') < page.index('id="review"')
 
 
+@pytest.mark.slow
 def test_progress_counts_the_writing_step(tmp_path):
     a, b, _ = scene(tmp_path)
     calls = []

@@ -37,6 +37,7 @@ def split_run(tmp_path_factory):
     return a, b, out
 
 
+@pytest.mark.slow
 def test_the_over_segmentation_is_in_review_csv_with_its_kind_and_rank(split_run):
     _, _, out = split_run
     review = pd.read_csv(out / "review.csv")
@@ -96,6 +97,7 @@ def test_words_come_from_the_data(split_run):
     assert "Curves of the 1 other object" in text
 
 
+@pytest.mark.slow
 def test_a_rerun_that_would_draw_less_is_refused_without_force(split_run, capsys):
     a, b, out = split_run
     before = (out / "report.html").read_bytes()

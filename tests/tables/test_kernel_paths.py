@@ -240,6 +240,7 @@ LAYOUTS = {
 
 @pytest.mark.parametrize("layout", list(LAYOUTS))
 @pytest.mark.parametrize("dtype", INT_DTYPES + [np.bool_], ids=lambda d: np.dtype(d).name)
+@pytest.mark.slow
 def test_every_kernel_path_gives_the_reference(dtype, layout):
     """Few pairs (the standard sort) and thousands (the radix sort of pairs and of B's
     labels, the prefetching table), runs of one pixel to hundreds (the 64-byte skip of long
@@ -258,6 +259,7 @@ def test_every_kernel_path_gives_the_reference(dtype, layout):
 
 
 @pytest.mark.parametrize("dtype", INT_DTYPES, ids=lambda d: np.dtype(d).name)
+@pytest.mark.slow
 def test_random_noise_labels_give_the_reference(dtype):
     """Every pixel its own pair: the most pairs per pixel the table and the sort see."""
     rng = np.random.default_rng(5)

@@ -289,6 +289,7 @@ def no_common_type(a, b) -> bool:
 @pytest.mark.parametrize("strategy", STRATEGIES)
 @FAST
 @given(data=st.data(), pair=image_pair(same_dtype=True), threads=st.sampled_from([1, 2, 3]))
+@pytest.mark.slow
 def test_overlap_matches_reference_same_dtype(data, pair, threads, strategy):
     overlap, overlap_frames = forced(strategy)
     a, b, mask = pair
@@ -312,6 +313,7 @@ def test_overlap_matches_reference_same_dtype(data, pair, threads, strategy):
 @pytest.mark.parametrize("strategy", STRATEGIES)
 @FAST
 @given(data=st.data(), pair=image_pair(same_dtype=False), threads=st.sampled_from([1, 2]))
+@pytest.mark.slow
 def test_overlap_matches_reference_mixed_dtypes(data, pair, threads, strategy):
     overlap, overlap_frames = forced(strategy)
     a, b, mask = pair
@@ -357,6 +359,7 @@ def draw_stacks(data, dtype, coarse, stretch):
     n_frames=st.integers(0, 5),
     mask_kind=st.sampled_from([None, "shared", "stack", "list", "generator"]),
 )
+@pytest.mark.slow
 def test_overlap_frames_matches_reference(
     data, dtype, n_frames, frame_shape, stretch, mask_kind, threads, strategy
 ):
@@ -1540,6 +1543,7 @@ def test_bool_arrays_whose_bytes_are_not_0_or_1():
     )
 
 
+@pytest.mark.slow
 def test_many_small_views_of_one_array_reach_the_kernel_as_one_array(monkeypatch):
     # 40,000 2x2 views took 5.8 s: each view was a separate array for the kernel, whose
     # borrow bookkeeping compares every view of one base with every other. Small frames
@@ -1670,6 +1674,7 @@ HYPOTHESIS_SOURCES = {
     mask_kind=st.sampled_from([None, "shared", "per-frame"]),
     garble=st.integers(0, 255),
 )
+@pytest.mark.slow
 def test_layouts_and_sources_match_reference(
     data,
     dtype,
@@ -1755,6 +1760,7 @@ def test_auto_picks_by_the_look_of_each_frame():
 
 @pytest.mark.parametrize("labels", [256, 65536, 2**32 - 1])
 @pytest.mark.parametrize("strategy", STRATEGIES)
+@pytest.mark.slow
 def test_noise_of_every_cardinality_under_every_strategy(labels, strategy):
     rng = np.random.default_rng(labels % 1000)
     a = _noise(rng, (300, 400), labels, np.uint32)
