@@ -23,6 +23,16 @@ def positive_int(text: str) -> int:
     return value
 
 
+def add_threads_option(parser: argparse.ArgumentParser) -> None:
+    """The ``--threads N`` option of the subcommands that decode and count frames."""
+    parser.add_argument(
+        "--threads",
+        type=positive_int,
+        metavar="N",
+        help="threads for decoding and counting (default: every core)",
+    )
+
+
 def error_status(error: BaseException, *, interrupted: str = "interrupted") -> int:
     """Print ``error`` as one ``segconsist: ...`` line on stderr; return the exit status."""
     if isinstance(error, KeyboardInterrupt):

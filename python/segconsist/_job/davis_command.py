@@ -14,7 +14,7 @@ import sys
 import time
 
 from ..compat import davis
-from .command_support import EXIT_OK, REPORTED, error_status, positive_int
+from .command_support import EXIT_OK, REPORTED, add_threads_option, error_status
 
 _DESCRIPTION = """\
 Evaluate video object segmentation results as the DAVIS 2017 benchmark does: region
@@ -78,12 +78,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="DIR",
         help="write the CSV files here (default: RESULTS, as the official script does)",
     )
-    parser.add_argument(
-        "--threads",
-        type=positive_int,
-        metavar="N",
-        help="threads for decoding and counting (default: every core)",
-    )
+    add_threads_option(parser)
     parser.add_argument("--quiet", action="store_true", help="no progress bar and no tables")
     parser.set_defaults(command="davis", handler=run)
     return parser

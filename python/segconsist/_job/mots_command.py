@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from ..compat.trackeval import evaluate_mots_benchmark
-from .command_support import EXIT_OK, REPORTED, error_status, positive_int
+from .command_support import EXIT_OK, REPORTED, add_threads_option, error_status
 
 _DESCRIPTION = """\
 Evaluate multi-object tracking and segmentation as TrackEval does on KITTI-MOTS and
@@ -88,12 +88,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--out", metavar="DIR", help="write the files to DIR/<tracker>/ (TrackEval's OUTPUT_FOLDER)"
     )
-    parser.add_argument(
-        "--threads",
-        type=positive_int,
-        metavar="N",
-        help="threads for decoding and counting (default: every core)",
-    )
+    add_threads_option(parser)
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(command="mots", handler=run)
     return parser
