@@ -25,14 +25,13 @@ import numpy as np
 from ._core import __version__
 from ._job import ctc_command, mots_command
 from ._job import davis_command as _davis_command
+from ._job.command_support import EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK
 from ._job.settings import CHUNK_FRAMES, DECODERS, DRAW_ORDERS, FORMATS, Settings
 from ._report.page import plural
 from ._shared.errors import ComparisonError, FrameReadError
 from .analysis import MIN_FRAMES, THRESHOLD
 from .harness import Comparison, Interrupted, compare, say
 from .objects import LINK_MIN_IOU
-
-EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 _TRACEBACK = "SEGCONSIST_TRACEBACK"
 

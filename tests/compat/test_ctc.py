@@ -263,7 +263,10 @@ def test_command_writes_the_reference_csv(small, tmp_path, capsys, monkeypatch):
 
 def test_command_reports_a_missing_folder(tmp_path, capsys):
     assert segconsist_main(["ctc", "--res", str(tmp_path / "no"), "--gt", str(tmp_path)]) == 1
-    assert "no such folder" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    # One line, worded like every other subcommand's errors.
+    assert err.startswith("segconsist: error: ") and "no such folder" in err
+    assert err.count("\n") == 1
 
 
 @pytest.mark.slow

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-EXIT_OK, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 130
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 #: The errors a subcommand reports as one line rather than a traceback.
 REPORTED = (KeyboardInterrupt, FileNotFoundError, ValueError, OSError, ImportError)

@@ -12,8 +12,7 @@ import argparse
 import sys
 
 from ..compat import ctc
-
-EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+from .command_support import EXIT_OK, EXIT_USAGE, REPORTED, error_status
 
 #: (flag, measure) in the order ``ctc_evaluate`` lists the measures it was asked for.
 _FLAGS = [
@@ -85,7 +84,7 @@ def run(args) -> int:
     """Evaluate as parsed by :func:`add_parser`; print, write the CSV file, return the status."""
     if args.num_threads < 0:
         print(
-            f"segconsist ctc: -n {args.num_threads}: must be 0 (every core) or more",
+            f"segconsist ctc: error: -n {args.num_threads}: must be 0 (every core) or more",
             file=sys.stderr,
         )
         return EXIT_USAGE
@@ -97,10 +96,7 @@ def run(args) -> int:
         ctc.print_results(results)
         if args.csv_file is not None:
             ctc.store_results(args.csv_file, results)
-    except KeyboardInterrupt:
-        print("segconsist ctc: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except (OSError, ValueError) as error:
-        print(f"segconsist ctc: {error}", file=sys.stderr)
-        return EXIT_ERROR
+    except REPORTED as error:
+        # A CSV file is written only after every sequence was evaluated.
+        return error_status(error, interrupted="interrupted, nothing written")
     return EXIT_OK
