@@ -14,6 +14,7 @@ import math
 import os
 import pickle
 import threading
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -71,37 +72,45 @@ def _opened(source, options):
     return opened
 
 
-def _source_batch(
-    source_a,
-    options_a,
-    source_b,
-    options_b,
-    batch,
-    mask,
-    ignore_a,
-    ignore_b,
-    background_a,
-    border,
-    objects_a,
-):
+@dataclass(frozen=True)
+class _BatchJob:
+    """What every batch task of one iteration shares (it pickles, for worker processes).
+
+    The sources are open FrameSources (threads of this process) or paths with the
+    :func:`segconsist.io.open_frames` keywords each worker opens them with. The mask travels
+    beside it, since dask resolves a scattered future only among a task's own arguments.
+    """
+
+    source_a: object
+    options_a: dict
+    source_b: object
+    options_b: dict
+    ignore_a: tuple
+    ignore_b: tuple
+    background_a: int
+    border: bool
+    objects_a: object
+
+
+def _source_batch(job: _BatchJob, batch, mask):
     """One task: read a batch of frame pairs, count them (one thread), note the edge labels."""
 
     frames_a, frames_b = [], []
-    for _, frame_a, frame_b in read_pairs(
-        _opened(source_a, options_a), _opened(source_b, options_b), batch, threads=1
-    ):
-        frames_a.append(frame_a if objects_a is None else objects_a(frame_a))
+    source_a = _opened(job.source_a, job.options_a)
+    source_b = _opened(job.source_b, job.options_b)
+    for _, frame_a, frame_b in read_pairs(source_a, source_b, batch, threads=1):
+        frames_a.append(frame_a if job.objects_a is None else job.objects_a(frame_a))
         frames_b.append(frame_b)
     tables = overlap_frames(
-        frames_a, frames_b, ignore_a=ignore_a, ignore_b=ignore_b, mask=mask, threads=1
+        frames_a, frames_b, ignore_a=job.ignore_a, ignore_b=job.ignore_b, mask=mask, threads=1
     )
     edges = None
-    if border:
+    if job.border:
         edges = []
         coordinates = edge_coordinates(frames_a[0].shape, mask) if frames_a else None
         for frame in frames_a:
             values = frame[coordinates]
-            edges.append(np.unique(values[values != background_a]))
+            edges.append(np.unique(values[values != job.background_a]))
     shape = tuple(frames_a[0].shape) if frames_a else None
     return SourceOverlaps(list(batch), tables, edges, shape)
 
@@ -241,62 +250,32 @@ def iter_overlaps_from_sources(
             "an open FrameSource cannot be sent to worker processes; pass the path and the "
             "open_frames keywords (open_a=, open_b=) so that each worker opens it"
         )
-    return _iterate_batches(
-        source_a,
-        source_b,
-        batches,
-        open_a,
-        open_b,
-        ignore_a,
-        ignore_b,
-        mask,
-        background_a,
-        objects_a,
-        border,
-        scheduler,
-        local,
-        workers,
+    job = _BatchJob(
+        source_a, open_a, source_b, open_b, ignore_a, ignore_b, background_a, border, objects_a
     )
+    return _iterate_batches(job, batches, mask, scheduler=scheduler, local=local, workers=workers)
 
 
-def _iterate_batches(
-    source_a,
-    source_b,
-    batches,
-    open_a,
-    open_b,
-    ignore_a,
-    ignore_b,
-    mask,
-    background_a,
-    objects_a,
-    border,
-    scheduler,
-    local,
-    workers,
-):
-
+def _iterate_batches(job: _BatchJob, batches, mask, *, scheduler, local, workers):
     client, close = _connect(scheduler, local, workers)
     opened_here = []
     try:
         if client is None:
             # threads of this process: open once here and share the sources
-            if not isinstance(source_a, FrameSource):
-                source_a = open_frames(source_a, **open_a)
-                opened_here.append(source_a)
-            if not isinstance(source_b, FrameSource):
-                source_b = open_frames(source_b, **open_b)
-                opened_here.append(source_b)
-            arguments = (source_a, {}, source_b, {})
+            opened = {}
+            for side in ("a", "b"):
+                source = getattr(job, f"source_{side}")
+                if not isinstance(source, FrameSource):
+                    source = open_frames(source, **getattr(job, f"options_{side}"))
+                    opened_here.append(source)
+                opened[f"source_{side}"], opened[f"options_{side}"] = source, {}
+            job = replace(job, **opened)
         else:
-            arguments = (os.fspath(source_a), open_a, os.fspath(source_b), open_b)
-        options = (mask, ignore_a, ignore_b, background_a, border, objects_a)
+            job = replace(job, source_a=os.fspath(job.source_a), source_b=os.fspath(job.source_b))
         if client is not None:
             shared_mask = client.scatter(mask, broadcast=True) if mask is not None else None
             futures = [
-                client.submit(
-                    _source_batch, *arguments, batch, shared_mask, *options[1:], pure=False
-                )
+                client.submit(_source_batch, job, batch, shared_mask, pure=False)
                 for batch in batches
             ]
             try:
@@ -308,10 +287,9 @@ def _iterate_batches(
             threads = workers or usable_cores()
             with concurrent.futures.ThreadPoolExecutor(threads) as pool:
                 pending = []
-                queue = iter(batches)
                 try:
-                    for batch in queue:
-                        pending.append(pool.submit(_source_batch, *arguments, batch, *options))
+                    for batch in batches:
+                        pending.append(pool.submit(_source_batch, job, batch, mask))
                         if len(pending) >= 2 * threads:
                             yield pending.pop(0).result()
                     while pending:
