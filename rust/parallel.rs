@@ -45,6 +45,12 @@ const MIN_BLOCK: usize = 1 << 16;
 const MAX_UNIT: usize = 1 << 20;
 /// Pixels of work that pay for one more worker (waking a thread and merging its table).
 const MIN_WORK: usize = 1 << 17;
+/// Work of counting (`Plan::work`, in pixel reads: ~1 ms on one core) that pays for one more
+/// counting worker. Waking a thread, handing back and merging its partial table and sorting
+/// the merged one cost a few hundred microseconds on a frame: a 576x768 frame of long runs
+/// (0.5 M pixel reads of work) counts faster on one worker than on two, a 1024² frame of
+/// 14,000 pairs (6 M) or a 512² slice of a crowded volume (2.3 M) faster on two.
+const MIN_COUNT_WORK: usize = 1 << 20;
 
 /// Why a call gave no tables.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -112,6 +118,20 @@ fn units(frames: &[FramePair<'_, impl Sized>], workers: usize) -> Vec<Unit> {
 /// Workers worth starting for `pixels` of work in `jobs` units, at most `threads`.
 fn workers_for(pixels: usize, jobs: usize, threads: usize) -> usize {
     threads.min(jobs).min(pixels / MIN_WORK).max(1)
+}
+
+/// Workers worth starting to count `frames` as `plans` say, at most `threads`: one per
+/// `MIN_COUNT_WORK` of work, so that a frame too small to split is counted on the caller.
+fn counting_workers<T>(frames: &[FramePair<'_, T>], plans: &[Plan], threads: usize) -> usize {
+    let work: usize = frames
+        .iter()
+        .zip(plans)
+        .map(|(f, p)| p.work(f.a.len()))
+        .fold(0, usize::saturating_add);
+    threads
+        .min(units(frames, threads).len())
+        .min(work / MIN_COUNT_WORK)
+        .max(1)
 }
 
 /// Tables of every frame pair, in frame order, with up to `threads` workers (the
@@ -209,8 +229,7 @@ pub fn contingency_frames_with<T: Label>(
     check_threads(threads)?;
     let threads = threads.min(usable_cores());
     let plans: Vec<Plan> = frames.iter().map(|f| plan(f.a, f.b, strategy)).collect();
-    let pixels: usize = frames.iter().map(|f| f.a.len()).sum();
-    let workers = workers_for(pixels, units(frames, threads).len(), threads);
+    let workers = counting_workers(frames, &plans, threads);
     let work = units(frames, workers);
     // The calling thread is a worker too: the pool supplies the others.
     let pool = if workers > 1 {
@@ -225,6 +244,7 @@ pub fn contingency_frames_with<T: Label>(
     let partials: Vec<Vec<(usize, RawTable<T>)>> = jobs(
         work.len(),
         pool,
+        Order::Spans,
         interrupted,
         Worker::<T>::new,
         |w, j| {
@@ -255,6 +275,7 @@ pub fn contingency_frames_with<T: Label>(
     let finished: Vec<Vec<(usize, Contingency<T>)>> = jobs(
         frames.len(),
         pool,
+        Order::Shared,
         interrupted,
         Vec::new,
         |out, f| {
@@ -279,45 +300,107 @@ fn drain<T, P: PairTable<T>>(table: &mut P) -> RawTable<T> {
     raw
 }
 
+/// How workers take the jobs `0..n`.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Order {
+    /// From one counter: every worker takes the next job, so its jobs come in increasing order.
+    Shared,
+    /// From one contiguous span of the jobs per worker, front first; a worker whose span is
+    /// done takes the last job of the span with the most left. So a worker's units of a large
+    /// frame are neighbours, and its table holds the pairs of one part of the frame (not of
+    /// all of it, as with jobs taken in turns): two workers' tables together are the size of
+    /// one, and both stay in the shared cache.
+    Spans,
+}
+
+/// The jobs left, as `Order` hands them out.
+enum Queue {
+    Shared(AtomicUsize, usize),
+    Spans(Vec<Mutex<Range<usize>>>),
+}
+
+impl Queue {
+    fn new(n: usize, workers: usize, order: Order) -> Self {
+        match order {
+            Order::Shared => Queue::Shared(AtomicUsize::new(0), n),
+            Order::Spans => Queue::Spans(
+                (0..workers)
+                    .map(|w| Mutex::new(n * w / workers..n * (w + 1) / workers))
+                    .collect(),
+            ),
+        }
+    }
+
+    /// The next job of `worker`, if any is left.
+    fn next(&self, worker: usize) -> Option<usize> {
+        match self {
+            Queue::Shared(next, n) => Some(next.fetch_add(1, Ordering::Relaxed)).filter(|j| j < n),
+            Queue::Spans(spans) => {
+                let lock = |s: &Mutex<Range<usize>>| {
+                    s.lock().unwrap_or_else(|e| e.into_inner()).clone()
+                };
+                let own = &spans[worker % spans.len()];
+                if let Some(j) = own.lock().unwrap_or_else(|e| e.into_inner()).next() {
+                    return Some(j);
+                }
+                // Steal from the back of the fullest span; spans only shrink, so a span seen
+                // empty stays empty and the loop ends.
+                loop {
+                    let fullest = spans.iter().max_by_key(|s| lock(s).len())?;
+                    let mut span = fullest.lock().unwrap_or_else(|e| e.into_inner());
+                    if span.is_empty() {
+                        return None;
+                    }
+                    if let Some(j) = span.next_back() {
+                        return Some(j);
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Run jobs `0..n` on the calling thread and, with `(pool, k)`, on `k` threads of
-/// the pool too. Each worker builds its state with `init`, runs `step` on the jobs it
-/// takes (in increasing order) and ends with `end`; the results come back one per
-/// worker. The calling thread asks `interrupted` before each of its jobs; once it
-/// says so, every worker stops taking jobs and the call returns `Error::Interrupted`.
+/// the pool too, taken in `order`. Each worker builds its state with `init`, runs `step` on
+/// the jobs it takes and ends with `end`; the results come back one per worker. The calling
+/// thread asks `interrupted` before each of its jobs; once it says so, every worker stops
+/// taking jobs and the call returns `Error::Interrupted`.
 fn jobs<S, R: Send>(
     n: usize,
     pool: Option<(&rayon::ThreadPool, usize)>,
+    order: Order,
     interrupted: &mut dyn FnMut() -> bool,
     init: impl Fn() -> S + Sync,
     step: impl Fn(&mut S, usize) + Sync,
     end: impl Fn(S) -> R + Sync,
 ) -> Result<Vec<R>, Error> {
-    let next = AtomicUsize::new(0);
+    let helpers = pool.map_or(0, |(_, k)| k);
+    let queue = Queue::new(n, helpers + 1, order);
     let stop = AtomicBool::new(false);
     let results: Mutex<Vec<R>> = Mutex::new(Vec::new());
-    let work = |check: &mut dyn FnMut() -> bool| {
+    let work = |worker: usize, check: &mut dyn FnMut() -> bool| {
         let mut state = init();
         while !stop.load(Ordering::Relaxed) {
             if check() {
                 stop.store(true, Ordering::Relaxed);
                 break;
             }
-            let j = next.fetch_add(1, Ordering::Relaxed);
-            if j >= n {
+            let Some(j) = queue.next(worker) else {
                 break;
-            }
+            };
             step(&mut state, j);
         }
         let r = end(state);
         results.lock().unwrap_or_else(|e| e.into_inner()).push(r);
     };
     match pool {
-        None => work(interrupted),
+        None => work(0, interrupted),
         Some((pool, helpers)) => pool.in_place_scope(|s| {
-            for _ in 0..helpers {
-                s.spawn(|_| work(&mut || false));
+            let work = &work;
+            for w in 1..=helpers {
+                s.spawn(move |_| work(w, &mut || false));
             }
-            work(interrupted);
+            work(0, interrupted);
         }),
     }
     if stop.load(Ordering::Relaxed) {
@@ -401,6 +484,7 @@ pub fn map_jobs<S, R: Send>(
     let done: Vec<Vec<(usize, R)>> = jobs(
         n,
         pool.as_deref().map(|p| (p, workers - 1)),
+        Order::Shared,
         &mut || false,
         || (init(), Vec::new()),
         |(state, out), k| out.push((k, work(state, k))),
@@ -702,6 +786,7 @@ mod tests {
         let got = jobs(
             40,
             Some((&p, 2)),
+            Order::Shared,
             &mut || false,
             || (),
             |_, _| {

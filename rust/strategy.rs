@@ -69,6 +69,35 @@ pub struct Plan {
     pub range: KeyRange,
     /// Dense only: count pixel by pixel (short runs) rather than run by run.
     pub per_pixel: bool,
+    /// Run starts per 1,024 pixels the look saw (1,024 where there was no look: a frame that
+    /// small is little work whatever its runs).
+    pub starts_per_kpx: u32,
+}
+
+/// Cost of counting one pixel, and one run, in units of a pixel read at memory speed (the
+/// cheapest count there is: long runs skipped 64 bytes at a time). From the kernel's rates on
+/// one core (README "Speed"): a hash add of a crowded table costs ~30 pixel reads, a dense
+/// add a few, a run appended and then sorted and summed by the finish ~60.
+#[derive(Clone, Copy)]
+struct Cost {
+    pixel: usize,
+    run: usize,
+}
+
+impl Plan {
+    /// Work of counting `pixels` of the frame this way, in pixel reads (`Cost`): what decides
+    /// whether a second worker pays for itself.
+    pub fn work(&self, pixels: usize) -> usize {
+        let cost = match self.strategy {
+            Strategy::Dense if self.per_pixel => Cost { pixel: 4, run: 0 },
+            Strategy::Dense => Cost { pixel: 1, run: 8 },
+            Strategy::Sort => Cost { pixel: 1, run: 60 },
+            Strategy::Runs | Strategy::Auto => Cost { pixel: 1, run: 30 },
+        };
+        let runs = pixels / 1024 * self.starts_per_kpx as usize
+            + pixels % 1024 * self.starts_per_kpx as usize / 1024;
+        pixels.saturating_mul(cost.pixel) + runs.saturating_mul(cost.run)
+    }
 }
 
 /// Inclusive ranges of the order-preserving keys (`Label::key`) of A and of B.
@@ -182,6 +211,7 @@ pub fn plan<T: Label>(a: &[T], b: &[T], asked: Strategy) -> Plan {
         strategy: Strategy::Runs,
         range: KeyRange::default(),
         per_pixel: false,
+        starts_per_kpx: 1024,
     };
     if a.len() < WINDOW * WINDOWS {
         // Too small for a look. A forced strategy still runs (the tests force every one on
@@ -192,16 +222,22 @@ pub fn plan<T: Label>(a: &[T], b: &[T], asked: Strategy) -> Plan {
                 strategy: s,
                 range: fit(dense_range::<T>(full_range::<T>(a, b))),
                 per_pixel: a.len() % 2 == 0,
+                ..runs
             },
         };
     }
     let seen = look(a, b);
     let short = seen.starts * SHORT_RUN > seen.pixels;
     let range = dense_range::<T>(seen.range);
+    let runs = Plan {
+        starts_per_kpx: (seen.starts * 1024 / seen.pixels).clamp(1, 1024) as u32,
+        ..runs
+    };
     let dense = Plan {
         strategy: Strategy::Dense,
         range: fit(range),
         per_pixel: short,
+        ..runs
     };
     match asked {
         Strategy::Runs => runs,

@@ -51,6 +51,9 @@ pub trait Label:
     fn find_starts(a: &[Self], b: &[Self], starts: &mut [u32], avx2: bool) -> usize;
 }
 
+/// Runs ahead of the current one whose slot is prefetched.
+const AHEAD: usize = 8;
+
 /// Extra room `find_starts` may scribble on past the last start.
 pub const STARTS_SLACK: usize = 40;
 
@@ -171,6 +174,31 @@ pub trait PairTable<T>: Send + Default {
     /// Ask the memory system for the slot where (a, b) would be looked up.
     #[inline(always)]
     fn prefetch(&self, _a: T, _b: T) {}
+    /// Add the runs of a block: run `r` is `a[starts[r]..starts[r + 1]]` (with `b`'s), for
+    /// every `r` below `starts.len() - 1`. Once the table outgrows the first-level cache,
+    /// each add first prefetches the slot of a run a few ahead, so that the cache misses of
+    /// a large table overlap instead of queueing.
+    #[inline(always)]
+    fn add_runs(&mut self, a: &[T], b: &[T], starts: &[u32])
+    where
+        T: Copy,
+    {
+        let runs = starts.len().saturating_sub(1);
+        if self.is_large() {
+            for r in 0..runs {
+                // starts[runs] is the block's end: clamp the look-ahead inside the block.
+                let ahead = starts[(r + AHEAD).min(runs - 1)] as usize;
+                self.prefetch(a[ahead], b[ahead]);
+                let (s, e) = (starts[r] as usize, starts[r + 1] as usize);
+                self.add(a[s], b[s], (e - s) as u64);
+            }
+        } else {
+            for r in 0..runs {
+                let (s, e) = (starts[r] as usize, starts[r + 1] as usize);
+                self.add(a[s], b[s], (e - s) as u64);
+            }
+        }
+    }
     /// Append every non-zero (a, b, count) to `out` in no particular order and
     /// leave the table empty, ready for reuse.
     fn drain_into(&mut self, out: &mut Vec<(T, T, u64)>);
@@ -255,6 +283,36 @@ impl<T: Byte> PairTable<T> for DenseTable {
         }
         self.used.clear();
     }
+}
+
+/// `n` empty slots. A table of many megabytes is looked up at random: with 4 KiB pages
+/// nearly every lookup also misses the TLB, so large tables ask for huge pages (before the
+/// first touch, so that the page faults hand out 2 MiB pages where the system allows it).
+fn empty_slots<T: Copy + Default>(n: usize) -> Vec<Slot<T>> {
+    let mut v: Vec<Slot<T>> = Vec::with_capacity(n);
+    huge_pages(v.as_mut_ptr() as *mut u8, n * std::mem::size_of::<Slot<T>>());
+    v.resize(n, Slot::default());
+    v
+}
+
+/// Ask for transparent huge pages on the `bytes` from `at` (a hint: ignored where the
+/// system has none, and below `HUGE_FROM`).
+pub fn huge_pages(at: *mut u8, bytes: usize) {
+    const HUGE_FROM: usize = 4 << 20;
+    #[cfg(target_os = "linux")]
+    if bytes >= HUGE_FROM {
+        // madvise wants a page-aligned start: round in to whole pages of the buffer.
+        const PAGE: usize = 4096;
+        let start = (at as usize).next_multiple_of(PAGE);
+        let end = (at as usize + bytes) & !(PAGE - 1);
+        if end > start {
+            // SAFETY: the range lies inside an allocation this process owns; MADV_HUGEPAGE
+            // changes no contents, only how its pages are backed.
+            unsafe { libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE) };
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = (at, bytes);
 }
 
 #[derive(Clone, Copy, Default)]
@@ -362,7 +420,7 @@ impl<T: Label> HashTable<T> {
     /// Rebuild the table with `bits` index bits (and the current key).
     #[cold]
     fn rebuild(&mut self, bits: u32) {
-        let old = std::mem::replace(&mut self.slots, vec![Slot::default(); 1 << bits]);
+        let old = std::mem::replace(&mut self.slots, empty_slots(1 << bits));
         self.shift = 64 - bits;
         let mask = self.slots.len() - 1;
         for entry in self.used.iter_mut() {
@@ -394,6 +452,68 @@ impl<T: Label> HashTable<T> {
         } else {
             self.grow();
         }
+    }
+
+    /// Add runs `from..` of a block (see `PairTable::add_runs`) with room for all of them
+    /// as new pairs. Each run's home is hashed once, `AHEAD` runs before it is added, and
+    /// prefetched then. Returns where it stopped: the end, or the run after one that saw a
+    /// long probe sequence and drew a new key (the homes hashed ahead are stale then).
+    #[inline(always)]
+    fn add_runs_from(&mut self, a: &[T], b: &[T], starts: &[u32], from: usize) -> usize {
+        let runs = starts.len() - 1;
+        let (key, shift) = (self.key, self.shift);
+        let home = |r: usize| {
+            let s = starts[r] as usize;
+            (key.pair(a[s].bits(), b[s].bits()) >> shift) as usize
+        };
+        let slots = &mut self.slots[..];
+        let mask = slots.len() - 1;
+        let prefetch = |slots: &[Slot<T>], i: usize| {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: a prefetch is a hint and never faults; `i` is in the table anyway.
+            unsafe {
+                std::arch::x86_64::_mm_prefetch(
+                    slots.as_ptr().wrapping_add(i) as *const i8,
+                    std::arch::x86_64::_MM_HINT_T0,
+                )
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let _ = (slots, i);
+        };
+        let mut homes = [0usize; AHEAD];
+        for r in from..runs.min(from + AHEAD) {
+            homes[r % AHEAD] = home(r);
+            prefetch(slots, homes[r % AHEAD]);
+        }
+        for r in from..runs {
+            let h = homes[r % AHEAD];
+            if r + AHEAD < runs {
+                let next = home(r + AHEAD);
+                prefetch(slots, next);
+                homes[r % AHEAD] = next;
+            }
+            let (s, e) = (starts[r] as usize, starts[r + 1] as usize);
+            let (x, y, n) = (a[s], b[s], (e - s) as u64);
+            let mut i = h;
+            loop {
+                let slot = &mut slots[i];
+                if slot.n == 0 {
+                    *slot = Slot { a: x, b: y, n };
+                    self.used.push(i as u32);
+                    break;
+                }
+                if slot.a == x && slot.b == y {
+                    slot.n += n;
+                    break;
+                }
+                i = (i + 1) & mask;
+            }
+            if (i.wrapping_sub(h) & mask) >= LONG_PROBE {
+                self.long_probe();
+                return r + 1;
+            }
+        }
+        runs
     }
 
     /// The key in use (it changes when a long probe sequence is seen).
@@ -457,6 +577,31 @@ impl<T: Label> PairTable<T> for HashTable<T> {
     #[inline(always)]
     fn is_large(&self) -> bool {
         self.slots.len() * std::mem::size_of::<Slot<T>>() > 1 << 16
+    }
+
+    fn add_runs(&mut self, a: &[T], b: &[T], starts: &[u32]) {
+        let runs = starts.len().saturating_sub(1);
+        if self.append {
+            self.appended.extend(
+                starts
+                    .windows(2)
+                    .map(|w| (a[w[0] as usize], b[w[0] as usize], (w[1] - w[0]) as u64)),
+            );
+            return;
+        }
+        // Room for every run of the block to be a new pair, so that the table does not grow
+        // (and the homes computed ahead stay right) while the block is added.
+        while (self.used.len() + runs) * 2 > self.slots.len() {
+            self.grow();
+        }
+        let mut r = 0;
+        while r < runs {
+            r = self.add_runs_from(a, b, starts, r);
+        }
+        self.runs += runs;
+        if self.used.len() >= APPEND_FROM && self.used.len() * 4 > self.runs * 3 {
+            self.append = true;
+        }
     }
 
     #[inline(always)]
@@ -681,31 +826,14 @@ fn has_avx2() -> bool {
 }
 
 /// Unmasked counting in two phases per block: find every run start with wide
-/// compares (no data-dependent branches), then add each run to the table. Once the
-/// table outgrows L1, each add first prefetches the slot of a run a few ahead, so
-/// that the cache misses of a large table overlap instead of queueing.
+/// compares (no data-dependent branches), then add the block's runs to the table.
 fn count_blocks<T: Label, P: PairTable<T>>(a: &[T], b: &[T], table: &mut P) {
-    /// Runs ahead of the current one whose slot is prefetched.
-    const AHEAD: usize = 8;
     let avx2 = has_avx2();
     let block = block_len::<T>();
     let mut starts = vec![0u32; block + STARTS_SLACK];
     for (a, b) in a.chunks(block).zip(b.chunks(block)) {
         let runs = T::find_starts(a, b, &mut starts, avx2);
-        if table.is_large() {
-            for r in 0..runs {
-                // starts[runs] is the block's end: clamp the look-ahead inside the block.
-                let ahead = starts[(r + AHEAD).min(runs - 1)] as usize;
-                table.prefetch(a[ahead], b[ahead]);
-                let (s, e) = (starts[r] as usize, starts[r + 1] as usize);
-                table.add(a[s], b[s], (e - s) as u64);
-            }
-        } else {
-            for r in 0..runs {
-                let (s, e) = (starts[r] as usize, starts[r + 1] as usize);
-                table.add(a[s], b[s], (e - s) as u64);
-            }
-        }
+        table.add_runs(a, b, &starts[..=runs]);
     }
 }
 
