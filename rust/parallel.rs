@@ -336,9 +336,8 @@ impl Queue {
         match self {
             Queue::Shared(next, n) => Some(next.fetch_add(1, Ordering::Relaxed)).filter(|j| j < n),
             Queue::Spans(spans) => {
-                let lock = |s: &Mutex<Range<usize>>| {
-                    s.lock().unwrap_or_else(|e| e.into_inner()).clone()
-                };
+                let lock =
+                    |s: &Mutex<Range<usize>>| s.lock().unwrap_or_else(|e| e.into_inner()).clone();
                 let own = &spans[worker % spans.len()];
                 if let Some(j) = own.lock().unwrap_or_else(|e| e.into_inner()).next() {
                     return Some(j);
@@ -632,6 +631,87 @@ mod tests {
         let want = contingency(rows[0].a, rows[0].b, None, &[], &[]);
         for threads in [1, 2, 3] {
             assert_eq!(count(&rows, &[], &[], threads), vec![want.clone()]);
+        }
+    }
+
+    #[test]
+    fn spans_hand_each_worker_neighbouring_jobs_then_the_rest() {
+        let q = Queue::new(10, 2, Order::Spans);
+        // Worker 1's span is 5..10, taken from the front.
+        assert_eq!((q.next(1), q.next(1)), (Some(5), Some(6)));
+        // Worker 0 takes 0..5, then steals from the back of the fullest span.
+        let mine: Vec<_> = (0..5).map(|_| q.next(0).unwrap()).collect();
+        assert_eq!(mine, vec![0, 1, 2, 3, 4]);
+        assert_eq!(q.next(0), Some(9));
+        assert_eq!((q.next(1), q.next(1), q.next(0)), (Some(7), Some(8), None));
+        assert_eq!(q.next(1), None);
+        // Every job exactly once whatever the interleaving, with more workers than jobs too.
+        for (n, workers) in [(0, 1), (1, 3), (7, 3), (100, 4)] {
+            let q = Queue::new(n, workers, Order::Spans);
+            let mut seen: Vec<usize> = std::iter::from_fn(|| {
+                (0..workers)
+                    .map(|w| q.next(w))
+                    .find(Option::is_some)
+                    .flatten()
+            })
+            .collect();
+            seen.sort_unstable();
+            assert_eq!(seen, (0..n).collect::<Vec<_>>(), "n={n} workers={workers}");
+        }
+    }
+
+    #[test]
+    fn counting_workers_follow_the_work_of_the_plan() {
+        CORES.with(|c| c.set(Some(8)));
+        // A 576x768 frame of long runs (the traffic frames): too little work for two.
+        let (h, w) = (576, 768);
+        let a: Vec<u16> = (0..h * w).map(|i| ((i % w) / 50) as u16).collect();
+        let b: Vec<u16> = (0..h * w).map(|i| ((i / w) / 40) as u16).collect();
+        let one = [FramePair {
+            a: &a,
+            b: &b,
+            mask: None,
+        }];
+        let plans: Vec<Plan> = one.iter().map(|f| plan(f.a, f.b, Strategy::Auto)).collect();
+        assert!(plans[0].work(a.len()) < 2 * MIN_COUNT_WORK);
+        assert_eq!(counting_workers(&one, &plans, 2), 1);
+        // Four such frames, or one frame of short runs, pay for a second worker.
+        let four = [one[0]; 4];
+        assert_eq!(counting_workers(&four, &[plans[0]; 4], 2), 2);
+        let short: Vec<u32> = (0..h * w).map(|i| (i / 3) as u32).collect();
+        let crowded = [FramePair {
+            a: &short,
+            b: &short,
+            mask: None,
+        }];
+        let p = plan(&short, &short, Strategy::Runs);
+        assert!(p.starts_per_kpx > 300, "{}", p.starts_per_kpx);
+        assert_eq!(counting_workers(&crowded, &[p], 2), 2);
+        // The boundary: one worker below 2 x MIN_COUNT_WORK of work, two at it.
+        let flat = vec![1u8; 2 * MIN_COUNT_WORK];
+        let at = [FramePair {
+            a: &flat,
+            b: &flat,
+            mask: None,
+        }];
+        let p = plan(&flat, &flat, Strategy::Runs);
+        assert_eq!(
+            p.work(flat.len()),
+            2 * MIN_COUNT_WORK + 2 * MIN_COUNT_WORK / 1024 * 30
+        );
+        assert_eq!(counting_workers(&at, &[p], 2), 2);
+        let below = [FramePair {
+            a: &flat[..MIN_COUNT_WORK],
+            b: &flat[..MIN_COUNT_WORK],
+            mask: None,
+        }];
+        assert_eq!(counting_workers(&below, &[p], 2), 1);
+        // Whatever the workers, the tables are the same.
+        for threads in [1, 2] {
+            assert_eq!(
+                count(&crowded, &[], &[], threads),
+                vec![contingency(&short, &short, None, &[], &[])]
+            );
         }
     }
 

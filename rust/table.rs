@@ -290,7 +290,10 @@ impl<T: Byte> PairTable<T> for DenseTable {
 /// first touch, so that the page faults hand out 2 MiB pages where the system allows it).
 fn empty_slots<T: Copy + Default>(n: usize) -> Vec<Slot<T>> {
     let mut v: Vec<Slot<T>> = Vec::with_capacity(n);
-    huge_pages(v.as_mut_ptr() as *mut u8, n * std::mem::size_of::<Slot<T>>());
+    huge_pages(
+        v.as_mut_ptr() as *mut u8,
+        n * std::mem::size_of::<Slot<T>>(),
+    );
     v.resize(n, Slot::default());
     v
 }
@@ -432,6 +435,12 @@ impl<T: Label> HashTable<T> {
             self.slots[i] = s;
             *entry = i as u32;
         }
+    }
+
+    /// Grow to `bits` index bits now (tests: a table of a chosen size).
+    #[cfg(test)]
+    fn grow_to(&mut self, bits: u32) {
+        self.rebuild(bits);
     }
 
     #[cold]
@@ -1087,6 +1096,48 @@ mod tests {
             .iter()
             .zip(&colliding)
             .all(|(o, c)| (o.0, o.1) == *c && o.2 == 2));
+    }
+
+    #[test]
+    fn a_long_probe_while_adding_a_block_rehashes_and_counts_every_run() {
+        // The colliding pairs of the test above, as runs of one block: the block's adds
+        // hash homes ahead, so the rekey in the middle of a block must start them again.
+        let mut t = HashTable::<u32>::default();
+        let mut rng = StdRng::seed_from_u64(12);
+        t.grow_to(12);
+        let target = t.home(0, 0);
+        let mut colliding = Vec::new();
+        while colliding.len() < 200 {
+            let (x, y) = (rng.gen::<u32>(), rng.gen::<u32>());
+            if t.home(x, y) == target {
+                colliding.push((x, y));
+            }
+        }
+        let key = t.key();
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        for (k, &(x, y)) in colliding.iter().enumerate() {
+            let len = 1 + k % 3;
+            a.extend(std::iter::repeat_n(x, len));
+            b.extend(std::iter::repeat_n(y, len));
+        }
+        // every pair twice, so that the second pass finds the first's slots again
+        a.extend_from_within(..);
+        b.extend_from_within(..);
+        count_pairs(&a, &b, None, &mut t);
+        assert_ne!(t.key(), key, "the block's long probe drew a new key");
+        assert!(t.longest_probe() < LONG_PROBE);
+        let mut raw = Vec::new();
+        t.drain_into(&mut raw);
+        assert_eq!(raw.len(), colliding.len(), "one slot per pair");
+        let got = finish(raw, &[], &[]);
+        let want = naive(&a, &b, None);
+        assert_eq!(got.counts.len(), want.len());
+        assert!(got
+            .pairs_a
+            .iter()
+            .zip(&got.pairs_b)
+            .zip(&got.counts)
+            .all(|((&x, &y), &c)| want[&(x, y)] == c));
     }
 
     #[test]
