@@ -1062,20 +1062,27 @@ mod tests {
         assert_eq!(c.labels_b.len(), 50_000);
     }
 
-    #[test]
-    fn a_long_probe_sequence_draws_a_new_key() {
-        // Pairs that share one home under the table's key, found by trying random pairs:
-        // as an adversary who knew the key would choose them.
-        let mut t = HashTable::<u32>::default();
-        let mut rng = StdRng::seed_from_u64(11);
+    /// `count` pairs that share the home of (0, 0) in `t`, found by trying random pairs: as
+    /// an adversary who knew the key would choose them.
+    fn colliding_pairs(t: &HashTable<u32>, seed: u64, count: usize) -> Vec<(u32, u32)> {
+        let mut rng = StdRng::seed_from_u64(seed);
         let target = t.home(0, 0);
         let mut colliding = Vec::new();
-        while colliding.len() < 120 {
+        while colliding.len() < count {
             let (x, y) = (rng.gen::<u32>(), rng.gen::<u32>());
             if t.home(x, y) == target {
                 colliding.push((x, y));
             }
         }
+        colliding
+    }
+
+    #[test]
+    fn a_long_probe_sequence_draws_a_new_key() {
+        // Pairs that share one home under the table's key, found by trying random pairs:
+        // as an adversary who knew the key would choose them.
+        let mut t = HashTable::<u32>::default();
+        let mut colliding = colliding_pairs(&t, 11, 120);
         let key = t.key();
         for &(x, y) in &colliding {
             t.add(x, y, 2);
@@ -1103,16 +1110,8 @@ mod tests {
         // The colliding pairs of the test above, as runs of one block: the block's adds
         // hash homes ahead, so the rekey in the middle of a block must start them again.
         let mut t = HashTable::<u32>::default();
-        let mut rng = StdRng::seed_from_u64(12);
         t.grow_to(12);
-        let target = t.home(0, 0);
-        let mut colliding = Vec::new();
-        while colliding.len() < 200 {
-            let (x, y) = (rng.gen::<u32>(), rng.gen::<u32>());
-            if t.home(x, y) == target {
-                colliding.push((x, y));
-            }
-        }
+        let colliding = colliding_pairs(&t, 12, 200);
         let key = t.key();
         let (mut a, mut b) = (Vec::new(), Vec::new());
         for (k, &(x, y)) in colliding.iter().enumerate() {
