@@ -436,6 +436,14 @@ def _add_analysis_options(compare: argparse.ArgumentParser) -> None:
         help="worst frames drawn per critical stretch (default 2)",
     )
     analysis.add_argument(
+        "--strip-frames",
+        type=_count_int,
+        default=1000,
+        metavar="N",
+        help="the frame-by-frame review holds at most N frames in all: stretches in the "
+        "page's order get theirs while they fit (default 1000)",
+    )
+    analysis.add_argument(
         "--object-figures",
         type=_count_int,
         default=200,

@@ -41,7 +41,7 @@ from ._job.settings import CHUNK_FRAMES, Settings, check, is_path, python_call, 
 from ._report.page import plural
 from ._shared.errors import ComparisonError, FrameReadError
 from .analysis import MIN_FRAMES, THRESHOLD, consistency_from_overlaps
-from .io import read_pairs
+from .io import read_frames
 from .objects import LINK_MIN_IOU
 
 __all__ = ["Comparison", "ComparisonError", "Interrupted", "compare"]
@@ -177,15 +177,20 @@ class FrameReader:
         self.ignore_b = np.array(settings.ignore_b, dtype=np.int64)
         self.background_b = settings.background_b
 
+    #: Frames decoded by one call: a folder of PNG or TIFF frames is decoded as one stack (in
+    #: Rust, on ``threads``), at about half the CPU of decoding the same files one by one.
+    READ_CHUNK = 32
+
     def __call__(self, numbers: Sequence[int]):
         """Yield (number, A's objects, B) as the table saw them: uncounted pixels blanked."""
 
-        pairs = read_pairs(
-            self.inputs.source_a, self.inputs.source_b, numbers, threads=self.threads
-        )
-        with contextlib.closing(pairs):
-            for number, raw_a, frame_b in pairs:
-                yield (number,) + self._as_compared(number, raw_a, frame_b)
+        numbers = sorted({int(number) for number in numbers})  # ascending, as promised
+        for start in range(0, len(numbers), self.READ_CHUNK):
+            part = numbers[start : start + self.READ_CHUNK]
+            stack_a = read_frames(self.inputs.source_a, frames=part, threads=self.threads)
+            stack_b = read_frames(self.inputs.source_b, frames=part, threads=self.threads)
+            for k, number in enumerate(part):  # read_frames keeps the number order
+                yield (number,) + self._as_compared(number, stack_a[k], stack_b[k])
 
     def _as_compared(self, number: int, raw_a: np.ndarray, frame_b: np.ndarray):
         keys, ids = self.tables.mapping(self.position[number])
@@ -267,6 +272,7 @@ def _write_report(
         min_frames=settings.min_frames,
         review_crops=settings.review_crops if figures else 0,
         crops_per_stretch=settings.crops_per_stretch,
+        strip_frames=settings.strip_frames,
         object_figures=settings.object_figures if figures else 0,
         background_b=settings.background_b,
         video=inputs.video,
@@ -286,6 +292,7 @@ def report_options(settings: Settings) -> dict[str, Any]:
         "figures": figures,
         "review_crops": int(settings.review_crops) if figures else 0,
         "crops_per_stretch": int(settings.crops_per_stretch) if figures else 0,
+        "strip_frames": int(settings.strip_frames) if figures else 0,
         "object_figures": int(settings.object_figures) if figures else 0,
         "truth": None if settings.truth is None else shown(settings.truth),
         "title": settings.title,
@@ -300,7 +307,7 @@ def _lost(before: dict[str, Any], now: dict[str, Any]) -> list[str]:
         lost.append(f"the video frames under the crops ({before['video']})")
     if before.get("truth") and not now["truth"]:
         lost.append("the calibration section")
-    for name in ("review_crops", "crops_per_stretch", "object_figures"):
+    for name in ("review_crops", "crops_per_stretch", "strip_frames", "object_figures"):
         if int(before.get(name, 0)) > now[name]:
             lost.append(f"{name.replace('_', ' ')} {before[name]} (now {now[name]})")
     return lost
@@ -697,6 +704,7 @@ def compare(
     speeds: Any = None,
     review_crops: int = 40,
     crops_per_stretch: int = 2,
+    strip_frames: int = 1000,
     object_figures: int = 200,
     truth: Any = None,
     truth_b: Any = None,
@@ -792,6 +800,11 @@ def compare(
     review_crops, crops_per_stretch : int, defaults 40 and 2
         Overlay crops for the ``review_crops`` longest critical stretches,
         ``crops_per_stretch`` worst frames each.
+    strip_frames : int, default 1000
+        The most frames the report's frame-by-frame review holds in all: in the page's order
+        (critical stretches by rank, then the over-segmented and spill-over ones), a stretch
+        shown in full is stepped through when its frames fit in what is left; the others show
+        their curve and worst frames, and the page says which.
     object_figures : int, default 200
         Draw the curves of at most this many objects, those present in most frames first.
     truth, truth_b : str, Path, array or FrameSource, optional
@@ -910,6 +923,7 @@ def compare(
         speeds=speeds,
         review_crops=review_crops,
         crops_per_stretch=crops_per_stretch,
+        strip_frames=strip_frames,
         object_figures=object_figures,
         truth=truth,
         truth_b=truth_b,

@@ -156,14 +156,25 @@ def _mean_best_union(table: Any, stretches: Any) -> np.ndarray:
     return means
 
 
+#: The most frames the frame-by-frame strips of one report hold in all (``strip_frames=``). A
+#: tile costs about as much to draw as to decode its frame again, so an uncapped review of
+#: long stretches costs many times the comparison itself.
+STRIP_FRAMES = 1000
+
+
 def _plan_stretches(
     listed: Any,
     table: Any,
     *,
     review_crops: int,
     crops_per_stretch: int,
+    strip_frames: int = STRIP_FRAMES,
 ) -> list[Stretch]:
-    """The stretches the page shows in full: the longest ``review_crops`` of each kind."""
+    """The stretches the page shows in full: the longest ``review_crops`` of each kind.
+
+    In the page's order (the critical stretches by rank, then each other kind), a stretch is
+    stepped through frame by frame when its frames fit in what is left of ``strip_frames``;
+    the others show their curve and their worst frames only."""
     import pandas as pd
 
     rows_by_object = {int(obj): rows for obj, rows in table.groupby("object", sort=False)}
@@ -184,6 +195,10 @@ def _plan_stretches(
         }
         worst = worst_frames(numbers, inside["max_consistency"].to_numpy(), crops_per_stretch)
         planned.append(Stretch.of_row(row, rank=k + 1, rows=inside, best=best, crop_frames=worst))
+    left = max(0, int(strip_frames))
+    for stretch in planned:
+        stretch.stepped = len(stretch.rows) <= left
+        left -= stretch.n_tiles
     return planned
 
 
@@ -199,6 +214,7 @@ def write_outputs(
     object_figures: int,
     background_b: int,
     info: dict[str, Any],
+    strip_frames: int = STRIP_FRAMES,
     workers: int = 1,
     quiet: bool = False,
     video: Any = None,
@@ -224,13 +240,17 @@ def write_outputs(
     review_crops, crops_per_stretch : int
         Crops are drawn for the ``review_crops`` longest critical stretches and as many of
         each other kind, ``crops_per_stretch`` worst frames each, and every frame of each of
-        them for the frame-by-frame review.
+        them for the frame-by-frame review, within ``strip_frames``.
     object_figures : int
         At most this many per-object figures (the objects present in most frames first).
     background_b : int
         B's "no segment" label.
     info : dict
         About the run, for the report: title, a, b, command, version, frames, notes, ...
+    strip_frames : int, default ``STRIP_FRAMES`` (1000)
+        The most frames the frame-by-frame strips hold in all. In the page's order (critical
+        stretches by rank, then the other kinds), a stretch shown in full gets its strip
+        when its frames fit in what is left; the page says which stretches have none.
     workers : int, default 1
         At most this many processes draw the curves (matplotlib draws in one thread per
         process); never more than the usable cores or the curves to draw.
@@ -261,6 +281,7 @@ def write_outputs(
         min_frames=min_frames,
         review_crops=review_crops,
         crops_per_stretch=crops_per_stretch,
+        strip_frames=strip_frames,
         object_figures=object_figures,
         info=info,
         workers=workers,
@@ -280,6 +301,7 @@ class _Job:
     min_frames: int
     review_crops: int
     crops_per_stretch: int
+    strip_frames: int
     object_figures: int
     info: dict[str, Any]
     workers: int
@@ -294,13 +316,14 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
         analysis.table,
         review_crops=job.review_crops,
         crops_per_stretch=job.crops_per_stretch,
+        strip_frames=job.strip_frames,
     )
     curve_jobs = _curve_jobs(analysis.table, job.object_figures)
     if curve_jobs:
         (folder / "figures").mkdir(exist_ok=True)
     if any(stretch.crop_frames for stretch in stretches):
         (folder / "crops").mkdir(exist_ok=True)
-    n_tiles = sum(len(stretch.rows) for stretch in stretches)
+    n_tiles = sum(stretch.n_tiles for stretch in stretches)
     n_crop_frames = sum(len(stretch.crop_frames) for stretch in stretches)
     bar = progress(len(curve_jobs) + n_crop_frames + n_tiles + 5) if progress else _NoBar()
     setup = (analysis.consistency, job.threshold, job.min_frames, job.frames)
@@ -320,7 +343,7 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
         bar.update(1)
         page = render_html(
             analysis=analysis,
-            info=dict(job.info, no_video=no_video),
+            info=dict(job.info, no_video=no_video, strip_frames=job.strip_frames),
             figures=dict(curve_jobs),
             folder=folder,
             threshold=job.threshold,
@@ -412,13 +435,13 @@ class _Drawing:
         for stretch in stretches:
             for number in stretch.crop_frames:
                 crops_at.setdefault(number, []).append(stretch)
-            if len(stretch.rows):
+            if stretch.n_tiles:
                 stretch.writer = StripWriter(
                     stretch.rows["frame"].tolist(), background_b=self.background_b
                 )
                 for number in stretch.rows["frame"].tolist():
                     tiles_at.setdefault(int(number), []).append(stretch)
-        remaining = {id(s): len(s.rows) for s in stretches}
+        remaining = {id(s): s.n_tiles for s in stretches}
         for number, a, b in read_frames(sorted(set(crops_at) | set(tiles_at))):
             frame_video = None if self.video is None else self.video.read(number)
             if self.video is not None and frame_video is None:
@@ -599,7 +622,7 @@ def _groups(stretches: Sequence[Stretch], count: int) -> list[list[Stretch]]:
     """The stretches in at most ``count`` groups of neighbouring frames and similar sizes, so
     that a frame shared by stretches (of several objects) is mostly read once."""
     ordered = sorted(stretches, key=lambda s: (s.first_frame, s.rank))
-    total = sum(len(s.rows) + 1 for s in ordered)
+    total = sum(s.n_tiles + len(s.crop_frames) for s in ordered)
     groups: list[list[Stretch]] = [[]]
     size = 0
     for stretch in ordered:
@@ -607,7 +630,7 @@ def _groups(stretches: Sequence[Stretch], count: int) -> list[list[Stretch]]:
             groups.append([])
             size = 0
         groups[-1].append(stretch)
-        size += len(stretch.rows) + 1
+        size += stretch.n_tiles + len(stretch.crop_frames)
     return [group for group in groups if group]
 
 
@@ -689,7 +712,7 @@ class _Painter:
         # one group a worker: more groups would balance better but read more frames twice
         count = self.workers if self.pool is not None else 1
         for group in _groups(stretches, count):
-            steps = sum(len(s.rows) + len(s.crop_frames) for s in group)
+            steps = sum(s.n_tiles + len(s.crop_frames) for s in group)
             self._submit("stretches", group, bar, steps)
 
     def __enter__(self) -> _Painter:

@@ -226,3 +226,57 @@ def test_progress_counts_the_writing_step(tmp_path):
     assert len(set(totals)) >= 2
     last_total = totals[-1]
     assert calls[-1] == (last_total, last_total) and last_total > 5
+
+
+def test_the_strips_hold_strip_frames_in_the_pages_order():
+    """Stretches of 6, 5, 3 and 2 frames within 9: the first fits, the second not, the third
+    and the fourth (after it) neither and yes: each takes its strip while its frames fit."""
+    lengths = (6, 5, 3, 2)
+    table, rows, first = [], [], 0
+    for obj, length in enumerate(lengths, start=1):
+        for frame in range(first, first + length):
+            table.append(dict(object=obj, frame=frame, best_segment=2, max_consistency=0.1))
+        rows.append(
+            dict(
+                object=obj,
+                first_frame=first,
+                last_frame=first + length - 1,
+                n_frames=length,
+                mean_consistency=0.1,
+                min_consistency=0.1,
+                mean_best_union=0.1,
+                kind="critical",
+            )
+        )
+        first += length
+    planned = report._plan_stretches(
+        pd.DataFrame(rows),
+        pd.DataFrame(table),
+        review_crops=10,
+        crops_per_stretch=1,
+        strip_frames=9,
+    )
+    assert [s.stepped for s in planned] == [True, False, True, False]
+    assert [s.n_tiles for s in planned] == [6, 0, 3, 0]
+    # every stretch shown in full keeps its worst frames
+    assert all(len(s.crop_frames) == 1 for s in planned)
+
+
+@pytest.mark.slow
+def test_a_stretch_past_strip_frames_shows_its_curve_and_crops_and_the_page_says_why(tmp_path):
+    a, b, _ = scene(tmp_path)
+    out = tmp_path / "out"
+    options = dict(threshold=0.9, review_crops=1, crops_per_stretch=2, progress=False)
+    c = segconsist.compare(a, b, out, strip_frames=0, **options)
+    assert len(c.review) >= 1
+    page = (out / "report.html").read_text()
+    assert "data-steps=" not in page  # no frame-by-frame strip
+    assert "Not stepped through frame by frame" in page
+    assert "holds at most 0 frames in all" in page and "(ranked 1)" in page
+    assert page.count('<figure class="frame"') == 2  # the worst frames, still drawn
+    # the command's flag, the same: a strip once the stretch fits
+    argv = ["compare", str(a), str(b), "--out", str(tmp_path / "cli"), "--quiet"]
+    argv += ["--threshold", "0.9", "--review-crops", "1", "--strip-frames", "1000"]
+    assert cli.main(argv) == 0
+    page = (tmp_path / "cli" / "report.html").read_text()
+    assert "data-steps=" in page and "Not stepped through" not in page

@@ -399,6 +399,7 @@ def final_key(settings: Settings, inputs: Inputs) -> str:
         speeds=speeds,
         review_crops=settings.review_crops,
         crops_per_stretch=settings.crops_per_stretch,
+        strip_frames=settings.strip_frames,
         object_figures=settings.object_figures,
         title=settings.title,
         notes=settings.notes,

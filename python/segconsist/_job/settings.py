@@ -67,6 +67,7 @@ class Settings:
     speeds: Any = None
     review_crops: int = 40
     crops_per_stretch: int = 2
+    strip_frames: int = 1000  # the most frames the report's frame-by-frame strips hold
     object_figures: int = 200
     # calibration of the flag against ground truth (does not touch the per-frame tables)
     truth: Any = None
@@ -135,6 +136,7 @@ def check(settings: Settings) -> None:
         ("min_frames", 1),
         ("review_crops", 0),
         ("crops_per_stretch", 0),
+        ("strip_frames", 0),
         ("object_figures", 0),
     ):
         value = getattr(s, name)

@@ -75,10 +75,16 @@ def _u8(colour: np.ndarray) -> tuple[int, int, int]:
     return (r, g, b)
 
 
+#: The fill of a best-segment crop's pixel by its code: 1 the object, 2 the best segment, 3 both.
+_CODE_PALETTE = [v for colour in ((0, 0, 0), _u8(GREEN), _u8(RED), _u8(BLUE)) for v in colour]
+#: 255 where a code paints something (for Pillow's ``point``).
+_PAINTED = [0] + [255] * 255
+
+
 def _edge(mask: np.ndarray) -> np.ndarray:
-    """The pixels of ``mask`` with a 4-neighbour outside it."""
-    padded = np.pad(mask, 1)
-    inner = padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2] & padded[1:-1, 2:]
+    """The pixels of ``mask`` with a 4-neighbour outside it (or on the picture's border)."""
+    inner = np.zeros_like(mask)
+    inner[1:-1, 1:-1] = mask[:-2, 1:-1] & mask[2:, 1:-1] & mask[1:-1, :-2] & mask[1:-1, 2:]
     return mask & ~inner
 
 
@@ -150,61 +156,95 @@ def _paint(
     video: np.ndarray | None,
     size: tuple[int, int],
     best: Any = "find",
+    inside: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """The crop ``box`` of the frame, painted at ``size`` (width, height) as uint8 RGB.
 
-    ``best``: the best segment when the table already knows it (None: no segment)."""
-    from PIL import Image
-
-    inside = a == obj
+    ``best``: the best segment when the table already knows it (None: no segment);
+    ``inside``: ``a == obj`` when the caller has it."""
+    if inside is None:
+        inside = a == obj
     if isinstance(best, str):
         segments, best, best_iou = best_segment(inside, b, background_b=background_b)
         best = None if best is None else int(best)
     else:
         segments, best_iou = np.empty(0), float("nan")
+    about: dict[str, Any] = {"best_segment": best, "iou": best_iou, "n_segments": segments.size}
+    base = _base(video, box, size)
+    alpha = ALPHA if video is None else _VIDEO_ALPHA
+    if all_segments:
+        picture, about["largest_segment"] = _paint_segments(
+            inside, b, box, segments, base=base, alpha=alpha
+        )
+        return picture, about
+    # One code per crop pixel (1: the object, 2: the best segment, 3: both), enlarged once by
+    # nearest neighbour: the fills, what is painted and both outlines all come from it.
+    obj_crop = inside[box]
+    code = obj_crop.astype(np.uint8)
+    if best is not None:
+        code |= (b[box] == best).astype(np.uint8) << 1
+    enlarged = _enlarged(code, size)
+    fills = enlarged.copy()
+    fills.putpalette(_CODE_PALETTE)  # the codes' colours, looked up by Pillow in C
+    picture = _laid_over(base, fills.convert("RGB"), enlarged.point(_PAINTED), alpha)
+    code = np.asarray(enlarged)
+    # outlines over the fills, one crop pixel wide
+    if best is not None:
+        picture[_edge(code >= 2)] = _u8(_OUTLINE_RED)
+    picture[_edge((code & 1) > 0)] = _u8(_OUTLINE_GREEN)
+    return picture, about
+
+
+def _laid_over(base: Any, fills: Any, cover: Any, alpha: float) -> np.ndarray:
+    """The fills (an RGB image of the base's size) blended over the base where the ``cover``
+    mask (an 8-bit image, 255 where painted) is set, as a uint8 array."""
+    from PIL import Image
+
+    # Pillow blends and composites in C
+    return np.array(Image.composite(Image.blend(base, fills, alpha), base, cover))
+
+
+def _paint_segments(
+    inside: np.ndarray,
+    b: np.ndarray,
+    box: tuple[slice, slice],
+    segments: np.ndarray,
+    *,
+    base: Any,
+    alpha: float,
+) -> tuple[np.ndarray, int | None]:
+    """Every overlapping segment in a shade of purple (the background-like one ochre) and the
+    object's outline; returns the picture and the background-like segment (or None)."""
+    size = base.size
     obj_crop, seg_crop = inside[box], b[box]
     colour = np.zeros(obj_crop.shape + (3,))  # what each crop pixel is painted, at full alpha
-    about: dict[str, Any] = {"best_segment": best, "iou": best_iou, "n_segments": segments.size}
-    if all_segments:
-        largest = None
-        if segments.size:
-            # the background-like segment: the largest, when it dwarfs the object
-            sizes = [np.count_nonzero(b == s) for s in segments]
-            if max(sizes) >= BACKGROUND_LIKE * np.count_nonzero(inside):
-                largest = int(segments[int(np.argmax(sizes))])
-        others = [s for s in segments if s != largest]
-        blend(
-            colour,
-            obj_crop,
-            seg_crop,
-            others,
-            None,
-            all_segments=True,
-            alpha=1.0,
-            palette=OTHER_SEGMENTS,
-        )
-        painted = np.isin(seg_crop, segments)
-        if largest is not None:
-            colour[seg_crop == largest] = LARGEST
-        about["largest_segment"] = largest
-    else:
-        blend(colour, obj_crop, seg_crop, segments, best, all_segments=False, alpha=1.0)
-        painted = obj_crop | (seg_crop == best) if best is not None else obj_crop.copy()
-    # Pillow blends and enlarges in C: the fills at the crop's pixels, enlarged exactly
-    # (nearest), laid over the smoothly scaled background where something is painted.
-    base = _base(video, box, size)
+    largest = None
+    if segments.size:
+        # the background-like segment: the largest, when it dwarfs the object
+        sizes = [np.count_nonzero(b == s) for s in segments]
+        if max(sizes) >= BACKGROUND_LIKE * np.count_nonzero(inside):
+            largest = int(segments[int(np.argmax(sizes))])
+    others = [s for s in segments if s != largest]
+    blend(
+        colour,
+        obj_crop,
+        seg_crop,
+        others,
+        None,
+        all_segments=True,
+        alpha=1.0,
+        palette=OTHER_SEGMENTS,
+    )
+    painted = np.isin(seg_crop, segments)
+    if largest is not None:
+        colour[seg_crop == largest] = LARGEST
+    # the fills at the crop's pixels, enlarged exactly (nearest), over the smooth background
     fills = _enlarged((np.clip(colour, 0, 1) * 255 + 0.5).astype(np.uint8), size)
-    blended = Image.blend(base, fills, ALPHA if video is None else _VIDEO_ALPHA)
-    cover = _enlarged(painted.astype(np.uint8) * 255, size)
-    picture = np.array(Image.composite(blended, base, cover))
-    obj_crop = np.asarray(_enlarged(obj_crop.astype(np.uint8), size)) > 0
-    if not all_segments and best is not None:
-        best_crop = np.asarray(_enlarged((seg_crop == best).astype(np.uint8), size)) > 0
-    # outlines over the fills, one crop pixel wide
-    if not all_segments and best is not None:
-        picture[_edge(best_crop)] = _u8(_OUTLINE_RED)
-    picture[_edge(obj_crop)] = _u8(_OUTLINE_GREEN)
-    return picture, about
+    cover = _enlarged(painted.astype(np.uint8) * np.uint8(255), size)
+    picture = _laid_over(base, fills, cover, alpha)
+    obj_big = np.asarray(_enlarged(obj_crop.astype(np.uint8), size)) > 0
+    picture[_edge(obj_big)] = _u8(_OUTLINE_GREEN)
+    return picture, largest
 
 
 def _legend_items(all_segments: bool, about: dict[str, Any]):
@@ -353,6 +393,7 @@ class StripWriter:
             video=video,
             size=TILE,
             best=best,
+            inside=inside,
         )
         row, column = divmod(k, self.columns)
         self.image[

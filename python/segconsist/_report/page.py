@@ -91,8 +91,14 @@ class Stretch:
     best: dict[int, int | None]  # frame -> the table's best segment
     crop_frames: list[int]
     crops: list[Crop] = field(default_factory=list)
+    stepped: bool = True  # gets a frame-by-frame strip (within the report's strip_frames)
     strip: Strip | None = None
     writer: Any = None  # the StripWriter while the strip is drawn
+
+    @property
+    def n_tiles(self) -> int:
+        """The tiles of its frame-by-frame strip: one a frame, none when it is not stepped."""
+        return len(self.rows) if self.stepped else 0
 
     @classmethod
     def of_row(cls, row: dict[str, Any], **drawn: Any) -> Stretch:
@@ -395,7 +401,14 @@ def _viewer(stretch: Stretch, curve: str | None) -> str:
     """The frame-by-frame review of a stretch: the curve with a cursor, a tile, a slider."""
     strip = stretch.strip
     if strip is None:
-        return f'<figure class="curve">{curve}</figure>' if curve else ""
+        figure = f'<figure class="curve">{curve}</figure>' if curve else ""
+        if not stretch.stepped:
+            figure += (
+                '<p class="note">Not stepped through frame by frame: the review\'s strips '
+                "were full (see the note at the top of the review list); its worst frames "
+                "are below.</p>"
+            )
+        return figure
     data = {
         "frames": strip.frames,
         "captions": strip.captions,
@@ -612,6 +625,24 @@ def _review_intro(info: dict[str, Any]) -> str:
     )
 
 
+def _unstepped(stretches: Sequence[Stretch], info: dict[str, Any]) -> str:
+    """The note naming the stretches shown without a frame-by-frame strip, and why."""
+    ranks = [s.rank for s in stretches if not s.stepped]
+    if not ranks:
+        return ""
+    limit = info.get("strip_frames")
+    held = f"at most {plural(int(limit), 'frame')}" if limit is not None else "a limited number"
+    listed = ", ".join(str(rank) for rank in ranks)
+    one = len(ranks) == 1
+    return (
+        f'<p class="note">The frame-by-frame review holds {held} in all '
+        "(<code>strip_frames</code>): in the order of this page, a stretch is stepped "
+        "through when its frames fit in what is left. "
+        f"{plural(len(ranks), 'stretch', 'stretches')} shown below (ranked {listed}) "
+        f"{'has its' if one else 'have their'} curve and worst frames only.</p>"
+    )
+
+
 def _nothing_critical(objects: Sequence[Any], listed: Any, test: str) -> str:
     """The sentence for a review list without critical stretches: the test, and what else."""
     if not objects:
@@ -641,6 +672,7 @@ def _review(
 ) -> list[str]:
     shown = {s.rank for s in stretches}
     parts = ['<h2 id="review">Review list</h2>', _review_intro(info)]
+    parts.append(_unstepped(stretches, info))
     if not _kind_counts(listed)[CRITICAL]:
         parts.append(_nothing_critical(objects, listed, test))
     parts += [_article(s, folder, curves) for s in stretches if s.kind == CRITICAL]
