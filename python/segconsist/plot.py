@@ -320,7 +320,8 @@ class CurveCanvas:
         return self.figure
 
     def save(self, path):
-        """Write the figure drawn last as an RGB PNG (the figure's exact pixel size)."""
+        """Write the figure drawn last as an RGB PNG (the figure's exact pixel size) to a path
+        or a binary file."""
         from PIL import Image
 
         pixels = np.asarray(self.canvas.buffer_rgba())[..., :3]

@@ -13,6 +13,7 @@ final name.
 
 from __future__ import annotations
 
+import base64
 import concurrent.futures
 import ctypes
 import io
@@ -331,7 +332,7 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
         with _Painter(setup, workers=job.workers, curves=len(curve_jobs), tiles=n_tiles) as painter:
             painter.submit_stretches(stretches, bar)
             for obj, name in curve_jobs:
-                painter.submit_curve((str(folder / name), obj), bar)
+                painter.submit_curve((str(folder / name), obj), name, bar)
             # While the workers draw: the tables.
             written = _write_tables(folder, analysis, bar)
         no_video = _gather(stretches, painter)
@@ -351,6 +352,7 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
             stretches=stretches,
             listed=listed,
             sections=job.sections,
+            encoded=painter.encoded,
         )
         write_bytes_atomically(folder / "report.html", page.encode("utf-8"))
         written.append("report.html")
@@ -426,6 +428,7 @@ class _Drawing:
         self.video = video
         self.bar = bar
         self.files: list[str] = []
+        self.encoded: dict[str, str] = {}  # file -> its PNG in base64, for the page
         self.no_video: list[int] = []
         self._about: dict[str, dict[str, Any]] = {}  # what each crop file found
 
@@ -477,7 +480,7 @@ class _Drawing:
                     video=video,
                     legend=False,
                 )
-                _save_png(self.folder / path, picture)
+                self.encoded[path] = _save_png(self.folder / path, picture)
                 self.files.append(path)
                 self._about[path] = about
             drawn[kind] = dict(self._about[path], file=path)
@@ -534,6 +537,7 @@ class _Drawn:
     crops: dict[int, list[Crop]]
     files: list[str]
     no_video: list[int]
+    encoded: dict[str, str]  # file -> base64, for the page
 
 
 _worker_setup: Any = None  # (consistency, threshold, min_frames, frames)
@@ -591,16 +595,21 @@ def _die_with_parent(parent: int | None) -> None:
     threading.Thread(target=watch, name="segconsist-parent-watch", daemon=True).start()
 
 
-def _draw_curve(job: tuple[str, int]) -> tuple[int, dict[str, float]]:
+def _draw_curve(job: tuple[str, int]) -> tuple[int, dict[str, float], str]:
+    """Draw one object's curve into its PNG; returns the object, the curve's axes (for the
+    cursor) and the PNG in base64 (for the page)."""
     global _worker_canvas
     if _worker_canvas is None:
         consistency, threshold, min_frames, _ = _worker_setup
         _worker_canvas = CurveCanvas(consistency, threshold=threshold, min_frames=min_frames)
     path, obj = job
     extent = _worker_canvas.draw(obj)
+    buffer = io.BytesIO()
+    _worker_canvas.save(buffer)
+    data = buffer.getvalue()
     with atomic_path(Path(path), durable=False) as tmp:
-        _worker_canvas.save(tmp)
-    return obj, extent
+        tmp.write_bytes(data)
+    return obj, extent, base64.b64encode(data).decode("ascii")
 
 
 def _draw_stretches(stretches: list[Stretch]) -> _Drawn:
@@ -615,6 +624,7 @@ def _draw_stretches(stretches: list[Stretch]) -> _Drawn:
         crops={s.rank: s.crops for s in stretches},
         files=drawing.files,
         no_video=drawing.no_video,
+        encoded=drawing.encoded,
     )
 
 
@@ -664,6 +674,8 @@ class _Painter:
         self.pool = None
         self.pending: dict[Any, tuple[str, Any, int]] = {}
         self.extents: dict[int, dict[str, float]] = {}
+        self.curve_files: dict[int, str] = {}  # object -> its curve's file, relative
+        self.encoded: dict[str, str] = {}  # file -> base64 of every curve and crop drawn
         self.drawn: list[_Drawn] = []
         self.setup = setup
         self.workers = min(workers, usable_cores())
@@ -687,10 +699,11 @@ class _Painter:
 
     def _keep(self, kind: str, result: Any) -> None:
         if kind == "curve":
-            obj, extent = result
+            obj, extent, self.encoded[self.curve_files[obj]] = result
             self.extents[obj] = extent
         else:
             self.drawn.append(result)
+            self.encoded.update(result.encoded)
 
     def _submit(self, kind: str, job: Any, bar: Any, count: int) -> None:
         work = _draw_curve if kind == "curve" else _draw_stretches
@@ -704,7 +717,9 @@ class _Painter:
         for future in [f for f in self.pending if f.done()]:
             self._collect(future)
 
-    def submit_curve(self, job: tuple[str, int], bar: Any) -> None:
+    def submit_curve(self, job: tuple[str, int], name: str, bar: Any) -> None:
+        """Draw the curve ``job`` (path, object) whose file is ``name`` in the folder."""
+        self.curve_files[job[1]] = name
         self._submit("curve", job, bar, 1)
 
     def submit_stretches(self, stretches: Sequence[Stretch], bar: Any) -> None:
@@ -729,8 +744,13 @@ class _Painter:
             self.pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _save_png(path: Path, picture: np.ndarray) -> None:
+def _save_png(path: Path, picture: np.ndarray) -> str:
+    """Write the picture as a PNG; returns the PNG in base64 (the page's copy, not read back)."""
     from PIL import Image
 
+    buffer = io.BytesIO()
+    Image.fromarray(picture).save(buffer, format="PNG", compress_level=1)
+    data = buffer.getvalue()
     with atomic_path(path, durable=False) as tmp:
-        Image.fromarray(picture).save(tmp, format="PNG", compress_level=1)
+        tmp.write_bytes(data)
+    return base64.b64encode(data).decode("ascii")

@@ -209,9 +209,19 @@ def _e(value: Any) -> str:
     return html.escape(str(value), quote=True)
 
 
-def _image(folder: Path, name: str, alt: str) -> str:
-    data = base64.b64encode((folder / name).read_bytes()).decode("ascii")
-    return f'<img src="data:image/png;base64,{data}" alt="{_e(alt)}">'
+class _Pictures:
+    """The page's PNGs as ``<img>`` elements: encoded already (by the drawing workers, as they
+    drew them), else read from ``folder`` and encoded here."""
+
+    def __init__(self, folder: Path, encoded: dict[str, str] | None = None):
+        self.folder = folder
+        self.encoded = encoded or {}
+
+    def __call__(self, name: str, alt: str) -> str:
+        data = self.encoded.get(name)
+        if data is None:
+            data = base64.b64encode((self.folder / name).read_bytes()).decode("ascii")
+        return f'<img src="data:image/png;base64,{data}" alt="{_e(alt)}">'
 
 
 def _number(value: Any, digits: int = 1) -> str:
@@ -458,7 +468,7 @@ def _panel_words(kind: str, about: dict[str, Any]) -> tuple[str, list[str]]:
     return words, meanings
 
 
-def _frame_figure(folder: Path, stretch: Stretch, crop: Crop) -> str:
+def _frame_figure(pictures: _Pictures, stretch: Stretch, crop: Crop) -> str:
     """One frame of a stretch: its panels side by side, one caption, one legend."""
     images, words, meanings = [], [], []
     for kind, about in crop.panels.items():
@@ -466,7 +476,7 @@ def _frame_figure(folder: Path, stretch: Stretch, crop: Crop) -> str:
         words.append(said)
         meanings += [m for m in needed if m not in meanings]
         alt = f"object {stretch.object}, frame {crop.frame}: {said}"
-        images.append(_image(folder, about["file"], alt))
+        images.append(pictures(about["file"], alt))
     if crop.no_video:
         words.append("no video frame")
     return (
@@ -481,8 +491,8 @@ def _frame_figure(folder: Path, stretch: Stretch, crop: Crop) -> str:
 class _Curves:
     """Each object's curve image, read and encoded once however often the page shows it."""
 
-    def __init__(self, folder: Path, figures: dict[int, str]):
-        self.folder = folder
+    def __init__(self, pictures: _Pictures, figures: dict[int, str]):
+        self.pictures = pictures
         self.figures = figures
         self.encoded: dict[int, str] = {}
 
@@ -490,11 +500,11 @@ class _Curves:
         if obj not in self.figures:
             return None
         if obj not in self.encoded:
-            self.encoded[obj] = _image(self.folder, self.figures[obj], f"object {obj}")
+            self.encoded[obj] = self.pictures(self.figures[obj], f"object {obj}")
         return self.encoded[obj]
 
 
-def _article(stretch: Stretch, folder: Path, curves: _Curves) -> str:
+def _article(stretch: Stretch, pictures: _Pictures, curves: _Curves) -> str:
     """One stretch of the review list in full: words, curve and strip, crops."""
     s = stretch
     parts = [
@@ -509,7 +519,8 @@ def _article(stretch: Stretch, folder: Path, curves: _Curves) -> str:
         parts.append('<ul class="why">' + "".join(f"<li>{t}</li>" for t in found) + "</ul>")
     parts.append(_viewer(s, curves(s.object)))
     parts.append('<div class="crops">')
-    parts += [_frame_figure(folder, s, crop) for crop in sorted(s.crops, key=lambda c: c.frame)]
+    crops = sorted(s.crops, key=lambda c: c.frame)
+    parts += [_frame_figure(pictures, s, crop) for crop in crops]
     parts.append("</div></article>")
     return "\n".join(parts)
 
@@ -664,7 +675,7 @@ def _nothing_critical(objects: Sequence[Any], listed: Any, test: str) -> str:
 def _review(
     listed: Any,
     stretches: Sequence[Stretch],
-    folder: Path,
+    pictures: _Pictures,
     curves: _Curves,
     objects: Sequence[Any],
     test: str,
@@ -675,7 +686,7 @@ def _review(
     parts.append(_unstepped(stretches, info))
     if not _kind_counts(listed)[CRITICAL]:
         parts.append(_nothing_critical(objects, listed, test))
-    parts += [_article(s, folder, curves) for s in stretches if s.kind == CRITICAL]
+    parts += [_article(s, pictures, curves) for s in stretches if s.kind == CRITICAL]
     parts.append(_more_table(listed, CRITICAL, shown, "critical stretch"))
     for kind, (noun, meaning) in _KINDS.items():
         if kind == CRITICAL or kind not in set(listed["kind"].tolist()):
@@ -683,7 +694,7 @@ def _review(
         heading = noun[0].upper() + noun[1:] + "es"
         meaning = meaning[0].upper() + meaning[1:]
         parts.append(f'<h3 id="{_e(kind)}">{_e(heading)}</h3><p>{_e(meaning)}.</p>')
-        parts += [_article(s, folder, curves) for s in stretches if s.kind == kind]
+        parts += [_article(s, pictures, curves) for s in stretches if s.kind == kind]
         parts.append(_more_table(listed, kind, shown, noun))
     return parts
 
@@ -769,6 +780,7 @@ def render_html(
     stretches: Sequence[Stretch] = (),
     listed: Any = None,
     sections: Sequence[str] = (),
+    encoded: dict[str, str] | None = None,
 ) -> str:
     """The report as one HTML document (figures read from ``folder`` and embedded).
 
@@ -789,6 +801,9 @@ def render_html(
         critical stretches of ``analysis.review``).
     sections : sequence of str
         More HTML, inserted after the summary (e.g. a calibration section).
+    encoded : dict, optional
+        PNG file (relative to ``folder``) -> its base64 text, for the pictures encoded as
+        they were drawn; the others are read from ``folder``.
 
     Returns
     -------
@@ -804,14 +819,15 @@ def render_html(
         listed = analysis.review.assign(kind=CRITICAL)
     summary = analysis.summary
     objects = [obj for obj in summary.index if not isinstance(obj, str)]
-    curves = _Curves(folder, figures)
+    pictures = _Pictures(folder, encoded)
+    curves = _Curves(pictures, figures)
     test = (
         f"the object's best-matching segment has a consistency (IoU) above {threshold:g} in at "
         f"least {plural(min_frames, 'consecutive frame')}"
     )
     parts = _head(info) + _summary(analysis, info, listed, test)
     parts += list(sections)
-    parts += _review(listed, stretches, folder, curves, objects, test, info)
+    parts += _review(listed, stretches, pictures, curves, objects, test, info)
     parts += _objects(summary, figures, stretches, curves)
     parts += _about_run(info)
     parts.append(f"<script>{VIEWER_SCRIPT}{STATUS_SCRIPT}</script>")
