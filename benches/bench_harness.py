@@ -22,20 +22,28 @@ with the full report <= 2.5 x Rust decode-only (issue 23).
 
 With ``--demo`` it times the demo's writing step instead: ``segconsist demo`` is computed once
 into a scratch folder, then ``Comparison.report(out)`` (tables, curves, crops, strips and the
-page, nothing computed) is timed into fresh folders; compare the seconds with those of another
-checkout on the same machine (issue 23's target: half of the code before it).
+page, nothing computed) is timed into fresh folders. With ``--before DIR`` the same is timed
+in the same run with another checkout's package (``DIR/python``, its compiled core built in
+place), and the ratio printed (issue 23's target: at most half the time of the code before
+its second round, commit 7dab6af). To build that checkout without touching this one's::
+
+    git worktree add --detach /tmp/before 7dab6af
+    cd /tmp/before && CARGO_TARGET_DIR=/tmp/before-target cargo build --release --lib
+    cp /tmp/before-target/release/lib_core.so python/segconsist/_core.abi3.so
 
     python benches/bench_harness.py [--frames 2000] [--threads 2] [--repeat 1] [--keep DIR]
-    python benches/bench_harness.py --demo [--repeat 3]
+    python benches/bench_harness.py --demo [--repeat 3] [--before /tmp/before]
 """
 
 from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import json
 import os
 import resource
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -127,11 +135,11 @@ def compare(folder: Path, threads: int, **options):
     return time.perf_counter() - start, _cpu() - cpu
 
 
-def demo_writing(repeat: int, threads: int, keep: Path | None) -> None:
-    """The demo's writing step: ``Comparison.report`` into fresh folders, ``repeat`` times.
+def demo_writing(repeat: int, threads: int, keep: Path | None) -> tuple[float, float]:
+    """The demo's writing step: ``Comparison.report`` into fresh folders, ``repeat`` times;
+    returns the medians (wall, CPU seconds).
 
-    With ``keep`` the demo is computed into that folder once and read back on later runs
-    (another checkout reads it back too: the same tables, the writing step timed alike)."""
+    With ``keep`` the demo is computed into that folder once and read back on later runs."""
     from segconsist import cli
 
     print(f"segconsist from {Path(segconsist.__file__).parent}; load average: {_load()}")
@@ -152,6 +160,19 @@ def demo_writing(repeat: int, threads: int, keep: Path | None) -> None:
             f"demo writing step (Comparison.report), median of {repeat}: {wall:.2f} s wall, "
             f"{cpu:.2f} s CPU ({cpu / wall:.2f} cores); load average after: {_load()}"
         )
+    return wall, cpu
+
+
+def demo_before(before: Path, repeat: int, threads: int) -> tuple[float, float]:
+    """:func:`demo_writing` with the package of the checkout ``before``, in a child process
+    (its own demo folder: an older tree may not read this one's)."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(before / "python"), str(HERE)]))
+    argv = [sys.executable, str(Path(__file__).resolve()), "--demo", "--json"]
+    argv += ["--repeat", str(repeat), "--threads", str(threads)]
+    done = subprocess.run(argv, env=env, check=True, capture_output=True, text=True)
+    print("\n".join("  before: " + line for line in done.stdout.splitlines()[:-1]))
+    result = json.loads(done.stdout.splitlines()[-1])
+    return result["wall"], result["cpu"]
 
 
 def main(argv=None) -> None:
@@ -162,9 +183,22 @@ def main(argv=None) -> None:
     parser.add_argument("--batch", type=int, default=100, help="frames generated at once (100)")
     parser.add_argument("--keep", type=Path, help="generate into (or reuse) this folder")
     parser.add_argument("--demo", action="store_true", help="time the demo's writing step")
+    parser.add_argument(
+        "--before", type=Path, help="with --demo: also time this checkout's package (DIR/python)"
+    )
+    parser.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # for --before
     args = parser.parse_args(argv)
     if args.demo:
-        demo_writing(args.repeat, args.threads, args.keep)
+        wall, cpu = demo_writing(args.repeat, args.threads, args.keep)
+        if args.json:
+            print(json.dumps({"wall": wall, "cpu": cpu}))
+        if args.before is not None:
+            old_wall, old_cpu = demo_before(args.before, args.repeat, args.threads)
+            print(
+                f"demo writing step, this tree / {args.before}: {wall / old_wall:.2f}x wall "
+                f"({wall:.2f} s vs {old_wall:.2f} s), {cpu / old_cpu:.2f}x CPU ({cpu:.2f} s vs "
+                f"{old_cpu:.2f} s; issue 23's target <= 0.5); load average: {_load()}"
+            )
         return
 
     with tempfile.TemporaryDirectory(prefix="segconsist-harness-") as scratch:
