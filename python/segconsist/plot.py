@@ -278,15 +278,9 @@ class CurveCanvas:
         ]
         self.lower_best.set_data(x, with_gaps(best))
         self.two.set_data(x, with_gaps(rows["consistency_k2"]))
-        for patch in self._shading:
-            patch.remove()
-        self._shading = [
-            ax.axvspan(
-                first - 0.5, last + 0.5, color="tab:green", alpha=0.15, linewidth=0, animated=True
-            )
-            for first, last in self._stretches.get(int(object), [])
-            for ax in (self.main, self.lower)
-        ]
+        for shading in self._shading:
+            shading.remove()
+        self._shading = self._shade(self._stretches.get(int(object), []))
         # a margin of at least 1.2 % of the width: a cursor on the first or last frame stays
         # clear of the axes' frame
         pad = max(0.5, 0.012 * (frames.max() - frames.min())) if frames.size else 0.5
@@ -306,6 +300,31 @@ class CurveCanvas:
             "top": 1.0 - (bottom + height),
             "bottom": 1.0 - lower_bottom,
         }
+
+    def _shade(self, stretches):
+        """The good stretches shaded green on both panels, one collection a panel (an
+        ``axvspan`` a stretch cost most of the drawing of an object with many stretches)."""
+        from matplotlib.collections import PolyCollection
+
+        if not len(stretches):
+            return []
+        spans = [
+            [(first - 0.5, 0.0), (first - 0.5, 1.0), (last + 0.5, 1.0), (last + 0.5, 0.0)]
+            for first, last in stretches
+        ]
+        shading = []
+        for ax in (self.main, self.lower):
+            collection = PolyCollection(
+                spans,
+                transform=ax.get_xaxis_transform(),  # x in frames, y from the panel's foot
+                facecolors="tab:green",
+                alpha=0.15,
+                linewidths=0,
+                animated=True,
+            )
+            ax.add_collection(collection, autolim=False)
+            shading.append(collection)
+        return shading
 
     def release(self):
         """Make every artist an ordinary one again, so that drawing the figure anew (in a

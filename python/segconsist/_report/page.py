@@ -290,8 +290,9 @@ def _stretch_table(listed: Any, ranks: Sequence[int]) -> str:
         "<table><tr><th>rank</th><th>object</th><th>first</th><th>last</th><th>frames</th>"
         "<th>mean</th><th>min</th><th>best union</th></tr>"
     ]
-    for rank in ranks:
-        s = row_of(listed, rank - 1)
+    # the rows at once (row_of, a lookup a column, cost seconds for a thousand rows)
+    rows = listed.iloc[[rank - 1 for rank in ranks]].to_dict("records")
+    for rank, s in zip(ranks, rows):
         union = s.get("mean_best_union", np.nan)
         out.append(
             f"<tr><td>{rank}</td><td>{_e(s['object'])}</td><td>{_e(s['first_frame'])}</td>"
