@@ -41,7 +41,7 @@ from ._job.settings import CHUNK_FRAMES, Settings, check, is_path, python_call, 
 from ._report.page import plural
 from ._shared.errors import ComparisonError, FrameReadError
 from .analysis import MIN_FRAMES, THRESHOLD, consistency_from_overlaps
-from .io import read_frames
+from .io import read_frames, read_pairs
 from .objects import LINK_MIN_IOU
 
 __all__ = ["Comparison", "ComparisonError", "Interrupted", "compare"]
@@ -185,10 +185,18 @@ class FrameReader:
         """Yield (number, A's objects, B) as the table saw them: uncounted pixels blanked."""
 
         numbers = sorted({int(number) for number in numbers})  # ascending, as promised
+        source_a, source_b = self.inputs.source_a, self.inputs.source_b
+        if any(source.decode_items(numbers[:1]) is None for source in (source_a, source_b)):
+            # not files the Rust decoder reads as a stack (tracker output, arrays, Pillow)
+            pairs = read_pairs(source_a, source_b, numbers, threads=self.threads)
+            with contextlib.closing(pairs):
+                for number, raw_a, frame_b in pairs:
+                    yield (number,) + self._as_compared(number, raw_a, frame_b)
+            return
         for start in range(0, len(numbers), self.READ_CHUNK):
             part = numbers[start : start + self.READ_CHUNK]
-            stack_a = read_frames(self.inputs.source_a, frames=part, threads=self.threads)
-            stack_b = read_frames(self.inputs.source_b, frames=part, threads=self.threads)
+            stack_a = read_frames(source_a, frames=part, threads=self.threads)
+            stack_b = read_frames(source_b, frames=part, threads=self.threads)
             for k, number in enumerate(part):  # read_frames keeps the number order
                 yield (number,) + self._as_compared(number, stack_a[k], stack_b[k])
 
