@@ -13,6 +13,7 @@ final name.
 
 from __future__ import annotations
 
+import base64
 import concurrent.futures
 import ctypes
 import io
@@ -156,14 +157,25 @@ def _mean_best_union(table: Any, stretches: Any) -> np.ndarray:
     return means
 
 
+#: The most frames the frame-by-frame strips of one report hold in all (``strip_frames=``). A
+#: tile costs about as much to draw as to decode its frame again, so an uncapped review of
+#: long stretches costs many times the comparison itself.
+STRIP_FRAMES = 1000
+
+
 def _plan_stretches(
     listed: Any,
     table: Any,
     *,
     review_crops: int,
     crops_per_stretch: int,
+    strip_frames: int = STRIP_FRAMES,
 ) -> list[Stretch]:
-    """The stretches the page shows in full: the longest ``review_crops`` of each kind."""
+    """The stretches the page shows in full: the longest ``review_crops`` of each kind.
+
+    In the page's order (the critical stretches by rank, then each other kind), a stretch is
+    stepped through frame by frame when its frames fit in what is left of ``strip_frames``;
+    the others show their curve and their worst frames only."""
     import pandas as pd
 
     rows_by_object = {int(obj): rows for obj, rows in table.groupby("object", sort=False)}
@@ -184,6 +196,10 @@ def _plan_stretches(
         }
         worst = worst_frames(numbers, inside["max_consistency"].to_numpy(), crops_per_stretch)
         planned.append(Stretch.of_row(row, rank=k + 1, rows=inside, best=best, crop_frames=worst))
+    left = max(0, int(strip_frames))
+    for stretch in planned:
+        stretch.stepped = len(stretch.rows) <= left
+        left -= stretch.n_tiles
     return planned
 
 
@@ -199,6 +215,7 @@ def write_outputs(
     object_figures: int,
     background_b: int,
     info: dict[str, Any],
+    strip_frames: int = STRIP_FRAMES,
     workers: int = 1,
     quiet: bool = False,
     video: Any = None,
@@ -224,13 +241,17 @@ def write_outputs(
     review_crops, crops_per_stretch : int
         Crops are drawn for the ``review_crops`` longest critical stretches and as many of
         each other kind, ``crops_per_stretch`` worst frames each, and every frame of each of
-        them for the frame-by-frame review.
+        them for the frame-by-frame review, within ``strip_frames``.
     object_figures : int
         At most this many per-object figures (the objects present in most frames first).
     background_b : int
         B's "no segment" label.
     info : dict
         About the run, for the report: title, a, b, command, version, frames, notes, ...
+    strip_frames : int, default ``STRIP_FRAMES`` (1000)
+        The most frames the frame-by-frame strips hold in all. In the page's order (critical
+        stretches by rank, then the other kinds), a stretch shown in full gets its strip
+        when its frames fit in what is left; the page says which stretches have none.
     workers : int, default 1
         At most this many processes draw the curves (matplotlib draws in one thread per
         process); never more than the usable cores or the curves to draw.
@@ -261,6 +282,7 @@ def write_outputs(
         min_frames=min_frames,
         review_crops=review_crops,
         crops_per_stretch=crops_per_stretch,
+        strip_frames=strip_frames,
         object_figures=object_figures,
         info=info,
         workers=workers,
@@ -280,6 +302,7 @@ class _Job:
     min_frames: int
     review_crops: int
     crops_per_stretch: int
+    strip_frames: int
     object_figures: int
     info: dict[str, Any]
     workers: int
@@ -294,13 +317,14 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
         analysis.table,
         review_crops=job.review_crops,
         crops_per_stretch=job.crops_per_stretch,
+        strip_frames=job.strip_frames,
     )
     curve_jobs = _curve_jobs(analysis.table, job.object_figures)
     if curve_jobs:
         (folder / "figures").mkdir(exist_ok=True)
     if any(stretch.crop_frames for stretch in stretches):
         (folder / "crops").mkdir(exist_ok=True)
-    n_tiles = sum(len(stretch.rows) for stretch in stretches)
+    n_tiles = sum(stretch.n_tiles for stretch in stretches)
     n_crop_frames = sum(len(stretch.crop_frames) for stretch in stretches)
     bar = progress(len(curve_jobs) + n_crop_frames + n_tiles + 5) if progress else _NoBar()
     setup = (analysis.consistency, job.threshold, job.min_frames, job.frames)
@@ -308,7 +332,7 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
         with _Painter(setup, workers=job.workers, curves=len(curve_jobs), tiles=n_tiles) as painter:
             painter.submit_stretches(stretches, bar)
             for obj, name in curve_jobs:
-                painter.submit_curve((str(folder / name), obj), bar)
+                painter.submit_curve((str(folder / name), obj), name, bar)
             # While the workers draw: the tables.
             written = _write_tables(folder, analysis, bar)
         no_video = _gather(stretches, painter)
@@ -320,7 +344,7 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
         bar.update(1)
         page = render_html(
             analysis=analysis,
-            info=dict(job.info, no_video=no_video),
+            info=dict(job.info, no_video=no_video, strip_frames=job.strip_frames),
             figures=dict(curve_jobs),
             folder=folder,
             threshold=job.threshold,
@@ -328,6 +352,7 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
             stretches=stretches,
             listed=listed,
             sections=job.sections,
+            encoded=painter.encoded,
         )
         write_bytes_atomically(folder / "report.html", page.encode("utf-8"))
         written.append("report.html")
@@ -403,6 +428,7 @@ class _Drawing:
         self.video = video
         self.bar = bar
         self.files: list[str] = []
+        self.encoded: dict[str, str] = {}  # file -> its PNG in base64, for the page
         self.no_video: list[int] = []
         self._about: dict[str, dict[str, Any]] = {}  # what each crop file found
 
@@ -412,13 +438,13 @@ class _Drawing:
         for stretch in stretches:
             for number in stretch.crop_frames:
                 crops_at.setdefault(number, []).append(stretch)
-            if len(stretch.rows):
+            if stretch.n_tiles:
                 stretch.writer = StripWriter(
                     stretch.rows["frame"].tolist(), background_b=self.background_b
                 )
                 for number in stretch.rows["frame"].tolist():
                     tiles_at.setdefault(int(number), []).append(stretch)
-        remaining = {id(s): len(s.rows) for s in stretches}
+        remaining = {id(s): s.n_tiles for s in stretches}
         for number, a, b in read_frames(sorted(set(crops_at) | set(tiles_at))):
             frame_video = None if self.video is None else self.video.read(number)
             if self.video is not None and frame_video is None:
@@ -454,7 +480,7 @@ class _Drawing:
                     video=video,
                     legend=False,
                 )
-                _save_png(self.folder / path, picture)
+                self.encoded[path] = _save_png(self.folder / path, picture)
                 self.files.append(path)
                 self._about[path] = about
             drawn[kind] = dict(self._about[path], file=path)
@@ -511,6 +537,7 @@ class _Drawn:
     crops: dict[int, list[Crop]]
     files: list[str]
     no_video: list[int]
+    encoded: dict[str, str]  # file -> base64, for the page
 
 
 _worker_setup: Any = None  # (consistency, threshold, min_frames, frames)
@@ -568,16 +595,21 @@ def _die_with_parent(parent: int | None) -> None:
     threading.Thread(target=watch, name="segconsist-parent-watch", daemon=True).start()
 
 
-def _draw_curve(job: tuple[str, int]) -> tuple[int, dict[str, float]]:
+def _draw_curve(job: tuple[str, int]) -> tuple[int, dict[str, float], str]:
+    """Draw one object's curve into its PNG; returns the object, the curve's axes (for the
+    cursor) and the PNG in base64 (for the page)."""
     global _worker_canvas
     if _worker_canvas is None:
         consistency, threshold, min_frames, _ = _worker_setup
         _worker_canvas = CurveCanvas(consistency, threshold=threshold, min_frames=min_frames)
     path, obj = job
     extent = _worker_canvas.draw(obj)
+    buffer = io.BytesIO()
+    _worker_canvas.save(buffer)
+    data = buffer.getvalue()
     with atomic_path(Path(path), durable=False) as tmp:
-        _worker_canvas.save(tmp)
-    return obj, extent
+        tmp.write_bytes(data)
+    return obj, extent, base64.b64encode(data).decode("ascii")
 
 
 def _draw_stretches(stretches: list[Stretch]) -> _Drawn:
@@ -592,6 +624,7 @@ def _draw_stretches(stretches: list[Stretch]) -> _Drawn:
         crops={s.rank: s.crops for s in stretches},
         files=drawing.files,
         no_video=drawing.no_video,
+        encoded=drawing.encoded,
     )
 
 
@@ -599,7 +632,7 @@ def _groups(stretches: Sequence[Stretch], count: int) -> list[list[Stretch]]:
     """The stretches in at most ``count`` groups of neighbouring frames and similar sizes, so
     that a frame shared by stretches (of several objects) is mostly read once."""
     ordered = sorted(stretches, key=lambda s: (s.first_frame, s.rank))
-    total = sum(len(s.rows) + 1 for s in ordered)
+    total = sum(s.n_tiles + len(s.crop_frames) for s in ordered)
     groups: list[list[Stretch]] = [[]]
     size = 0
     for stretch in ordered:
@@ -607,7 +640,7 @@ def _groups(stretches: Sequence[Stretch], count: int) -> list[list[Stretch]]:
             groups.append([])
             size = 0
         groups[-1].append(stretch)
-        size += len(stretch.rows) + 1
+        size += stretch.n_tiles + len(stretch.crop_frames)
     return [group for group in groups if group]
 
 
@@ -641,6 +674,8 @@ class _Painter:
         self.pool = None
         self.pending: dict[Any, tuple[str, Any, int]] = {}
         self.extents: dict[int, dict[str, float]] = {}
+        self.curve_files: dict[int, str] = {}  # object -> its curve's file, relative
+        self.encoded: dict[str, str] = {}  # file -> base64 of every curve and crop drawn
         self.drawn: list[_Drawn] = []
         self.setup = setup
         self.workers = min(workers, usable_cores())
@@ -664,10 +699,11 @@ class _Painter:
 
     def _keep(self, kind: str, result: Any) -> None:
         if kind == "curve":
-            obj, extent = result
+            obj, extent, self.encoded[self.curve_files[obj]] = result
             self.extents[obj] = extent
         else:
             self.drawn.append(result)
+            self.encoded.update(result.encoded)
 
     def _submit(self, kind: str, job: Any, bar: Any, count: int) -> None:
         work = _draw_curve if kind == "curve" else _draw_stretches
@@ -681,7 +717,9 @@ class _Painter:
         for future in [f for f in self.pending if f.done()]:
             self._collect(future)
 
-    def submit_curve(self, job: tuple[str, int], bar: Any) -> None:
+    def submit_curve(self, job: tuple[str, int], name: str, bar: Any) -> None:
+        """Draw the curve ``job`` (path, object) whose file is ``name`` in the folder."""
+        self.curve_files[job[1]] = name
         self._submit("curve", job, bar, 1)
 
     def submit_stretches(self, stretches: Sequence[Stretch], bar: Any) -> None:
@@ -689,7 +727,7 @@ class _Painter:
         # one group a worker: more groups would balance better but read more frames twice
         count = self.workers if self.pool is not None else 1
         for group in _groups(stretches, count):
-            steps = sum(len(s.rows) + len(s.crop_frames) for s in group)
+            steps = sum(s.n_tiles + len(s.crop_frames) for s in group)
             self._submit("stretches", group, bar, steps)
 
     def __enter__(self) -> _Painter:
@@ -706,8 +744,13 @@ class _Painter:
             self.pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _save_png(path: Path, picture: np.ndarray) -> None:
+def _save_png(path: Path, picture: np.ndarray) -> str:
+    """Write the picture as a PNG; returns the PNG in base64 (the page's copy, not read back)."""
     from PIL import Image
 
+    buffer = io.BytesIO()
+    Image.fromarray(picture).save(buffer, format="PNG", compress_level=1)
+    data = buffer.getvalue()
     with atomic_path(path, durable=False) as tmp:
-        Image.fromarray(picture).save(tmp, format="PNG", compress_level=1)
+        tmp.write_bytes(data)
+    return base64.b64encode(data).decode("ascii")

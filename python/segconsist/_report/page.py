@@ -91,8 +91,14 @@ class Stretch:
     best: dict[int, int | None]  # frame -> the table's best segment
     crop_frames: list[int]
     crops: list[Crop] = field(default_factory=list)
+    stepped: bool = True  # gets a frame-by-frame strip (within the report's strip_frames)
     strip: Strip | None = None
     writer: Any = None  # the StripWriter while the strip is drawn
+
+    @property
+    def n_tiles(self) -> int:
+        """The tiles of its frame-by-frame strip: one a frame, none when it is not stepped."""
+        return len(self.rows) if self.stepped else 0
 
     @classmethod
     def of_row(cls, row: dict[str, Any], **drawn: Any) -> Stretch:
@@ -203,9 +209,19 @@ def _e(value: Any) -> str:
     return html.escape(str(value), quote=True)
 
 
-def _image(folder: Path, name: str, alt: str) -> str:
-    data = base64.b64encode((folder / name).read_bytes()).decode("ascii")
-    return f'<img src="data:image/png;base64,{data}" alt="{_e(alt)}">'
+class _Pictures:
+    """The page's PNGs as ``<img>`` elements: encoded already (by the drawing workers, as they
+    drew them), else read from ``folder`` and encoded here."""
+
+    def __init__(self, folder: Path, encoded: dict[str, str] | None = None):
+        self.folder = folder
+        self.encoded = encoded or {}
+
+    def __call__(self, name: str, alt: str) -> str:
+        data = self.encoded.get(name)
+        if data is None:
+            data = base64.b64encode((self.folder / name).read_bytes()).decode("ascii")
+        return f'<img src="data:image/png;base64,{data}" alt="{_e(alt)}">'
 
 
 def _number(value: Any, digits: int = 1) -> str:
@@ -274,8 +290,9 @@ def _stretch_table(listed: Any, ranks: Sequence[int]) -> str:
         "<table><tr><th>rank</th><th>object</th><th>first</th><th>last</th><th>frames</th>"
         "<th>mean</th><th>min</th><th>best union</th></tr>"
     ]
-    for rank in ranks:
-        s = row_of(listed, rank - 1)
+    # the rows at once (row_of, a lookup a column, cost seconds for a thousand rows)
+    rows = listed.iloc[[rank - 1 for rank in ranks]].to_dict("records")
+    for rank, s in zip(ranks, rows):
         union = s.get("mean_best_union", np.nan)
         out.append(
             f"<tr><td>{rank}</td><td>{_e(s['object'])}</td><td>{_e(s['first_frame'])}</td>"
@@ -395,7 +412,14 @@ def _viewer(stretch: Stretch, curve: str | None) -> str:
     """The frame-by-frame review of a stretch: the curve with a cursor, a tile, a slider."""
     strip = stretch.strip
     if strip is None:
-        return f'<figure class="curve">{curve}</figure>' if curve else ""
+        figure = f'<figure class="curve">{curve}</figure>' if curve else ""
+        if not stretch.stepped:
+            figure += (
+                '<p class="note">Not stepped through frame by frame: the review\'s strips '
+                "were full (see the note at the top of the review list); its worst frames "
+                "are below.</p>"
+            )
+        return figure
     data = {
         "frames": strip.frames,
         "captions": strip.captions,
@@ -445,7 +469,7 @@ def _panel_words(kind: str, about: dict[str, Any]) -> tuple[str, list[str]]:
     return words, meanings
 
 
-def _frame_figure(folder: Path, stretch: Stretch, crop: Crop) -> str:
+def _frame_figure(pictures: _Pictures, stretch: Stretch, crop: Crop) -> str:
     """One frame of a stretch: its panels side by side, one caption, one legend."""
     images, words, meanings = [], [], []
     for kind, about in crop.panels.items():
@@ -453,7 +477,7 @@ def _frame_figure(folder: Path, stretch: Stretch, crop: Crop) -> str:
         words.append(said)
         meanings += [m for m in needed if m not in meanings]
         alt = f"object {stretch.object}, frame {crop.frame}: {said}"
-        images.append(_image(folder, about["file"], alt))
+        images.append(pictures(about["file"], alt))
     if crop.no_video:
         words.append("no video frame")
     return (
@@ -468,8 +492,8 @@ def _frame_figure(folder: Path, stretch: Stretch, crop: Crop) -> str:
 class _Curves:
     """Each object's curve image, read and encoded once however often the page shows it."""
 
-    def __init__(self, folder: Path, figures: dict[int, str]):
-        self.folder = folder
+    def __init__(self, pictures: _Pictures, figures: dict[int, str]):
+        self.pictures = pictures
         self.figures = figures
         self.encoded: dict[int, str] = {}
 
@@ -477,11 +501,11 @@ class _Curves:
         if obj not in self.figures:
             return None
         if obj not in self.encoded:
-            self.encoded[obj] = _image(self.folder, self.figures[obj], f"object {obj}")
+            self.encoded[obj] = self.pictures(self.figures[obj], f"object {obj}")
         return self.encoded[obj]
 
 
-def _article(stretch: Stretch, folder: Path, curves: _Curves) -> str:
+def _article(stretch: Stretch, pictures: _Pictures, curves: _Curves) -> str:
     """One stretch of the review list in full: words, curve and strip, crops."""
     s = stretch
     parts = [
@@ -496,7 +520,8 @@ def _article(stretch: Stretch, folder: Path, curves: _Curves) -> str:
         parts.append('<ul class="why">' + "".join(f"<li>{t}</li>" for t in found) + "</ul>")
     parts.append(_viewer(s, curves(s.object)))
     parts.append('<div class="crops">')
-    parts += [_frame_figure(folder, s, crop) for crop in sorted(s.crops, key=lambda c: c.frame)]
+    crops = sorted(s.crops, key=lambda c: c.frame)
+    parts += [_frame_figure(pictures, s, crop) for crop in crops]
     parts.append("</div></article>")
     return "\n".join(parts)
 
@@ -612,6 +637,24 @@ def _review_intro(info: dict[str, Any]) -> str:
     )
 
 
+def _unstepped(stretches: Sequence[Stretch], info: dict[str, Any]) -> str:
+    """The note naming the stretches shown without a frame-by-frame strip, and why."""
+    ranks = [s.rank for s in stretches if not s.stepped]
+    if not ranks:
+        return ""
+    limit = info.get("strip_frames")
+    held = f"at most {plural(int(limit), 'frame')}" if limit is not None else "a limited number"
+    listed = ", ".join(str(rank) for rank in ranks)
+    one = len(ranks) == 1
+    return (
+        f'<p class="note">The frame-by-frame review holds {held} in all '
+        "(<code>strip_frames</code>): in the order of this page, a stretch is stepped "
+        "through when its frames fit in what is left. "
+        f"{plural(len(ranks), 'stretch', 'stretches')} shown below (ranked {listed}) "
+        f"{'has its' if one else 'have their'} curve and worst frames only.</p>"
+    )
+
+
 def _nothing_critical(objects: Sequence[Any], listed: Any, test: str) -> str:
     """The sentence for a review list without critical stretches: the test, and what else."""
     if not objects:
@@ -633,7 +676,7 @@ def _nothing_critical(objects: Sequence[Any], listed: Any, test: str) -> str:
 def _review(
     listed: Any,
     stretches: Sequence[Stretch],
-    folder: Path,
+    pictures: _Pictures,
     curves: _Curves,
     objects: Sequence[Any],
     test: str,
@@ -641,9 +684,10 @@ def _review(
 ) -> list[str]:
     shown = {s.rank for s in stretches}
     parts = ['<h2 id="review">Review list</h2>', _review_intro(info)]
+    parts.append(_unstepped(stretches, info))
     if not _kind_counts(listed)[CRITICAL]:
         parts.append(_nothing_critical(objects, listed, test))
-    parts += [_article(s, folder, curves) for s in stretches if s.kind == CRITICAL]
+    parts += [_article(s, pictures, curves) for s in stretches if s.kind == CRITICAL]
     parts.append(_more_table(listed, CRITICAL, shown, "critical stretch"))
     for kind, (noun, meaning) in _KINDS.items():
         if kind == CRITICAL or kind not in set(listed["kind"].tolist()):
@@ -651,7 +695,7 @@ def _review(
         heading = noun[0].upper() + noun[1:] + "es"
         meaning = meaning[0].upper() + meaning[1:]
         parts.append(f'<h3 id="{_e(kind)}">{_e(heading)}</h3><p>{_e(meaning)}.</p>')
-        parts += [_article(s, folder, curves) for s in stretches if s.kind == kind]
+        parts += [_article(s, pictures, curves) for s in stretches if s.kind == kind]
         parts.append(_more_table(listed, kind, shown, noun))
     return parts
 
@@ -737,6 +781,7 @@ def render_html(
     stretches: Sequence[Stretch] = (),
     listed: Any = None,
     sections: Sequence[str] = (),
+    encoded: dict[str, str] | None = None,
 ) -> str:
     """The report as one HTML document (figures read from ``folder`` and embedded).
 
@@ -757,6 +802,9 @@ def render_html(
         critical stretches of ``analysis.review``).
     sections : sequence of str
         More HTML, inserted after the summary (e.g. a calibration section).
+    encoded : dict, optional
+        PNG file (relative to ``folder``) -> its base64 text, for the pictures encoded as
+        they were drawn; the others are read from ``folder``.
 
     Returns
     -------
@@ -772,14 +820,15 @@ def render_html(
         listed = analysis.review.assign(kind=CRITICAL)
     summary = analysis.summary
     objects = [obj for obj in summary.index if not isinstance(obj, str)]
-    curves = _Curves(folder, figures)
+    pictures = _Pictures(folder, encoded)
+    curves = _Curves(pictures, figures)
     test = (
         f"the object's best-matching segment has a consistency (IoU) above {threshold:g} in at "
         f"least {plural(min_frames, 'consecutive frame')}"
     )
     parts = _head(info) + _summary(analysis, info, listed, test)
     parts += list(sections)
-    parts += _review(listed, stretches, folder, curves, objects, test, info)
+    parts += _review(listed, stretches, pictures, curves, objects, test, info)
     parts += _objects(summary, figures, stretches, curves)
     parts += _about_run(info)
     parts.append(f"<script>{VIEWER_SCRIPT}{STATUS_SCRIPT}</script>")
