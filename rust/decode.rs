@@ -22,6 +22,7 @@ use std::io::{BufReader, Cursor, Read, Seek};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 
+use crate::codec;
 use crate::parallel::{contingency_frames, map_jobs, FramePair};
 use crate::table::{Contingency, Label};
 
@@ -408,6 +409,13 @@ fn png_into(
             detail: format!("the image would take {size} bytes"),
         });
     }
+    if !reader.info().interlaced {
+        // The rest of the chunk stream (to IEND) must be there and intact, as Pillow requires;
+        // the png crate checks the chunks (CRCs, order) without inflating them here.
+        reader.finish().map_err(png_problem)?;
+        png_rows(data, reader.info(), scratch, out, n)?;
+        return Ok((height, width));
+    }
     match (colour, depth) {
         (ColorType::Grayscale | ColorType::Indexed, BitDepth::Eight) => {
             let v = u8::buffer(out, n)?;
@@ -426,25 +434,118 @@ fn png_into(
             scratch.clear();
             try_resize(scratch, size)?;
             let line = reader.next_frame(scratch).map_err(png_problem)?.line_size;
-            let raw = &scratch[..];
             let v = u8::buffer(out, n)?;
-            match colour {
-                ColorType::GrayscaleAlpha => {
-                    for (o, px) in v.iter_mut().zip(raw.chunks_exact(2)) {
-                        *o = px[0];
-                    }
-                }
-                ColorType::Rgb | ColorType::Rgba => {
-                    let channels = if colour == ColorType::Rgb { 3 } else { 4 };
-                    grey_from_colour(&raw[..channels * n], channels, v)?;
-                }
-                _ => unpack(raw, line, width, depth as u8, v),
-            }
+            grey_of_rows(reader.info(), &scratch[..], line, v)?;
         }
     }
-    // The rest of the chunk stream (to IEND) must be there and intact, as Pillow requires.
     reader.finish().map_err(png_problem)?;
+    // The png crate stops inflating at the last row; the rest of the stream, to its Adler-32,
+    // is checked here, as Pillow checks it.
+    codec::inflate_to_end(idat_pieces(data), &mut []).map_err(png_stream_problem)?;
     Ok((height, width))
+}
+
+/// A non-interlaced PNG's `n` pixels into `out`: the image data inflated to the end of their
+/// stream (Adler-32 checked) into `scratch`, then unfiltered straight into `out` (8-bit grey
+/// and palette, 16-bit grey) or through a buffer of the raw rows (colour, low bit depths).
+fn png_rows(
+    data: &[u8],
+    info: &png::Info<'_>,
+    scratch: &mut Vec<u8>,
+    out: &mut Pixels,
+    n: usize,
+) -> Result<(), Problem> {
+    use png::{BitDepth, ColorType};
+    let line = info.raw_row_length() - 1;
+    let rows = info.height as usize;
+    let need = rows * (line + 1);
+    // Not zeroed: every byte is inflated over, or the file is refused.
+    if scratch.len() < need {
+        try_resize(scratch, need)?;
+    }
+    let filtered = &mut scratch[..need];
+    let got = codec::inflate_to_end(idat_pieces(data), filtered).map_err(png_stream_problem)?;
+    if got < need {
+        return Err(png_stream_problem(codec::StreamError(format!(
+            "the image data are truncated ({got} of {need} bytes)"
+        ))));
+    }
+    let filtered = &scratch[..need];
+    let bpp = info.bytes_per_pixel();
+    let unfilter = |into: &mut [u8]| codec::unfilter(filtered, line, bpp, into);
+    match (info.color_type, info.bit_depth) {
+        (ColorType::Grayscale | ColorType::Indexed, BitDepth::Eight) => {
+            unfilter(u8::buffer(out, n)?).map_err(png_stream_problem)?;
+        }
+        (ColorType::Grayscale, BitDepth::Sixteen) => {
+            let v = u16::buffer(out, n)?;
+            unfilter(as_bytes_mut(v)).map_err(png_stream_problem)?;
+            for x in v.iter_mut() {
+                *x = u16::from_be(*x);
+            }
+        }
+        _ => {
+            let mut raw = try_zeros::<u8>(rows * line)?;
+            unfilter(&mut raw).map_err(png_stream_problem)?;
+            grey_of_rows(info, &raw, line, u8::buffer(out, n)?)?;
+        }
+    }
+    Ok(())
+}
+
+/// One grey channel of 8 bits from raw rows of `line` bytes (grey with alpha, 8-bit RGB and
+/// RGBA whose channels agree, 1-, 2- and 4-bit grey unpacked).
+fn grey_of_rows(
+    info: &png::Info<'_>,
+    raw: &[u8],
+    line: usize,
+    v: &mut [u8],
+) -> Result<(), Problem> {
+    use png::ColorType;
+    let n = v.len();
+    match info.color_type {
+        ColorType::GrayscaleAlpha => {
+            for (o, px) in v.iter_mut().zip(raw.chunks_exact(2)) {
+                *o = px[0];
+            }
+        }
+        ColorType::Rgb | ColorType::Rgba => {
+            let channels = if info.color_type == ColorType::Rgb {
+                3
+            } else {
+                4
+            };
+            grey_from_colour(&raw[..channels * n], channels, v)?;
+        }
+        _ => unpack(raw, line, info.width as usize, info.bit_depth as u8, v),
+    }
+    Ok(())
+}
+
+/// The bodies of a PNG's IDAT chunks, in order (the chunks were checked by the png crate).
+fn idat_pieces(data: &[u8]) -> Vec<&[u8]> {
+    let mut pieces = Vec::new();
+    let mut at = 8;
+    while let Some(head) = data.get(at..at + 8) {
+        let length = u32::from_be_bytes([head[0], head[1], head[2], head[3]]) as usize;
+        let Some(body) = data.get(at + 8..at + 8 + length) else {
+            break;
+        };
+        match &head[4..8] {
+            b"IDAT" => pieces.push(body),
+            b"IEND" => break,
+            _ => {}
+        }
+        at += 12 + length;
+    }
+    pieces
+}
+
+fn png_stream_problem(e: codec::StreamError) -> Problem {
+    Problem::Corrupt {
+        format: "PNG",
+        detail: e.0,
+    }
 }
 
 /// The bytes of a slice of integer labels (native order).
@@ -679,6 +780,7 @@ fn tiff_frame<R: Read + Seek>(
             d.read_image_bytes(bytes).map_err(tiff_problem)
         }
     });
+    let read = read.and_then(|()| check_streams(d, &segments));
     d.inner().set_segments(Vec::new());
     read?;
     Ok(Frame {
@@ -686,6 +788,42 @@ fn tiff_frame<R: Read + Seek>(
         width,
         pixels,
     })
+}
+
+/// The tiff crate stops decoding a segment at the last pixel it needs, where tifffile decodes
+/// a tile whole and a Deflate segment to its checksum and refuses a fault after the pixels.
+/// So every stored segment of an LZW or Deflate page is read to the end of its stream here
+/// (one more pass over its compressed bytes, the output dropped). The segments must be set
+/// on the reader.
+fn check_streams<R: Read + Seek>(
+    d: &mut tiff::decoder::Decoder<Bounded<R>>,
+    segments: &Segments,
+) -> Result<(), Problem> {
+    let compression: u16 = d
+        .find_tag_unsigned(tiff::tags::Tag::Compression)
+        .map_err(tiff_problem)?
+        .unwrap_or(1);
+    let lzw = match compression {
+        5 => true,
+        8 | 32946 => false,
+        _ => return Ok(()),
+    };
+    let mut bytes = Vec::new();
+    for (offset, end) in segments.stored() {
+        let reader = d.inner();
+        bytes.clear();
+        reader
+            .seek(std::io::SeekFrom::Start(offset))
+            .and_then(|_| reader.take(end - offset).read_to_end(&mut bytes))
+            .map_err(|e| corrupt_tiff(e.to_string()))?;
+        let checked = if lzw {
+            codec::check_lzw(&bytes)
+        } else {
+            codec::inflate_to_end([&bytes[..]], &mut []).map(|_| ())
+        };
+        checked.map_err(|e| corrupt_tiff(format!("the segment at byte {offset}: {e}")))?;
+    }
+    Ok(())
 }
 
 fn unsupported_colour(colour: tiff::ColorType, photometric: Option<u16>) -> Problem {

@@ -6,6 +6,7 @@
 //! one Python module, `segconsist._core`, that registers them.
 
 pub mod boundary;
+pub mod codec;
 pub mod decode;
 pub mod finish;
 pub mod parallel;

@@ -1,0 +1,299 @@
+//! The compressed data of label files read to the end of their stream, and PNG scanlines
+//! unfiltered.
+//!
+//! The png and tiff crates stop decompressing once they have the last pixel they need, so a
+//! fault after it (a wrong Adler-32, a broken last deflate block, an invalid LZW code in a
+//! tile's padding) goes unseen where Pillow and tifffile refuse the file. The functions here
+//! read a stream to its end, the pixels into the caller's buffer and whatever follows them
+//! through a small rolling window, so that checking costs no memory the frame does not
+//! already take.
+
+use std::fmt;
+
+/// What is wrong with a compressed stream.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StreamError(pub String);
+
+impl fmt::Display for StreamError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// How far back a deflate match may reach.
+const DEFLATE_WINDOW: usize = 32 * 1024;
+/// The rolling buffer past the caller's: the window and room for output after it.
+const ROLLING: usize = DEFLATE_WINDOW + 64 * 1024;
+
+/// Inflate the zlib stream made of `pieces` (a PNG's IDAT chunk bodies, or one TIFF segment)
+/// to its end, Adler-32 checked: its first `out.len()` bytes go to `out`, the rest are
+/// inflated and dropped. Returns how many bytes `out` got (fewer than its length when the
+/// stream is shorter). Bytes after the stream's end are ignored, as zlib and libpng ignore
+/// them; a stream that stops before its end is an error.
+pub fn inflate_to_end<'a>(
+    pieces: impl IntoIterator<Item = &'a [u8]>,
+    out: &mut [u8],
+) -> Result<usize, StreamError> {
+    let mut inflater = fdeflate::Decompressor::new();
+    let mut filled = 0;
+    let mut rolling: Vec<u8> = Vec::new();
+    let mut position = 0;
+    let mut pieces = pieces.into_iter().peekable();
+    while let Some(piece) = pieces.next() {
+        let last = pieces.peek().is_none();
+        let mut input = piece;
+        loop {
+            let (used, wrote) = if filled < out.len() {
+                let (used, wrote) = inflater
+                    .read(input, out, filled, last)
+                    .map_err(deflate_error)?;
+                filled += wrote;
+                (used, wrote)
+            } else {
+                if rolling.is_empty() {
+                    // The window continues from the last bytes of `out`.
+                    rolling = vec![0; ROLLING];
+                    let keep = filled.min(DEFLATE_WINDOW);
+                    rolling[..keep].copy_from_slice(&out[filled - keep..filled]);
+                    position = keep;
+                } else if position == rolling.len() {
+                    rolling.copy_within(position - DEFLATE_WINDOW..position, 0);
+                    position = DEFLATE_WINDOW;
+                }
+                let (used, wrote) = inflater
+                    .read(input, &mut rolling, position, last)
+                    .map_err(deflate_error)?;
+                position += wrote;
+                (used, wrote)
+            };
+            input = &input[used..];
+            if inflater.is_done() {
+                return Ok(filled);
+            }
+            if input.is_empty() {
+                break;
+            }
+            // There is always room for output here (the window moves before it fills), so
+            // an inflater that takes and gives nothing is stuck on bad data.
+            if used == 0 && wrote == 0 {
+                return Err(StreamError("corrupt deflate stream: no progress".into()));
+            }
+        }
+    }
+    Err(StreamError(
+        "the compressed data end before their stream does (truncated data)".into(),
+    ))
+}
+
+fn deflate_error(e: fdeflate::DecompressionError) -> StreamError {
+    use fdeflate::DecompressionError as E;
+    StreamError(match e {
+        E::WrongChecksum => "incorrect data check: the Adler-32 checksum is wrong".into(),
+        E::InsufficientInput => {
+            "the compressed data end before their stream does (truncated data)".into()
+        }
+        other => format!("corrupt deflate stream: {other:?}"),
+    })
+}
+
+/// Decode a TIFF LZW segment (codes of 9 to 12 bits, most significant bit first, the early
+/// width change) to its end code, the output dropped: an invalid code anywhere before the end
+/// code is an error. Data that end without an end code pass; the tiff crate has already
+/// decided whether the pixels are all there.
+pub fn check_lzw(segment: &[u8]) -> Result<(), StreamError> {
+    let mut decoder = weezl::decode::Decoder::with_tiff_size_switch(weezl::BitOrder::Msb, 8);
+    let mut sink = vec![0u8; 64 * 1024];
+    let mut input = segment;
+    loop {
+        let result = decoder.decode_bytes(input, &mut sink);
+        input = &input[result.consumed_in..];
+        match result.status {
+            Ok(weezl::LzwStatus::Done) | Ok(weezl::LzwStatus::NoProgress) => return Ok(()),
+            Ok(weezl::LzwStatus::Ok) => {
+                if input.is_empty() && result.consumed_out < sink.len() {
+                    return Ok(());
+                }
+            }
+            Err(e) => return Err(StreamError(format!("corrupt LZW data: {e}"))),
+        }
+    }
+}
+
+/// Undo the PNG filter of `rows` rows: `filtered` holds each row's filter byte and `line`
+/// bytes, `out` gets the `line` bytes of each row. `bpp` is the filters' bytes per pixel (at
+/// least 1).
+pub fn unfilter(
+    filtered: &[u8],
+    line: usize,
+    bpp: usize,
+    out: &mut [u8],
+) -> Result<(), StreamError> {
+    let rows = out.len() / line.max(1);
+    debug_assert!(filtered.len() >= rows * (line + 1) && out.len() == rows * line);
+    for y in 0..rows {
+        let row = &filtered[y * (line + 1)..(y + 1) * (line + 1)];
+        let (done, rest) = out.split_at_mut(y * line);
+        let current = &mut rest[..line];
+        let above = (y > 0).then(|| &done[(y - 1) * line..]);
+        unfilter_row(row[0], &row[1..], above, bpp, current)
+            .map_err(|f| StreamError(format!("unknown filter type {f} in row {y}")))?;
+    }
+    Ok(())
+}
+
+/// One row: `above` is the row before it (None for the first, all zeros by the standard).
+fn unfilter_row(
+    filter: u8,
+    src: &[u8],
+    above: Option<&[u8]>,
+    bpp: usize,
+    out: &mut [u8],
+) -> Result<(), u8> {
+    let bpp = bpp.min(src.len()).max(1);
+    match (filter, above) {
+        (0, _) | (2, None) => out.copy_from_slice(src),
+        (1, _) => sub(src, bpp, out),
+        (2, Some(up)) => {
+            for ((o, &s), &u) in out.iter_mut().zip(src).zip(up) {
+                *o = s.wrapping_add(u);
+            }
+        }
+        (3, _) => {
+            for i in 0..src.len() {
+                let left = if i >= bpp { out[i - bpp] } else { 0 };
+                let up = above.map_or(0, |a| a[i]);
+                out[i] = src[i].wrapping_add(((u16::from(left) + u16::from(up)) / 2) as u8);
+            }
+        }
+        (4, None) => sub(src, bpp, out), // Paeth with no row above predicts the left byte
+        (4, Some(up)) => {
+            for i in 0..src.len() {
+                let (left, corner) = if i >= bpp {
+                    (out[i - bpp], up[i - bpp])
+                } else {
+                    (0, 0)
+                };
+                out[i] = src[i].wrapping_add(paeth(left, up[i], corner));
+            }
+        }
+        (other, _) => return Err(other),
+    }
+    Ok(())
+}
+
+fn sub(src: &[u8], bpp: usize, out: &mut [u8]) {
+    out[..bpp].copy_from_slice(&src[..bpp]);
+    for i in bpp..src.len() {
+        out[i] = src[i].wrapping_add(out[i - bpp]);
+    }
+}
+
+/// The PNG Paeth predictor: of left, above and the corner, the one nearest left + above -
+/// corner (ties to left, then above).
+fn paeth(a: u8, b: u8, c: u8) -> u8 {
+    let (ia, ib, ic) = (i16::from(a), i16::from(b), i16::from(c));
+    let p = ia + ib - ic;
+    let (pa, pb, pc) = ((p - ia).abs(), (p - ib).abs(), (p - ic).abs());
+    if pa <= pb && pa <= pc {
+        a
+    } else if pb <= pc {
+        b
+    } else {
+        c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn zlib(data: &[u8]) -> Vec<u8> {
+        use std::io::Write;
+        let mut e = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::new(6));
+        e.write_all(data).unwrap();
+        e.finish().unwrap()
+    }
+
+    fn pseudo_random(n: usize) -> Vec<u8> {
+        let mut x = 12345u32;
+        (0..n)
+            .map(|_| {
+                x = x.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+                (x >> 16) as u8 % 7
+            })
+            .collect()
+    }
+
+    #[test]
+    fn inflates_into_out_and_checks_the_rest_through_the_window() {
+        let data = pseudo_random(300_000);
+        let stream = zlib(&data);
+        for take in [0, 1, 1000, 200_000, 300_000, 400_000] {
+            let mut out = vec![0u8; take];
+            let pieces = stream.chunks(777);
+            let got = inflate_to_end(pieces, &mut out).unwrap();
+            assert_eq!(got, take.min(data.len()));
+            assert_eq!(&out[..got], &data[..got]);
+        }
+        let mut bad = stream.clone();
+        *bad.last_mut().unwrap() ^= 1;
+        let e = inflate_to_end([&bad[..]], &mut [0u8; 10]).unwrap_err();
+        assert!(e.0.contains("Adler-32"), "{e}");
+        let e = inflate_to_end([&stream[..stream.len() - 2]], &mut [0u8; 10]).unwrap_err();
+        assert!(e.0.contains("truncated"), "{e}");
+        let mut trailing = stream.clone();
+        trailing.extend_from_slice(b"after the end");
+        assert!(inflate_to_end([&trailing[..]], &mut []).is_ok());
+    }
+
+    #[test]
+    fn lzw_is_checked_past_the_pixels() {
+        let data = pseudo_random(50_000);
+        let mut encoder = weezl::encode::Encoder::with_tiff_size_switch(weezl::BitOrder::Msb, 8);
+        let stream = encoder.encode(&data).unwrap();
+        assert!(check_lzw(&stream).is_ok());
+        assert!(check_lzw(&stream[..stream.len() / 2]).is_ok()); // no end code: not decided here
+        let mut bad = stream.clone();
+        let k = bad.len() - 3;
+        bad[k] = 0xFF; // high codes near the end, past every table entry
+        bad[k + 1] = 0xFF;
+        assert!(check_lzw(&bad).is_err());
+    }
+
+    #[test]
+    fn every_filter_is_undone() {
+        let (line, bpp, rows) = (12, 3, 6);
+        let image = pseudo_random(line * rows);
+        let mut filtered = Vec::new();
+        for y in 0..rows {
+            let filter = (y % 5) as u8;
+            filtered.push(filter);
+            let at = |i: usize, dy: usize| -> u8 {
+                if y < dy {
+                    0
+                } else {
+                    image[(y - dy) * line + i]
+                }
+            };
+            for i in 0..line {
+                let left = if i >= bpp { at(i - bpp, 0) } else { 0 };
+                let up = at(i, 1);
+                let corner = if i >= bpp { at(i - bpp, 1) } else { 0 };
+                let predicted = match filter {
+                    0 => 0,
+                    1 => left,
+                    2 => up,
+                    3 => ((u16::from(left) + u16::from(up)) / 2) as u8,
+                    _ => paeth(left, up, corner),
+                };
+                filtered.push(at(i, 0).wrapping_sub(predicted));
+            }
+        }
+        let mut out = vec![0u8; line * rows];
+        unfilter(&filtered, line, bpp, &mut out).unwrap();
+        assert_eq!(out, image);
+        filtered[line + 1] = 9;
+        let e = unfilter(&filtered, line, bpp, &mut out).unwrap_err();
+        assert!(e.0.contains("filter type 9 in row 1"), "{e}");
+    }
+}
