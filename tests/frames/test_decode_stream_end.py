@@ -185,6 +185,7 @@ def test_a_deflate_segment_is_inflated_to_its_end(tmp_path):
         folder = lzw_folder(tmp_path, case, tiff_of_segment(8, 8, segment, compression=8))
         with pytest.raises(Exception, match="BAD_DATA|DATA_ERROR"):
             tifffile.imread(folder / "f0.tif")
+        refusal = r"f0\.tif \(frame 0\).*(deflate|Adler|truncated)"
         for decoder in DECODERS:
-            with pytest.raises(FrameReadError, match=r"f0\.tif \(frame 0\).*(deflate|Adler|truncated)"):
+            with pytest.raises(FrameReadError, match=refusal):
                 read_frames(folder, decoder=decoder, threads=1)
