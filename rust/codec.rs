@@ -149,51 +149,118 @@ fn unfilter_row(
     bpp: usize,
     out: &mut [u8],
 ) -> Result<(), u8> {
-    let bpp = bpp.min(src.len()).max(1);
-    match (filter, above) {
-        (0, _) | (2, None) => out.copy_from_slice(src),
-        (1, _) => sub(src, bpp, out),
-        (2, Some(up)) => {
+    // Pixels of a fixed width unroll into independent byte lanes; any other width (PNG has
+    // none: rows are whole pixels of 1, 2, 3, 4, 6 or 8 bytes) takes the byte loop.
+    macro_rules! by_width {
+        ($f:ident($($arg:expr),*)) => {
+            match bpp {
+                1 => $f::<1>($($arg),*),
+                2 => $f::<2>($($arg),*),
+                3 => $f::<3>($($arg),*),
+                4 => $f::<4>($($arg),*),
+                6 => $f::<6>($($arg),*),
+                _ => $f::<8>($($arg),*),
+            }
+        };
+    }
+    if !(matches!(bpp, 1 | 2 | 3 | 4 | 6 | 8) && src.len() % bpp == 0) {
+        return unfilter_bytes(filter, src, above, bpp.max(1), out);
+    }
+    let zeros;
+    let up = match above {
+        Some(up) => up,
+        None if matches!(filter, 2..=4) => {
+            zeros = vec![0u8; src.len()];
+            &zeros[..]
+        }
+        None => &[],
+    };
+    match filter {
+        0 => out.copy_from_slice(src),
+        1 => by_width!(sub(src, out)),
+        2 => {
             for ((o, &s), &u) in out.iter_mut().zip(src).zip(up) {
                 *o = s.wrapping_add(u);
             }
         }
-        (3, _) => {
-            for i in 0..src.len() {
-                let left = if i >= bpp { out[i - bpp] } else { 0 };
-                let up = above.map_or(0, |a| a[i]);
-                out[i] = src[i].wrapping_add(((u16::from(left) + u16::from(up)) / 2) as u8);
-            }
-        }
-        (4, None) => sub(src, bpp, out), // Paeth with no row above predicts the left byte
-        (4, Some(up)) => {
-            for i in 0..src.len() {
-                let (left, corner) = if i >= bpp {
-                    (out[i - bpp], up[i - bpp])
-                } else {
-                    (0, 0)
-                };
-                out[i] = src[i].wrapping_add(paeth(left, up[i], corner));
-            }
-        }
-        (other, _) => return Err(other),
+        3 => by_width!(average(src, up, out)),
+        4 => by_width!(paeth_row(src, up, out)),
+        other => return Err(other),
     }
     Ok(())
 }
 
-fn sub(src: &[u8], bpp: usize, out: &mut [u8]) {
-    out[..bpp].copy_from_slice(&src[..bpp]);
-    for i in bpp..src.len() {
-        out[i] = src[i].wrapping_add(out[i - bpp]);
+/// The byte-at-a-time filters, for any `bpp`.
+fn unfilter_bytes(
+    filter: u8,
+    src: &[u8],
+    above: Option<&[u8]>,
+    bpp: usize,
+    out: &mut [u8],
+) -> Result<(), u8> {
+    for i in 0..src.len() {
+        let left = if i >= bpp { out[i - bpp] } else { 0 };
+        let up = above.map_or(0, |a| a[i]);
+        let corner = match above {
+            Some(a) if i >= bpp => a[i - bpp],
+            _ => 0,
+        };
+        let predicted = match filter {
+            0 => 0,
+            1 => left,
+            2 => up,
+            3 => ((u16::from(left) + u16::from(up)) / 2) as u8,
+            4 => paeth(left, up, corner),
+            other => return Err(other),
+        };
+        out[i] = src[i].wrapping_add(predicted);
+    }
+    Ok(())
+}
+
+// The three filters below go pixel by pixel with a fixed-size lane per byte of the pixel, by
+// index rather than by zipped chunk iterators, which the optimizer did not always inline.
+
+fn sub<const N: usize>(src: &[u8], out: &mut [u8]) {
+    let mut left = [0u8; N];
+    for i in (0..src.len() / N * N).step_by(N) {
+        for k in 0..N {
+            left[k] = src[i + k].wrapping_add(left[k]);
+            out[i + k] = left[k];
+        }
     }
 }
 
-/// The PNG Paeth predictor: of left, above and the corner, the one nearest left + above -
-/// corner (ties to left, then above).
+fn average<const N: usize>(src: &[u8], up: &[u8], out: &mut [u8]) {
+    let mut left = [0u8; N];
+    for i in (0..src.len() / N * N).step_by(N) {
+        for k in 0..N {
+            let mean = ((u16::from(left[k]) + u16::from(up[i + k])) / 2) as u8;
+            left[k] = src[i + k].wrapping_add(mean);
+            out[i + k] = left[k];
+        }
+    }
+}
+
+fn paeth_row<const N: usize>(src: &[u8], up: &[u8], out: &mut [u8]) {
+    let (mut left, mut corner) = ([0u8; N], [0u8; N]);
+    let (src, up, out) = (&src[..], &up[..src.len()], &mut out[..src.len()]);
+    for i in (0..src.len() / N * N).step_by(N) {
+        for k in 0..N {
+            let above = up[i + k];
+            left[k] = src[i + k].wrapping_add(paeth(left[k], above, corner[k]));
+            corner[k] = above;
+            out[i + k] = left[k];
+        }
+    }
+}
+
+/// The PNG Paeth predictor: of left `a`, above `b` and the corner `c`, the one nearest
+/// a + b - c (ties to left, then above).
+#[inline(always)]
 fn paeth(a: u8, b: u8, c: u8) -> u8 {
     let (ia, ib, ic) = (i16::from(a), i16::from(b), i16::from(c));
-    let p = ia + ib - ic;
-    let (pa, pb, pc) = ((p - ia).abs(), (p - ib).abs(), (p - ic).abs());
+    let (pa, pb, pc) = ((ib - ic).abs(), (ia - ic).abs(), (ia + ib - 2 * ic).abs());
     if pa <= pb && pa <= pc {
         a
     } else if pb <= pc {
@@ -260,15 +327,14 @@ mod tests {
         assert!(check_lzw(&bad).is_err());
     }
 
-    #[test]
-    fn every_filter_is_undone() {
-        let (line, bpp, rows) = (12, 3, 6);
-        let image = pseudo_random(line * rows);
-        let mut filtered = Vec::new();
+    /// `image` (rows of `line` bytes) filtered row by row with filter y % 5.
+    fn filtered(image: &[u8], line: usize, bpp: usize) -> Vec<u8> {
+        let rows = image.len() / line;
+        let mut out = Vec::new();
         for y in 0..rows {
             let filter = (y % 5) as u8;
-            filtered.push(filter);
-            let at = |i: usize, dy: usize| -> u8 {
+            out.push(filter);
+            let at = |i: usize, dy: usize| {
                 if y < dy {
                     0
                 } else {
@@ -286,14 +352,36 @@ mod tests {
                     3 => ((u16::from(left) + u16::from(up)) / 2) as u8,
                     _ => paeth(left, up, corner),
                 };
-                filtered.push(at(i, 0).wrapping_sub(predicted));
+                out.push(at(i, 0).wrapping_sub(predicted));
             }
         }
-        let mut out = vec![0u8; line * rows];
-        unfilter(&filtered, line, bpp, &mut out).unwrap();
-        assert_eq!(out, image);
-        filtered[line + 1] = 9;
-        let e = unfilter(&filtered, line, bpp, &mut out).unwrap_err();
-        assert!(e.0.contains("filter type 9 in row 1"), "{e}");
+        out
+    }
+
+    #[test]
+    fn every_filter_is_undone_at_every_pixel_width() {
+        for (line, bpp) in [(12, 3), (16, 2), (9, 1), (24, 8), (24, 6), (16, 4), (10, 5)] {
+            let rows = 11;
+            let image = pseudo_random(line * rows);
+            let mut data = filtered(&image, line, bpp);
+            let mut out = vec![0u8; line * rows];
+            unfilter(&data, line, bpp, &mut out).unwrap();
+            assert_eq!(out, image, "line {line}, bpp {bpp}");
+            data[line + 1] = 9;
+            let e = unfilter(&data, line, bpp, &mut out).unwrap_err();
+            assert!(e.0.contains("filter type 9 in row 1"), "{e}");
+        }
+    }
+
+    #[test]
+    fn paeth_is_the_standard_predictor() {
+        for (a, b, c) in [(0u8, 0u8, 0u8), (10, 20, 15), (200, 3, 100), (5, 250, 128)] {
+            let p = i16::from(a) + i16::from(b) - i16::from(c);
+            let near = [a, b, c]
+                .into_iter()
+                .min_by_key(|&v| (p - i16::from(v)).abs())
+                .unwrap();
+            assert_eq!(paeth(a, b, c), near);
+        }
     }
 }
