@@ -244,7 +244,7 @@ fn average<const N: usize>(src: &[u8], up: &[u8], out: &mut [u8]) {
 
 fn paeth_row<const N: usize>(src: &[u8], up: &[u8], out: &mut [u8]) {
     let (mut left, mut corner) = ([0u8; N], [0u8; N]);
-    let (src, up, out) = (&src[..], &up[..src.len()], &mut out[..src.len()]);
+    let (up, out) = (&up[..src.len()], &mut out[..src.len()]);
     for i in (0..src.len() / N * N).step_by(N) {
         for k in 0..N {
             let above = up[i + k];

@@ -375,6 +375,7 @@ fn png_into(
     decoder.set_ignore_iccp_chunk(true);
     // The zlib Adler-32 too, as Pillow checks it: a changed pixel byte is an error, not a label.
     decoder.ignore_checksums(false);
+    check_chunk_types(data)?;
     let mut reader = decoder.read_info().map_err(png_problem)?;
     let (colour, depth) = reader.output_color_type();
     let (width, height) = reader.info().size();
@@ -518,6 +519,31 @@ fn grey_of_rows(
             grey_from_colour(&raw[..channels * n], channels, v)?;
         }
         _ => unpack(raw, line, info.width as usize, info.bit_depth as u8, v),
+    }
+    Ok(())
+}
+
+/// Every chunk type must be four ASCII letters, as the PNG standard says: Pillow refuses a
+/// file with a chunk named otherwise, where the png crate skips it as an unknown ancillary
+/// chunk. (Pillow takes digits and `_` too; refusing those is stricter, never wrong.)
+fn check_chunk_types(data: &[u8]) -> Result<(), Problem> {
+    let mut at = 8;
+    while let Some(head) = data.get(at..at + 8) {
+        let kind = &head[4..8];
+        if !kind.iter().all(u8::is_ascii_alphabetic) {
+            return Err(Problem::Corrupt {
+                format: "PNG",
+                detail: format!(
+                    "a chunk at byte {at} is named {:?}, not four letters",
+                    String::from_utf8_lossy(kind)
+                ),
+            });
+        }
+        if kind == b"IEND" {
+            break;
+        }
+        let length = u32::from_be_bytes([head[0], head[1], head[2], head[3]]) as usize;
+        at = at.saturating_add(12).saturating_add(length);
     }
     Ok(())
 }
@@ -928,6 +954,16 @@ impl Segments {
             .map_err(tiff_problem)?
             .unwrap_or(1);
         let bytes = u64::from(d.colortype().map_err(tiff_problem)?.bit_depth() / 8);
+        if compression == 1 && segments.offsets.len() == 1 && segments.is_sparse(0) {
+            // tifffile reads a lone uncompressed segment from its offset whatever its byte
+            // count says (from byte 0, the header, when the offset is 0), GDAL as sparse
+            // zeros: neither reading is safe to pick.
+            return Err(corrupt_tiff(format!(
+                "the one segment has offset {} and byte count {} (sparse zeros to GDAL, \
+                 data to tifffile)",
+                segments.offsets[0], segments.counts[0]
+            )));
+        }
         if compression == 1 {
             for (k, &count) in segments.counts.iter().enumerate() {
                 // A tile is stored whole, padding included (as tifffile requires); a strip has

@@ -345,3 +345,29 @@ def test_links_that_cannot_be_followed_are_named(tmp_path):
     (folder / "f3.png").unlink()
     os.symlink(folder / "f0.png", folder / "f5.png")
     assert open_frames(folder).numbers.tolist() == [0, 5]
+
+
+# -- found by the 10,000-example fuzz run ------------------------------------------------------
+
+
+def test_a_chunk_not_named_by_four_letters_is_refused(tmp_path):
+    text = chunk(b"tEX|", b"Comment\0fuzz")  # ancillary by its first letter, but not a name
+    folder = frame_folder(tmp_path, {"f0.png": png_file(labels(), extra=text)})
+    with pytest.raises(Exception, match="cannot identify"):
+        Image.open(folder / "f0.png")
+    for decoder in DECODERS:
+        with pytest.raises(FrameReadError, match=r"f0\.png \(frame 0\)"):
+            read_with(folder, decoder)
+
+
+@pytest.mark.parametrize("offset, count", [(0, 0), (None, 0)])
+def test_a_lone_uncompressed_strip_of_byte_count_0_is_refused(tmp_path, offset, count):
+    values = labels(4, 4) + 1
+    data = tiff_bytes(values, rowsperstrip=4)
+    patched = patch_tags(data, {} if offset is None else {0: offset}, {0: count})
+    folder = frame_folder(tmp_path, {"f0.tif": patched})
+    # tifffile reads the bytes at the offset (the header when it is 0); GDAL would say zeros.
+    assert tifffile.imread(folder / "f0.tif").shape == (4, 4)
+    for decoder in ("auto", "rust"):
+        with pytest.raises(FrameReadError, match=r"f0\.tif \(frame 0\).*the one segment"):
+            read_with(folder, decoder)
