@@ -46,11 +46,24 @@ fn check_size(width: usize, height: usize, max_pixels: usize) -> Result<usize, P
     }
 }
 
-/// `n` zeros, or an error (never an abort) when the memory cannot be had.
-fn try_zeros<T: Clone + Default>(n: usize) -> Result<Vec<T>, Problem> {
-    let mut v = Vec::new();
-    try_resize(&mut v, n)?;
-    Ok(v)
+/// `n` zeros, or an error (never an abort) when the memory cannot be had. Allocated zeroed
+/// (calloc): a large buffer's fresh pages come zeroed from the kernel, with no pass of
+/// memset over a frame stack that the decoders then write anyway.
+fn try_zeros<T: Cast>(n: usize) -> Result<Vec<T>, Problem> {
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    let layout = std::alloc::Layout::array::<T>(n).map_err(|_| out_of_memory(usize::MAX))?;
+    // SAFETY: the layout is of non-zero size (n > 0, T an integer); all-zero bytes are a
+    // value of every integer type; the Vec takes the allocation with the layout it would
+    // have made itself for a capacity of n.
+    unsafe {
+        let pointer = std::alloc::alloc_zeroed(layout) as *mut T;
+        if pointer.is_null() {
+            return Err(out_of_memory(layout.size()));
+        }
+        Ok(Vec::from_raw_parts(pointer, n, n))
+    }
 }
 
 /// `v` resized to `n` values (new ones zero), failing cleanly when memory runs out.

@@ -571,6 +571,13 @@ def _label_pngs(paths: list[str], whats: list[str], threads: int, pool=None):
     return list(pool.map(one, indices) if pool is not None else map(one, indices))
 
 
+def _largest_id(frames) -> int:
+    """The largest id in a (T, H, W) stack (one pass) or a list of frames; 0 for none."""
+    if isinstance(frames, np.ndarray):
+        return int(frames.max()) if frames.size else 0
+    return max((int(f.max()) for f in frames), default=0)
+
+
 def _pixels(im) -> np.ndarray:
     """A decoded Pillow image as an array, the same values as ``np.array(im)``.
 
@@ -674,7 +681,7 @@ class _Reader:
                 raise ValueError(
                     f"sequence {seq}: result frame {fid} is {r.shape}, its annotation {g.shape}"
                 )
-        n_results = max((int(r.max()) for r in res), default=0)
+        n_results = _largest_id(res)
         return gt, void, n_objects, frame_ids, res, n_results
 
 
