@@ -23,11 +23,13 @@ disagreements, and only these:
   tifffile 2026.3 then misplaces the segments after it; the reference is then tifffile on
   the same file with that offset set to 0, which it reads right.
 
-Not allowed, and still found at 10,000 examples (open, see issue 19): the png crate stops
-inflating once every row is decoded, so a wrong Adler-32 after the last row goes unseen
-(one PNG in the 10,000 run: Rust read it, Pillow refused it); likewise the tiff crate's LZW
-reader stops at the last pixel it needs (one TIFF: an invalid LZW code after it). The suite's
-budget is derandomized so that it does not trip over these by chance.
+Found by earlier 10,000-example runs and fixed (each has a crafted test in
+test_decode_stream_end.py or test_decode_hardening.py): the png and tiff crates stopped
+decompressing at the last pixel, so a wrong Adler-32 or an invalid LZW code after it went
+unseen (the Rust decoder now reads every stream to its end); a PNG chunk whose type is not
+four letters; a lone uncompressed TIFF strip of byte count 0, which tifffile reads from its
+offset (both now refused by the Rust decoder). The suite's budget is derandomized so that
+the same examples run every time.
 
 Memory stays bounded: both decoders run with ``max_pixels=2**16`` and must refuse any header
 that claims more, before decoding.
