@@ -782,6 +782,9 @@ fn tiff_frame<R: Read + Seek>(
     let (width, height) = d.dimensions().map_err(tiff_problem)?;
     let (width, height) = (width as usize, height as usize);
     let n = check_size(width, height, max_pixels)?;
+    // A tile is decoded whole, by tifffile too: a forged tile size is a bomb of its own.
+    let (tile_w, tile_h) = d.chunk_dimensions();
+    check_size(tile_w as usize, tile_h as usize, max_pixels)?;
     check_samples(d)?;
     let colour = d.colortype().map_err(tiff_problem)?;
     // Only one grey sample per pixel, black is zero: tifffile gives the samples as they are

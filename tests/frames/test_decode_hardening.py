@@ -371,3 +371,18 @@ def test_a_lone_uncompressed_strip_of_byte_count_0_is_refused(tmp_path, offset, 
     for decoder in ("auto", "rust"):
         with pytest.raises(FrameReadError, match=r"f0\.tif \(frame 0\).*the one segment"):
             read_with(folder, decoder)
+
+
+def test_a_forged_tile_size_is_refused_before_decoding(tmp_path):
+    import io
+
+    data = tiff_bytes(labels(16, 16), tile=(16, 16), compression="zlib")
+    with tifffile.TiffFile(io.BytesIO(data)) as tiff:
+        tag = tiff.pages[0].tags["TileLength"]
+        where, code = tag.valueoffset, "<I" if int(tag.dtype) == 4 else "<H"
+    forged = bytearray(data)
+    struct.pack_into(code, forged, where, 16 * 4096)  # a 16 x 65536 tile for a 16 x 16 image
+    folder = frame_folder(tmp_path, {"f0.tif": bytes(forged)})
+    for decoder in DECODERS:
+        with pytest.raises(FrameReadError, match=r"f0\.tif \(frame 0\).*max_pixels"):
+            read_frames(folder, decoder=decoder, threads=1, max_pixels=2**16)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
+import math
 import re
 import struct
 import zlib
@@ -346,6 +347,13 @@ def _read_tiff_file(path: Path, number: int, max_pixels: int = DEFAULT_MAX_PIXEL
 def tiff_page_labels(page: Any, where: str, max_pixels: int = DEFAULT_MAX_PIXELS) -> np.ndarray:
     axes = getattr(page, "axes", "")
     _check_size([size for size, axis in zip(page.shape, axes) if axis in "YX"], max_pixels, where)
+    # tifffile decodes a tile or strip whole: a forged tile size is a bomb of its own.
+    chunk = math.prod(int(n) for n in getattr(page, "chunks", ()))
+    if chunk > max_pixels:
+        raise FrameReadError(
+            f"{where}: a tile or strip of {chunk} samples, more than max_pixels={max_pixels} "
+            "(a forged header; pass a larger max_pixels if it is real)"
+        )
     samples = int(getattr(page, "samplesperpixel", 1))
     extra = [int(value) for value in getattr(page, "extrasamples", ())]
     # Extra samples marked as alpha (1, 2) are dropped; any other sample beyond the colour
