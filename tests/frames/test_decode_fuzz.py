@@ -28,7 +28,8 @@ test_decode_stream_end.py or test_decode_hardening.py): the png and tiff crates 
 decompressing at the last pixel, so a wrong Adler-32 or an invalid LZW code after it went
 unseen (the Rust decoder now reads every stream to its end); a PNG chunk whose type is not
 four letters; a lone uncompressed TIFF strip of byte count 0, which tifffile reads from its
-offset (both now refused by the Rust decoder). The suite's budget is derandomized so that
+offset (both now refused by the Rust decoder); a forged tile size, now refused by both
+decoders before decoding. The suite's budget is derandomized so that
 the same examples run every time.
 
 Memory stays bounded: both decoders run with ``max_pixels=2**16`` and must refuse any header
