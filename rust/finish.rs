@@ -1,12 +1,16 @@
 //! The finished table of one image pair: the counted pairs sorted by (a, b) with
 //! duplicates summed (partial tables of blocks repeat pairs), and both marginals.
 //!
-//! Sorting is most of this work once there are many pairs, so pairs are sorted as
-//! fixed-width unsigned keys by a least-significant-digit radix sort, a byte at a
-//! time, skipping every byte that is the same in all keys (the high bytes of small labels):
-//! a few linear passes instead of a comparison sort's log2(P) rounds of branches.
-//! Small tables, where the passes' fixed cost dominates, use the standard sort.
+//! Sorting is most of this work once there are many pairs. Both label ranges are known
+//! after one pass over the raw table, so each pair is packed into a key of only the bits
+//! those ranges need (a 16-bit range a side fits a u32 key, with its count beside it in
+//! one word), and the keys are sorted by `radix::sort_by_bits`: one pass from memory into
+//! cache-sized buckets, then passes in the cache. Where every count is one (noise: a run
+//! per pixel) the items are the bare keys and the counts come from runs of equal keys.
+//! B's marginal is sorted the same way, carrying each pair's count, so that no pass
+//! gathers from the whole table in random order.
 
+use crate::radix::sort_by_bits;
 use crate::table::Label;
 
 /// The finished table of one image pair: pairs sorted by (a, b), and the marginals.
@@ -24,151 +28,86 @@ pub struct Contingency<T> {
     pub areas_b: Vec<u64>,
 }
 
-/// Below this many items the standard sort is faster than the radix passes.
-const RADIX_FROM: usize = 512;
-
-/// A pair as one sort key: `hi` then `lo`, each an order-preserving unsigned key.
-/// Labels of up to 32 bits pack both into `lo` (and leave `hi` zero), so their pairs
-/// sort on 8 bytes at most.
-#[derive(Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Debug)]
-struct PairKey {
-    hi: u64,
-    lo: u64,
-}
-
-impl PairKey {
+impl<T: Label> Contingency<T> {
+    /// Append the next pair in (a, b) order, and count it in A's marginal.
     #[inline(always)]
-    fn new<T: Label>(a: T, b: T) -> Self {
-        if T::BYTES <= 4 {
-            PairKey {
-                hi: 0,
-                lo: (a.key() << 32) | b.key(),
-            }
+    fn push_pair(&mut self, a: T, b: T, n: u64) {
+        self.pairs_a.push(a);
+        self.pairs_b.push(b);
+        self.counts.push(n);
+        if self.labels_a.last() == Some(&a) {
+            *self.areas_a.last_mut().unwrap() += n;
         } else {
-            PairKey {
-                hi: a.key(),
-                lo: b.key(),
-            }
+            self.labels_a.push(a);
+            self.areas_a.push(n);
         }
-    }
-
-    #[inline(always)]
-    fn labels<T: Label>(self) -> (T, T) {
-        if T::BYTES <= 4 {
-            (
-                T::from_key(self.lo >> 32),
-                T::from_key(self.lo & 0xFFFF_FFFF),
-            )
-        } else {
-            (T::from_key(self.hi), T::from_key(self.lo))
-        }
-    }
-
-    /// Digit `d` of the key, least significant first: `DIGITS_64` digits of `lo`, then of `hi`.
-    #[inline(always)]
-    fn digit(&self, d: usize) -> usize {
-        if d < DIGITS_64 {
-            digit(self.lo, d)
-        } else {
-            digit(self.hi, d - DIGITS_64)
-        }
+        self.index_a.push((self.labels_a.len() - 1) as u32);
     }
 }
 
-/// Bits of one radix digit: 256 buckets, few enough write streams for the TLB and L1
-/// (11 bits, 2,048 streams, made a pass over 4 M pairs 1.5-2 times slower here).
-const DIGIT_BITS: usize = 8;
-/// Digits of a 64-bit key.
-const DIGITS_64: usize = 64_usize.div_ceil(DIGIT_BITS);
-
-#[inline(always)]
-fn digit(key: u64, d: usize) -> usize {
-    ((key >> (DIGIT_BITS * d)) & ((1 << DIGIT_BITS) - 1)) as usize
+/// What one pass over the raw table saw: the key ranges, the largest count, and whether
+/// it is sorted already (the dense strategy hands its cells over in order).
+#[derive(Clone, Copy, Debug)]
+struct Survey {
+    min_a: u64,
+    max_a: u64,
+    min_b: u64,
+    max_b: u64,
+    max_n: u64,
+    all_one: bool,
+    sorted: bool,
 }
 
-/// Sort `v` by the `digits` low digits of its key, least significant first (stable
-/// passes, so the result is sorted by the whole key). Passes over a digit that every
-/// key shares are skipped. `tmp` is scratch space, left with unspecified content.
-#[inline(never)]
-fn radix_sort<I: Copy>(
-    v: &mut Vec<I>,
-    tmp: &mut Vec<I>,
-    digits: usize,
-    digit: impl Fn(&I, usize) -> usize,
-) {
-    let n = v.len();
-    let mut hist = vec![[0usize; 1 << DIGIT_BITS]; digits];
-    for x in v.iter() {
-        for (d, h) in hist.iter_mut().enumerate() {
-            h[digit(x, d)] += 1;
-        }
+fn survey<T: Label>(raw: &[(T, T, u64)]) -> Survey {
+    let mut s = Survey {
+        min_a: u64::MAX,
+        max_a: 0,
+        min_b: u64::MAX,
+        max_b: 0,
+        max_n: 0,
+        all_one: true,
+        sorted: true,
+    };
+    let mut last = None;
+    for &(a, b, n) in raw {
+        let (ka, kb) = (a.key(), b.key());
+        s.min_a = s.min_a.min(ka);
+        s.max_a = s.max_a.max(ka);
+        s.min_b = s.min_b.min(kb);
+        s.max_b = s.max_b.max(kb);
+        s.max_n = s.max_n.max(n);
+        s.all_one &= n == 1;
+        s.sorted &= last.is_none_or(|l| l <= (ka, kb));
+        last = Some((ka, kb));
     }
-    tmp.clear();
-    tmp.reserve(n);
-    for (d, h) in hist.iter().enumerate() {
-        if h.contains(&n) {
-            continue; // every key has the same digit here
-        }
-        let mut next = [0usize; 1 << DIGIT_BITS];
-        let mut sum = 0;
-        for (slot, &c) in next.iter_mut().zip(h.iter()) {
-            *slot = sum;
-            sum += c;
-        }
-        let out = tmp.as_mut_ptr();
-        for x in v.iter() {
-            let k = digit(x, d);
-            // SAFETY: `next[k]` runs over the positions of bucket k, which the
-            // histogram sized; together the buckets cover 0..n exactly once, and
-            // `tmp` has capacity n.
-            unsafe { out.add(next[k]).write(*x) };
-            next[k] += 1;
-        }
-        // SAFETY: all n positions were written above.
-        unsafe { tmp.set_len(n) };
-        std::mem::swap(v, tmp);
-    }
+    s
 }
 
-/// A pair as one sort key that orders like (a, b): one word for labels of up to 32 bits, a
-/// `PairKey` for wider ones.
-trait SortKey: Copy + Ord + Default {
-    /// Radix digits of the key.
-    const DIGITS: usize;
-    fn of<T: Label>(a: T, b: T) -> Self;
-    fn labels<T: Label>(self) -> (T, T);
-    fn digit(&self, d: usize) -> usize;
+/// Bits that hold every value of `0..=span`.
+fn bits_of(span: u64) -> u32 {
+    64 - span.leading_zeros()
 }
 
-impl SortKey for u64 {
-    const DIGITS: usize = DIGITS_64;
-    #[inline(always)]
-    fn of<T: Label>(a: T, b: T) -> Self {
-        (a.key() << 32) | b.key()
-    }
-    #[inline(always)]
-    fn labels<T: Label>(self) -> (T, T) {
-        (T::from_key(self >> 32), T::from_key(self & 0xFFFF_FFFF))
-    }
-    #[inline(always)]
-    fn digit(&self, d: usize) -> usize {
-        digit(*self, d)
-    }
+/// How a pair is packed into one key of `bits_a + bits_b` bits that sorts like (a, b):
+/// A's offset from its minimum above B's offset from its minimum.
+#[derive(Clone, Copy, Debug)]
+struct Packing {
+    min_a: u64,
+    min_b: u64,
+    bits_b: u32,
 }
 
-impl SortKey for PairKey {
-    const DIGITS: usize = 2 * DIGITS_64;
+impl Packing {
     #[inline(always)]
-    fn of<T: Label>(a: T, b: T) -> Self {
-        PairKey::new(a, b)
+    fn key<T: Label>(&self, a: T, b: T) -> u64 {
+        ((a.key() - self.min_a) << self.bits_b) | (b.key() - self.min_b)
     }
+
     #[inline(always)]
-    fn labels<T: Label>(self) -> (T, T) {
-        PairKey::labels(self)
-    }
-    #[inline(always)]
-    fn digit(&self, d: usize) -> usize {
-        PairKey::digit(self, d)
+    fn labels<T: Label>(&self, k: u64) -> (T, T) {
+        let a = k.checked_shr(self.bits_b).unwrap_or(0);
+        let b = k ^ a.checked_shl(self.bits_b).unwrap_or(0);
+        (T::from_key(self.min_a + a), T::from_key(self.min_b + b))
     }
 }
 
@@ -176,76 +115,124 @@ impl SortKey for PairKey {
 /// ignored labels and derive both marginals. `ignore_a` / `ignore_b` must be sorted.
 #[inline(never)]
 pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -> Contingency<T> {
-    if T::BYTES <= 4 {
-        finish_keyed::<T, u64>(raw, ignore_a, ignore_b)
+    if raw.is_empty() {
+        return Contingency::default();
+    }
+    let s = survey(&raw);
+    let bits_b = bits_of(s.max_b - s.min_b);
+    let bits = bits_of(s.max_a - s.min_a) + bits_b;
+    if bits > 64 {
+        return finish_wide(raw, ignore_a, ignore_b);
+    }
+    let pk = Packing {
+        min_a: s.min_a,
+        min_b: s.min_b,
+        bits_b,
+    };
+    let filter = !ignore_a.is_empty() || !ignore_b.is_empty();
+    let kept = |&&(a, b, _): &&(T, T, u64)| {
+        !filter || (ignore_a.binary_search(&a).is_err() && ignore_b.binary_search(&b).is_err())
+    };
+    let sort_bits = if s.sorted { 0 } else { bits };
+    // The smallest item that holds a pair and its count. Each is built from the raw table,
+    // which is freed before the sort's scratch is made.
+    if s.all_one {
+        let mut keys: Vec<u64> = raw.iter().filter(kept).map(|p| pk.key(p.0, p.1)).collect();
+        drop(raw);
+        sort_by_bits(&mut keys, sort_bits, |&k| k);
+        emit(&keys, pk, |&k| (k, 1))
+    } else if bits <= 32 && s.max_n <= u32::MAX as u64 {
+        let mut items: Vec<u64> = raw
+            .iter()
+            .filter(kept)
+            .map(|p| (pk.key(p.0, p.1) << 32) | p.2)
+            .collect();
+        drop(raw);
+        sort_by_bits(&mut items, sort_bits, |&x| x >> 32);
+        emit(&items, pk, |&x| (x >> 32, x & 0xFFFF_FFFF))
     } else {
-        finish_keyed::<T, PairKey>(raw, ignore_a, ignore_b)
+        let mut items: Vec<(u64, u64)> = raw
+            .iter()
+            .filter(kept)
+            .map(|p| (pk.key(p.0, p.1), p.2))
+            .collect();
+        drop(raw);
+        sort_by_bits(&mut items, sort_bits, |x| x.0);
+        emit(&items, pk, |&x| x)
     }
 }
 
-fn finish_keyed<T: Label, K: SortKey>(
-    raw: Vec<(T, T, u64)>,
-    ignore_a: &[T],
-    ignore_b: &[T],
-) -> Contingency<T> {
+/// The table of items sorted by key, `split` giving an item's (key, count): repeats
+/// summed, A's marginal (in the same order), then B's.
+fn emit<T: Label, I>(items: &[I], pk: Packing, split: impl Fn(&I) -> (u64, u64)) -> Contingency<T> {
+    let p = 1 + items
+        .windows(2)
+        .filter(|w| split(&w[0]).0 != split(&w[1]).0)
+        .count();
+    let mut out = Contingency::default();
+    if items.is_empty() {
+        return out;
+    }
+    out.pairs_a.reserve_exact(p);
+    out.pairs_b.reserve_exact(p);
+    out.counts.reserve_exact(p);
+    out.index_a.reserve_exact(p);
+    let (mut key, mut sum) = split(&items[0]);
+    for x in &items[1..] {
+        let (k, n) = split(x);
+        if k == key {
+            sum += n;
+        } else {
+            let (a, b) = pk.labels::<T>(key);
+            out.push_pair(a, b, sum);
+            (key, sum) = (k, n);
+        }
+    }
+    let (a, b) = pk.labels::<T>(key);
+    out.push_pair(a, b, sum);
+    out.labels_a.shrink_to_fit();
+    out.areas_a.shrink_to_fit();
+    margin_b(&mut out);
+    out
+}
+
+/// A pair as one sort key when both labels are 64-bit and together need more than 64 bits.
+#[derive(Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Debug)]
+struct PairKey {
+    hi: u64,
+    lo: u64,
+}
+
+/// `finish` for 64-bit labels whose ranges need more than 64 bits together: rare (ids spread
+/// over more than 2^64 possible pairs), so a comparison sort of (a, b) keys.
+fn finish_wide<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -> Contingency<T> {
     let filter = !ignore_a.is_empty() || !ignore_b.is_empty();
-    // For 32-bit labels and narrower the items are as large as the triples: collected in place.
-    let mut items: Vec<(K, u64)> = raw
+    let mut items: Vec<(PairKey, u64)> = raw
         .into_iter()
         .filter(|&(a, b, _)| {
             !filter || (ignore_a.binary_search(&a).is_err() && ignore_b.binary_search(&b).is_err())
         })
-        .map(|(a, b, n)| (K::of(a, b), n))
+        .map(|(a, b, n)| {
+            let k = PairKey {
+                hi: a.key(),
+                lo: b.key(),
+            };
+            (k, n)
+        })
         .collect();
-    // The dense strategy hands its table over already sorted: one pass sees it.
-    if !items.windows(2).all(|w| w[0].0 <= w[1].0) {
-        if items.len() < RADIX_FROM {
-            items.sort_unstable_by_key(|x| x.0);
-        } else {
-            let mut tmp = Vec::new();
-            radix_sort(&mut items, &mut tmp, K::DIGITS, |x, d| x.0.digit(d));
-        }
-    }
-    // Sum repeats in place.
-    let mut kept = 0;
-    for i in 0..items.len() {
-        if kept > 0 && items[kept - 1].0 == items[i].0 {
-            items[kept - 1].1 += items[i].1;
-        } else {
-            items[kept] = items[i];
-            kept += 1;
-        }
-    }
-    items.truncate(kept);
+    items.sort_unstable_by_key(|x| x.0);
     let mut out = Contingency::default();
-    let p = items.len();
-    out.pairs_a.reserve_exact(p);
-    out.pairs_b.reserve_exact(p);
-    out.counts.reserve_exact(p);
-    for &(k, n) in &items {
-        let (a, b) = k.labels::<T>();
-        out.pairs_a.push(a);
-        out.pairs_b.push(b);
-        out.counts.push(n);
-    }
-    drop(items);
-    // A's marginal follows the sort order directly.
-    out.index_a.reserve_exact(p);
-    for (&a, &n) in out.pairs_a.iter().zip(&out.counts) {
-        if out.labels_a.last() == Some(&a) {
-            *out.areas_a.last_mut().unwrap() += n;
-        } else {
-            out.labels_a.push(a);
-            out.areas_a.push(n);
-        }
-        out.index_a.push((out.labels_a.len() - 1) as u32);
+    for run in items.chunk_by(|x, y| x.0 == y.0) {
+        let k = run[0].0;
+        let n = run.iter().map(|x| x.1).sum();
+        out.push_pair(T::from_key(k.hi), T::from_key(k.lo), n);
     }
     margin_b(&mut out);
     out
 }
 
 /// B's marginal and `index_b`, which need B's own order: a direct array over B's key range
-/// where that range is small next to the pairs, else a sort of (b, pair).
+/// where that range is small next to the pairs, else a sort of (b, pair, count) items.
 fn margin_b<T: Label>(out: &mut Contingency<T>) {
     let p = out.pairs_b.len();
     let (lo, hi) = out.pairs_b.iter().fold((u64::MAX, 0), |(lo, hi), b| {
@@ -278,34 +265,59 @@ fn margin_b<T: Label>(out: &mut Contingency<T>) {
         }
         return;
     }
-    let mut by_b: Vec<(u64, u32)> = out
-        .pairs_b
-        .iter()
-        .enumerate()
-        .map(|(i, &b)| (b.key(), i as u32))
-        .collect();
-    if by_b.len() < RADIX_FROM {
-        by_b.sort_unstable();
+    let bits = bits_of(span);
+    let ones = out.counts.iter().all(|&n| n == 1);
+    if bits <= 32 && ones {
+        // (b, pair) in one word; every count is one.
+        let mut by_b: Vec<u64> = (out.pairs_b.iter().enumerate())
+            .map(|(i, b)| ((b.key() - lo) << 32) | i as u64)
+            .collect();
+        sort_by_bits(&mut by_b, bits, |&x| x >> 32);
+        number_b(out, lo, &by_b, |&x| (x >> 32, x & 0xFFFF_FFFF, 1));
+    } else if bits <= 32 {
+        let mut by_b: Vec<(u64, u64)> = (out.pairs_b.iter().zip(&out.counts).enumerate())
+            .map(|(i, (b, &n))| (((b.key() - lo) << 32) | i as u64, n))
+            .collect();
+        sort_by_bits(&mut by_b, bits, |x| x.0 >> 32);
+        number_b(out, lo, &by_b, |x| (x.0 >> 32, x.0 & 0xFFFF_FFFF, x.1));
     } else {
-        let mut tmp = Vec::new();
-        radix_sort(&mut by_b, &mut tmp, DIGITS_64, |x, d| digit(x.0, d));
+        // Keys of more than 32 bits: (b, pair), and the count looked up (64-bit ids only).
+        let mut by_b: Vec<(u64, u64)> = (out.pairs_b.iter().enumerate())
+            .map(|(i, b)| (b.key() - lo, i as u64))
+            .collect();
+        sort_by_bits(&mut by_b, bits, |x| x.0);
+        let counts = std::mem::take(&mut out.counts);
+        number_b(out, lo, &by_b, |x| (x.0, x.1, counts[x.1 as usize]));
+        out.counts = counts;
     }
+}
+
+/// Labels, areas and positions of B from items sorted by B's key, `split` giving an item's
+/// (key - lo, pair, count).
+fn number_b<T: Label, I>(
+    out: &mut Contingency<T>,
+    lo: u64,
+    by_b: &[I],
+    split: impl Fn(&I) -> (u64, u64, u64),
+) {
     let mut last = None;
-    for &(kb, i) in &by_b {
+    for x in by_b {
+        let (kb, i, n) = split(x);
         if last != Some(kb) {
             last = Some(kb);
-            out.labels_b.push(T::from_key(kb));
+            out.labels_b.push(T::from_key(lo + kb));
             out.areas_b.push(0);
         }
         let j = out.labels_b.len() - 1;
         out.index_b[i as usize] = j as u32;
-        out.areas_b[j] += out.counts[i as usize];
+        out.areas_b[j] += n;
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::radix::RADIX_FROM;
     use rand::{rngs::StdRng, Rng, SeedableRng};
 
     /// The plain way: a comparison sort of the triples and a binary search per pair.
@@ -349,9 +361,20 @@ mod tests {
             #[test]
             fn $name() {
                 let mut rng = StdRng::seed_from_u64(3);
-                // Below and above RADIX_FROM; narrow ranges (bytes skipped), full
-                // ranges, the extremes, and duplicates as partial tables give them.
-                for n in [0usize, 1, 5, RADIX_FROM - 1, RADIX_FROM, 3000, 20_000] {
+                // Below and above RADIX_FROM and the sort's cache-sized buckets; narrow ranges
+                // (a 32-bit key and its count in one word), full ranges (wide keys, B's
+                // marginal sorted), the extremes, duplicates as partial tables give them;
+                // counts of one (bare keys), small, and past u32 (the wide items).
+                for n in [
+                    0usize,
+                    1,
+                    5,
+                    RADIX_FROM - 1,
+                    RADIX_FROM,
+                    3000,
+                    40_000,
+                    100_000,
+                ] {
                     for spread in [3u32, 300, 0] {
                         let label = |rng: &mut StdRng| -> $t {
                             match spread {
@@ -363,22 +386,36 @@ mod tests {
                                 },
                             }
                         };
-                        let raw: Vec<($t, $t, u64)> = (0..n)
-                            .map(|_| (label(&mut rng), label(&mut rng), rng.gen_range(1..50)))
-                            .collect();
-                        let ignore = [0 as $t, <$t>::MAX];
-                        assert_eq!(
-                            finish(raw.clone(), &[], &[]),
-                            by_comparison(raw.clone(), &[], &[])
-                        );
-                        assert_eq!(
-                            finish(raw.clone(), &ignore, &ignore[..1]),
-                            by_comparison(raw, &ignore, &ignore[..1])
-                        );
+                        for counts in [1u64, 50, 1 << 40] {
+                            let raw: Vec<($t, $t, u64)> = (0..n)
+                                .map(|_| {
+                                    (label(&mut rng), label(&mut rng), rng.gen_range(1..=counts))
+                                })
+                                .collect();
+                            check_finish(raw, &[0 as $t, <$t>::MAX]);
+                        }
                     }
                 }
             }
         };
+    }
+
+    /// `finish` against the plain way on `raw`, with and without the (sorted) `ignore`
+    /// labels, and sorted already (as the dense strategy hands its cells over).
+    fn check_finish<T: Label>(mut raw: Vec<(T, T, u64)>, ignore: &[T]) {
+        assert_eq!(
+            finish(raw.clone(), &[], &[]),
+            by_comparison(raw.clone(), &[], &[])
+        );
+        assert_eq!(
+            finish(raw.clone(), ignore, &ignore[..1]),
+            by_comparison(raw.clone(), ignore, &ignore[..1])
+        );
+        raw.sort_unstable_by_key(|x| (x.0, x.1));
+        assert_eq!(
+            finish(raw.clone(), &[], ignore),
+            by_comparison(raw, &[], ignore)
+        );
     }
 
     finish_test!(finish_u8, u8);

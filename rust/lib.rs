@@ -9,6 +9,7 @@ pub mod boundary;
 pub mod decode;
 pub mod finish;
 pub mod parallel;
+pub mod radix;
 pub mod strategy;
 pub mod table;
 
