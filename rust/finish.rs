@@ -100,7 +100,9 @@ struct Packing {
 impl Packing {
     #[inline(always)]
     fn key<T: Label>(&self, a: T, b: T) -> u64 {
-        ((a.key() - self.min_a) << self.bits_b) | (b.key() - self.min_b)
+        // A's offset is 0 when B takes all 64 bits (a shift by 64 would overflow).
+        let a = (a.key() - self.min_a).checked_shl(self.bits_b).unwrap_or(0);
+        a | (b.key() - self.min_b)
     }
 
     #[inline(always)]
@@ -130,40 +132,63 @@ pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -
         bits_b,
     };
     let filter = !ignore_a.is_empty() || !ignore_b.is_empty();
-    let kept = |&&(a, b, _): &&(T, T, u64)| {
-        !filter || (ignore_a.binary_search(&a).is_err() && ignore_b.binary_search(&b).is_err())
+    let kept = |p: &(T, T, u64)| {
+        !filter || (ignore_a.binary_search(&p.0).is_err() && ignore_b.binary_search(&p.1).is_err())
     };
-    let sort_bits = if s.sorted { 0 } else { bits };
-    // The smallest item that holds a pair and its count. Each is built from the raw table,
-    // which is freed before the sort's scratch is made.
-    if s.all_one {
-        let mut keys: Vec<u64> = raw.iter().filter(kept).map(|p| pk.key(p.0, p.1)).collect();
-        drop(raw);
-        sort_by_bits(&mut keys, sort_bits, |&k| k);
-        emit(&keys, pk, |&k| (k, 1))
+    let items = Items {
+        kept,
+        sort_bits: if s.sorted { 0 } else { bits },
+        pk,
+    };
+    // The smallest item that holds a pair and its count: bare keys where every count is one.
+    if s.all_one && bits <= 32 {
+        items.finish(raw, |p| pk.key(p.0, p.1) as u32, |&k| (k as u64, 1))
+    } else if s.all_one {
+        items.finish(raw, |p| pk.key(p.0, p.1), |&k| (k, 1))
     } else if bits <= 32 && s.max_n <= u32::MAX as u64 {
-        let mut items: Vec<u64> = raw
-            .iter()
-            .filter(kept)
-            .map(|p| (pk.key(p.0, p.1) << 32) | p.2)
-            .collect();
-        drop(raw);
-        sort_by_bits(&mut items, sort_bits, |&x| x >> 32);
-        emit(&items, pk, |&x| (x >> 32, x & 0xFFFF_FFFF))
+        items.finish(
+            raw,
+            |p| (pk.key(p.0, p.1) << 32) | p.2,
+            |&x| (x >> 32, x & 0xFFFF_FFFF),
+        )
     } else {
-        let mut items: Vec<(u64, u64)> = raw
-            .iter()
-            .filter(kept)
-            .map(|p| (pk.key(p.0, p.1), p.2))
-            .collect();
+        items.finish(raw, |p| (pk.key(p.0, p.1), p.2), |&x| x)
+    }
+}
+
+/// How the raw table becomes sort items: which triples are kept, the key bits to sort (0:
+/// sorted already) and how keys are packed.
+struct Items<F> {
+    kept: F,
+    sort_bits: u32,
+    pk: Packing,
+}
+
+impl<F> Items<F> {
+    /// The table of `raw` through items made by `make`, `split` giving an item's (key,
+    /// count). The raw table is freed before the sort's scratch is made, and the items
+    /// before B's marginal, so that at most two of the three live at once.
+    fn finish<T: Label, I: Copy>(
+        self,
+        raw: Vec<(T, T, u64)>,
+        make: impl Fn(&(T, T, u64)) -> I,
+        split: impl Fn(&I) -> (u64, u64) + Copy,
+    ) -> Contingency<T>
+    where
+        F: Fn(&(T, T, u64)) -> bool,
+    {
+        let mut items: Vec<I> = raw.iter().filter(|p| (self.kept)(p)).map(make).collect();
         drop(raw);
-        sort_by_bits(&mut items, sort_bits, |x| x.0);
-        emit(&items, pk, |&x| x)
+        sort_by_bits(&mut items, self.sort_bits, move |x| split(x).0);
+        let mut out = emit(&items, self.pk, split);
+        drop(items);
+        margin_b(&mut out);
+        out
     }
 }
 
 /// The table of items sorted by key, `split` giving an item's (key, count): repeats
-/// summed, A's marginal (in the same order), then B's.
+/// summed, and A's marginal (in the same order).
 fn emit<T: Label, I>(items: &[I], pk: Packing, split: impl Fn(&I) -> (u64, u64)) -> Contingency<T> {
     let p = 1 + items
         .windows(2)
@@ -192,7 +217,6 @@ fn emit<T: Label, I>(items: &[I], pk: Packing, split: impl Fn(&I) -> (u64, u64))
     out.push_pair(a, b, sum);
     out.labels_a.shrink_to_fit();
     out.areas_a.shrink_to_fit();
-    margin_b(&mut out);
     out
 }
 
@@ -375,8 +399,9 @@ mod tests {
                     40_000,
                     100_000,
                 ] {
-                    for spread in [3u32, 300, 0] {
-                        let label = |rng: &mut StdRng| -> $t {
+                    // Spreads of A and B: (300, 0) packs a few bits of A with all of B's.
+                    for (spread_a, spread_b) in [(3u32, 3u32), (300, 300), (0, 0), (300, 0)] {
+                        let label = |rng: &mut StdRng, spread: u32| -> $t {
                             match spread {
                                 0 => rng.gen::<$t>(),
                                 s => match rng.gen_range(0..s + 2) {
@@ -389,7 +414,8 @@ mod tests {
                         for counts in [1u64, 50, 1 << 40] {
                             let raw: Vec<($t, $t, u64)> = (0..n)
                                 .map(|_| {
-                                    (label(&mut rng), label(&mut rng), rng.gen_range(1..=counts))
+                                    let a = label(&mut rng, spread_a);
+                                    (a, label(&mut rng, spread_b), rng.gen_range(1..=counts))
                                 })
                                 .collect();
                             check_finish(raw, &[0 as $t, <$t>::MAX]);

@@ -181,8 +181,10 @@ impl<T: Label> Worker<T> {
     fn count(&mut self, frame: usize, pair: &FramePair<'_, T>, range: Range<usize>, plan: &Plan) {
         if self.frame != Some(frame) {
             self.frame = Some(frame);
-            if plan.strategy == Strategy::Dense {
-                self.dense.get().set_range(plan.range);
+            match plan.strategy {
+                Strategy::Dense => self.dense.get().set_range(plan.range),
+                Strategy::Sort => self.sort.get().expect(pair.a.len() - range.start),
+                Strategy::Runs | Strategy::Auto => {}
             }
         }
         let (a, b) = (&pair.a[range.clone()], &pair.b[range.clone()]);

@@ -47,7 +47,7 @@ pub fn sort_by_bits<I: Copy>(v: &mut Vec<I>, bits: u32, key: impl Fn(&I) -> u64 
         // SAFETY: `lsd` writes all of `tmp[..n]` before reading any of it (every pass
         // writes every position), and it is only read where a pass wrote it.
         unsafe { tmp.set_len(n) };
-        if lsd(v, &mut tmp, 0, bits, key) {
+        if lsd(v, &mut tmp, bits, key) {
             v.copy_from_slice(&tmp);
         }
         return;
@@ -84,29 +84,29 @@ pub fn sort_by_bits<I: Copy>(v: &mut Vec<I>, bits: u32, key: impl Fn(&I) -> u64 
         let (bucket, spare) = (&mut tmp[s..e], &mut v[s..e]);
         if e - s < RADIX_FROM {
             bucket.sort_unstable_by_key(|x| low(key(x), shift));
-        } else if lsd(bucket, spare, 0, shift, key) {
+        } else if lsd(bucket, spare, shift, key) {
             bucket.copy_from_slice(spare);
         }
     }
     std::mem::swap(v, &mut tmp);
 }
 
-/// Stable LSD passes over bits `lo..lo + bits` of the keys, one per digit that not every
+/// Stable LSD passes over the low `bits` bits of the keys, one per digit that not every
 /// key shares, alternating between `v` and `spare` (of the same length). Returns true when
 /// the sorted items ended in `spare`.
-fn lsd<I: Copy>(v: &mut [I], spare: &mut [I], lo: u32, bits: u32, key: impl Fn(&I) -> u64) -> bool {
+fn lsd<I: Copy>(v: &mut [I], spare: &mut [I], bits: u32, key: impl Fn(&I) -> u64) -> bool {
     const MAX_DIGITS: usize = 8;
+    const RADIX: usize = 1 << DIGIT_BITS;
     let n = v.len();
     let digits = bits.div_ceil(DIGIT_BITS) as usize;
-    debug_assert!(digits <= MAX_DIGITS && spare.len() == n);
-    let digit = |x: &I, d: usize| {
-        let k = low(key(x) >> lo, bits);
-        ((k >> (DIGIT_BITS as usize * d)) & ((1 << DIGIT_BITS) - 1)) as usize
-    };
-    let mut hist = [[0usize; 1 << DIGIT_BITS]; MAX_DIGITS];
+    assert!(digits <= MAX_DIGITS && spare.len() == n);
+    // The sorted bits alone: the top digit may be narrower than the others.
+    let sorted = |x: &I| low(key(x), bits);
+    let mut hist = [[0usize; RADIX]; MAX_DIGITS];
     for x in v.iter() {
+        let k = sorted(x);
         for (d, h) in hist[..digits].iter_mut().enumerate() {
-            h[digit(x, d)] += 1;
+            h[(k >> (DIGIT_BITS as usize * d)) as usize % RADIX] += 1;
         }
     }
     let mut in_spare = false;
@@ -114,7 +114,7 @@ fn lsd<I: Copy>(v: &mut [I], spare: &mut [I], lo: u32, bits: u32, key: impl Fn(&
         if h.contains(&n) {
             continue; // every key has the same digit here
         }
-        let mut next = [0usize; 1 << DIGIT_BITS];
+        let mut next = [0usize; RADIX];
         let mut sum = 0;
         for (slot, &c) in next.iter_mut().zip(h.iter()) {
             *slot = sum;
@@ -125,9 +125,13 @@ fn lsd<I: Copy>(v: &mut [I], spare: &mut [I], lo: u32, bits: u32, key: impl Fn(&
         } else {
             (&*v, &mut *spare)
         };
+        let out = to.as_mut_ptr();
+        let shift = DIGIT_BITS as usize * d;
         for x in from {
-            let k = digit(x, d);
-            to[next[k]] = *x;
+            let k = (sorted(x) >> shift) as usize % RADIX;
+            // SAFETY: `next[k]` runs over the positions of digit k, which the histogram
+            // sized; together the digits cover 0..n once, and `to` holds n items.
+            unsafe { out.add(next[k]).write(*x) };
             next[k] += 1;
         }
         in_spare = !in_spare;

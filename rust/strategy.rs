@@ -393,6 +393,15 @@ impl<T> crate::table::Footprint for Appended<T> {
     }
 }
 
+impl<T> Appended<T> {
+    /// Room for `runs` more runs: at most a run per pixel, so a frame's pixels reserved at
+    /// its first unit spare the copies of a growing buffer. Pages never written (long runs)
+    /// are never touched, so they cost no memory.
+    pub fn expect(&mut self, runs: usize) {
+        self.runs.reserve(runs);
+    }
+}
+
 impl<T: Label> PairTable<T> for Appended<T> {
     #[inline(always)]
     fn add(&mut self, a: T, b: T, n: u64) {
