@@ -10,6 +10,7 @@ pub mod codec;
 pub mod decode;
 pub mod finish;
 pub mod parallel;
+pub mod radix;
 pub mod strategy;
 pub mod table;
 
