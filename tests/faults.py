@@ -76,6 +76,10 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--curve-delay", type=float)
     parser.add_argument("--pool-min-curves", type=int)
     faults = parser.parse_args(argv[:split])
+    # A process started with SIGINT ignored keeps it ignored (Python installs its handler only
+    # where the disposition is the default); a shell gives a command the default, so do we,
+    # whatever the test process that started this one did with its own.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     install(**vars(faults))
     from segconsist import cli
 

@@ -26,6 +26,7 @@ from ._core import __version__
 from ._job import ctc_command, mots_command
 from ._job import davis_command as _davis_command
 from ._job.command_support import EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK
+from ._job.command_support import EXIT_USAGE as EXIT_USAGE  # the status of a bad flag, for callers
 from ._job.settings import CHUNK_FRAMES, DECODERS, DRAW_ORDERS, FORMATS, Settings
 from ._report.page import plural
 from ._shared.errors import ComparisonError, FrameReadError
