@@ -154,7 +154,10 @@ mod tests {
                 // them that the sort must ignore.
                 let v: Vec<(u64, u64)> = (0..n)
                     .map(|i| {
-                        let k = low(rng.gen_range(0..997u64) * 0x9E37_79B9_7F4A_7C15, bits);
+                        let k = low(
+                            rng.gen_range(0..997u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                            bits,
+                        );
                         let payload = if bits < 64 {
                             rng.gen::<u64>() << bits
                         } else {
