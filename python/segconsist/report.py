@@ -606,10 +606,7 @@ def _draw_curve(job: tuple[str, int]) -> tuple[int, dict[str, float], str]:
     extent = _worker_canvas.draw(obj)
     buffer = io.BytesIO()
     _worker_canvas.save(buffer)
-    data = buffer.getvalue()
-    with atomic_path(Path(path), durable=False) as tmp:
-        tmp.write_bytes(data)
-    return obj, extent, base64.b64encode(data).decode("ascii")
+    return obj, extent, _write_picture(Path(path), buffer.getvalue())
 
 
 def _draw_stretches(stretches: list[Stretch]) -> _Drawn:
@@ -750,7 +747,11 @@ def _save_png(path: Path, picture: np.ndarray) -> str:
 
     buffer = io.BytesIO()
     Image.fromarray(picture).save(buffer, format="PNG", compress_level=1)
-    data = buffer.getvalue()
-    with atomic_path(path, durable=False) as tmp:
-        tmp.write_bytes(data)
+    return _write_picture(path, buffer.getvalue())
+
+
+def _write_picture(path: Path, data: bytes) -> str:
+    """Write an encoded picture (not durably: a lost one is drawn again) and return it in
+    base64, the page's copy, so that the page never reads the file back."""
+    write_bytes_atomically(path, data, durable=False)
     return base64.b64encode(data).decode("ascii")

@@ -38,7 +38,7 @@ def atomic_path(path: Path, *, durable: bool = True) -> Iterator[Path]:
             tmp.unlink()
 
 
-def write_bytes_atomically(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through :func:`atomic_path`."""
-    with atomic_path(path) as tmp:
+def write_bytes_atomically(path: Path, data: bytes, *, durable: bool = True) -> None:
+    """Write ``data`` to ``path`` through :func:`atomic_path` (``durable`` as it takes it)."""
+    with atomic_path(path, durable=durable) as tmp:
         tmp.write_bytes(data)
