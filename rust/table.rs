@@ -318,6 +318,21 @@ pub fn huge_pages(at: *mut u8, bytes: usize) {
     let _ = (at, bytes);
 }
 
+/// Ask the memory system for slot `i` (a hint: nothing where the target has no prefetch).
+#[inline(always)]
+fn prefetch_slot<T>(slots: &[Slot<T>], i: usize) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: prefetching is a hint and never faults, whatever the address.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch(
+            slots.as_ptr().wrapping_add(i) as *const i8,
+            std::arch::x86_64::_MM_HINT_T0,
+        )
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (slots, i);
+}
+
 #[derive(Clone, Copy, Default)]
 struct Slot<T> {
     a: T,
@@ -477,28 +492,16 @@ impl<T: Label> HashTable<T> {
         };
         let slots = &mut self.slots[..];
         let mask = slots.len() - 1;
-        let prefetch = |slots: &[Slot<T>], i: usize| {
-            #[cfg(target_arch = "x86_64")]
-            // SAFETY: a prefetch is a hint and never faults; `i` is in the table anyway.
-            unsafe {
-                std::arch::x86_64::_mm_prefetch(
-                    slots.as_ptr().wrapping_add(i) as *const i8,
-                    std::arch::x86_64::_MM_HINT_T0,
-                )
-            };
-            #[cfg(not(target_arch = "x86_64"))]
-            let _ = (slots, i);
-        };
         let mut homes = [0usize; AHEAD];
         for r in from..runs.min(from + AHEAD) {
             homes[r % AHEAD] = home(r);
-            prefetch(slots, homes[r % AHEAD]);
+            prefetch_slot(slots, homes[r % AHEAD]);
         }
         for r in from..runs {
             let h = homes[r % AHEAD];
             if r + AHEAD < runs {
                 let next = home(r + AHEAD);
-                prefetch(slots, next);
+                prefetch_slot(slots, next);
                 homes[r % AHEAD] = next;
             }
             let (s, e) = (starts[r] as usize, starts[r + 1] as usize);
@@ -615,16 +618,7 @@ impl<T: Label> PairTable<T> for HashTable<T> {
 
     #[inline(always)]
     fn prefetch(&self, a: T, b: T) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            let p = self.slots.as_ptr().wrapping_add(self.home(a, b));
-            // SAFETY: prefetching is a hint and never faults, whatever the address.
-            unsafe {
-                std::arch::x86_64::_mm_prefetch(p as *const i8, std::arch::x86_64::_MM_HINT_T0)
-            };
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = (a, b);
+        prefetch_slot(&self.slots, self.home(a, b));
     }
 
     fn drain_into(&mut self, out: &mut Vec<(T, T, u64)>) {
@@ -1062,6 +1056,19 @@ mod tests {
         assert_eq!(c.labels_b.len(), 50_000);
     }
 
+    /// The drained `raw` table, finished, holds exactly the pairs and counts of `a`, `b`.
+    fn assert_finishes_to_naive(raw: Vec<(u32, u32, u64)>, a: &[u32], b: &[u32]) {
+        let got = finish(raw, &[], &[]);
+        let want = naive(a, b, None);
+        assert_eq!(got.counts.len(), want.len());
+        assert!(got
+            .pairs_a
+            .iter()
+            .zip(&got.pairs_b)
+            .zip(&got.counts)
+            .all(|((&x, &y), &c)| want[&(x, y)] == c));
+    }
+
     /// `count` pairs that share the home of (0, 0) in `t`, found by trying random pairs: as
     /// an adversary who knew the key would choose them.
     fn colliding_pairs(t: &HashTable<u32>, seed: u64, count: usize) -> Vec<(u32, u32)> {
@@ -1128,15 +1135,7 @@ mod tests {
         let mut raw = Vec::new();
         t.drain_into(&mut raw);
         assert_eq!(raw.len(), colliding.len(), "one slot per pair");
-        let got = finish(raw, &[], &[]);
-        let want = naive(&a, &b, None);
-        assert_eq!(got.counts.len(), want.len());
-        assert!(got
-            .pairs_a
-            .iter()
-            .zip(&got.pairs_b)
-            .zip(&got.counts)
-            .all(|((&x, &y), &c)| want[&(x, y)] == c));
+        assert_finishes_to_naive(raw, &a, &b);
     }
 
     #[test]
@@ -1174,15 +1173,7 @@ mod tests {
         let mut raw = Vec::new();
         t.drain_into(&mut raw);
         assert!(!t.append && t.appended.is_empty() && t.runs == 0);
-        let got = finish(raw, &[], &[]);
-        let want = naive(&a, &b, None);
-        assert_eq!(got.counts.len(), want.len());
-        assert!(got
-            .pairs_a
-            .iter()
-            .zip(&got.pairs_b)
-            .zip(&got.counts)
-            .all(|((&x, &y), &c)| want[&(x, y)] == c));
+        assert_finishes_to_naive(raw, &a, &b);
         // a pooled table is used again from the start: it hashes again
         t.add(1, 2, 3);
         assert!(!t.append);
