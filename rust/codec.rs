@@ -101,6 +101,16 @@ fn deflate_error(e: fdeflate::DecompressionError) -> StreamError {
 /// code is an error. Data that end without an end code pass; the tiff crate has already
 /// decided whether the pixels are all there.
 pub fn check_lzw(segment: &[u8]) -> Result<(), StreamError> {
+    // A TIFF LZW segment starts with the Clear code (256, nine bits); weezl decodes a stream
+    // that does not, tifffile refuses it. Refusing is never wrong; reading it may be.
+    if let [first, second, ..] = segment {
+        let code = (u16::from(*first) << 1) | u16::from(*second >> 7);
+        if code != 256 {
+            return Err(StreamError(format!(
+                "corrupt LZW data: the segment starts with code {code}, not the Clear code"
+            )));
+        }
+    }
     let mut decoder = weezl::decode::Decoder::with_tiff_size_switch(weezl::BitOrder::Msb, 8);
     let mut sink = vec![0u8; 64 * 1024];
     let mut input = segment;
@@ -325,6 +335,13 @@ mod tests {
         bad[k] = 0xFF; // high codes near the end, past every table entry
         bad[k + 1] = 0xFF;
         assert!(check_lzw(&bad).is_err());
+        // The fuzz's finding: a segment that does not start with the Clear code (weezl would
+        // decode it to one pixel of value 1; tifffile refuses it).
+        assert!(
+            stream.starts_with(&[0x80]),
+            "weezl's streams start with Clear"
+        );
+        assert!(check_lzw(&[0x00, 0x80, 0x00, 0x20]).is_err());
     }
 
     /// `image` (rows of `line` bytes) filtered row by row with filter y % 5.
