@@ -129,6 +129,31 @@ pub fn check_lzw(segment: &[u8]) -> Result<(), StreamError> {
     }
 }
 
+/// Walk a TIFF PackBits segment to its end: a run whose bytes go past the end of the segment
+/// (a literal of n + 1 bytes, or a repeat without its byte) is an error, as tifffile says,
+/// although the tiff crate stops at the last pixel it needs and never sees it. A header of 128
+/// is a no-op.
+pub fn check_packbits(segment: &[u8]) -> Result<(), StreamError> {
+    let mut at = 0;
+    while at < segment.len() {
+        let header = segment[at];
+        let needs = match header {
+            0..=127 => header as usize + 1,
+            128 => 0,
+            129..=255 => 1,
+        };
+        if segment.len() - at - 1 < needs {
+            return Err(StreamError(format!(
+                "corrupt PackBits data: the run at byte {at} needs {needs} bytes, the segment \
+                 has {} left",
+                segment.len() - at - 1
+            )));
+        }
+        at += 1 + needs;
+    }
+    Ok(())
+}
+
 /// Undo the PNG filter of `rows` rows: `filtered` holds each row's filter byte and `line`
 /// bytes, `out` gets the `line` bytes of each row. `bpp` is the filters' bytes per pixel (at
 /// least 1).
@@ -299,6 +324,30 @@ mod tests {
                 (x >> 16) as u8 % 7
             })
             .collect()
+    }
+
+    #[test]
+    fn packbits_runs_past_the_segment_end_are_refused() {
+        // Whole runs (a literal, a repeat, a no-op) pass; as imagecodecs says, a literal or
+        // a repeat cut by the end of the segment does not.
+        for ok in [
+            &b""[..],
+            b"\x01\x05\x06",
+            b"\xfe\x07",
+            b"\x80",
+            b"\x01\x05\x06\x80",
+        ] {
+            assert!(check_packbits(ok).is_ok(), "{ok:?}");
+        }
+        for bad in [
+            &b"\x01\x05"[..],
+            b"\xfe",
+            b"\x02\x05\x06",
+            b"\x01\x05\x06\xfe",
+        ] {
+            let e = check_packbits(bad).unwrap_err();
+            assert!(e.0.contains("corrupt PackBits data"), "{bad:?}: {}", e.0);
+        }
     }
 
     #[test]

@@ -835,7 +835,8 @@ fn tiff_frame<R: Read + Seek>(
 /// The tiff crate stops decoding a segment at the last pixel it needs, where tifffile decodes
 /// a tile whole and a Deflate segment to its checksum and refuses a fault after the pixels.
 /// So every stored segment of an LZW or Deflate page is read to the end of its stream here
-/// (one more pass over its compressed bytes, the output dropped). The segments must be set
+/// (one more pass over its compressed bytes, the output dropped; PackBits runs walked to the
+/// segment's end). The segments must be set
 /// on the reader.
 fn check_streams<R: Read + Seek>(
     d: &mut tiff::decoder::Decoder<Bounded<R>>,
@@ -845,9 +846,10 @@ fn check_streams<R: Read + Seek>(
         .find_tag_unsigned(tiff::tags::Tag::Compression)
         .map_err(tiff_problem)?
         .unwrap_or(1);
-    let lzw = match compression {
-        5 => true,
-        8 | 32946 => false,
+    let check: fn(&[u8]) -> Result<(), codec::StreamError> = match compression {
+        5 => codec::check_lzw,
+        8 | 32946 => |segment| codec::inflate_to_end([segment], &mut []).map(|_| ()),
+        32773 => codec::check_packbits,
         _ => return Ok(()),
     };
     let mut bytes = Vec::new();
@@ -858,12 +860,7 @@ fn check_streams<R: Read + Seek>(
             .seek(std::io::SeekFrom::Start(offset))
             .and_then(|_| reader.take(end - offset).read_to_end(&mut bytes))
             .map_err(|e| corrupt_tiff(e.to_string()))?;
-        let checked = if lzw {
-            codec::check_lzw(&bytes)
-        } else {
-            codec::inflate_to_end([&bytes[..]], &mut []).map(|_| ())
-        };
-        checked.map_err(|e| corrupt_tiff(format!("the segment at byte {offset}: {e}")))?;
+        check(&bytes).map_err(|e| corrupt_tiff(format!("the segment at byte {offset}: {e}")))?;
     }
     Ok(())
 }

@@ -54,7 +54,7 @@ hypothesis = pytest.importorskip("hypothesis")
 tifffile = pytest.importorskip("tifffile")
 pytest.importorskip("PIL")
 
-from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from segconsist.io import FrameReadError, read_frames  # noqa: E402
@@ -311,14 +311,29 @@ def _values(tag) -> list[int]:
 
 def _reference_of_sparse(path: Path):
     """tifffile (2026.3) misplaces the segments after one of byte count 0 but a non-zero
-    offset; with that offset set to 0 too (the same sparse segment) it reads them right."""
+    offset; with that offset set to 0 too (the same sparse segment) it reads them right.
+    Where the offset to set lies inside a segment's data (a mutated file whose segments
+    overlap its own tags), setting it would change pixels: then tifffile's own reading is the
+    reference if no segment with data follows the sparse one, and the case is left out if one
+    does."""
     data = bytearray(path.read_bytes())
     offsets, counts = _segment_tags(bytes(data))
     size = {3: 2, 4: 4, 16: 8}.get(int(offsets.dtype), 4)
     code = ("<" if data[:2] == b"II" else ">") + {2: "H", 4: "I", 8: "Q"}[size]
-    for k, (o, c) in enumerate(zip(_values(offsets), _values(counts))):
-        if o and not c and len(_values(offsets)) > 1:
-            struct.pack_into(code, data, offsets.valueoffset + k * size, 0)
+    pairs = list(zip(_values(offsets), _values(counts)))
+    sparse = [k for k, (o, c) in enumerate(pairs) if o and not c and len(pairs) > 1]
+    inside = [
+        k
+        for k in sparse
+        for o, c in pairs
+        if o <= offsets.valueoffset + k * size < o + c
+        or o < offsets.valueoffset + (k + 1) * size <= o + c
+    ]
+    if inside:
+        assume(all(not c for _, c in pairs[min(sparse) :]))
+        return decode(path, "pillow")
+    for k in sparse:
+        struct.pack_into(code, data, offsets.valueoffset + k * size, 0)
     patched = path.with_name("patched")
     patched.mkdir(exist_ok=True)
     (patched / "f0.tif").write_bytes(bytes(data))

@@ -189,3 +189,22 @@ def test_a_deflate_segment_is_inflated_to_its_end(tmp_path):
         for decoder in DECODERS:
             with pytest.raises(FrameReadError, match=refusal):
                 read_frames(folder, decoder=decoder, threads=1)
+
+
+def test_a_packbits_run_cut_by_the_segment_end_is_refused(tmp_path):
+    pytest.importorskip("imagecodecs")  # tifffile decodes PackBits with it
+    pixels = (np.arange(64).reshape(8, 8) % 6).astype(np.uint8)
+    # Each row one literal run of 8 bytes (header 7); then, after the last pixel, a literal
+    # header asking for 4 bytes where the segment has 2 (the fuzz's finding: the tiff crate
+    # stops at the last pixel and returned the frame).
+    literal = b"".join(b"\x07" + row.tobytes() for row in pixels)
+    whole = lzw_folder(tmp_path, "whole", tiff_of_segment(8, 8, literal, compression=32773))
+    for decoder in DECODERS:
+        np.testing.assert_array_equal(read_frames(whole, decoder=decoder, threads=1)[0], pixels)
+    cut = tiff_of_segment(8, 8, literal + b"\x03\x01\x02", compression=32773)
+    folder = lzw_folder(tmp_path, "cut", cut)
+    with pytest.raises(Exception, match="INPUT_CORRUPT"):
+        tifffile.imread(folder / "f0.tif")
+    for decoder in DECODERS:
+        with pytest.raises(FrameReadError, match=r"f0\.tif \(frame 0\).*(?i:packbits|corrupt)"):
+            read_frames(folder, decoder=decoder, threads=1)
