@@ -11,7 +11,7 @@
 //! gathers from the whole table in random order.
 
 use crate::radix::sort_by_bits;
-use crate::table::Label;
+use crate::table::{huge_vec, Label};
 
 /// The finished table of one image pair: pairs sorted by (a, b), and the marginals.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -156,6 +156,96 @@ pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -
     }
 }
 
+/// The table of one image pair counted by sorting its pixels: each pixel's pair packed into
+/// a key of the bits the two label ranges need (a u32 where they fit, else a u64), the keys
+/// sorted, and every run of equal keys one pair. This is the sort strategy: where nearly every
+/// pixel is a new pair, one linear write of keys and a radix sort beat both a hash table and
+/// appending (a, b, count) triples for the finish to pack. `None` when the ranges need more
+/// than 64 bits together (64-bit ids spread wide): the caller counts those another way.
+/// `ignore_a` / `ignore_b` must be sorted.
+pub fn by_sort<T: Label>(
+    a: &[T],
+    b: &[T],
+    mask: Option<&[bool]>,
+    ignore_a: &[T],
+    ignore_b: &[T],
+) -> Option<Contingency<T>> {
+    assert_eq!(a.len(), b.len(), "label slices of different lengths");
+    if a.is_empty() {
+        return Some(Contingency::default());
+    }
+    // Ranges of every pixel, masked or not: a superset of the counted ones, cheap to find.
+    let range = |v: &[T]| {
+        v.iter().fold((u64::MAX, 0), |(lo, hi), x| {
+            (lo.min(x.key()), hi.max(x.key()))
+        })
+    };
+    let ((min_a, max_a), (min_b, max_b)) = (range(a), range(b));
+    let bits_b = bits_of(max_b - min_b);
+    let bits = bits_of(max_a - min_a) + bits_b;
+    if bits > 64 {
+        return None;
+    }
+    let pk = Packing {
+        min_a,
+        min_b,
+        bits_b,
+    };
+    let pixels = Pixels {
+        a,
+        b,
+        mask,
+        ignore_a,
+        ignore_b,
+    };
+    let mut out = if bits <= 32 {
+        let mut keys = pixels.keys(|x, y| pk.key(x, y) as u32);
+        sort_by_bits(&mut keys, bits, |&k| k as u64);
+        emit(&keys, pk, |&k| (k as u64, 1))
+    } else {
+        let mut keys = pixels.keys(|x, y| pk.key(x, y));
+        sort_by_bits(&mut keys, bits, |&k| k);
+        emit(&keys, pk, |&k| (k, 1))
+    };
+    margin_b(&mut out);
+    Some(out)
+}
+
+/// The pixels `by_sort` counts: those the mask keeps, without ignored labels.
+struct Pixels<'a, T> {
+    a: &'a [T],
+    b: &'a [T],
+    mask: Option<&'a [bool]>,
+    ignore_a: &'a [T],
+    ignore_b: &'a [T],
+}
+
+impl<T: Label> Pixels<'_, T> {
+    /// The key `key` makes of each counted pixel, in pixel order.
+    fn keys<K>(&self, key: impl Fn(T, T) -> K) -> Vec<K> {
+        let pairs = self.a.iter().copied().zip(self.b.iter().copied());
+        let filter = !self.ignore_a.is_empty() || !self.ignore_b.is_empty();
+        let mut keys = huge_vec(self.a.len());
+        if self.mask.is_none() && !filter {
+            // The common case, as one loop the compiler can vectorise.
+            keys.extend(pairs.map(|(x, y)| key(x, y)));
+            return keys;
+        }
+        let kept = |i: usize, x: &T, y: &T| {
+            self.mask.is_none_or(|m| m[i])
+                && self.ignore_a.binary_search(x).is_err()
+                && self.ignore_b.binary_search(y).is_err()
+        };
+        keys.extend(
+            pairs
+                .enumerate()
+                .filter(|(i, (x, y))| kept(*i, x, y))
+                .map(|(_, (x, y))| key(x, y)),
+        );
+        keys
+    }
+}
+
 /// How the raw table becomes sort items: which triples are kept, the key bits to sort (0:
 /// sorted already) and how keys are packed.
 struct Items<F> {
@@ -177,7 +267,8 @@ impl<F> Items<F> {
     where
         F: Fn(&(T, T, u64)) -> bool,
     {
-        let mut items: Vec<I> = raw.iter().filter(|p| (self.kept)(p)).map(make).collect();
+        let mut items: Vec<I> =
+            collected(raw.len(), raw.iter().filter(|p| (self.kept)(p)).map(make));
         drop(raw);
         sort_by_bits(&mut items, self.sort_bits, move |x| split(x).0);
         let mut out = emit(&items, self.pk, split);
@@ -190,34 +281,70 @@ impl<F> Items<F> {
 /// The table of items sorted by key, `split` giving an item's (key, count): repeats
 /// summed, and A's marginal (in the same order).
 fn emit<T: Label, I>(items: &[I], pk: Packing, split: impl Fn(&I) -> (u64, u64)) -> Contingency<T> {
-    let p = 1 + items
-        .windows(2)
-        .filter(|w| split(&w[0]).0 != split(&w[1]).0)
-        .count();
-    let mut out = Contingency::default();
-    if items.is_empty() {
-        return out;
+    let Some(first) = items.first() else {
+        return Contingency::default();
+    };
+    // One pass for the sizes (pairs, and labels of A: keys whose bits above B's differ), so
+    // that every array is made once at its size and filled by position: on noise, a pair
+    // per pixel, pushes to seven growing arrays cost more than the sort.
+    let a_of = |k: u64| k.checked_shr(pk.bits_b).unwrap_or(0);
+    let (mut pairs, mut labels) = (1, 1);
+    let mut last = split(first).0;
+    for x in &items[1..] {
+        let k = split(x).0;
+        pairs += usize::from(k != last);
+        labels += usize::from(a_of(k) != a_of(last));
+        last = k;
     }
-    out.pairs_a.reserve_exact(p);
-    out.pairs_b.reserve_exact(p);
-    out.counts.reserve_exact(p);
-    out.index_a.reserve_exact(p);
-    let (mut key, mut sum) = split(&items[0]);
+    let mut out = Contingency {
+        pairs_a: zeroed(pairs),
+        pairs_b: zeroed(pairs),
+        counts: zeroed(pairs),
+        index_a: zeroed(pairs),
+        labels_a: zeroed(labels),
+        areas_a: zeroed(labels),
+        ..Contingency::default()
+    };
+    let (mut key, mut sum) = split(first);
+    let (mut p, mut l) = (0, 0);
+    let mut put = |out: &mut Contingency<T>, key: u64, sum: u64| {
+        let (a, b) = pk.labels::<T>(key);
+        if p > 0 && out.pairs_a[p - 1] != a {
+            l += 1;
+        }
+        out.pairs_a[p] = a;
+        out.pairs_b[p] = b;
+        out.counts[p] = sum;
+        out.index_a[p] = l as u32;
+        out.labels_a[l] = a;
+        out.areas_a[l] += sum;
+        p += 1;
+    };
     for x in &items[1..] {
         let (k, n) = split(x);
         if k == key {
             sum += n;
         } else {
-            let (a, b) = pk.labels::<T>(key);
-            out.push_pair(a, b, sum);
+            put(&mut out, key, sum);
             (key, sum) = (k, n);
         }
     }
-    let (a, b) = pk.labels::<T>(key);
-    out.push_pair(a, b, sum);
-    out.labels_a.shrink_to_fit();
-    out.areas_a.shrink_to_fit();
+    put(&mut out, key, sum);
     out
+}
+
+/// The `n` items of `items` in a vector on huge pages where that is many megabytes.
+fn collected<X>(n: usize, items: impl Iterator<Item = X>) -> Vec<X> {
+    let mut v = huge_vec(n);
+    v.extend(items);
+    v
+}
+
+/// `n` default items on huge pages where that is many megabytes (`table::huge_vec`).
+fn zeroed<X: Clone + Default>(n: usize) -> Vec<X> {
+    let mut v = huge_vec(n);
+    v.resize(n, X::default());
+    v
 }
 
 /// A pair as one sort key when both labels are 64-bit and together need more than 64 bits.
@@ -262,7 +389,7 @@ fn margin_b<T: Label>(out: &mut Contingency<T>) {
     let (lo, hi) = out.pairs_b.iter().fold((u64::MAX, 0), |(lo, hi), b| {
         (lo.min(b.key()), hi.max(b.key()))
     });
-    out.index_b = vec![0; p];
+    out.index_b = zeroed(p);
     if p == 0 {
         return;
     }
@@ -293,22 +420,26 @@ fn margin_b<T: Label>(out: &mut Contingency<T>) {
     let ones = out.counts.iter().all(|&n| n == 1);
     if bits <= 32 && ones {
         // (b, pair) in one word; every count is one.
-        let mut by_b: Vec<u64> = (out.pairs_b.iter().enumerate())
-            .map(|(i, b)| ((b.key() - lo) << 32) | i as u64)
-            .collect();
+        let mut by_b: Vec<u64> = collected(
+            p,
+            (out.pairs_b.iter().enumerate()).map(|(i, b)| ((b.key() - lo) << 32) | i as u64),
+        );
         sort_by_bits(&mut by_b, bits, |&x| x >> 32);
         number_b(out, lo, &by_b, |&x| (x >> 32, x & 0xFFFF_FFFF, 1));
     } else if bits <= 32 {
-        let mut by_b: Vec<(u64, u64)> = (out.pairs_b.iter().zip(&out.counts).enumerate())
-            .map(|(i, (b, &n))| (((b.key() - lo) << 32) | i as u64, n))
-            .collect();
+        let mut by_b: Vec<(u64, u64)> = collected(
+            p,
+            (out.pairs_b.iter().zip(&out.counts).enumerate())
+                .map(|(i, (b, &n))| (((b.key() - lo) << 32) | i as u64, n)),
+        );
         sort_by_bits(&mut by_b, bits, |x| x.0 >> 32);
         number_b(out, lo, &by_b, |x| (x.0 >> 32, x.0 & 0xFFFF_FFFF, x.1));
     } else {
         // Keys of more than 32 bits: (b, pair), and the count looked up (64-bit ids only).
-        let mut by_b: Vec<(u64, u64)> = (out.pairs_b.iter().enumerate())
-            .map(|(i, b)| (b.key() - lo, i as u64))
-            .collect();
+        let mut by_b: Vec<(u64, u64)> = collected(
+            p,
+            (out.pairs_b.iter().enumerate()).map(|(i, b)| (b.key() - lo, i as u64)),
+        );
         sort_by_bits(&mut by_b, bits, |x| x.0);
         let counts = std::mem::take(&mut out.counts);
         number_b(out, lo, &by_b, |x| (x.0, x.1, counts[x.1 as usize]));
@@ -324,15 +455,25 @@ fn number_b<T: Label, I>(
     by_b: &[I],
     split: impl Fn(&I) -> (u64, u64, u64),
 ) {
-    let mut last = None;
+    let Some(first) = by_b.first() else {
+        return;
+    };
+    // The labels counted first, so that both arrays are made once at their size.
+    let labels = 1 + by_b
+        .windows(2)
+        .filter(|w| split(&w[0]).0 != split(&w[1]).0)
+        .count();
+    out.labels_b = zeroed(labels);
+    out.areas_b = zeroed(labels);
+    let (mut last, mut j) = (split(first).0, 0);
+    out.labels_b[0] = T::from_key(lo + last);
     for x in by_b {
         let (kb, i, n) = split(x);
-        if last != Some(kb) {
-            last = Some(kb);
-            out.labels_b.push(T::from_key(lo + kb));
-            out.areas_b.push(0);
+        if kb != last {
+            last = kb;
+            j += 1;
+            out.labels_b[j] = T::from_key(lo + kb);
         }
-        let j = out.labels_b.len() - 1;
         out.index_b[i as usize] = j as u32;
         out.areas_b[j] += n;
     }

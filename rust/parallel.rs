@@ -20,6 +20,7 @@ use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
+use crate::finish::by_sort;
 use crate::strategy::{plan, Appended, DenseCounts, Plan, Strategy};
 use crate::table::{count_pairs, finish, Contingency, Footprint, Label, PairTable};
 
@@ -170,7 +171,6 @@ pub struct Counted<T> {
 struct Worker<T: Label> {
     runs: Pooled<T::Table>,
     dense: Pooled<DenseCounts<T>>,
-    sort: Pooled<Appended<T>>,
     frame: Option<usize>,
     done: Vec<(usize, RawTable<T>)>,
 }
@@ -180,7 +180,6 @@ impl<T: Label> Worker<T> {
         Worker {
             runs: Pooled::take(),
             dense: Pooled::take(),
-            sort: Pooled::take(),
             frame: None,
             done: Vec::new(),
         }
@@ -191,8 +190,7 @@ impl<T: Label> Worker<T> {
         if let Some(f) = self.frame.take() {
             let raw = match plans[f].strategy {
                 Strategy::Dense => drain(self.dense.get()),
-                Strategy::Sort => drain(self.sort.get()),
-                Strategy::Runs | Strategy::Auto => drain(self.runs.get()),
+                Strategy::Sort | Strategy::Runs | Strategy::Auto => drain(self.runs.get()),
             };
             self.done.push((f, raw));
         }
@@ -203,8 +201,7 @@ impl<T: Label> Worker<T> {
             self.frame = Some(frame);
             match plan.strategy {
                 Strategy::Dense => self.dense.get().set_range(plan.range),
-                Strategy::Sort => self.sort.get().expect(pair.a.len() - range.start),
-                Strategy::Runs | Strategy::Auto => {}
+                Strategy::Sort | Strategy::Runs | Strategy::Auto => {}
             }
         }
         let (a, b) = (&pair.a[range.clone()], &pair.b[range.clone()]);
@@ -212,8 +209,11 @@ impl<T: Label> Worker<T> {
         match plan.strategy {
             Strategy::Dense if plan.per_pixel => self.dense.get().count_pixels(a, b, mask),
             Strategy::Dense => count_pairs(a, b, mask, self.dense.get()),
-            Strategy::Sort => count_pairs(a, b, mask, self.sort.get()),
-            Strategy::Runs | Strategy::Auto => count_pairs(a, b, mask, self.runs.get()),
+            // Frames counted by sorting never reach a worker (they are counted whole by
+            // their finish); runs would count them right all the same.
+            Strategy::Sort | Strategy::Runs | Strategy::Auto => {
+                count_pairs(a, b, mask, self.runs.get())
+            }
         }
     }
 }
@@ -232,7 +232,10 @@ pub fn contingency_frames_with<T: Label>(
     let threads = threads.min(usable_cores());
     let plans: Vec<Plan> = frames.iter().map(|f| plan(f.a, f.b, strategy)).collect();
     let workers = counting_workers(frames, &plans, threads);
-    let work = units(frames, workers);
+    // Frames counted by sorting are counted whole by their finish (`finish::by_sort`).
+    let by_sorting = |f: usize| plans[f].strategy == Strategy::Sort;
+    let mut work = units(frames, workers);
+    work.retain(|u| !by_sorting(u.frame));
     // The calling thread is a worker too: the pool supplies the others.
     let pool = if workers > 1 {
         Some(pool(workers - 1)?)
@@ -281,8 +284,13 @@ pub fn contingency_frames_with<T: Label>(
         interrupted,
         Vec::new,
         |out, f| {
-            let raw = std::mem::take(&mut *per_frame[f].lock().unwrap_or_else(|e| e.into_inner()));
-            out.push((f, finish(raw, ignore_a, ignore_b)));
+            let table = if by_sorting(f) {
+                sorted_table(&frames[f], ignore_a, ignore_b)
+            } else {
+                let mut slot = per_frame[f].lock().unwrap_or_else(|e| e.into_inner());
+                finish(std::mem::take(&mut *slot), ignore_a, ignore_b)
+            };
+            out.push((f, table));
         },
         |out| out,
     )?;
@@ -293,6 +301,21 @@ pub fn contingency_frames_with<T: Label>(
     Ok(Counted {
         tables: tables.into_iter().map(Option::unwrap_or_default).collect(),
         strategies: plans.iter().map(|p| p.strategy).collect(),
+    })
+}
+
+/// The table of a frame that the sort strategy counts: its pixels' keys sorted, or, where
+/// the two label ranges need more than a 64-bit key, its runs appended and finished.
+fn sorted_table<T: Label>(
+    pair: &FramePair<'_, T>,
+    ignore_a: &[T],
+    ignore_b: &[T],
+) -> Contingency<T> {
+    by_sort(pair.a, pair.b, pair.mask, ignore_a, ignore_b).unwrap_or_else(|| {
+        let mut runs = Appended::default();
+        runs.expect(pair.a.len());
+        count_pairs(pair.a, pair.b, pair.mask, &mut runs);
+        finish(drain(&mut runs), ignore_a, ignore_b)
     })
 }
 

@@ -3,8 +3,9 @@
 //! A least-significant-digit radix sort over a large array reads and writes the whole
 //! array once per digit, from memory. Here one most-significant-digit pass first scatters
 //! the items into buckets of about `CACHE_BYTES` each (one pass from memory), and each
-//! bucket is then sorted by its remaining digits with LSD passes that stay in the cache.
-//! Digits that every key of a bucket shares cost no pass. Only the `bits` low bits of the
+//! bucket is then sorted by its remaining digits in the cache: LSD passes where its keys are
+//! dense, one more MSD pass into parts of an item or two where they are sparse (a 64-bit key
+//! per pixel of noise). Digits that every key of a bucket shares cost no pass. Only the `bits` low bits of the
 //! key are sorted on: the finish packs both labels into the fewest bits their ranges need.
 
 use std::mem::size_of;
@@ -40,16 +41,21 @@ pub fn sort_by_bits<I: Copy>(v: &mut Vec<I>, bits: u32, key: impl Fn(&I) -> u64 
         v.sort_unstable_by_key(|x| low(key(x), bits));
         return;
     }
-    let mut tmp: Vec<I> = Vec::with_capacity(n);
+    let mut tmp: Vec<I> = crate::table::huge_vec(n);
     let fits = CACHE_BYTES / size_of::<I>().max(1);
     // In the cache already, or two digits at most: plain LSD passes.
-    if n <= fits || bits <= 2 * DIGIT_BITS {
+    if bits <= 2 * DIGIT_BITS {
         // SAFETY: `lsd` writes all of `tmp[..n]` before reading any of it (every pass
         // writes every position), and it is only read where a pass wrote it.
         unsafe { tmp.set_len(n) };
         if lsd(v, &mut tmp, bits, key) {
             v.copy_from_slice(&tmp);
         }
+        return;
+    }
+    if n <= fits {
+        tmp.extend_from_slice(v);
+        in_cache(v, &mut tmp, bits, key);
         return;
     }
     // Bits of the first pass: enough buckets that each fits the cache.
@@ -81,14 +87,84 @@ pub fn sort_by_bits<I: Copy>(v: &mut Vec<I>, bits: u32, key: impl Fn(&I) -> u64 
         if e - s < 2 || shift == 0 {
             continue;
         }
-        let (bucket, spare) = (&mut tmp[s..e], &mut v[s..e]);
-        if e - s < RADIX_FROM {
-            bucket.sort_unstable_by_key(|x| low(key(x), shift));
-        } else if lsd(bucket, spare, shift, key) {
-            bucket.copy_from_slice(spare);
-        }
+        in_cache(&mut tmp[s..e], &mut v[s..e], shift, key);
     }
     std::mem::swap(v, &mut tmp);
+}
+
+/// Below this many items a bucket is sorted by insertion.
+const INSERTION_BELOW: usize = 24;
+/// Bits of an in-cache MSD pass at most: 16,384 counters, 64 KiB, beside a bucket in L2.
+const PART_BITS: u32 = 14;
+
+/// Sort a bucket that fits the cache by the low `bits` bits of its keys, `spare` (of the
+/// same length) as scratch. Dense keys (many items for their bits) take LSD passes, one per
+/// digit. Sparse ones (a 64-bit key per pixel of noise) would pay a pass for every digit
+/// although the top few already set the order: they take one MSD pass on enough top bits to
+/// leave parts of an item or two, each part then sorted by insertion (a part that comes out
+/// large, where keys cluster, is sorted the same way on its remaining bits).
+fn in_cache<I: Copy>(bucket: &mut [I], spare: &mut [I], bits: u32, key: impl Fn(&I) -> u64 + Copy) {
+    let n = bucket.len();
+    if n < 2 || bits == 0 {
+        return;
+    }
+    if n < INSERTION_BELOW {
+        insertion(bucket, |x| low(key(x), bits));
+        return;
+    }
+    let dense = bits <= 3 * DIGIT_BITS || (n as u64) >= 1u64 << (bits - 4).min(63);
+    if dense {
+        if n < RADIX_FROM {
+            bucket.sort_unstable_by_key(|x| low(key(x), bits));
+        } else if lsd(bucket, spare, bits, key) {
+            bucket.copy_from_slice(spare);
+        }
+        return;
+    }
+    // As many top bits as n has, for parts of an item or two: sorting the few parts of
+    // three or more by insertion costs less than its mispredicted branches would on parts of
+    // four.
+    let width = (usize::BITS - n.leading_zeros())
+        .clamp(DIGIT_BITS, PART_BITS)
+        .min(bits);
+    let shift = bits - width;
+    let part = |x: &I| (low(key(x), bits) >> shift) as usize;
+    let mut start = vec![0u32; (1 << width) + 1];
+    for x in bucket.iter() {
+        start[part(x) + 1] += 1;
+    }
+    for k in 0..1 << width {
+        start[k + 1] += start[k];
+    }
+    let mut next = start.clone();
+    for x in bucket.iter() {
+        let k = part(x);
+        spare[next[k] as usize] = *x;
+        next[k] += 1;
+    }
+    for k in 0..1 << width {
+        let (s, e) = (start[k] as usize, start[k + 1] as usize);
+        match e - s {
+            0 | 1 => {}
+            m if m < INSERTION_BELOW => insertion(&mut spare[s..e], |x| low(key(x), shift)),
+            _ => in_cache(&mut spare[s..e], &mut bucket[s..e], shift, key),
+        }
+    }
+    bucket.copy_from_slice(spare);
+}
+
+/// Insertion sort by `key`: the fastest for the few items of an MSD part.
+fn insertion<I: Copy>(v: &mut [I], key: impl Fn(&I) -> u64) {
+    for i in 1..v.len() {
+        let x = v[i];
+        let k = key(&x);
+        let mut j = i;
+        while j > 0 && key(&v[j - 1]) > k {
+            v[j] = v[j - 1];
+            j -= 1;
+        }
+        v[j] = x;
+    }
 }
 
 /// Stable LSD passes over the low `bits` bits of the keys, one per digit that not every
@@ -149,13 +225,18 @@ mod tests {
         let mut rng = StdRng::seed_from_u64(7);
         let fits = CACHE_BYTES / 16;
         for n in [0, 1, 2, RADIX_FROM - 1, RADIX_FROM, fits, fits + 1, 300_000] {
-            for bits in [1u32, 7, 8, 16, 17, 33, 63, 64] {
-                // Few distinct keys (repeats) spread over all `bits`, and a payload above
-                // them that the sort must ignore.
+            for (bits, distinct) in [1u32, 7, 8, 16, 17, 33, 63, 64]
+                .into_iter()
+                .flat_map(|b| [(b, 997u64), (b, u64::MAX)])
+            {
+                // Few distinct keys (repeats) spread over all `bits`, or keys nearly all
+                // distinct (sparse for their bits: the in-cache MSD parts), and a payload
+                // above them that the sort must ignore.
                 let v: Vec<(u64, u64)> = (0..n)
                     .map(|i| {
                         let k = low(
-                            rng.gen_range(0..997u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                            rng.gen_range(0..distinct)
+                                .wrapping_mul(0x9E37_79B9_7F4A_7C15),
                             bits,
                         );
                         let payload = if bits < 64 {

@@ -8,9 +8,12 @@
 //!   an array of at most `DENSE_CELLS` (L2-sized): no hashing, no probing, and the cells come
 //!   out already sorted, so the finish does not sort. Labels outside the range (the look sees
 //!   a sample, not every pixel) are kept aside and sorted in with the rest.
-//! - **sort**: every run is appended to a buffer and the finish's radix sort sums repeats. When
-//!   nearly every run is a new pair (noise, crowded tables with short runs) a hash table only
-//!   scatters cache misses over a growing table; linear passes of a sort do not.
+//! - **sort**: each pixel's pair is packed into a key of the bits both label ranges need, the
+//!   keys are radix sorted and each run of equal keys is a pair (`finish::by_sort`, which
+//!   counts the frame whole in its finish). When nearly every pixel is a new pair (noise,
+//!   crowded tables with short runs) a hash table only scatters cache misses over a growing
+//!   table; linear passes of a sort do not. 64-bit ids whose ranges need more than a 64-bit
+//!   key have their runs appended (`Appended`) and sorted by the finish instead.
 //!
 //! The table is the same whichever way counted it (the tests check this for every strategy).
 
@@ -417,7 +420,8 @@ impl<T: Label> PairTable<T> for DenseCounts<T> {
     }
 }
 
-/// The sort strategy's "table": runs appended as they come, summed by the finish's sort.
+/// The sort strategy's "table" where a pair does not fit a 64-bit key: runs appended as they
+/// come, summed by the finish's sort.
 #[derive(Default)]
 pub struct Appended<T> {
     runs: Vec<(T, T, u64)>,

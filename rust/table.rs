@@ -289,12 +289,18 @@ impl<T: Byte> PairTable<T> for DenseTable {
 /// nearly every lookup also misses the TLB, so large tables ask for huge pages (before the
 /// first touch, so that the page faults hand out 2 MiB pages where the system allows it).
 fn empty_slots<T: Copy + Default>(n: usize) -> Vec<Slot<T>> {
-    let mut v: Vec<Slot<T>> = Vec::with_capacity(n);
-    huge_pages(
-        v.as_mut_ptr() as *mut u8,
-        n * std::mem::size_of::<Slot<T>>(),
-    );
+    let mut v: Vec<Slot<T>> = huge_vec(n);
     v.resize(n, Slot::default());
+    v
+}
+
+/// An empty vector with room for `n` items, on huge pages where it is large: a buffer of
+/// many megabytes written once (the sort strategy's keys and scratch, the arrays of a table
+/// of millions of pairs) would otherwise pay a page fault every 4 KiB, which costs as much
+/// as the writing on the machines this was measured on.
+pub fn huge_vec<T>(n: usize) -> Vec<T> {
+    let mut v = Vec::with_capacity(n);
+    huge_pages(v.as_mut_ptr() as *mut u8, n * std::mem::size_of::<T>());
     v
 }
 

@@ -13,7 +13,7 @@ use super::error::{Error, Result};
 use super::{slice, threads_arg};
 use crate::parallel::{contingency_frames_with, Counted, Error as KernelError, FramePair};
 use crate::strategy::Strategy;
-use crate::table::{Contingency, Label};
+use crate::table::{huge_vec, Contingency, Label};
 
 /// How often a long call looks at Python's signals.
 const SIGNAL_EVERY: Duration = Duration::from_millis(20);
@@ -195,7 +195,8 @@ fn one_to_python<T: Label + Element>(py: Python<'_>, t: Contingency<T>) -> Frame
         array(py, v.into_iter().map(|c| c as i64).collect::<Vec<i64>>())
     }
     fn widened(py: Python<'_>, v: Vec<u32>) -> Py<PyAny> {
-        let wide: Vec<i64> = v.iter().map(|&i| i as i64).collect();
+        let mut wide: Vec<i64> = huge_vec(v.len());
+        wide.extend(v.iter().map(|&i| i as i64));
         drop(v);
         array(py, wide)
     }
@@ -229,11 +230,11 @@ pub(super) fn to_python<T: Label + Element>(
     let n_pairs: usize = tables.iter().map(|t| t.counts.len()).sum();
     let n_a: usize = tables.iter().map(|t| t.labels_a.len()).sum();
     let n_b: usize = tables.iter().map(|t| t.labels_b.len()).sum();
-    let mut pairs_a = Vec::with_capacity(n_pairs);
-    let mut pairs_b = Vec::with_capacity(n_pairs);
-    let mut counts: Vec<i64> = Vec::with_capacity(n_pairs);
-    let mut index_a: Vec<i64> = Vec::with_capacity(n_pairs);
-    let mut index_b: Vec<i64> = Vec::with_capacity(n_pairs);
+    let mut pairs_a = huge_vec(n_pairs);
+    let mut pairs_b = huge_vec(n_pairs);
+    let mut counts: Vec<i64> = huge_vec(n_pairs);
+    let mut index_a: Vec<i64> = huge_vec(n_pairs);
+    let mut index_b: Vec<i64> = huge_vec(n_pairs);
     let mut labels_a = Vec::with_capacity(n_a);
     let mut areas_a: Vec<i64> = Vec::with_capacity(n_a);
     let mut labels_b = Vec::with_capacity(n_b);
