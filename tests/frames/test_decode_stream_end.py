@@ -132,6 +132,14 @@ def tiff_of_segment(
     return b"II*\0" + struct.pack("<I", 8) + ifd + segment
 
 
+def refused_like_tifffile(folder: Path, reference: str, reason: str) -> None:
+    """tifffile refuses the folder's file with ``reference`` in its message, and every decoder
+    of segconsist refuses it with ``reason``."""
+    with pytest.raises(Exception, match=reference):
+        tifffile.imread(folder / "f0.tif")
+    refused_by_all(folder / "f0.tif", reason)
+
+
 def lzw_folder(tmp_path: Path, name: str, data: bytes) -> Path:
     folder = tmp_path / name
     folder.mkdir()
@@ -152,12 +160,7 @@ def test_an_invalid_lzw_code_in_a_tiles_padding_is_refused(tmp_path):
     # code 385 then): tifffile decodes the tile whole and refuses it; the tiff crate stopped
     # at the last pixel of the image.
     data = tiff_of_segment(8, 8, lzw_literals(tile[:8], [400]), tile=16)
-    folder = lzw_folder(tmp_path, "padding", data)
-    with pytest.raises(Exception, match="LZW_CORRUPT"):
-        tifffile.imread(folder / "f0.tif")
-    for decoder in DECODERS:
-        with pytest.raises(FrameReadError, match=r"(?i)f0\.tif \(frame 0\).*(lzw|corrupt)"):
-            read_frames(folder, decoder=decoder, threads=1)
+    refused_like_tifffile(lzw_folder(tmp_path, "padding", data), "LZW_CORRUPT", "lzw|corrupt")
 
 
 def test_an_lzw_strip_is_read_to_its_end_code(tmp_path):
@@ -183,12 +186,7 @@ def test_a_deflate_segment_is_inflated_to_its_end(tmp_path):
     }
     for case, segment in cases.items():
         folder = lzw_folder(tmp_path, case, tiff_of_segment(8, 8, segment, compression=8))
-        with pytest.raises(Exception, match="BAD_DATA|DATA_ERROR"):
-            tifffile.imread(folder / "f0.tif")
-        refusal = r"f0\.tif \(frame 0\).*(deflate|Adler|truncated)"
-        for decoder in DECODERS:
-            with pytest.raises(FrameReadError, match=refusal):
-                read_frames(folder, decoder=decoder, threads=1)
+        refused_like_tifffile(folder, "BAD_DATA|DATA_ERROR", "deflate|Adler|truncated")
 
 
 def test_a_packbits_run_cut_by_the_segment_end_is_refused(tmp_path):
@@ -202,9 +200,4 @@ def test_a_packbits_run_cut_by_the_segment_end_is_refused(tmp_path):
     for decoder in DECODERS:
         np.testing.assert_array_equal(read_frames(whole, decoder=decoder, threads=1)[0], pixels)
     cut = tiff_of_segment(8, 8, literal + b"\x03\x01\x02", compression=32773)
-    folder = lzw_folder(tmp_path, "cut", cut)
-    with pytest.raises(Exception, match="INPUT_CORRUPT"):
-        tifffile.imread(folder / "f0.tif")
-    for decoder in DECODERS:
-        with pytest.raises(FrameReadError, match=r"f0\.tif \(frame 0\).*(?i:packbits|corrupt)"):
-            read_frames(folder, decoder=decoder, threads=1)
+    refused_like_tifffile(lzw_folder(tmp_path, "cut", cut), "INPUT_CORRUPT", "packbits|corrupt")
