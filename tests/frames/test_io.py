@@ -611,6 +611,26 @@ def test_mot_boxes_rasterise(tmp_path):
     np.testing.assert_array_equal(spanned.read(470), source.read(1))
 
 
+@pytest.mark.parametrize("kind", ["mot", "polygons"])
+def test_tracker_source_keeps_its_shape_when_frames_are_chosen(tmp_path, kind):
+    # select() (frames= of open_frames and of compare) once dropped the shape the frames are
+    # drawn at: the chosen source could tell neither its shape nor read a frame.
+    if kind == "mot":
+        path = tmp_path / "tracks.txt"
+        path.write_text("1,3,1,1,2,3\n2,3,2,1,2,3\n3,3,3,1,2,3\n")
+    else:
+        square = [[1, 1], [3, 1], [3, 3], [1, 3]]
+        path = tmp_path / "outlines.json"
+        path.write_text(json.dumps({"frames": {str(n): {"3": square} for n in (1, 2, 3)}}))
+    whole = open_frames(path, shape=(5, 7))
+    for chosen in (whole.select([2, 3]), open_frames(path, shape=(5, 7), frames=slice(2, None))):
+        assert chosen.numbers.tolist() == [2, 3]
+        assert chosen.shape == (5, 7) and chosen.dtype == np.uint32
+        for number in (2, 3):
+            np.testing.assert_array_equal(chosen.read(number), whole.read(number))
+        assert "shape (5, 7)" in repr(chosen)
+
+
 def test_mot_fractional_boxes_round_to_the_nearest_edge(tmp_path):
     path = tmp_path / "t.csv"
     # Edges: columns 0.6 -> 1 and 2.8 -> 3, rows 0.4 -> 0 and 1.4 -> 1.

@@ -215,6 +215,25 @@ def test_mot_boxes_as_a(tmp_path):
 
 
 @pytest.mark.slow
+def test_mot_boxes_as_a_on_some_frames(tmp_path):
+    # frames= chooses frames of the tracker source (FrameSource.select), which once lost the
+    # shape its boxes are drawn at: the comparison failed before its first frame.
+    _, b = traffic(n_frames=6)
+    write_folder(tmp_path / "b", b, "png16", first=1)
+    lines = [f"{t},1,{3 + 2 * t},4,6,5" for t in range(1, 7)]
+    (tmp_path / "tracks.txt").write_text("\n".join(lines) + "\n")
+    out = tmp_path / "out"
+    result = segconsist.compare(
+        tmp_path / "tracks.txt", tmp_path / "b", out, frames=(3, None), **FAST, progress=False
+    )
+    assert result.frames.tolist() == [3, 4, 5, 6]
+    a = open_frames(tmp_path / "tracks.txt", shape=SHAPE, frames=slice(3, None))
+    reference = segconsist.consistency(np.stack(list(a)), b[2:], frame_numbers=a.numbers).table
+    assert_matches_reference(read_table(out), reference)
+    assert (out / "report.html").is_file()
+
+
+@pytest.mark.slow
 def test_polygons_as_a(tmp_path):
     _, b = traffic(n_frames=4)
     write_folder(tmp_path / "b", b, "png16", first=10)

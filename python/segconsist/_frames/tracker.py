@@ -292,7 +292,8 @@ class TrackerSource(FrameSource):
         self._draw = draw
         self.format = format
         super().__init__(numbers, name=str(path), offset=offset)
-        self._probed = (tuple(shape), np.dtype(np.uint32))
+        # Kept apart from the probe, which select() clears: the frames are drawn at this shape.
+        self._shape = tuple(shape)
 
     def path(self, number: int) -> Path | None:
         return self._file
@@ -301,10 +302,10 @@ class TrackerSource(FrameSource):
         return f"{self._file}, frame {int(number) - self._offset}"
 
     def _read(self, number: int) -> np.ndarray:
-        return self._draw(self._probed[0], self._objects.get(number, ()))
+        return self._draw(self._shape, self._objects.get(number, ()))
 
     def _probe_first(self):
-        return self._probed
+        return self._shape, np.dtype(np.uint32)
 
 
 def open_tracker(
