@@ -176,6 +176,7 @@ class FrameReader:
         self.position = {int(n): k for k, n in enumerate(tables.numbers)}
         self.ignore_b = np.array(settings.ignore_b, dtype=np.int64)
         self.background_b = settings.background_b
+        self.outside = None if inputs.mask is None else ~np.asarray(inputs.mask, dtype=bool)
 
     #: Frames decoded by one call: a folder of PNG or TIFF frames is decoded as one stack (in
     #: Rust, on ``threads``), at about half the CPU of decoding the same files one by one.
@@ -203,18 +204,25 @@ class FrameReader:
     def _as_compared(self, number: int, raw_a: np.ndarray, frame_b: np.ndarray):
         keys, ids = self.tables.mapping(self.position[number])
         objects = self.objects.replay(raw_a, keys, ids)
-        counted = np.ones(objects.shape, dtype=bool)
-        if self.inputs.mask is not None:
-            counted &= self.inputs.mask
-        ignore_a = self.objects.ignore_labels
-        if ignore_a:
-            counted &= ~np.isin(objects, ignore_a)
-        if self.ignore_b.size:
-            counted &= ~np.isin(frame_b, self.ignore_b)
+        uncounted = self._uncounted(objects, frame_b)
+        if uncounted is None:  # most comparisons: nothing to blank, and no copy of either
+            return objects, frame_b
         # Blank what the table did not count, so that the crop's |B_j| is the table's.
-        objects = np.where(counted, objects, self.objects.background_label)
-        frame_b = np.where(counted, frame_b, self.background_b)
+        objects = np.where(uncounted, self.objects.background_label, objects)
+        frame_b = np.where(uncounted, self.background_b, frame_b)
         return objects, frame_b
+
+    def _uncounted(self, objects: np.ndarray, frame_b: np.ndarray) -> np.ndarray | None:
+        """Where the table counted nothing (outside the mask, ignored in A or B), or None
+        when it counted every pixel."""
+        uncounted = None if self.outside is None else self.outside.copy()
+        for values, labels in ((objects, self.objects.ignore_labels), (frame_b, self.ignore_b)):
+            if len(labels):
+                ignored = np.isin(values, labels)
+                uncounted = ignored if uncounted is None else uncounted | ignored
+        if uncounted is None or not uncounted.any():
+            return None
+        return uncounted
 
 
 def _run_info(settings: Settings, inputs: Inputs, created: str | None) -> dict[str, Any]:
