@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from ._report.calibration_section import render_section
-from ._report.crops import TILE, StripWriter, overlay_crop
+from ._report.crops import TILE, StripWriter, overlay_crop, strip_tile
 from ._report.page import (  # noqa: F401  (render_html, STATUS_SCRIPT: see __all__)
     CRITICAL,
     STATUS_SCRIPT,
@@ -328,16 +328,21 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
     n_crop_frames = sum(len(stretch.crop_frames) for stretch in stretches)
     bar = progress(len(curve_jobs) + n_crop_frames + n_tiles + 5) if progress else _NoBar()
     setup = (analysis.consistency, job.threshold, job.min_frames, job.frames)
+    strips = _Strips(stretches)
     try:
-        with _Painter(setup, workers=job.workers, curves=len(curve_jobs), tiles=n_tiles) as painter:
+        with _Painter(
+            setup, strips, workers=job.workers, curves=len(curve_jobs), tiles=n_tiles
+        ) as painter:
             painter.submit_stretches(stretches, bar)
-            for obj, name in curve_jobs:
+            # the longest-lived objects' curves first, the quick ones last: they even out
+            # the workers' ends
+            for obj, name in _longest_first(curve_jobs, analysis.table):
                 painter.submit_curve((str(folder / name), obj), name, bar)
             # While the workers draw: the tables.
             written = _write_tables(folder, analysis, bar)
-        no_video = _gather(stretches, painter)
+        no_video = strips.finish(painter.extents)
         written += [name for _, name in curve_jobs]
-        written += [name for drawn in painter.drawn for name in drawn.files]
+        written += strips.files
         with atomic_path(folder / "review.csv") as tmp:
             _review_csv(listed, stretches).to_csv(tmp)
         written.append("review.csv")
@@ -377,28 +382,18 @@ def _write_tables(folder: Path, analysis: Any, bar: Any) -> list[str]:
     return list(writers)
 
 
-def _gather(stretches: Sequence[Stretch], painter: _Painter) -> list[int]:
-    """Put what the workers drew into the stretches; returns the frames drawn without video."""
-    by_rank = {stretch.rank: stretch for stretch in stretches}
-    no_video: set[int] = set()
-    for drawn in painter.drawn:
-        for rank, strip in drawn.strips.items():
-            by_rank[rank].strip = strip
-        for rank, crops in drawn.crops.items():
-            by_rank[rank].crops = crops
-        no_video.update(drawn.no_video)
-    for stretch in stretches:
-        if stretch.strip is not None:
-            stretch.strip.extent = painter.extents.get(stretch.object)
-    return sorted(no_video)
-
-
 def _curve_jobs(table: Any, object_figures: int) -> list[tuple[int, str]]:
     """(object, file) of each curve to draw: every object, or the longest-lived of many."""
     counts = table["object"].value_counts()
     by_presence = sorted(counts.index, key=lambda obj: (-int(counts[obj]), int(obj)))
     drawn_objects = sorted(int(obj) for obj in by_presence[: max(0, object_figures)])
     return [(obj, f"figures/{_object_name(obj)}.png") for obj in drawn_objects]
+
+
+def _longest_first(curve_jobs: list[tuple[int, str]], table: Any) -> list[tuple[int, str]]:
+    """The curves to draw, the objects present in most frames first."""
+    counts = table["object"].value_counts()
+    return sorted(curve_jobs, key=lambda job: (-int(counts.get(job[0], 0)), job[0]))
 
 
 def _review_csv(listed: Any, stretches: Sequence[Stretch]) -> Any:
@@ -420,47 +415,49 @@ def _review_csv(listed: Any, stretches: Sequence[Stretch]) -> Any:
 
 
 class _Drawing:
-    """Reads every frame the crops and strips of the stretches need once, and draws them."""
+    """Draws one piece of the review: reads its frames once and paints the crops and strip
+    tiles of every stretch that has work in them."""
 
-    def __init__(self, folder: Path, *, background_b: int, video: Any, bar: Any):
+    def __init__(self, folder: Path, *, background_b: int, video: Any):
         self.folder = folder
         self.background_b = background_b
         self.video = video
-        self.bar = bar
         self.files: list[str] = []
         self.encoded: dict[str, str] = {}  # file -> its PNG in base64, for the page
-        self.no_video: list[int] = []
         self._about: dict[str, dict[str, Any]] = {}  # what each crop file found
 
-    def draw(self, stretches: Sequence[Stretch], read_frames: Callable[..., Any]) -> None:
-        crops_at: dict[int, list[Stretch]] = {}
-        tiles_at: dict[int, list[Stretch]] = {}
-        for stretch in stretches:
-            for number in stretch.crop_frames:
-                crops_at.setdefault(number, []).append(stretch)
-            if stretch.n_tiles:
-                stretch.writer = StripWriter(
-                    stretch.rows["frame"].tolist(), background_b=self.background_b
-                )
-                for number in stretch.rows["frame"].tolist():
-                    tiles_at.setdefault(int(number), []).append(stretch)
-        remaining = {id(s): s.n_tiles for s in stretches}
-        for number, a, b in read_frames(sorted(set(crops_at) | set(tiles_at))):
+    def draw(self, piece: _Piece, read_frames: Callable[..., Any]) -> _Drawn:
+        crops_at: dict[int, list[_Part]] = {}
+        tiles_at: dict[int, list[_Part]] = {}
+        for part in piece.parts:
+            for number in part.crops:
+                crops_at.setdefault(number, []).append(part)
+            for number in part.tiles:
+                tiles_at.setdefault(number, []).append(part)
+        drawn = _Drawn(
+            tiles={part.rank: {} for part in piece.parts if part.tiles},
+            crops={part.rank: [] for part in piece.parts if part.crops},
+            files=self.files,
+            no_video=[],
+            encoded=self.encoded,
+        )
+        for number, a, b in read_frames(piece.frames):
             frame_video = None if self.video is None else self.video.read(number)
             if self.video is not None and frame_video is None:
-                self.no_video.append(int(number))
-            for stretch in crops_at.get(number, []):
-                stretch.crops.append(self._crop(number, a, b, stretch.object, frame_video))
-                self.bar.update(1)
-            for stretch in tiles_at.get(number, []):
-                stretch.writer.add(
-                    number, a, b, stretch.object, frame_video, stretch.best[int(number)]
+                drawn.no_video.append(int(number))
+            for part in crops_at.get(number, []):
+                crop = self._crop(number, a, b, part.object, frame_video)
+                drawn.crops[part.rank].append(crop)
+            for part in tiles_at.get(number, []):
+                drawn.tiles[part.rank][number] = strip_tile(
+                    a,
+                    b,
+                    part.object,
+                    video=frame_video,
+                    best=part.tiles[number],
+                    background_b=self.background_b,
                 )
-                remaining[id(stretch)] -= 1
-                if not remaining[id(stretch)]:  # complete: encode it, free the tiles
-                    stretch.strip = _finish_strip(stretch.writer, stretch.rows, self.no_video)
-                    stretch.writer = None
-                self.bar.update(1)
+        return drawn
 
     def _crop(self, number: int, a: np.ndarray, b: np.ndarray, obj: int, video: Any) -> Crop:
         """The crops of one frame: the best segment, and every segment when there are two."""
@@ -530,14 +527,108 @@ class _Frames:
 
 
 @dataclass
-class _Drawn:
-    """What one job drew of a group of stretches, by rank."""
+class _Part:
+    """What one piece of the review draws of one stretch."""
 
-    strips: dict[int, Strip]
+    rank: int
+    object: int
+    tiles: dict[int, int | None]  # frame -> the table's best segment, a strip tile each
+    crops: list[int]  # the stretch's crop frames among the piece's
+
+
+@dataclass
+class _Piece:
+    """A run of the frames the review needs, read once, and what each stretch draws of it."""
+
+    frames: list[int]  # ascending
+    parts: list[_Part]
+
+
+@dataclass
+class _Drawn:
+    """What one piece drew, by the stretches' ranks."""
+
+    tiles: dict[int, dict[int, tuple[np.ndarray | None, dict[str, Any]]]]  # frame -> tile
     crops: dict[int, list[Crop]]
     files: list[str]
     no_video: list[int]
     encoded: dict[str, str]  # file -> base64, for the page
+
+
+#: The most frames of one piece of the review: a stack the frame reader decodes at once.
+PIECE_FRAMES = 32
+
+
+def _pieces(stretches: Sequence[Stretch], workers: int) -> list[_Piece]:
+    """Every frame the stretches' crops and strips need, once, cut into runs of consecutive
+    frames: pieces small enough that the workers end together, each frame read by one."""
+    tiles_at: dict[int, list[Stretch]] = {}
+    crops_at: dict[int, list[Stretch]] = {}
+    for stretch in stretches:
+        for number in stretch.crop_frames:
+            crops_at.setdefault(int(number), []).append(stretch)
+        if stretch.n_tiles:
+            for number in stretch.rows["frame"].tolist():
+                tiles_at.setdefault(int(number), []).append(stretch)
+    numbers = sorted(set(tiles_at) | set(crops_at))
+    # at least two pieces a worker when there are frames for them
+    size = max(1, min(PIECE_FRAMES, -(-len(numbers) // (2 * max(1, workers)))))
+    pieces = []
+    for start in range(0, len(numbers), size):
+        frames = numbers[start : start + size]
+        parts: dict[int, _Part] = {}  # by rank
+        for number in frames:
+            for stretch in tiles_at.get(number, []):
+                _part_of(parts, stretch).tiles[number] = stretch.best[number]
+            for stretch in crops_at.get(number, []):
+                _part_of(parts, stretch).crops.append(number)
+        pieces.append(_Piece(frames, list(parts.values())))
+    return pieces
+
+
+def _part_of(parts: dict[int, _Part], stretch: Stretch) -> _Part:
+    if stretch.rank not in parts:
+        parts[stretch.rank] = _Part(stretch.rank, stretch.object, {}, [])
+    return parts[stretch.rank]
+
+
+class _Strips:
+    """The stretches' strips and crops, put together here as the pieces come back: a strip
+    is encoded as soon as its last tile arrives, while the workers draw on."""
+
+    def __init__(self, stretches: Sequence[Stretch]):
+        self.by_rank = {stretch.rank: stretch for stretch in stretches}
+        self.writers: dict[int, StripWriter] = {}  # made at a strip's first tile, freed at its end
+        self.left = {stretch.rank: stretch.n_tiles for stretch in stretches}
+        self.no_video: set[int] = set()
+        self.files: list[str] = []
+
+    def add(self, drawn: _Drawn) -> None:
+        # a strip's captions name its frames without video: all its pieces' are in by its end
+        self.no_video.update(drawn.no_video)
+        self.files += drawn.files
+        for rank, crops in drawn.crops.items():
+            self.by_rank[rank].crops += crops
+        for rank, tiles in drawn.tiles.items():
+            stretch = self.by_rank[rank]
+            writer = self.writers.get(rank)
+            if writer is None:
+                frames = stretch.rows["frame"].tolist()
+                writer = self.writers[rank] = StripWriter(frames)
+            for number, (tile, about) in tiles.items():
+                writer.place(number, tile, about)
+            self.left[rank] -= len(tiles)
+            if not self.left[rank]:
+                stretch.strip = _finish_strip(writer, stretch.rows, self.no_video)
+                del self.writers[rank]
+
+    def finish(self, extents: dict[int, dict[str, float]]) -> list[int]:
+        """Give each strip its curve's axes (for the cursor); returns the frames drawn
+        without a video frame."""
+        for stretch in self.by_rank.values():
+            if stretch.strip is not None:
+                stretch.strip.extent = extents.get(stretch.object)
+        return sorted(self.no_video)
 
 
 _worker_setup: Any = None  # (consistency, threshold, min_frames, frames)
@@ -609,36 +700,11 @@ def _draw_curve(job: tuple[str, int]) -> tuple[int, dict[str, float], str]:
     return obj, extent, _write_picture(Path(path), buffer.getvalue())
 
 
-def _draw_stretches(stretches: list[Stretch]) -> _Drawn:
-    """Read the frames of these stretches once and draw their strips and crops."""
+def _draw_piece(piece: _Piece) -> _Drawn:
+    """Read the frames of one piece of the review once and draw its crops and strip tiles."""
     frames = _worker_setup[3]
-    drawing = _Drawing(
-        frames.folder, background_b=frames.background_b, video=frames.video, bar=_NoBar()
-    )
-    drawing.draw(stretches, frames.read_frames)
-    return _Drawn(
-        strips={s.rank: s.strip for s in stretches if s.strip is not None},
-        crops={s.rank: s.crops for s in stretches},
-        files=drawing.files,
-        no_video=drawing.no_video,
-        encoded=drawing.encoded,
-    )
-
-
-def _groups(stretches: Sequence[Stretch], count: int) -> list[list[Stretch]]:
-    """The stretches in at most ``count`` groups of neighbouring frames and similar sizes, so
-    that a frame shared by stretches (of several objects) is mostly read once."""
-    ordered = sorted(stretches, key=lambda s: (s.first_frame, s.rank))
-    total = sum(s.n_tiles + len(s.crop_frames) for s in ordered)
-    groups: list[list[Stretch]] = [[]]
-    size = 0
-    for stretch in ordered:
-        if groups[-1] and size >= total / max(1, count) and len(groups) < count:
-            groups.append([])
-            size = 0
-        groups[-1].append(stretch)
-        size += stretch.n_tiles + len(stretch.crop_frames)
-    return [group for group in groups if group]
+    drawing = _Drawing(frames.folder, background_b=frames.background_b, video=frames.video)
+    return drawing.draw(piece, frames.read_frames)
 
 
 def _warm_up_matplotlib() -> None:
@@ -656,12 +722,14 @@ class _Painter:
 
     At most ``workers`` processes, never more than the usable cores, and a pool only for
     ``POOL_MIN_CURVES`` curves or ``POOL_MIN_TILES`` tiles of strips or more; else everything
-    is drawn in this process (the stretches in one pass over their frames).
+    is drawn in this process. What the pieces of the review drew goes to ``strips`` as it
+    comes back.
     """
 
     def __init__(
         self,
         setup: tuple[Any, float, int, _Frames],
+        strips: _Strips,
         *,
         workers: int,
         curves: int,
@@ -669,11 +737,11 @@ class _Painter:
     ):
 
         self.pool = None
+        self.strips = strips
         self.pending: dict[Any, tuple[str, Any, int]] = {}
         self.extents: dict[int, dict[str, float]] = {}
         self.curve_files: dict[int, str] = {}  # object -> its curve's file, relative
         self.encoded: dict[str, str] = {}  # file -> base64 of every curve and crop drawn
-        self.drawn: list[_Drawn] = []
         self.setup = setup
         self.workers = min(workers, usable_cores())
         enough = curves >= POOL_MIN_CURVES or tiles >= POOL_MIN_TILES
@@ -699,11 +767,11 @@ class _Painter:
             obj, extent, self.encoded[self.curve_files[obj]] = result
             self.extents[obj] = extent
         else:
-            self.drawn.append(result)
+            self.strips.add(result)
             self.encoded.update(result.encoded)
 
     def _submit(self, kind: str, job: Any, bar: Any, count: int) -> None:
-        work = _draw_curve if kind == "curve" else _draw_stretches
+        work = _draw_curve if kind == "curve" else _draw_piece
         if self.pool is None:
             self._keep(kind, work(job))
             bar.update(count)
@@ -720,12 +788,10 @@ class _Painter:
         self._submit("curve", job, bar, 1)
 
     def submit_stretches(self, stretches: Sequence[Stretch], bar: Any) -> None:
-        """Draw the stretches: a few groups in the pool, or all of them here in one pass."""
-        # one group a worker: more groups would balance better but read more frames twice
-        count = self.workers if self.pool is not None else 1
-        for group in _groups(stretches, count):
-            steps = sum(s.n_tiles + len(s.crop_frames) for s in group)
-            self._submit("stretches", group, bar, steps)
+        """Draw the stretches' crops and strips, a piece of their frames at a time."""
+        for piece in _pieces(stretches, self.workers if self.pool is not None else 1):
+            steps = sum(len(part.tiles) + len(part.crops) for part in piece.parts)
+            self._submit("piece", piece, bar, steps)
 
     def __enter__(self) -> _Painter:
         return self

@@ -23,6 +23,7 @@ from ..plot import ALPHA, BLUE, GREEN, RED, best_segment, blend
 __all__ = [
     "overlay_crop",
     "StripWriter",
+    "strip_tile",
     "TILE",
     "SWATCHES",
     "OBJECT",
@@ -357,49 +358,63 @@ def _tile_box(a_shape: tuple[int, int], inside: np.ndarray, margin: int):
     return slice(top, top + h), slice(left, left + w)
 
 
+def strip_tile(
+    a: np.ndarray,
+    b: np.ndarray,
+    obj: int,
+    *,
+    video: np.ndarray | None,
+    best: int | None,
+    background_b: int,
+    margin: int = 12,
+) -> tuple[np.ndarray | None, dict[str, Any]]:
+    """One frame's tile of a review strip and what it found: ``(tile or None, about)``, the
+    tile None when the object is not in the frame (its tile stays grey).
+
+    Drawing workers paint the tiles of parts of a stretch with this; :meth:`StripWriter.place`
+    puts them into the stretch's strip, in the process that encodes it."""
+    inside = a == obj
+    if not inside.any():
+        return None, {"best_segment": None}
+    picture, about = _paint(
+        a,
+        b,
+        obj,
+        _tile_box(a.shape, inside, margin),
+        background_b=background_b,
+        all_segments=False,
+        video=video,
+        size=TILE,
+        best=best,
+        inside=inside,
+    )
+    return picture, {"best_segment": about["best_segment"]}
+
+
 class StripWriter:
-    """The tiles of one critical stretch, one per frame, as one JPEG image (a grid of tiles).
+    """The tiles of one stretch, one per frame (:func:`strip_tile`), as one JPEG image (a grid
+    of tiles).
 
     The report shows one tile at a time with CSS ``background-position``: tile ``k`` lies at
     column ``k % columns``, row ``k // columns``.
     """
 
-    def __init__(self, frames: list[int], *, background_b: int, margin: int = 12):
+    def __init__(self, frames: list[int]):
         self.frames = list(frames)
         self.columns = min(_TILE_COLUMNS, max(1, len(self.frames)))
         self.rows = -(-len(self.frames) // self.columns)
         self.image = np.full((self.rows * TILE[1], self.columns * TILE[0], 3), 128, np.uint8)
         self.position = {frame: k for k, frame in enumerate(self.frames)}
-        self.background_b = background_b
-        self.margin = margin
         self.about: dict[int, dict[str, Any]] = {}
 
-    def add(self, number: int, a: np.ndarray, b: np.ndarray, obj: int, video, best) -> None:
-        """Draw the tile of frame ``number``; ``best`` is the table's best segment (or None)."""
-
-        inside = a == obj
-        k = self.position[number]
-        if not inside.any():
-            self.about[number] = {"best_segment": None}
-            return
-        box = _tile_box(a.shape, inside, self.margin)
-        picture, about = _paint(
-            a,
-            b,
-            obj,
-            box,
-            background_b=self.background_b,
-            all_segments=False,
-            video=video,
-            size=TILE,
-            best=best,
-            inside=inside,
-        )
-        row, column = divmod(k, self.columns)
-        self.image[
-            row * TILE[1] : (row + 1) * TILE[1], column * TILE[0] : (column + 1) * TILE[0]
-        ] = picture
-        self.about[number] = {"best_segment": about["best_segment"]}
+    def place(self, number: int, tile: np.ndarray | None, about: dict[str, Any]) -> None:
+        """Put the tile of frame ``number`` (from :func:`strip_tile`) into the strip."""
+        if tile is not None:
+            row, column = divmod(self.position[number], self.columns)
+            self.image[
+                row * TILE[1] : (row + 1) * TILE[1], column * TILE[0] : (column + 1) * TILE[0]
+            ] = tile
+        self.about[number] = about
 
     def encode(self, quality: int = 62) -> bytes:
         from PIL import Image

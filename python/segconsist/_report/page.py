@@ -93,7 +93,6 @@ class Stretch:
     crops: list[Crop] = field(default_factory=list)
     stepped: bool = True  # gets a frame-by-frame strip (within the report's strip_frames)
     strip: Strip | None = None
-    writer: Any = None  # the StripWriter while the strip is drawn
 
     @property
     def n_tiles(self) -> int:
