@@ -707,16 +707,6 @@ def _draw_piece(piece: _Piece) -> _Drawn:
     return drawing.draw(piece, frames.read_frames)
 
 
-def _warm_up_matplotlib() -> None:
-    """Import matplotlib and load its font here, once, rather than in every forked worker."""
-
-    from matplotlib.figure import Figure
-
-    figure = Figure(figsize=(1, 1), dpi=20)
-    figure.add_subplot().set_title("warm")
-    figure.savefig(io.BytesIO(), format="png")
-
-
 class _Painter:
     """Draws the curves and the stretches in a pool of forked processes, or here.
 
@@ -746,8 +736,9 @@ class _Painter:
         self.workers = min(workers, usable_cores())
         enough = curves >= POOL_MIN_CURVES or tiles >= POOL_MIN_TILES
         if self.workers > 1 and enough and "fork" in multiprocessing.get_all_start_methods():
-            _warm_up_matplotlib()
-            # fork: the workers start at once, with the modules already imported
+            # fork: the workers start at once, with the modules already imported. Not
+            # matplotlib: importing it here took 1.5 s with the other cores idle; the workers
+            # draw the review's pieces first and import it at their first curve, side by side.
             self.pool = concurrent.futures.ProcessPoolExecutor(
                 max_workers=self.workers,
                 mp_context=multiprocessing.get_context("fork"),
