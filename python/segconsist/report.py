@@ -37,6 +37,7 @@ from ._report.page import (  # noqa: F401  (render_html, STATUS_SCRIPT: see __al
     Crop,
     Stretch,
     Strip,
+    render_article,
     render_html,
     row_of,
 )
@@ -328,21 +329,22 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
     n_crop_frames = sum(len(stretch.crop_frames) for stretch in stretches)
     bar = progress(len(curve_jobs) + n_crop_frames + n_tiles + 5) if progress else _NoBar()
     setup = (analysis.consistency, job.threshold, job.min_frames, job.frames)
-    strips = _Strips(stretches)
+    assembly = _Assembly(stretches, folder=folder, figures=dict(curve_jobs))
     try:
         with _Painter(
-            setup, strips, workers=job.workers, curves=len(curve_jobs), tiles=n_tiles
+            setup, assembly, workers=job.workers, curves=len(curve_jobs), tiles=n_tiles
         ) as painter:
-            painter.submit_stretches(stretches, bar)
-            # the longest-lived objects' curves first, the quick ones last: they even out
-            # the workers' ends
+            # The curves first, the longest-lived objects' before the quick ones: a stretch's
+            # article is rendered here once its curve and its pieces are in. Then the pieces
+            # touching the longest strips, so that the last to arrive finish small strips.
             for obj, name in _longest_first(curve_jobs, analysis.table):
                 painter.submit_curve((str(folder / name), obj), name, bar)
+            painter.submit_stretches(stretches, bar)
             # While the workers draw: the tables.
             written = _write_tables(folder, analysis, bar)
-        no_video = strips.finish(painter.extents)
+        no_video = assembly.finish()
         written += [name for _, name in curve_jobs]
-        written += strips.files
+        written += assembly.files
         with atomic_path(folder / "review.csv") as tmp:
             _review_csv(listed, stretches).to_csv(tmp)
         written.append("review.csv")
@@ -357,7 +359,8 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
             stretches=stretches,
             listed=listed,
             sections=job.sections,
-            encoded=painter.encoded,
+            encoded=assembly.encoded,
+            articles=assembly.articles,
         )
         write_bytes_atomically(folder / "report.html", page.encode("utf-8"))
         written.append("report.html")
@@ -561,7 +564,8 @@ PIECE_FRAMES = 32
 
 def _pieces(stretches: Sequence[Stretch], workers: int) -> list[_Piece]:
     """Every frame the stretches' crops and strips need, once, cut into runs of consecutive
-    frames: pieces small enough that the workers end together, each frame read by one."""
+    frames: pieces small enough that the workers end together, each frame read by one; the
+    longest strips' first."""
     tiles_at: dict[int, list[Stretch]] = {}
     crops_at: dict[int, list[Stretch]] = {}
     for stretch in stretches:
@@ -583,6 +587,10 @@ def _pieces(stretches: Sequence[Stretch], workers: int) -> list[_Piece]:
             for stretch in crops_at.get(number, []):
                 _part_of(parts, stretch).crops.append(number)
         pieces.append(_Piece(frames, list(parts.values())))
+    # The pieces of the longest strips first (in frame order): the last pieces to come back
+    # then finish short strips, quick to encode while nothing else is left to draw.
+    tiles = {stretch.rank: stretch.n_tiles for stretch in stretches}
+    pieces.sort(key=lambda piece: -max((tiles[part.rank] for part in piece.parts), default=0))
     return pieces
 
 
@@ -592,23 +600,36 @@ def _part_of(parts: dict[int, _Part], stretch: Stretch) -> _Part:
     return parts[stretch.rank]
 
 
-class _Strips:
-    """The stretches' strips and crops, put together here as the pieces come back: a strip
-    is encoded as soon as its last tile arrives, while the workers draw on."""
+class _Assembly:
+    """The review put together here as its parts come back from the workers: a strip is
+    encoded as soon as its last tile arrives, and a stretch's article rendered as soon as its
+    strip, crops and curve are in, while the workers draw on; the page at the end only joins
+    what is ready."""
 
-    def __init__(self, stretches: Sequence[Stretch]):
+    def __init__(self, stretches: Sequence[Stretch], *, folder: Path, figures: dict[int, str]):
         self.by_rank = {stretch.rank: stretch for stretch in stretches}
+        self.folder, self.figures = folder, figures
         self.writers: dict[int, StripWriter] = {}  # made at a strip's first tile, freed at its end
-        self.left = {stretch.rank: stretch.n_tiles for stretch in stretches}
+        self.tiles_left = {stretch.rank: stretch.n_tiles for stretch in stretches}
+        self.crops_left = {stretch.rank: len(stretch.crop_frames) for stretch in stretches}
+        self.extents: dict[int, dict[str, float]] = {}  # object -> its curve's axes
+        self.encoded: dict[str, str] = {}  # file -> base64 of every curve and crop drawn
+        self.articles: dict[int, str] = {}  # rank -> the stretch's article
+        self.for_curve: dict[int, list[int]] = {}  # object -> ranks drawn but for its curve
         self.no_video: set[int] = set()
         self.files: list[str] = []
+        for rank in self.by_rank:
+            self._if_ready(rank)  # a stretch with nothing to draw waits for its curve only
 
     def add(self, drawn: _Drawn) -> None:
+        """What one piece drew."""
         # a strip's captions name its frames without video: all its pieces' are in by its end
         self.no_video.update(drawn.no_video)
         self.files += drawn.files
+        self.encoded.update(drawn.encoded)
         for rank, crops in drawn.crops.items():
             self.by_rank[rank].crops += crops
+            self.crops_left[rank] -= len(crops)
         for rank, tiles in drawn.tiles.items():
             stretch = self.by_rank[rank]
             writer = self.writers.get(rank)
@@ -617,17 +638,39 @@ class _Strips:
                 writer = self.writers[rank] = StripWriter(frames)
             for number, (tile, about) in tiles.items():
                 writer.place(number, tile, about)
-            self.left[rank] -= len(tiles)
-            if not self.left[rank]:
+            self.tiles_left[rank] -= len(tiles)
+            if not self.tiles_left[rank]:
                 stretch.strip = _finish_strip(writer, stretch.rows, self.no_video)
                 del self.writers[rank]
+        for rank in set(drawn.crops) | set(drawn.tiles):
+            self._if_ready(rank)
 
-    def finish(self, extents: dict[int, dict[str, float]]) -> list[int]:
-        """Give each strip its curve's axes (for the cursor); returns the frames drawn
-        without a video frame."""
-        for stretch in self.by_rank.values():
-            if stretch.strip is not None:
-                stretch.strip.extent = extents.get(stretch.object)
+    def add_curve(self, obj: int, extent: dict[str, float], name: str, data: str) -> None:
+        """An object's curve: its axes (for the cursor) and its PNG ``name`` in base64."""
+        self.extents[obj] = extent
+        self.encoded[name] = data
+        for rank in self.for_curve.pop(obj, []):
+            self._render(rank)
+
+    def _if_ready(self, rank: int) -> None:
+        if self.tiles_left[rank] or self.crops_left[rank]:
+            return
+        obj = self.by_rank[rank].object
+        if obj in self.figures and obj not in self.extents:
+            self.for_curve.setdefault(obj, []).append(rank)
+        else:
+            self._render(rank)
+
+    def _render(self, rank: int) -> None:
+        stretch = self.by_rank[rank]
+        if stretch.strip is not None:
+            stretch.strip.extent = self.extents.get(stretch.object)
+        self.articles[rank] = render_article(
+            stretch, figures=self.figures, folder=self.folder, encoded=self.encoded
+        )
+
+    def finish(self) -> list[int]:
+        """The frames drawn without a video frame (every part is in)."""
         return sorted(self.no_video)
 
 
@@ -712,14 +755,13 @@ class _Painter:
 
     At most ``workers`` processes, never more than the usable cores, and a pool only for
     ``POOL_MIN_CURVES`` curves or ``POOL_MIN_TILES`` tiles of strips or more; else everything
-    is drawn in this process. What the pieces of the review drew goes to ``strips`` as it
-    comes back.
+    is drawn in this process. What comes back goes to ``assembly`` as it arrives.
     """
 
     def __init__(
         self,
         setup: tuple[Any, float, int, _Frames],
-        strips: _Strips,
+        assembly: _Assembly,
         *,
         workers: int,
         curves: int,
@@ -727,11 +769,9 @@ class _Painter:
     ):
 
         self.pool = None
-        self.strips = strips
+        self.assembly = assembly
         self.pending: dict[Any, tuple[str, Any, int]] = {}
-        self.extents: dict[int, dict[str, float]] = {}
         self.curve_files: dict[int, str] = {}  # object -> its curve's file, relative
-        self.encoded: dict[str, str] = {}  # file -> base64 of every curve and crop drawn
         self.setup = setup
         self.workers = min(workers, usable_cores())
         enough = curves >= POOL_MIN_CURVES or tiles >= POOL_MIN_TILES
@@ -755,11 +795,10 @@ class _Painter:
 
     def _keep(self, kind: str, result: Any) -> None:
         if kind == "curve":
-            obj, extent, self.encoded[self.curve_files[obj]] = result
-            self.extents[obj] = extent
+            obj, extent, data = result
+            self.assembly.add_curve(obj, extent, self.curve_files[obj], data)
         else:
-            self.strips.add(result)
-            self.encoded.update(result.encoded)
+            self.assembly.add(result)
 
     def _submit(self, kind: str, job: Any, bar: Any, count: int) -> None:
         work = _draw_curve if kind == "curve" else _draw_piece

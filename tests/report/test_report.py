@@ -141,6 +141,30 @@ def test_compare_draws_over_the_video_and_steps_through_every_frame(tmp_path):
         assert "No video frame for 1 frame drawn" in page
 
 
+@pytest.mark.slow
+def test_the_page_drawn_in_pieces_by_the_pool_is_the_one_drawn_here(tmp_path, monkeypatch):
+    # The pool draws the review in pieces of a few frames, out of order; the strips, crops and
+    # articles are put together as the pieces and curves come back. Nothing of the page may
+    # depend on that: it must be the page drawn in this process, in one pass.
+    a, b, video = scene(tmp_path)
+    options = dict(video=video, threshold=0.9, review_crops=2, crops_per_stretch=3)
+    c = segconsist.compare(a, b, tmp_path / "here", threads=1, progress=False, **options)
+    monkeypatch.setattr(report, "POOL_MIN_CURVES", 1)
+    monkeypatch.setattr(report, "POOL_MIN_TILES", 1)
+    monkeypatch.setattr(report, "PIECE_FRAMES", 3)  # a stretch's strip spans several pieces
+    c.settings.threads = 2
+    c.report(tmp_path / "pool")
+
+    def page(folder):
+        text = (tmp_path / folder / "report.html").read_text()
+        return re.sub(r"Started [^<]*finished [^<]*\.", "", text)
+
+    assert "data-steps" in page("here") and "no video frame" in page("here")
+    assert page("pool") == page("here")
+    for picture in sorted((tmp_path / "here" / "crops").glob("*.png")):
+        assert (tmp_path / "pool" / "crops" / picture.name).read_bytes() == picture.read_bytes()
+
+
 def test_video_errors_name_the_folder_or_the_file(tmp_path):
     a, b, video = scene(tmp_path)
     with pytest.raises(segconsist.ComparisonError, match="no such folder"):

@@ -33,6 +33,7 @@ __all__ = [
     "Strip",
     "Stretch",
     "render_html",
+    "render_article",
     "STATUS_SCRIPT",
     "VIEWER_SCRIPT",
     "plural",
@@ -525,6 +526,29 @@ def _article(stretch: Stretch, pictures: _Pictures, curves: _Curves) -> str:
     return "\n".join(parts)
 
 
+def render_article(
+    stretch: Stretch, *, figures: dict[int, str], folder: Path, encoded: dict[str, str]
+) -> str:
+    """One stretch of the review list in full, as :func:`render_html` places it: rendered
+    as soon as its strip, crops and curve are drawn, while the rest is still being drawn.
+
+    Parameters
+    ----------
+    stretch : Stretch
+        With its strip and crops.
+    figures, folder, encoded : dict, Path, dict
+        As for :func:`render_html`: each object's curve file, where the files are, and the
+        base64 of the pictures drawn.
+
+    Returns
+    -------
+    str
+        The article's HTML.
+    """
+    pictures = _Pictures(folder, encoded)
+    return _article(stretch, pictures, _Curves(pictures, figures))
+
+
 #: The longest list of stretches the page shows as a table (all of them are in review.csv).
 _TABLE_LIMIT = 500
 
@@ -680,13 +704,19 @@ def _review(
     objects: Sequence[Any],
     test: str,
     info: dict[str, Any],
+    articles: dict[int, str],
 ) -> list[str]:
     shown = {s.rank for s in stretches}
+
+    def article(s: Stretch) -> str:
+        done = articles.get(s.rank)
+        return done if done is not None else _article(s, pictures, curves)
+
     parts = ['<h2 id="review">Review list</h2>', _review_intro(info)]
     parts.append(_unstepped(stretches, info))
     if not _kind_counts(listed)[CRITICAL]:
         parts.append(_nothing_critical(objects, listed, test))
-    parts += [_article(s, pictures, curves) for s in stretches if s.kind == CRITICAL]
+    parts += [article(s) for s in stretches if s.kind == CRITICAL]
     parts.append(_more_table(listed, CRITICAL, shown, "critical stretch"))
     for kind, (noun, meaning) in _KINDS.items():
         if kind == CRITICAL or kind not in set(listed["kind"].tolist()):
@@ -694,7 +724,7 @@ def _review(
         heading = noun[0].upper() + noun[1:] + "es"
         meaning = meaning[0].upper() + meaning[1:]
         parts.append(f'<h3 id="{_e(kind)}">{_e(heading)}</h3><p>{_e(meaning)}.</p>')
-        parts += [_article(s, pictures, curves) for s in stretches if s.kind == kind]
+        parts += [article(s) for s in stretches if s.kind == kind]
         parts.append(_more_table(listed, kind, shown, noun))
     return parts
 
@@ -781,6 +811,7 @@ def render_html(
     listed: Any = None,
     sections: Sequence[str] = (),
     encoded: dict[str, str] | None = None,
+    articles: dict[int, str] | None = None,
 ) -> str:
     """The report as one HTML document (figures read from ``folder`` and embedded).
 
@@ -804,6 +835,9 @@ def render_html(
     encoded : dict, optional
         PNG file (relative to ``folder``) -> its base64 text, for the pictures encoded as
         they were drawn; the others are read from ``folder``.
+    articles : dict, optional
+        Rank -> the stretch's article, rendered already (:func:`render_article`); the
+        others are rendered here.
 
     Returns
     -------
@@ -827,7 +861,7 @@ def render_html(
     )
     parts = _head(info) + _summary(analysis, info, listed, test)
     parts += list(sections)
-    parts += _review(listed, stretches, pictures, curves, objects, test, info)
+    parts += _review(listed, stretches, pictures, curves, objects, test, info, articles or {})
     parts += _objects(summary, figures, stretches, curves)
     parts += _about_run(info)
     parts.append(f"<script>{VIEWER_SCRIPT}{STATUS_SCRIPT}</script>")
