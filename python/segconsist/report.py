@@ -777,8 +777,8 @@ class _Painter:
         enough = curves >= POOL_MIN_CURVES or tiles >= POOL_MIN_TILES
         if self.workers > 1 and enough and "fork" in multiprocessing.get_all_start_methods():
             # fork: the workers start at once, with the modules already imported. Not
-            # matplotlib: importing it here took 1.5 s with the other cores idle; the workers
-            # draw the review's pieces first and import it at their first curve, side by side.
+            # matplotlib: importing it here took 1.5 s while the other cores idled; each
+            # worker imports it at its first curve, side by side with the others.
             self.pool = concurrent.futures.ProcessPoolExecutor(
                 max_workers=self.workers,
                 mp_context=multiprocessing.get_context("fork"),
