@@ -334,14 +334,21 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
         with _Painter(
             setup, assembly, workers=job.workers, curves=len(curve_jobs), tiles=n_tiles
         ) as painter:
-            # The curves first, the longest-lived objects' before the quick ones: a stretch's
-            # article is rendered here once its curve and its pieces are in. Then the pieces
-            # touching the longest strips, so that the last to arrive finish small strips.
-            for obj, name in _longest_first(curve_jobs, analysis.table):
-                painter.submit_curve((str(folder / name), obj), name, bar)
-            painter.submit_stretches(stretches, bar)
-            # While the workers draw: the tables.
-            written = _write_tables(folder, analysis, bar)
+            curves = [
+                ((str(folder / name), obj), name)
+                for obj, name in _longest_first(curve_jobs, analysis.table)
+            ]
+            if painter.pool is None:
+                # here, the curves first: a stretch's article is rendered once its curve and
+                # its pieces are in
+                painter.draw_curves(curves, bar)
+                painter.submit_stretches(stretches, bar)
+                written = _write_tables(folder, analysis, bar)
+            else:
+                # the workers draw the pieces; here, meanwhile, the tables and the curves
+                painter.submit_stretches(stretches, bar)
+                written = _write_tables(folder, analysis, bar)
+                painter.draw_curves(curves, bar)
         no_video = assembly.finish()
         written += [name for _, name in curve_jobs]
         written += assembly.files
@@ -776,17 +783,16 @@ class _Painter:
         self.workers = min(workers, usable_cores())
         enough = curves >= POOL_MIN_CURVES or tiles >= POOL_MIN_TILES
         if self.workers > 1 and enough and "fork" in multiprocessing.get_all_start_methods():
-            # fork: the workers start at once, with the modules already imported. Not
-            # matplotlib: importing it here took 1.5 s while the other cores idled; each
-            # worker imports it at its first curve, side by side with the others.
+            # fork: the workers start at once, with the modules already imported (not
+            # matplotlib: this process draws the curves while the workers draw the pieces)
             self.pool = concurrent.futures.ProcessPoolExecutor(
                 max_workers=self.workers,
                 mp_context=multiprocessing.get_context("fork"),
                 initializer=_start_worker,
                 initargs=(*setup, False, os.getpid()),
             )
-        else:
-            _start_worker(*setup, in_process=True)
+        # this process draws too (the curves, and everything without a pool)
+        _start_worker(*setup, in_process=True)
 
     def _collect(self, future: Any) -> None:
         kind, bar, count = self.pending.pop(future)
@@ -809,13 +815,44 @@ class _Painter:
         self.pending[self.pool.submit(work, job)] = (kind, bar, count)
         # Keep submitting without waiting: the caller writes the tables meanwhile. The futures
         # are collected as they finish.
+        self._collect_done()
+
+    def draw_curves(self, curves: Sequence[tuple[tuple[str, int], str]], bar: Any) -> None:
+        """Draw the curves ``((path, object), file in the folder)``, longest first: here while
+        the workers draw the review's pieces, then shared with the workers once they have
+        nothing else to draw.
+
+        Here, because matplotlib is then imported once, by this process, while the workers
+        draw; the workers import it only when there are curves left for them.
+        """
+        left = list(curves)
+        while left and (self.pool is None or self._pieces_pending()):
+            job, name = left.pop(0)
+            self.curve_files[job[1]] = name
+            self._keep("curve", _draw_curve(job))
+            bar.update(1)
+            self._collect_done()
+        if not left:
+            return
+        futures = []
+        for job, name in left:
+            self.curve_files[job[1]] = name
+            future = self.pool.submit(_draw_curve, job)
+            self.pending[future] = ("curve", bar, 1)
+            futures.append((future, job))
+        for future, job in futures:  # the workers take them from the front, and so does this
+            if future.cancel():
+                del self.pending[future]
+                self._keep("curve", _draw_curve(job))
+                bar.update(1)
+            self._collect_done()
+
+    def _pieces_pending(self) -> bool:
+        return any(kind == "piece" for kind, _, _ in self.pending.values())
+
+    def _collect_done(self) -> None:
         for future in [f for f in self.pending if f.done()]:
             self._collect(future)
-
-    def submit_curve(self, job: tuple[str, int], name: str, bar: Any) -> None:
-        """Draw the curve ``job`` (path, object) whose file is ``name`` in the folder."""
-        self.curve_files[job[1]] = name
-        self._submit("curve", job, bar, 1)
 
     def submit_stretches(self, stretches: Sequence[Stretch], bar: Any) -> None:
         """Draw the stretches' crops and strips, a piece of their frames at a time."""

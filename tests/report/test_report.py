@@ -142,12 +142,16 @@ def test_compare_draws_over_the_video_and_steps_through_every_frame(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_page_drawn_in_pieces_by_the_pool_is_the_one_drawn_here(tmp_path, monkeypatch):
-    # The pool draws the review in pieces of a few frames, out of order; the strips, crops and
-    # articles are put together as the pieces and curves come back. Nothing of the page may
-    # depend on that: it must be the page drawn in this process, in one pass.
+@pytest.mark.parametrize("review_crops", [2, 0])
+def test_the_page_drawn_in_pieces_by_the_pool_is_the_one_drawn_here(
+    tmp_path, monkeypatch, review_crops
+):
+    # The pool draws the review in pieces of a few frames, out of order, while this process
+    # draws the curves (with no pieces, the workers draw them); the strips, crops and articles
+    # are put together as they come back. Nothing of the page may depend on that: it must be
+    # the page drawn in this process, in one pass.
     a, b, video = scene(tmp_path)
-    options = dict(video=video, threshold=0.9, review_crops=2, crops_per_stretch=3)
+    options = dict(video=video, threshold=0.9, review_crops=review_crops, crops_per_stretch=3)
     c = segconsist.compare(a, b, tmp_path / "here", threads=1, progress=False, **options)
     monkeypatch.setattr(report, "POOL_MIN_CURVES", 1)
     monkeypatch.setattr(report, "POOL_MIN_TILES", 1)
@@ -159,7 +163,8 @@ def test_the_page_drawn_in_pieces_by_the_pool_is_the_one_drawn_here(tmp_path, mo
         text = (tmp_path / folder / "report.html").read_text()
         return re.sub(r"Started [^<]*finished [^<]*\.", "", text)
 
-    assert "data-steps" in page("here") and "no video frame" in page("here")
+    if review_crops:
+        assert "data-steps" in page("here") and "no video frame" in page("here")
     assert page("pool") == page("here")
     for picture in sorted((tmp_path / "here" / "crops").glob("*.png")):
         assert (tmp_path / "pool" / "crops" / picture.name).read_bytes() == picture.read_bytes()
