@@ -39,7 +39,6 @@ from ._report.page import (  # noqa: F401  (render_html, STATUS_SCRIPT: see __al
     Strip,
     render_article,
     render_html,
-    row_of,
 )
 from ._shared.files import atomic_path, write_bytes_atomically
 from ._shared.threads import usable_cores
@@ -179,17 +178,26 @@ def _plan_stretches(
     the others show their curve and their worst frames only."""
     import pandas as pd
 
-    rows_by_object = {int(obj): rows for obj, rows in table.groupby("object", sort=False)}
+    by_object = {}
+    for obj, rows in table.groupby("object", sort=False):
+        frames = rows["frame"].to_numpy()
+        by_object[int(obj)] = (rows, frames, bool(np.all(frames[1:] >= frames[:-1])))
     shown: dict[str, int] = {}
-    planned = []
+    chosen = []  # positions in listed of the stretches shown in full
     for k, kind in enumerate(listed["kind"].tolist()):
-        if shown.get(kind, 0) >= review_crops:
-            continue
-        shown[kind] = shown.get(kind, 0) + 1
-        row = row_of(listed, k)
-        obj = int(row["object"])
-        frames = rows_by_object[obj]["frame"]
-        inside = rows_by_object[obj][(frames >= row["first_frame"]) & (frames <= row["last_frame"])]
+        if shown.get(kind, 0) < review_crops:
+            shown[kind] = shown.get(kind, 0) + 1
+            chosen.append(k)
+    planned = []
+    # the rows at once, each value of its column's type (a lookup a column a row is slow)
+    for k, row in zip(chosen, listed.iloc[chosen].to_dict("records")):
+        rows, frames, ordered = by_object[int(row["object"])]
+        first, last = row["first_frame"], row["last_frame"]
+        if ordered:  # the table's order: a stretch's rows are a slice of its object's
+            lo, hi = np.searchsorted(frames, first, "left"), np.searchsorted(frames, last, "right")
+            inside = rows.iloc[lo:hi]
+        else:
+            inside = rows[(frames >= first) & (frames <= last)]
         numbers = inside["frame"].to_numpy()
         best = {
             int(n): (None if pd.isna(s) else int(s))

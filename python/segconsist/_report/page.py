@@ -37,7 +37,6 @@ __all__ = [
     "STATUS_SCRIPT",
     "VIEWER_SCRIPT",
     "plural",
-    "row_of",
 ]
 
 #: The ``kind`` of the stretches of :meth:`Consistency.review_list` in ``review.csv``.
@@ -102,7 +101,7 @@ class Stretch:
 
     @classmethod
     def of_row(cls, row: dict[str, Any], **drawn: Any) -> Stretch:
-        """The stretch of one row of the review list (see :func:`row_of`)."""
+        """The stretch of one row of the review list (a dict of column -> value)."""
         return cls(
             kind=str(row.get("kind", CRITICAL)),
             object=int(row["object"]),
@@ -198,11 +197,6 @@ window.addEventListener("load", function () {
     (broken ? "broken " + broken : "ok " + images.length) + " of " + images.length);
 });
 """
-
-
-def row_of(frame: Any, k: int) -> dict[str, Any]:
-    """Row ``k`` with each column's own type (``iloc`` would make the ints floats)."""
-    return {name: frame[name].iloc[k] for name in frame.columns}
 
 
 def _e(value: Any) -> str:
