@@ -529,8 +529,9 @@ def _finish_strip(writer: StripWriter, rows: Any, no_video: list[int]) -> Strip:
 
 
 # ----------------------------------------------------------------------------------------------
-# The drawing pool: the curves (one reused matplotlib canvas per process) and the stretches'
-# strips and crops, in forked processes when there is enough to draw for the pool to pay
+# The drawing pool: the stretches' strips and crops, in pieces of frames, in forked processes
+# when there is enough to draw for the pool to pay; the curves (one reused matplotlib canvas a
+# process) here meanwhile, shared with the workers once their pieces are done
 
 
 @dataclass
@@ -766,11 +767,12 @@ def _draw_piece(piece: _Piece) -> _Drawn:
 
 
 class _Painter:
-    """Draws the curves and the stretches in a pool of forked processes, or here.
+    """Draws the stretches' pieces in a pool of forked processes and the curves here (see
+    :meth:`draw_curves`), or everything here.
 
     At most ``workers`` processes, never more than the usable cores, and a pool only for
     ``POOL_MIN_CURVES`` curves or ``POOL_MIN_TILES`` tiles of strips or more; else everything
-    is drawn in this process. What comes back goes to ``assembly`` as it arrives.
+    is drawn in this process. What is drawn goes to ``assembly`` as it arrives.
     """
 
     def __init__(
