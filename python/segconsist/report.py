@@ -30,15 +30,15 @@ from typing import Any
 import numpy as np
 
 from ._report.calibration_section import render_section
-from ._report.crops import TILE, StripWriter, overlay_crop
+from ._report.crops import TILE, StripWriter, overlay_crop, strip_tile
 from ._report.page import (  # noqa: F401  (render_html, STATUS_SCRIPT: see __all__)
     CRITICAL,
     STATUS_SCRIPT,
     Crop,
     Stretch,
     Strip,
+    render_article,
     render_html,
-    row_of,
 )
 from ._shared.files import atomic_path, write_bytes_atomically
 from ._shared.threads import usable_cores
@@ -178,17 +178,26 @@ def _plan_stretches(
     the others show their curve and their worst frames only."""
     import pandas as pd
 
-    rows_by_object = {int(obj): rows for obj, rows in table.groupby("object", sort=False)}
+    by_object = {}
+    for obj, rows in table.groupby("object", sort=False):
+        frames = rows["frame"].to_numpy()
+        by_object[int(obj)] = (rows, frames, bool(np.all(frames[1:] >= frames[:-1])))
     shown: dict[str, int] = {}
-    planned = []
+    chosen = []  # positions in listed of the stretches shown in full
     for k, kind in enumerate(listed["kind"].tolist()):
-        if shown.get(kind, 0) >= review_crops:
-            continue
-        shown[kind] = shown.get(kind, 0) + 1
-        row = row_of(listed, k)
-        obj = int(row["object"])
-        frames = rows_by_object[obj]["frame"]
-        inside = rows_by_object[obj][(frames >= row["first_frame"]) & (frames <= row["last_frame"])]
+        if shown.get(kind, 0) < review_crops:
+            shown[kind] = shown.get(kind, 0) + 1
+            chosen.append(k)
+    planned = []
+    # the rows at once, each value of its column's type (a lookup a column a row is slow)
+    for k, row in zip(chosen, listed.iloc[chosen].to_dict("records")):
+        rows, frames, ordered = by_object[int(row["object"])]
+        first, last = row["first_frame"], row["last_frame"]
+        if ordered:  # the table's order: a stretch's rows are a slice of its object's
+            lo, hi = np.searchsorted(frames, first, "left"), np.searchsorted(frames, last, "right")
+            inside = rows.iloc[lo:hi]
+        else:
+            inside = rows[(frames >= first) & (frames <= last)]
         numbers = inside["frame"].to_numpy()
         best = {
             int(n): (None if pd.isna(s) else int(s))
@@ -328,16 +337,29 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
     n_crop_frames = sum(len(stretch.crop_frames) for stretch in stretches)
     bar = progress(len(curve_jobs) + n_crop_frames + n_tiles + 5) if progress else _NoBar()
     setup = (analysis.consistency, job.threshold, job.min_frames, job.frames)
+    assembly = _Assembly(stretches, folder=folder, figures=dict(curve_jobs))
     try:
-        with _Painter(setup, workers=job.workers, curves=len(curve_jobs), tiles=n_tiles) as painter:
-            painter.submit_stretches(stretches, bar)
-            for obj, name in curve_jobs:
-                painter.submit_curve((str(folder / name), obj), name, bar)
-            # While the workers draw: the tables.
-            written = _write_tables(folder, analysis, bar)
-        no_video = _gather(stretches, painter)
+        with _Painter(
+            setup, assembly, workers=job.workers, curves=len(curve_jobs), tiles=n_tiles
+        ) as painter:
+            curves = [
+                ((str(folder / name), obj), name)
+                for obj, name in _longest_first(curve_jobs, analysis.table)
+            ]
+            if painter.pool is None:
+                # here, the curves first: a stretch's article is rendered once its curve and
+                # its pieces are in
+                painter.draw_curves(curves, bar)
+                painter.submit_stretches(stretches, bar)
+                written = _write_tables(folder, analysis, bar)
+            else:
+                # the workers draw the pieces; here, meanwhile, the tables and the curves
+                painter.submit_stretches(stretches, bar)
+                written = _write_tables(folder, analysis, bar)
+                painter.draw_curves(curves, bar)
+        no_video = assembly.finish()
         written += [name for _, name in curve_jobs]
-        written += [name for drawn in painter.drawn for name in drawn.files]
+        written += assembly.files
         with atomic_path(folder / "review.csv") as tmp:
             _review_csv(listed, stretches).to_csv(tmp)
         written.append("review.csv")
@@ -352,7 +374,8 @@ def _write(job: _Job, progress: Callable[[int], Any] | None) -> list[str]:
             stretches=stretches,
             listed=listed,
             sections=job.sections,
-            encoded=painter.encoded,
+            encoded=assembly.encoded,
+            articles=assembly.articles,
         )
         write_bytes_atomically(folder / "report.html", page.encode("utf-8"))
         written.append("report.html")
@@ -377,28 +400,18 @@ def _write_tables(folder: Path, analysis: Any, bar: Any) -> list[str]:
     return list(writers)
 
 
-def _gather(stretches: Sequence[Stretch], painter: _Painter) -> list[int]:
-    """Put what the workers drew into the stretches; returns the frames drawn without video."""
-    by_rank = {stretch.rank: stretch for stretch in stretches}
-    no_video: set[int] = set()
-    for drawn in painter.drawn:
-        for rank, strip in drawn.strips.items():
-            by_rank[rank].strip = strip
-        for rank, crops in drawn.crops.items():
-            by_rank[rank].crops = crops
-        no_video.update(drawn.no_video)
-    for stretch in stretches:
-        if stretch.strip is not None:
-            stretch.strip.extent = painter.extents.get(stretch.object)
-    return sorted(no_video)
-
-
 def _curve_jobs(table: Any, object_figures: int) -> list[tuple[int, str]]:
     """(object, file) of each curve to draw: every object, or the longest-lived of many."""
     counts = table["object"].value_counts()
     by_presence = sorted(counts.index, key=lambda obj: (-int(counts[obj]), int(obj)))
     drawn_objects = sorted(int(obj) for obj in by_presence[: max(0, object_figures)])
     return [(obj, f"figures/{_object_name(obj)}.png") for obj in drawn_objects]
+
+
+def _longest_first(curve_jobs: list[tuple[int, str]], table: Any) -> list[tuple[int, str]]:
+    """The curves to draw, the objects present in most frames first."""
+    counts = table["object"].value_counts()
+    return sorted(curve_jobs, key=lambda job: (-int(counts.get(job[0], 0)), job[0]))
 
 
 def _review_csv(listed: Any, stretches: Sequence[Stretch]) -> Any:
@@ -420,47 +433,49 @@ def _review_csv(listed: Any, stretches: Sequence[Stretch]) -> Any:
 
 
 class _Drawing:
-    """Reads every frame the crops and strips of the stretches need once, and draws them."""
+    """Draws one piece of the review: reads its frames once and paints the crops and strip
+    tiles of every stretch that has work in them."""
 
-    def __init__(self, folder: Path, *, background_b: int, video: Any, bar: Any):
+    def __init__(self, folder: Path, *, background_b: int, video: Any):
         self.folder = folder
         self.background_b = background_b
         self.video = video
-        self.bar = bar
         self.files: list[str] = []
         self.encoded: dict[str, str] = {}  # file -> its PNG in base64, for the page
-        self.no_video: list[int] = []
         self._about: dict[str, dict[str, Any]] = {}  # what each crop file found
 
-    def draw(self, stretches: Sequence[Stretch], read_frames: Callable[..., Any]) -> None:
-        crops_at: dict[int, list[Stretch]] = {}
-        tiles_at: dict[int, list[Stretch]] = {}
-        for stretch in stretches:
-            for number in stretch.crop_frames:
-                crops_at.setdefault(number, []).append(stretch)
-            if stretch.n_tiles:
-                stretch.writer = StripWriter(
-                    stretch.rows["frame"].tolist(), background_b=self.background_b
-                )
-                for number in stretch.rows["frame"].tolist():
-                    tiles_at.setdefault(int(number), []).append(stretch)
-        remaining = {id(s): s.n_tiles for s in stretches}
-        for number, a, b in read_frames(sorted(set(crops_at) | set(tiles_at))):
+    def draw(self, piece: _Piece, read_frames: Callable[..., Any]) -> _Drawn:
+        crops_at: dict[int, list[_Part]] = {}
+        tiles_at: dict[int, list[_Part]] = {}
+        for part in piece.parts:
+            for number in part.crops:
+                crops_at.setdefault(number, []).append(part)
+            for number in part.tiles:
+                tiles_at.setdefault(number, []).append(part)
+        drawn = _Drawn(
+            tiles={part.rank: {} for part in piece.parts if part.tiles},
+            crops={part.rank: [] for part in piece.parts if part.crops},
+            files=self.files,
+            no_video=[],
+            encoded=self.encoded,
+        )
+        for number, a, b in read_frames(piece.frames):
             frame_video = None if self.video is None else self.video.read(number)
             if self.video is not None and frame_video is None:
-                self.no_video.append(int(number))
-            for stretch in crops_at.get(number, []):
-                stretch.crops.append(self._crop(number, a, b, stretch.object, frame_video))
-                self.bar.update(1)
-            for stretch in tiles_at.get(number, []):
-                stretch.writer.add(
-                    number, a, b, stretch.object, frame_video, stretch.best[int(number)]
+                drawn.no_video.append(int(number))
+            for part in crops_at.get(number, []):
+                crop = self._crop(number, a, b, part.object, frame_video)
+                drawn.crops[part.rank].append(crop)
+            for part in tiles_at.get(number, []):
+                drawn.tiles[part.rank][number] = strip_tile(
+                    a,
+                    b,
+                    part.object,
+                    video=frame_video,
+                    best=part.tiles[number],
+                    background_b=self.background_b,
                 )
-                remaining[id(stretch)] -= 1
-                if not remaining[id(stretch)]:  # complete: encode it, free the tiles
-                    stretch.strip = _finish_strip(stretch.writer, stretch.rows, self.no_video)
-                    stretch.writer = None
-                self.bar.update(1)
+        return drawn
 
     def _crop(self, number: int, a: np.ndarray, b: np.ndarray, obj: int, video: Any) -> Crop:
         """The crops of one frame: the best segment, and every segment when there are two."""
@@ -514,8 +529,9 @@ def _finish_strip(writer: StripWriter, rows: Any, no_video: list[int]) -> Strip:
 
 
 # ----------------------------------------------------------------------------------------------
-# The drawing pool: the curves (one reused matplotlib canvas per process) and the stretches'
-# strips and crops, in forked processes when there is enough to draw for the pool to pay
+# The drawing pool: the stretches' strips and crops, in pieces of frames, in forked processes
+# when there is enough to draw for the pool to pay; the curves (one reused matplotlib canvas a
+# process) here meanwhile, shared with the workers once their pieces are done
 
 
 @dataclass
@@ -530,14 +546,148 @@ class _Frames:
 
 
 @dataclass
-class _Drawn:
-    """What one job drew of a group of stretches, by rank."""
+class _Part:
+    """What one piece of the review draws of one stretch."""
 
-    strips: dict[int, Strip]
+    rank: int
+    object: int
+    tiles: dict[int, int | None]  # frame -> the table's best segment, a strip tile each
+    crops: list[int]  # the stretch's crop frames among the piece's
+
+
+@dataclass
+class _Piece:
+    """A run of the frames the review needs, read once, and what each stretch draws of it."""
+
+    frames: list[int]  # ascending
+    parts: list[_Part]
+
+
+@dataclass
+class _Drawn:
+    """What one piece drew, by the stretches' ranks."""
+
+    tiles: dict[int, dict[int, tuple[np.ndarray | None, dict[str, Any]]]]  # frame -> tile
     crops: dict[int, list[Crop]]
     files: list[str]
     no_video: list[int]
     encoded: dict[str, str]  # file -> base64, for the page
+
+
+#: The most frames of one piece of the review: a stack the frame reader decodes at once.
+PIECE_FRAMES = 32
+
+
+def _pieces(stretches: Sequence[Stretch], workers: int) -> list[_Piece]:
+    """Every frame the stretches' crops and strips need, once, cut into runs of consecutive
+    frames: pieces small enough that the workers end together, each frame read by one; the
+    longest strips' first."""
+    tiles_at: dict[int, list[Stretch]] = {}
+    crops_at: dict[int, list[Stretch]] = {}
+    for stretch in stretches:
+        for number in stretch.crop_frames:
+            crops_at.setdefault(int(number), []).append(stretch)
+        if stretch.n_tiles:
+            for number in stretch.rows["frame"].tolist():
+                tiles_at.setdefault(int(number), []).append(stretch)
+    numbers = sorted(set(tiles_at) | set(crops_at))
+    # at least two pieces a worker when there are frames for them
+    size = max(1, min(PIECE_FRAMES, -(-len(numbers) // (2 * max(1, workers)))))
+    pieces = []
+    for start in range(0, len(numbers), size):
+        frames = numbers[start : start + size]
+        parts: dict[int, _Part] = {}  # by rank
+        for number in frames:
+            for stretch in tiles_at.get(number, []):
+                _part_of(parts, stretch).tiles[number] = stretch.best[number]
+            for stretch in crops_at.get(number, []):
+                _part_of(parts, stretch).crops.append(number)
+        pieces.append(_Piece(frames, list(parts.values())))
+    # The pieces of the longest strips first (in frame order): the last pieces to come back
+    # then finish short strips, quick to encode while nothing else is left to draw.
+    tiles = {stretch.rank: stretch.n_tiles for stretch in stretches}
+    pieces.sort(key=lambda piece: -max((tiles[part.rank] for part in piece.parts), default=0))
+    return pieces
+
+
+def _part_of(parts: dict[int, _Part], stretch: Stretch) -> _Part:
+    if stretch.rank not in parts:
+        parts[stretch.rank] = _Part(stretch.rank, stretch.object, {}, [])
+    return parts[stretch.rank]
+
+
+class _Assembly:
+    """The review put together here as its parts come back from the workers: a strip is
+    encoded as soon as its last tile arrives, and a stretch's article rendered as soon as its
+    strip, crops and curve are in, while the workers draw on; the page at the end only joins
+    what is ready."""
+
+    def __init__(self, stretches: Sequence[Stretch], *, folder: Path, figures: dict[int, str]):
+        self.by_rank = {stretch.rank: stretch for stretch in stretches}
+        self.folder, self.figures = folder, figures
+        self.writers: dict[int, StripWriter] = {}  # made at a strip's first tile, freed at its end
+        self.tiles_left = {stretch.rank: stretch.n_tiles for stretch in stretches}
+        self.crops_left = {stretch.rank: len(stretch.crop_frames) for stretch in stretches}
+        self.extents: dict[int, dict[str, float]] = {}  # object -> its curve's axes
+        self.encoded: dict[str, str] = {}  # file -> base64 of every curve and crop drawn
+        self.articles: dict[int, str] = {}  # rank -> the stretch's article
+        self.for_curve: dict[int, list[int]] = {}  # object -> ranks drawn but for its curve
+        self.no_video: set[int] = set()
+        self.files: list[str] = []
+        for rank in self.by_rank:
+            self._if_ready(rank)  # a stretch with nothing to draw waits for its curve only
+
+    def add(self, drawn: _Drawn) -> None:
+        """What one piece drew."""
+        # a strip's captions name its frames without video: all its pieces' are in by its end
+        self.no_video.update(drawn.no_video)
+        self.files += drawn.files
+        self.encoded.update(drawn.encoded)
+        for rank, crops in drawn.crops.items():
+            self.by_rank[rank].crops += crops
+            self.crops_left[rank] -= len(crops)
+        for rank, tiles in drawn.tiles.items():
+            stretch = self.by_rank[rank]
+            writer = self.writers.get(rank)
+            if writer is None:
+                frames = stretch.rows["frame"].tolist()
+                writer = self.writers[rank] = StripWriter(frames)
+            for number, (tile, about) in tiles.items():
+                writer.place(number, tile, about)
+            self.tiles_left[rank] -= len(tiles)
+            if not self.tiles_left[rank]:
+                stretch.strip = _finish_strip(writer, stretch.rows, self.no_video)
+                del self.writers[rank]
+        for rank in set(drawn.crops) | set(drawn.tiles):
+            self._if_ready(rank)
+
+    def add_curve(self, obj: int, extent: dict[str, float], name: str, data: str) -> None:
+        """An object's curve: its axes (for the cursor) and its PNG ``name`` in base64."""
+        self.extents[obj] = extent
+        self.encoded[name] = data
+        for rank in self.for_curve.pop(obj, []):
+            self._render(rank)
+
+    def _if_ready(self, rank: int) -> None:
+        if self.tiles_left[rank] or self.crops_left[rank]:
+            return
+        obj = self.by_rank[rank].object
+        if obj in self.figures and obj not in self.extents:
+            self.for_curve.setdefault(obj, []).append(rank)
+        else:
+            self._render(rank)
+
+    def _render(self, rank: int) -> None:
+        stretch = self.by_rank[rank]
+        if stretch.strip is not None:
+            stretch.strip.extent = self.extents.get(stretch.object)
+        self.articles[rank] = render_article(
+            stretch, figures=self.figures, folder=self.folder, encoded=self.encoded
+        )
+
+    def finish(self) -> list[int]:
+        """The frames drawn without a video frame (every part is in)."""
+        return sorted(self.no_video)
 
 
 _worker_setup: Any = None  # (consistency, threshold, min_frames, frames)
@@ -609,59 +759,26 @@ def _draw_curve(job: tuple[str, int]) -> tuple[int, dict[str, float], str]:
     return obj, extent, _write_picture(Path(path), buffer.getvalue())
 
 
-def _draw_stretches(stretches: list[Stretch]) -> _Drawn:
-    """Read the frames of these stretches once and draw their strips and crops."""
+def _draw_piece(piece: _Piece) -> _Drawn:
+    """Read the frames of one piece of the review once and draw its crops and strip tiles."""
     frames = _worker_setup[3]
-    drawing = _Drawing(
-        frames.folder, background_b=frames.background_b, video=frames.video, bar=_NoBar()
-    )
-    drawing.draw(stretches, frames.read_frames)
-    return _Drawn(
-        strips={s.rank: s.strip for s in stretches if s.strip is not None},
-        crops={s.rank: s.crops for s in stretches},
-        files=drawing.files,
-        no_video=drawing.no_video,
-        encoded=drawing.encoded,
-    )
-
-
-def _groups(stretches: Sequence[Stretch], count: int) -> list[list[Stretch]]:
-    """The stretches in at most ``count`` groups of neighbouring frames and similar sizes, so
-    that a frame shared by stretches (of several objects) is mostly read once."""
-    ordered = sorted(stretches, key=lambda s: (s.first_frame, s.rank))
-    total = sum(s.n_tiles + len(s.crop_frames) for s in ordered)
-    groups: list[list[Stretch]] = [[]]
-    size = 0
-    for stretch in ordered:
-        if groups[-1] and size >= total / max(1, count) and len(groups) < count:
-            groups.append([])
-            size = 0
-        groups[-1].append(stretch)
-        size += stretch.n_tiles + len(stretch.crop_frames)
-    return [group for group in groups if group]
-
-
-def _warm_up_matplotlib() -> None:
-    """Import matplotlib and load its font here, once, rather than in every forked worker."""
-
-    from matplotlib.figure import Figure
-
-    figure = Figure(figsize=(1, 1), dpi=20)
-    figure.add_subplot().set_title("warm")
-    figure.savefig(io.BytesIO(), format="png")
+    drawing = _Drawing(frames.folder, background_b=frames.background_b, video=frames.video)
+    return drawing.draw(piece, frames.read_frames)
 
 
 class _Painter:
-    """Draws the curves and the stretches in a pool of forked processes, or here.
+    """Draws the stretches' pieces in a pool of forked processes and the curves here (see
+    :meth:`draw_curves`), or everything here.
 
     At most ``workers`` processes, never more than the usable cores, and a pool only for
     ``POOL_MIN_CURVES`` curves or ``POOL_MIN_TILES`` tiles of strips or more; else everything
-    is drawn in this process (the stretches in one pass over their frames).
+    is drawn in this process. What is drawn goes to ``assembly`` as it arrives.
     """
 
     def __init__(
         self,
         setup: tuple[Any, float, int, _Frames],
+        assembly: _Assembly,
         *,
         workers: int,
         curves: int,
@@ -669,25 +786,23 @@ class _Painter:
     ):
 
         self.pool = None
+        self.assembly = assembly
         self.pending: dict[Any, tuple[str, Any, int]] = {}
-        self.extents: dict[int, dict[str, float]] = {}
         self.curve_files: dict[int, str] = {}  # object -> its curve's file, relative
-        self.encoded: dict[str, str] = {}  # file -> base64 of every curve and crop drawn
-        self.drawn: list[_Drawn] = []
         self.setup = setup
         self.workers = min(workers, usable_cores())
         enough = curves >= POOL_MIN_CURVES or tiles >= POOL_MIN_TILES
         if self.workers > 1 and enough and "fork" in multiprocessing.get_all_start_methods():
-            _warm_up_matplotlib()
-            # fork: the workers start at once, with the modules already imported
+            # fork: the workers start at once, with the modules already imported (not
+            # matplotlib: this process draws the curves while the workers draw the pieces)
             self.pool = concurrent.futures.ProcessPoolExecutor(
                 max_workers=self.workers,
                 mp_context=multiprocessing.get_context("fork"),
                 initializer=_start_worker,
                 initargs=(*setup, False, os.getpid()),
             )
-        else:
-            _start_worker(*setup, in_process=True)
+        # this process draws too (the curves, and everything without a pool)
+        _start_worker(*setup, in_process=True)
 
     def _collect(self, future: Any) -> None:
         kind, bar, count = self.pending.pop(future)
@@ -696,14 +811,13 @@ class _Painter:
 
     def _keep(self, kind: str, result: Any) -> None:
         if kind == "curve":
-            obj, extent, self.encoded[self.curve_files[obj]] = result
-            self.extents[obj] = extent
+            obj, extent, data = result
+            self.assembly.add_curve(obj, extent, self.curve_files[obj], data)
         else:
-            self.drawn.append(result)
-            self.encoded.update(result.encoded)
+            self.assembly.add(result)
 
     def _submit(self, kind: str, job: Any, bar: Any, count: int) -> None:
-        work = _draw_curve if kind == "curve" else _draw_stretches
+        work = _draw_curve if kind == "curve" else _draw_piece
         if self.pool is None:
             self._keep(kind, work(job))
             bar.update(count)
@@ -711,21 +825,50 @@ class _Painter:
         self.pending[self.pool.submit(work, job)] = (kind, bar, count)
         # Keep submitting without waiting: the caller writes the tables meanwhile. The futures
         # are collected as they finish.
+        self._collect_done()
+
+    def draw_curves(self, curves: Sequence[tuple[tuple[str, int], str]], bar: Any) -> None:
+        """Draw the curves ``((path, object), file in the folder)``, longest first: here while
+        the workers draw the review's pieces, then shared with the workers once they have
+        nothing else to draw.
+
+        Here, because matplotlib is then imported once, by this process, while the workers
+        draw; the workers import it only when there are curves left for them.
+        """
+        left = list(curves)
+        while left and (self.pool is None or self._pieces_pending()):
+            job, name = left.pop(0)
+            self.curve_files[job[1]] = name
+            self._keep("curve", _draw_curve(job))
+            bar.update(1)
+            self._collect_done()
+        if not left:
+            return
+        futures = []
+        for job, name in left:
+            self.curve_files[job[1]] = name
+            future = self.pool.submit(_draw_curve, job)
+            self.pending[future] = ("curve", bar, 1)
+            futures.append((future, job))
+        for future, job in futures:  # the workers take them from the front, and so does this
+            if future.cancel():
+                del self.pending[future]
+                self._keep("curve", _draw_curve(job))
+                bar.update(1)
+            self._collect_done()
+
+    def _pieces_pending(self) -> bool:
+        return any(kind == "piece" for kind, _, _ in self.pending.values())
+
+    def _collect_done(self) -> None:
         for future in [f for f in self.pending if f.done()]:
             self._collect(future)
 
-    def submit_curve(self, job: tuple[str, int], name: str, bar: Any) -> None:
-        """Draw the curve ``job`` (path, object) whose file is ``name`` in the folder."""
-        self.curve_files[job[1]] = name
-        self._submit("curve", job, bar, 1)
-
     def submit_stretches(self, stretches: Sequence[Stretch], bar: Any) -> None:
-        """Draw the stretches: a few groups in the pool, or all of them here in one pass."""
-        # one group a worker: more groups would balance better but read more frames twice
-        count = self.workers if self.pool is not None else 1
-        for group in _groups(stretches, count):
-            steps = sum(s.n_tiles + len(s.crop_frames) for s in group)
-            self._submit("stretches", group, bar, steps)
+        """Draw the stretches' crops and strips, a piece of their frames at a time."""
+        for piece in _pieces(stretches, self.workers if self.pool is not None else 1):
+            steps = sum(len(part.tiles) + len(part.crops) for part in piece.parts)
+            self._submit("piece", piece, bar, steps)
 
     def __enter__(self) -> _Painter:
         return self

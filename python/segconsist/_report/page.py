@@ -33,10 +33,10 @@ __all__ = [
     "Strip",
     "Stretch",
     "render_html",
+    "render_article",
     "STATUS_SCRIPT",
     "VIEWER_SCRIPT",
     "plural",
-    "row_of",
 ]
 
 #: The ``kind`` of the stretches of :meth:`Consistency.review_list` in ``review.csv``.
@@ -93,7 +93,6 @@ class Stretch:
     crops: list[Crop] = field(default_factory=list)
     stepped: bool = True  # gets a frame-by-frame strip (within the report's strip_frames)
     strip: Strip | None = None
-    writer: Any = None  # the StripWriter while the strip is drawn
 
     @property
     def n_tiles(self) -> int:
@@ -102,7 +101,7 @@ class Stretch:
 
     @classmethod
     def of_row(cls, row: dict[str, Any], **drawn: Any) -> Stretch:
-        """The stretch of one row of the review list (see :func:`row_of`)."""
+        """The stretch of one row of the review list (a dict of column -> value)."""
         return cls(
             kind=str(row.get("kind", CRITICAL)),
             object=int(row["object"]),
@@ -198,11 +197,6 @@ window.addEventListener("load", function () {
     (broken ? "broken " + broken : "ok " + images.length) + " of " + images.length);
 });
 """
-
-
-def row_of(frame: Any, k: int) -> dict[str, Any]:
-    """Row ``k`` with each column's own type (``iloc`` would make the ints floats)."""
-    return {name: frame[name].iloc[k] for name in frame.columns}
 
 
 def _e(value: Any) -> str:
@@ -526,6 +520,29 @@ def _article(stretch: Stretch, pictures: _Pictures, curves: _Curves) -> str:
     return "\n".join(parts)
 
 
+def render_article(
+    stretch: Stretch, *, figures: dict[int, str], folder: Path, encoded: dict[str, str]
+) -> str:
+    """One stretch of the review list in full, as :func:`render_html` places it: rendered
+    as soon as its strip, crops and curve are drawn, while the rest is still being drawn.
+
+    Parameters
+    ----------
+    stretch : Stretch
+        With its strip and crops.
+    figures, folder, encoded : dict, Path, dict
+        As for :func:`render_html`: each object's curve file, where the files are, and the
+        base64 of the pictures drawn.
+
+    Returns
+    -------
+    str
+        The article's HTML.
+    """
+    pictures = _Pictures(folder, encoded)
+    return _article(stretch, pictures, _Curves(pictures, figures))
+
+
 #: The longest list of stretches the page shows as a table (all of them are in review.csv).
 _TABLE_LIMIT = 500
 
@@ -681,13 +698,19 @@ def _review(
     objects: Sequence[Any],
     test: str,
     info: dict[str, Any],
+    articles: dict[int, str],
 ) -> list[str]:
     shown = {s.rank for s in stretches}
+
+    def article(s: Stretch) -> str:
+        done = articles.get(s.rank)
+        return done if done is not None else _article(s, pictures, curves)
+
     parts = ['<h2 id="review">Review list</h2>', _review_intro(info)]
     parts.append(_unstepped(stretches, info))
     if not _kind_counts(listed)[CRITICAL]:
         parts.append(_nothing_critical(objects, listed, test))
-    parts += [_article(s, pictures, curves) for s in stretches if s.kind == CRITICAL]
+    parts += [article(s) for s in stretches if s.kind == CRITICAL]
     parts.append(_more_table(listed, CRITICAL, shown, "critical stretch"))
     for kind, (noun, meaning) in _KINDS.items():
         if kind == CRITICAL or kind not in set(listed["kind"].tolist()):
@@ -695,7 +718,7 @@ def _review(
         heading = noun[0].upper() + noun[1:] + "es"
         meaning = meaning[0].upper() + meaning[1:]
         parts.append(f'<h3 id="{_e(kind)}">{_e(heading)}</h3><p>{_e(meaning)}.</p>')
-        parts += [_article(s, pictures, curves) for s in stretches if s.kind == kind]
+        parts += [article(s) for s in stretches if s.kind == kind]
         parts.append(_more_table(listed, kind, shown, noun))
     return parts
 
@@ -782,6 +805,7 @@ def render_html(
     listed: Any = None,
     sections: Sequence[str] = (),
     encoded: dict[str, str] | None = None,
+    articles: dict[int, str] | None = None,
 ) -> str:
     """The report as one HTML document (figures read from ``folder`` and embedded).
 
@@ -805,6 +829,9 @@ def render_html(
     encoded : dict, optional
         PNG file (relative to ``folder``) -> its base64 text, for the pictures encoded as
         they were drawn; the others are read from ``folder``.
+    articles : dict, optional
+        Rank -> the stretch's article, rendered already (:func:`render_article`); the
+        others are rendered here.
 
     Returns
     -------
@@ -828,7 +855,7 @@ def render_html(
     )
     parts = _head(info) + _summary(analysis, info, listed, test)
     parts += list(sections)
-    parts += _review(listed, stretches, pictures, curves, objects, test, info)
+    parts += _review(listed, stretches, pictures, curves, objects, test, info, articles or {})
     parts += _objects(summary, figures, stretches, curves)
     parts += _about_run(info)
     parts.append(f"<script>{VIEWER_SCRIPT}{STATUS_SCRIPT}</script>")
