@@ -374,7 +374,6 @@ impl<T: Label> DenseCounts<T> {
             self.reserve((end - start) as u64);
             let (a, b) = (&a[start..end], &b[start..end]);
             match mask.map(|m| &m[start..end]) {
-                None if self.holds(a, b) => self.count_inside(a, b),
                 None => {
                     for (&x, &y) in a.iter().zip(b) {
                         self.add_one(x, y);
@@ -388,27 +387,6 @@ impl<T: Label> DenseCounts<T> {
                     }
                 }
             }
-        }
-    }
-
-    /// Whether every pixel of `a`, `b` falls in the counted ranges: one pass the compiler
-    /// vectorises, no branch a pixel.
-    fn holds(&self, a: &[T], b: &[T]) -> bool {
-        let outside = |v: &[T], min: u64, len: u64| {
-            v.iter()
-                .fold(false, |out, x| out | (x.key().wrapping_sub(min) >= len))
-        };
-        !outside(a, self.range.min_a, self.height) && !outside(b, self.range.min_b, self.width)
-    }
-
-    /// `count_pixels` of pixels that `holds` found all inside the ranges: a counter a pixel,
-    /// with neither the range test nor the pairs kept aside in the loop (half the time of
-    /// the checked loop on noise of 256 labels).
-    fn count_inside(&mut self, a: &[T], b: &[T]) {
-        let (min_a, min_b, width) = (self.range.min_a, self.range.min_b, self.width);
-        let counts = &mut self.counts[..(self.height * width) as usize];
-        for (&x, &y) in a.iter().zip(b) {
-            counts[((x.key() - min_a) * width + (y.key() - min_b)) as usize] += 1;
         }
     }
 
