@@ -11,6 +11,7 @@
 //! gathers from the whole table in random order.
 
 use crate::radix::sort_by_bits;
+use crate::strategy::{full_range, key_span, KeyRange};
 use crate::table::{huge_vec, Label};
 
 /// The finished table of one image pair: pairs sorted by (a, b), and the marginals.
@@ -49,10 +50,7 @@ impl<T: Label> Contingency<T> {
 /// it is sorted already (the dense strategy hands its cells over in order).
 #[derive(Clone, Copy, Debug)]
 struct Survey {
-    min_a: u64,
-    max_a: u64,
-    min_b: u64,
-    max_b: u64,
+    range: KeyRange,
     max_n: u64,
     all_one: bool,
     sorted: bool,
@@ -60,10 +58,12 @@ struct Survey {
 
 fn survey<T: Label>(raw: &[(T, T, u64)]) -> Survey {
     let mut s = Survey {
-        min_a: u64::MAX,
-        max_a: 0,
-        min_b: u64::MAX,
-        max_b: 0,
+        range: KeyRange {
+            min_a: u64::MAX,
+            max_a: 0,
+            min_b: u64::MAX,
+            max_b: 0,
+        },
         max_n: 0,
         all_one: true,
         sorted: true,
@@ -71,16 +71,21 @@ fn survey<T: Label>(raw: &[(T, T, u64)]) -> Survey {
     let mut last = None;
     for &(a, b, n) in raw {
         let (ka, kb) = (a.key(), b.key());
-        s.min_a = s.min_a.min(ka);
-        s.max_a = s.max_a.max(ka);
-        s.min_b = s.min_b.min(kb);
-        s.max_b = s.max_b.max(kb);
+        let r = &mut s.range;
+        (r.min_a, r.max_a) = (r.min_a.min(ka), r.max_a.max(ka));
+        (r.min_b, r.max_b) = (r.min_b.min(kb), r.max_b.max(kb));
         s.max_n = s.max_n.max(n);
         s.all_one &= n == 1;
         s.sorted &= last.is_none_or(|l| l <= (ka, kb));
         last = Some((ka, kb));
     }
     s
+}
+
+/// Whether the pair (a, b) is counted: neither label among the (sorted) ignored ones.
+#[inline(always)]
+fn kept_pair<T: Ord>(ignore_a: &[T], ignore_b: &[T], a: &T, b: &T) -> bool {
+    ignore_a.binary_search(a).is_err() && ignore_b.binary_search(b).is_err()
 }
 
 /// Bits that hold every value of `0..=span`.
@@ -98,6 +103,18 @@ struct Packing {
 }
 
 impl Packing {
+    /// The packing of pairs in `range`, and its key bits; None where they exceed 64.
+    fn fit(range: &KeyRange) -> Option<(Packing, u32)> {
+        let bits_b = bits_of(range.max_b - range.min_b);
+        let bits = bits_of(range.max_a - range.min_a) + bits_b;
+        let packing = Packing {
+            min_a: range.min_a,
+            min_b: range.min_b,
+            bits_b,
+        };
+        (bits <= 64).then_some((packing, bits))
+    }
+
     #[inline(always)]
     fn key<T: Label>(&self, a: T, b: T) -> u64 {
         // A's offset is 0 when B takes all 64 bits (a shift by 64 would overflow).
@@ -121,20 +138,10 @@ pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -
         return Contingency::default();
     }
     let s = survey(&raw);
-    let bits_b = bits_of(s.max_b - s.min_b);
-    let bits = bits_of(s.max_a - s.min_a) + bits_b;
-    if bits > 64 {
+    let Some((pk, bits)) = Packing::fit(&s.range) else {
         return finish_wide(raw, ignore_a, ignore_b);
-    }
-    let pk = Packing {
-        min_a: s.min_a,
-        min_b: s.min_b,
-        bits_b,
     };
-    let filter = !ignore_a.is_empty() || !ignore_b.is_empty();
-    let kept = |p: &(T, T, u64)| {
-        !filter || (ignore_a.binary_search(&p.0).is_err() && ignore_b.binary_search(&p.1).is_err())
-    };
+    let kept = |p: &(T, T, u64)| kept_pair(ignore_a, ignore_b, &p.0, &p.1);
     let items = Items {
         kept,
         sort_bits: if s.sorted { 0 } else { bits },
@@ -175,22 +182,7 @@ pub fn by_sort<T: Label>(
         return Some(Contingency::default());
     }
     // Ranges of every pixel, masked or not: a superset of the counted ones, cheap to find.
-    let range = |v: &[T]| {
-        v.iter().fold((u64::MAX, 0), |(lo, hi), x| {
-            (lo.min(x.key()), hi.max(x.key()))
-        })
-    };
-    let ((min_a, max_a), (min_b, max_b)) = (range(a), range(b));
-    let bits_b = bits_of(max_b - min_b);
-    let bits = bits_of(max_a - min_a) + bits_b;
-    if bits > 64 {
-        return None;
-    }
-    let pk = Packing {
-        min_a,
-        min_b,
-        bits_b,
-    };
+    let (pk, bits) = Packing::fit(&full_range(a, b))?;
     let pixels = Pixels {
         a,
         b,
@@ -232,9 +224,7 @@ impl<T: Label> Pixels<'_, T> {
             return keys;
         }
         let kept = |i: usize, x: &T, y: &T| {
-            self.mask.is_none_or(|m| m[i])
-                && self.ignore_a.binary_search(x).is_err()
-                && self.ignore_b.binary_search(y).is_err()
+            self.mask.is_none_or(|m| m[i]) && kept_pair(self.ignore_a, self.ignore_b, x, y)
         };
         keys.extend(
             pairs
@@ -357,12 +347,9 @@ struct PairKey {
 /// `finish` for 64-bit labels whose ranges need more than 64 bits together: rare (ids spread
 /// over more than 2^64 possible pairs), so a comparison sort of (a, b) keys.
 fn finish_wide<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -> Contingency<T> {
-    let filter = !ignore_a.is_empty() || !ignore_b.is_empty();
     let mut items: Vec<(PairKey, u64)> = raw
         .into_iter()
-        .filter(|&(a, b, _)| {
-            !filter || (ignore_a.binary_search(&a).is_err() && ignore_b.binary_search(&b).is_err())
-        })
+        .filter(|(a, b, _)| kept_pair(ignore_a, ignore_b, a, b))
         .map(|(a, b, n)| {
             let k = PairKey {
                 hi: a.key(),
@@ -386,9 +373,7 @@ fn finish_wide<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) 
 /// where that range is small next to the pairs, else a sort of (b, pair, count) items.
 fn margin_b<T: Label>(out: &mut Contingency<T>) {
     let p = out.pairs_b.len();
-    let (lo, hi) = out.pairs_b.iter().fold((u64::MAX, 0), |(lo, hi), b| {
-        (lo.min(b.key()), hi.max(b.key()))
-    });
+    let (lo, hi) = key_span(&out.pairs_b);
     out.index_b = zeroed(p);
     if p == 0 {
         return;

@@ -80,7 +80,7 @@ pub struct Plan {
 /// Cost of counting one pixel, and one run, in units of a pixel read at memory speed (the
 /// cheapest count there is: long runs skipped 64 bytes at a time). From the kernel's rates on
 /// one core (README "Speed"): a hash add of a crowded table costs ~30 pixel reads, a dense
-/// add a few, a run appended and then sorted and summed by the finish ~60.
+/// add a few, a pixel's key written, sorted and summed by the sort strategy ~60.
 #[derive(Clone, Copy)]
 struct Cost {
     pixel: usize,
@@ -264,24 +264,26 @@ pub fn plan<T: Label>(a: &[T], b: &[T], asked: Strategy) -> Plan {
     }
 }
 
-/// Exact key ranges of small images.
-fn full_range<T: Label>(a: &[T], b: &[T]) -> KeyRange {
-    let mut r = KeyRange {
-        min_a: u64::MAX,
-        max_a: 0,
-        min_b: u64::MAX,
-        max_b: 0,
-    };
-    for (x, y) in a.iter().zip(b) {
-        r.min_a = r.min_a.min(x.key());
-        r.max_a = r.max_a.max(x.key());
-        r.min_b = r.min_b.min(y.key());
-        r.max_b = r.max_b.max(y.key());
-    }
+/// Exact key ranges of two images of one length (all zeros when they are empty).
+pub fn full_range<T: Label>(a: &[T], b: &[T]) -> KeyRange {
     if a.is_empty() {
-        r = KeyRange::default();
+        return KeyRange::default();
     }
-    r
+    let ((min_a, max_a), (min_b, max_b)) = (key_span(a), key_span(b));
+    KeyRange {
+        min_a,
+        max_a,
+        min_b,
+        max_b,
+    }
+}
+
+/// The smallest and largest key (`Label::key`) of `v`, (u64::MAX, 0) when it is empty: one
+/// pass the compiler vectorises.
+pub fn key_span<T: Label>(v: &[T]) -> (u64, u64) {
+    v.iter().fold((u64::MAX, 0), |(lo, hi), x| {
+        (lo.min(x.key()), hi.max(x.key()))
+    })
 }
 
 /// The dense table: a counter for every (a, b) of a key range, A-major, so that the cells in
