@@ -540,44 +540,54 @@ fn grey_of_rows(
 /// file with a chunk named otherwise, where the png crate skips it as an unknown ancillary
 /// chunk. (Pillow takes digits and `_` too; refusing those is stricter, never wrong.)
 fn check_chunk_types(data: &[u8]) -> Result<(), Problem> {
-    let mut at = 8;
-    while let Some(head) = data.get(at..at + 8) {
-        let kind = &head[4..8];
-        if !kind.iter().all(u8::is_ascii_alphabetic) {
+    for chunk in png_chunks(data) {
+        if !chunk.kind.iter().all(u8::is_ascii_alphabetic) {
             return Err(Problem::Corrupt {
                 format: "PNG",
                 detail: format!(
-                    "a chunk at byte {at} is named {:?}, not four letters",
-                    String::from_utf8_lossy(kind)
+                    "a chunk at byte {} is named {:?}, not four letters",
+                    chunk.at,
+                    String::from_utf8_lossy(chunk.kind)
                 ),
             });
         }
-        if kind == b"IEND" {
-            break;
-        }
-        let length = u32::from_be_bytes([head[0], head[1], head[2], head[3]]) as usize;
-        at = at.saturating_add(12).saturating_add(length);
     }
     Ok(())
 }
 
 /// The bodies of a PNG's IDAT chunks, in order (the chunks were checked by the png crate).
 fn idat_pieces(data: &[u8]) -> Vec<&[u8]> {
-    let mut pieces = Vec::new();
-    let mut at = 8;
-    while let Some(head) = data.get(at..at + 8) {
+    png_chunks(data)
+        .filter(|chunk| chunk.kind == b"IDAT")
+        .filter_map(|chunk| chunk.body)
+        .collect()
+}
+
+/// One chunk of a PNG file: where it starts, its type, and its body unless the file ends
+/// inside it.
+struct Chunk<'a> {
+    at: usize,
+    kind: &'a [u8],
+    body: Option<&'a [u8]>,
+}
+
+/// The chunks of a PNG file after its signature, up to IEND or the last whole chunk header
+/// (a chunk whose body the file cuts is the last one).
+fn png_chunks(data: &[u8]) -> impl Iterator<Item = Chunk<'_>> {
+    let mut at = Some(8usize);
+    std::iter::from_fn(move || {
+        let start = at?;
+        let head = data.get(start..start + 8)?;
         let length = u32::from_be_bytes([head[0], head[1], head[2], head[3]]) as usize;
-        let Some(body) = data.get(at + 8..at + 8 + length) else {
-            break;
-        };
-        match &head[4..8] {
-            b"IDAT" => pieces.push(body),
-            b"IEND" => break,
-            _ => {}
-        }
-        at += 12 + length;
-    }
-    pieces
+        let kind = &head[4..8];
+        let body = data.get(start + 8..start.saturating_add(8).saturating_add(length));
+        at = (kind != b"IEND").then(|| start.saturating_add(12).saturating_add(length));
+        Some(Chunk {
+            at: start,
+            kind,
+            body,
+        })
+    })
 }
 
 fn png_stream_problem(e: codec::StreamError) -> Problem {
@@ -834,10 +844,9 @@ fn tiff_frame<R: Read + Seek>(
 
 /// The tiff crate stops decoding a segment at the last pixel it needs, where tifffile decodes
 /// a tile whole and a Deflate segment to its checksum and refuses a fault after the pixels.
-/// So every stored segment of an LZW or Deflate page is read to the end of its stream here
-/// (one more pass over its compressed bytes, the output dropped; PackBits runs walked to the
-/// segment's end). The segments must be set
-/// on the reader.
+/// So every stored segment of an LZW, Deflate or PackBits page is read to the end of its
+/// stream here (one more pass over its compressed bytes, the output dropped). The segments
+/// must be set on the reader.
 fn check_streams<R: Read + Seek>(
     d: &mut tiff::decoder::Decoder<Bounded<R>>,
     segments: &Segments,
