@@ -836,26 +836,27 @@ class _Painter:
         draw; the workers import it only when there are curves left for them.
         """
         left = list(curves)
-        while left and (self.pool is None or self._pieces_pending()):
-            job, name = left.pop(0)
+        for job, name in left:
             self.curve_files[job[1]] = name
-            self._keep("curve", _draw_curve(job))
-            bar.update(1)
-            self._collect_done()
+        while left and (self.pool is None or self._pieces_pending()):
+            self._draw_curve_here(left.pop(0)[0], bar)
         if not left:
             return
         futures = []
-        for job, name in left:
-            self.curve_files[job[1]] = name
+        for job, _ in left:
             future = self.pool.submit(_draw_curve, job)
             self.pending[future] = ("curve", bar, 1)
             futures.append((future, job))
         for future, job in futures:  # the workers take them from the front, and so does this
             if future.cancel():
                 del self.pending[future]
-                self._keep("curve", _draw_curve(job))
-                bar.update(1)
+                self._draw_curve_here(job, bar)
             self._collect_done()
+
+    def _draw_curve_here(self, job: tuple[str, int], bar: Any) -> None:
+        self._keep("curve", _draw_curve(job))
+        bar.update(1)
+        self._collect_done()
 
     def _pieces_pending(self) -> bool:
         return any(kind == "piece" for kind, _, _ in self.pending.values())
