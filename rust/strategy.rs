@@ -208,6 +208,40 @@ fn fit(mut range: KeyRange) -> KeyRange {
     range
 }
 
+/// The ranges of a per-pixel dense count: a grid whose sides are powers of two, from the
+/// smallest keys `seen`, where `count_unchecked` needs no range tests (a label the look missed
+/// makes it count that piece again with them); `range` fitted where that grid would be too
+/// large.
+fn per_pixel_range<T: Label>(seen: KeyRange, range: KeyRange) -> KeyRange {
+    let top = if T::BYTES == 8 {
+        u64::MAX
+    } else {
+        (1u64 << (8 * T::BYTES)) - 1
+    };
+    // A side of 2^k keys from `lo` (moved down where it would pass the type's last key).
+    let side = |lo: u64, hi: u64| {
+        let n = (hi - lo).checked_add(1)?.checked_next_power_of_two()?;
+        let lo = lo.min(top - (n - 1));
+        Some((lo, lo + (n - 1)))
+    };
+    let grid = if T::BYTES == 1 {
+        Some(range)
+    } else {
+        side(seen.min_a, seen.max_a)
+            .zip(side(seen.min_b, seen.max_b))
+            .map(|((min_a, max_a), (min_b, max_b))| KeyRange {
+                min_a,
+                max_a,
+                min_b,
+                max_b,
+            })
+    };
+    match grid {
+        Some(g) if g.cells() <= DENSE_CELLS => g,
+        _ => fit(range),
+    }
+}
+
 /// How to count the frame `a`, `b` when `asked` (Auto: from a look at it).
 pub fn plan<T: Label>(a: &[T], b: &[T], asked: Strategy) -> Plan {
     let runs = Plan {
@@ -221,12 +255,21 @@ pub fn plan<T: Label>(a: &[T], b: &[T], asked: Strategy) -> Plan {
         // every input), with the whole type's ranges fitted.
         return match asked {
             Strategy::Auto | Strategy::Runs => runs,
-            s => Plan {
-                strategy: s,
-                range: fit(dense_range::<T>(full_range::<T>(a, b))),
-                per_pixel: a.len() % 2 == 0,
-                ..runs
-            },
+            s => {
+                let seen = full_range::<T>(a, b);
+                let per_pixel = a.len() % 2 == 0;
+                let range = dense_range::<T>(seen);
+                Plan {
+                    strategy: s,
+                    range: if per_pixel {
+                        per_pixel_range::<T>(seen, range)
+                    } else {
+                        fit(range)
+                    },
+                    per_pixel,
+                    ..runs
+                }
+            }
         };
     }
     let seen = look(a, b);
@@ -238,7 +281,11 @@ pub fn plan<T: Label>(a: &[T], b: &[T], asked: Strategy) -> Plan {
     };
     let dense = Plan {
         strategy: Strategy::Dense,
-        range: fit(range),
+        range: if short {
+            per_pixel_range::<T>(seen.range, range)
+        } else {
+            fit(range)
+        },
         per_pixel: short,
         ..runs
     };
@@ -374,31 +421,117 @@ impl<T: Label> DenseCounts<T> {
         for start in (0..a.len()).step_by(PIECE) {
             let end = (start + PIECE).min(a.len());
             self.reserve((end - start) as u64);
+            let grid = Grid {
+                min_a: self.range.min_a,
+                min_b: self.range.min_b,
+                height: self.height,
+                width: self.width,
+            };
+            let cells = (self.height * self.width) as usize;
+            let counts = &mut self.counts[..cells];
             let (a, b) = (&a[start..end], &b[start..end]);
-            match mask.map(|m| &m[start..end]) {
-                None => {
-                    for (&x, &y) in a.iter().zip(b) {
-                        self.add_one(x, y);
+            let mask = mask.map(|m| &m[start..end]);
+            if grid.height.is_power_of_two() && grid.width.is_power_of_two() {
+                let fits = match mask {
+                    None => count_unchecked(counts, grid, a, b, |_| 1, u32::wrapping_add),
+                    Some(m) => {
+                        count_unchecked(counts, grid, a, b, |i| m[i] as u32, u32::wrapping_add)
                     }
+                };
+                if fits {
+                    continue;
                 }
-                Some(m) => {
-                    for ((&x, &y), &keep) in a.iter().zip(b).zip(m) {
-                        if keep {
-                            self.add_one(x, y);
-                        }
+                // A pixel outside the grid (a label the look missed) was counted in a wrong
+                // cell: take the piece back out, cell by cell as it went in, and count it
+                // with range tests.
+                match mask {
+                    None => count_unchecked(counts, grid, a, b, |_| 1, u32::wrapping_sub),
+                    Some(m) => {
+                        count_unchecked(counts, grid, a, b, |i| m[i] as u32, u32::wrapping_sub)
                     }
-                }
+                };
+            }
+            match mask {
+                None => count_each(counts, grid, a, b, |_| true, &mut self.aside),
+                Some(m) => count_each(counts, grid, a, b, |i| m[i], &mut self.aside),
             }
         }
     }
+}
 
-    #[inline(always)]
-    fn add_one(&mut self, a: T, b: T) {
-        match self.cell(a, b) {
-            Some(i) => self.counts[i] += 1,
-            None => self.aside.push((a, b, 1)),
+/// The dense table's shape, copied out of `DenseCounts` for the per-pixel loop.
+#[derive(Clone, Copy)]
+struct Grid {
+    min_a: u64,
+    min_b: u64,
+    height: u64,
+    width: u64,
+}
+
+/// Add one to the counter of each pixel's pair where `keep(i)`; pairs outside `grid` go to
+/// `aside`. A free function over locals rather than a method: through `&mut self` the
+/// compiler must reload the table's pointer, length and shape after every possible push, which
+/// tripled the loop's instructions.
+#[inline(always)]
+fn count_each<T: Label>(
+    counts: &mut [u32],
+    grid: Grid,
+    a: &[T],
+    b: &[T],
+    keep: impl Fn(usize) -> bool,
+    aside: &mut Vec<(T, T, u64)>,
+) {
+    for (i, (&x, &y)) in a.iter().zip(b).enumerate() {
+        let ia = x.key().wrapping_sub(grid.min_a);
+        let ib = y.key().wrapping_sub(grid.min_b);
+        let kept = keep(i);
+        if ia < grid.height && ib < grid.width {
+            // In range, so below height * width = counts.len(); the mask adds 0 or 1 without
+            // a branch.
+            counts[(ia * grid.width + ib) as usize] += kept as u32;
+        } else if kept {
+            keep_aside(aside, x, y);
         }
     }
+}
+
+/// Apply `step(counter, add(i))` to each pixel's counter on a grid whose sides are powers of
+/// two, without range tests: the offsets from the grid's corner are OR-ed together instead,
+/// and the cell index masked to the grid, so a label outside it lands in some wrong cell but
+/// never outside the table. Returns whether every pixel was inside (all offsets below the
+/// sides), that is whether the counts are right. Five fewer operations a pixel than
+/// `count_each`, which makes it about 1.5x faster on noise.
+#[inline(always)]
+fn count_unchecked<T: Label>(
+    counts: &mut [u32],
+    grid: Grid,
+    a: &[T],
+    b: &[T],
+    add: impl Fn(usize) -> u32,
+    step: impl Fn(u32, u32) -> u32,
+) -> bool {
+    let last = counts.len() - 1;
+    debug_assert_eq!(counts.len() as u64, grid.height * grid.width);
+    let (mut seen_a, mut seen_b) = (0u64, 0u64);
+    for (i, (&x, &y)) in a.iter().zip(b).enumerate() {
+        let ia = x.key().wrapping_sub(grid.min_a);
+        let ib = y.key().wrapping_sub(grid.min_b);
+        seen_a |= ia;
+        seen_b |= ib;
+        let cell = (ia.wrapping_mul(grid.width).wrapping_add(ib)) as usize & last;
+        // SAFETY: `cell` is masked to `last`, and `counts.len()` is a power of two (the
+        // grid's sides are), so `cell < counts.len()`.
+        let c = unsafe { counts.get_unchecked_mut(cell) };
+        *c = step(*c, add(i));
+    }
+    seen_a < grid.height && seen_b < grid.width
+}
+
+/// Out of the per-pixel loop's way: the look's margin makes pairs outside the range rare.
+#[cold]
+#[inline(never)]
+fn keep_aside<T: Copy>(aside: &mut Vec<(T, T, u64)>, a: T, b: T) {
+    aside.push((a, b, 1));
 }
 
 impl<T: Label> PairTable<T> for DenseCounts<T> {
@@ -533,5 +666,76 @@ mod tests {
         out.clear();
         t.drain_into(&mut out);
         assert!(out.is_empty(), "a drained table is empty");
+    }
+
+    #[test]
+    fn the_unchecked_count_takes_back_a_piece_with_labels_off_its_grid() {
+        // Sides of 4 x 8 keys: labels inside count without range tests; one outside the grid
+        // (below or above either side) sends its piece back to the counts with range tests.
+        let grid = KeyRange {
+            min_a: 100,
+            max_a: 103,
+            min_b: 8,
+            max_b: 15,
+        };
+        let mut next = 0x2545_f491_4f6c_dd1d_u64;
+        let mut rand = |n: u64| {
+            next ^= next << 13;
+            next ^= next >> 7;
+            next ^= next << 17;
+            next % n
+        };
+        for outsider in [
+            None,
+            Some((99, 8)),
+            Some((104, 9)),
+            Some((101, 7)),
+            Some((102, 16)),
+        ] {
+            for masked in [false, true] {
+                let mut a: Vec<u32> = (0..3000).map(|_| 100 + rand(4) as u32).collect();
+                let mut b: Vec<u32> = (0..3000).map(|_| 8 + rand(8) as u32).collect();
+                if let Some((x, y)) = outsider {
+                    a[1234] = x;
+                    b[1234] = y;
+                }
+                let mask: Vec<bool> = (0..3000).map(|i| !masked || i % 3 != 0).collect();
+                let mut t = DenseCounts::<u32>::default();
+                t.set_range(grid);
+                t.count_pixels(&a, &b, masked.then_some(&mask[..]));
+                let mut out = Vec::new();
+                t.drain_into(&mut out);
+                out.sort_unstable();
+                let mut want = std::collections::BTreeMap::new();
+                for i in (0..3000).filter(|&i| mask[i]) {
+                    *want.entry((a[i], b[i])).or_insert(0u64) += 1;
+                }
+                let want: Vec<(u32, u32, u64)> =
+                    want.into_iter().map(|((x, y), n)| (x, y, n)).collect();
+                assert_eq!(out, want, "outsider {outsider:?}, masked {masked}");
+            }
+        }
+    }
+
+    #[test]
+    fn per_pixel_grids_have_sides_of_powers_of_two_within_the_type() {
+        let seen = KeyRange {
+            min_a: 3,
+            max_a: 200,
+            min_b: 65_500,
+            max_b: 65_535,
+        };
+        let g = per_pixel_range::<u16>(seen, dense_range::<u16>(seen));
+        assert_eq!((g.min_a, g.max_a), (3, 258));
+        // 36 keys: a side of 64 moved down so that it ends at the type's last key
+        assert_eq!((g.min_b, g.max_b), (65_472, 65_535));
+        // too many cells for a power-of-two grid: the fitted range instead
+        let wide = KeyRange {
+            max_a: 40_000,
+            ..seen
+        };
+        let g = per_pixel_range::<u16>(wide, dense_range::<u16>(wide));
+        assert!(g.cells() <= DENSE_CELLS);
+        assert!(!(g.max_a - g.min_a + 1).is_power_of_two());
     }
 }
