@@ -141,6 +141,14 @@ pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -
     let Some((pk, bits)) = Packing::fit(&s.range) else {
         return finish_wide(raw, ignore_a, ignore_b);
     };
+    if s.sorted && ignore_a.is_empty() && ignore_b.is_empty() {
+        // In order already (the dense strategy's cells), nothing to drop: the table straight
+        // from the raw triples, without packing them into sort items first.
+        let mut out = emit(&raw, pk, |p| (pk.key(p.0, p.1), p.2));
+        drop(raw);
+        margin_b(&mut out);
+        return out;
+    }
     let kept = |p: &(T, T, u64)| kept_pair(ignore_a, ignore_b, &p.0, &p.1);
     let items = Items {
         kept,
@@ -295,32 +303,50 @@ fn emit<T: Label, I>(items: &[I], pk: Packing, split: impl Fn(&I) -> (u64, u64))
         areas_a: zeroed(labels),
         ..Contingency::default()
     };
-    let (mut key, mut sum) = split(first);
-    let (mut p, mut l) = (0, 0);
-    let mut put = |out: &mut Contingency<T>, key: u64, sum: u64| {
+    fill(&mut out, items, pk, split);
+    out
+}
+
+/// `emit`'s second pass: every array of `out` (made at its size) filled by position, through
+/// slices taken out first, so that no store makes the compiler load an array's place again
+/// (they are fields behind `&mut`, which any store of a label might have changed for all it
+/// knows: that doubled the instructions of a pair).
+fn fill<T: Label, I>(
+    out: &mut Contingency<T>,
+    items: &[I],
+    pk: Packing,
+    split: impl Fn(&I) -> (u64, u64),
+) {
+    let pairs_a = &mut out.pairs_a[..];
+    let pairs_b = &mut out.pairs_b[..];
+    let counts = &mut out.counts[..];
+    let index_a = &mut out.index_a[..];
+    let labels_a = &mut out.labels_a[..];
+    let areas_a = &mut out.areas_a[..];
+    let mut put = |p: usize, l: usize, key: u64, sum: u64| {
         let (a, b) = pk.labels::<T>(key);
-        if p > 0 && out.pairs_a[p - 1] != a {
-            l += 1;
-        }
-        out.pairs_a[p] = a;
-        out.pairs_b[p] = b;
-        out.counts[p] = sum;
-        out.index_a[p] = l as u32;
-        out.labels_a[l] = a;
-        out.areas_a[l] += sum;
-        p += 1;
+        pairs_a[p] = a;
+        pairs_b[p] = b;
+        counts[p] = sum;
+        index_a[p] = l as u32;
+        labels_a[l] = a;
+        areas_a[l] += sum;
     };
+    let a_of = |k: u64| k.checked_shr(pk.bits_b).unwrap_or(0);
+    let (mut key, mut sum) = split(&items[0]);
+    let (mut p, mut l) = (0, 0);
     for x in &items[1..] {
         let (k, n) = split(x);
         if k == key {
             sum += n;
-        } else {
-            put(&mut out, key, sum);
-            (key, sum) = (k, n);
+            continue;
         }
+        put(p, l, key, sum);
+        p += 1;
+        l += usize::from(a_of(k) != a_of(key));
+        (key, sum) = (k, n);
     }
-    put(&mut out, key, sum);
-    out
+    put(p, l, key, sum);
 }
 
 /// The `n` items of `items` in a vector on huge pages where that is many megabytes.
@@ -330,10 +356,14 @@ fn collected<X>(n: usize, items: impl Iterator<Item = X>) -> Vec<X> {
     v
 }
 
-/// `n` default items on huge pages where that is many megabytes (`table::huge_vec`).
+/// `n` default items on huge pages where that is many megabytes (`table::huge_pages`). For
+/// the numbers this is used with, `vec!` of zeros takes fresh zeroed pages from the allocator
+/// (calloc) rather than writing the zeros: on noise the result's arrays are a hundred
+/// megabytes, and writing them twice cost a tenth of the count.
 fn zeroed<X: Clone + Default>(n: usize) -> Vec<X> {
-    let mut v = huge_vec(n);
-    v.resize(n, X::default());
+    let mut v = vec![X::default(); n];
+    // The pages are not touched yet, so the hint still decides how they are backed.
+    crate::table::huge_pages(v.as_mut_ptr() as *mut u8, n * std::mem::size_of::<X>());
     v
 }
 

@@ -403,11 +403,14 @@ impl<T: Label> DenseCounts<T> {
     /// Move every non-zero counter, in cell order, to `out`.
     fn empty_into(&mut self, out: &mut Vec<(T, T, u64)>) {
         let (w, cells) = (self.width as usize, (self.height * self.width) as usize);
-        for (i, c) in self.counts[..cells].iter_mut().enumerate() {
-            if *c != 0 {
-                let a = T::from_key(self.range.min_a + (i / w) as u64);
-                let b = T::from_key(self.range.min_b + (i % w) as u64);
-                out.push((a, b, std::mem::take(c) as u64));
+        // Row by row: a division per counter to find its labels costs more than the rest.
+        for (row, counts) in self.counts[..cells].chunks_exact_mut(w).enumerate() {
+            let a = T::from_key(self.range.min_a + row as u64);
+            for (col, c) in counts.iter_mut().enumerate() {
+                if *c != 0 {
+                    let b = T::from_key(self.range.min_b + col as u64);
+                    out.push((a, b, std::mem::take(c) as u64));
+                }
             }
         }
         self.added = 0;
@@ -432,24 +435,13 @@ impl<T: Label> DenseCounts<T> {
             let (a, b) = (&a[start..end], &b[start..end]);
             let mask = mask.map(|m| &m[start..end]);
             if grid.height.is_power_of_two() && grid.width.is_power_of_two() {
-                let fits = match mask {
-                    None => count_unchecked(counts, grid, a, b, |_| 1, u32::wrapping_add),
-                    Some(m) => {
-                        count_unchecked(counts, grid, a, b, |i| m[i] as u32, u32::wrapping_add)
-                    }
-                };
-                if fits {
+                if count_on_grid(counts, grid, a, b, mask, 1) {
                     continue;
                 }
                 // A pixel outside the grid (a label the look missed) was counted in a wrong
                 // cell: take the piece back out, cell by cell as it went in, and count it
                 // with range tests.
-                match mask {
-                    None => count_unchecked(counts, grid, a, b, |_| 1, u32::wrapping_sub),
-                    Some(m) => {
-                        count_unchecked(counts, grid, a, b, |i| m[i] as u32, u32::wrapping_sub)
-                    }
-                };
+                count_on_grid(counts, grid, a, b, mask, u32::MAX);
             }
             match mask {
                 None => count_each(counts, grid, a, b, |_| true, &mut self.aside),
@@ -495,25 +487,51 @@ fn count_each<T: Label>(
     }
 }
 
-/// Apply `step(counter, add(i))` to each pixel's counter on a grid whose sides are powers of
-/// two, without range tests: the offsets from the grid's corner are OR-ed together instead,
-/// and the cell index masked to the grid, so a label outside it lands in some wrong cell but
-/// never outside the table. Returns whether every pixel was inside (all offsets below the
-/// sides), that is whether the counts are right. Five fewer operations a pixel than
-/// `count_each`, which makes it about 1.5x faster on noise.
+/// `count_unchecked` with the grid's corner at keys (0, 0) where it is (labels counted from
+/// 0, the usual case), so that the offsets need no subtraction.
+fn count_on_grid<T: Label>(
+    counts: &mut [u32],
+    grid: Grid,
+    a: &[T],
+    b: &[T],
+    mask: Option<&[bool]>,
+    step: u32,
+) -> bool {
+    let at_zero = Grid {
+        min_a: 0,
+        min_b: 0,
+        ..grid
+    };
+    match (mask, grid.min_a == 0 && grid.min_b == 0) {
+        (None, true) => count_unchecked(counts, at_zero, a, b, |_| step),
+        (None, false) => count_unchecked(counts, grid, a, b, |_| step),
+        (Some(m), true) => count_unchecked(counts, at_zero, a, b, |i| {
+            step & 0u32.wrapping_sub(m[i] as u32)
+        }),
+        (Some(m), false) => count_unchecked(counts, grid, a, b, |i| {
+            step & 0u32.wrapping_sub(m[i] as u32)
+        }),
+    }
+}
+
+/// Add `step(i)` (wrapping: u32::MAX takes one away) to each pixel's counter on a grid whose
+/// sides are powers of two, without range tests: the offsets from the grid's corner are
+/// OR-ed together instead, and the cell index masked to the grid, so that a label outside it
+/// lands in some wrong cell but never outside the table. Returns whether every pixel was
+/// inside (all offsets below the sides), that is whether the counts are right. Five fewer
+/// operations a pixel than `count_each`, which makes it about 1.5x faster on noise.
 #[inline(always)]
 fn count_unchecked<T: Label>(
     counts: &mut [u32],
     grid: Grid,
     a: &[T],
     b: &[T],
-    add: impl Fn(usize) -> u32,
-    step: impl Fn(u32, u32) -> u32,
+    step: impl Fn(usize) -> u32,
 ) -> bool {
     let last = counts.len() - 1;
     debug_assert_eq!(counts.len() as u64, grid.height * grid.width);
     let (mut seen_a, mut seen_b) = (0u64, 0u64);
-    for (i, (&x, &y)) in a.iter().zip(b).enumerate() {
+    let mut one = |i: usize, x: T, y: T| {
         let ia = x.key().wrapping_sub(grid.min_a);
         let ib = y.key().wrapping_sub(grid.min_b);
         seen_a |= ia;
@@ -522,7 +540,16 @@ fn count_unchecked<T: Label>(
         // SAFETY: `cell` is masked to `last`, and `counts.len()` is a power of two (the
         // grid's sides are), so `cell < counts.len()`.
         let c = unsafe { counts.get_unchecked_mut(cell) };
-        *c = step(*c, add(i));
+        *c = c.wrapping_add(step(i));
+    };
+    // Two pixels a turn: the loop's own test and increment are a third of the work at one.
+    let pairs = a.len() / 2;
+    for (k, (x, y)) in a.chunks_exact(2).zip(b.chunks_exact(2)).enumerate() {
+        one(2 * k, x[0], y[0]);
+        one(2 * k + 1, x[1], y[1]);
+    }
+    if a.len() % 2 == 1 {
+        one(2 * pairs, a[2 * pairs], b[2 * pairs]);
     }
     seen_a < grid.height && seen_b < grid.width
 }
@@ -670,14 +697,9 @@ mod tests {
 
     #[test]
     fn the_unchecked_count_takes_back_a_piece_with_labels_off_its_grid() {
-        // Sides of 4 x 8 keys: labels inside count without range tests; one outside the grid
-        // (below or above either side) sends its piece back to the counts with range tests.
-        let grid = KeyRange {
-            min_a: 100,
-            max_a: 103,
-            min_b: 8,
-            max_b: 15,
-        };
+        // Sides of 4 x 8 keys, with the corner at (100, 8) and at (0, 0): labels inside count
+        // without range tests; one outside the grid (below or above either side) sends its
+        // piece back to the counts with range tests.
         let mut next = 0x2545_f491_4f6c_dd1d_u64;
         let mut rand = |n: u64| {
             next ^= next << 13;
@@ -685,34 +707,41 @@ mod tests {
             next ^= next << 17;
             next % n
         };
-        for outsider in [
-            None,
-            Some((99, 8)),
-            Some((104, 9)),
-            Some((101, 7)),
-            Some((102, 16)),
-        ] {
-            for masked in [false, true] {
-                let mut a: Vec<u32> = (0..3000).map(|_| 100 + rand(4) as u32).collect();
-                let mut b: Vec<u32> = (0..3000).map(|_| 8 + rand(8) as u32).collect();
-                if let Some((x, y)) = outsider {
-                    a[1234] = x;
-                    b[1234] = y;
+        for (ka, kb) in [(100u32, 8u32), (0, 0)] {
+            let grid = KeyRange {
+                min_a: ka as u64,
+                max_a: ka as u64 + 3,
+                min_b: kb as u64,
+                max_b: kb as u64 + 7,
+            };
+            let mut outsiders = vec![None, Some((ka + 4, kb + 1)), Some((ka + 2, kb + 8))];
+            if ka > 0 {
+                outsiders.extend([Some((ka - 1, kb)), Some((ka + 1, kb - 1))]);
+            }
+            for outsider in outsiders {
+                for masked in [false, true] {
+                    let n = 3001;
+                    let mut a: Vec<u32> = (0..n).map(|_| ka + rand(4) as u32).collect();
+                    let mut b: Vec<u32> = (0..n).map(|_| kb + rand(8) as u32).collect();
+                    if let Some((x, y)) = outsider {
+                        a[1234] = x;
+                        b[1234] = y;
+                    }
+                    let mask: Vec<bool> = (0..n).map(|i| !masked || i % 3 != 0).collect();
+                    let mut t = DenseCounts::<u32>::default();
+                    t.set_range(grid);
+                    t.count_pixels(&a, &b, masked.then_some(&mask[..]));
+                    let mut out = Vec::new();
+                    t.drain_into(&mut out);
+                    out.sort_unstable();
+                    let mut want = std::collections::BTreeMap::new();
+                    for i in (0..n).filter(|&i| mask[i]) {
+                        *want.entry((a[i], b[i])).or_insert(0u64) += 1;
+                    }
+                    let want: Vec<(u32, u32, u64)> =
+                        want.into_iter().map(|((x, y), n)| (x, y, n)).collect();
+                    assert_eq!(out, want, "corner {ka},{kb}: {outsider:?}, masked {masked}");
                 }
-                let mask: Vec<bool> = (0..3000).map(|i| !masked || i % 3 != 0).collect();
-                let mut t = DenseCounts::<u32>::default();
-                t.set_range(grid);
-                t.count_pixels(&a, &b, masked.then_some(&mask[..]));
-                let mut out = Vec::new();
-                t.drain_into(&mut out);
-                out.sort_unstable();
-                let mut want = std::collections::BTreeMap::new();
-                for i in (0..3000).filter(|&i| mask[i]) {
-                    *want.entry((a[i], b[i])).or_insert(0u64) += 1;
-                }
-                let want: Vec<(u32, u32, u64)> =
-                    want.into_iter().map(|((x, y), n)| (x, y, n)).collect();
-                assert_eq!(out, want, "outsider {outsider:?}, masked {masked}");
             }
         }
     }
