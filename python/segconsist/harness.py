@@ -39,6 +39,7 @@ from ._job.parameters import objects_of_a
 from ._job.scoring import score_chunks, workers
 from ._job.settings import CHUNK_FRAMES, Settings, check, is_path, python_call, replaced, shown
 from ._report.page import plural
+from ._shared.arrays import held_labels, is_any
 from ._shared.errors import ComparisonError, FrameReadError
 from .analysis import MIN_FRAMES, THRESHOLD, consistency_from_overlaps
 from .io import read_frames, read_pairs
@@ -217,8 +218,9 @@ class FrameReader:
         when it counted every pixel."""
         uncounted = None if self.outside is None else self.outside.copy()
         for values, labels in ((objects, self.objects.ignore_labels), (frame_b, self.ignore_b)):
-            if len(labels):
-                ignored = np.isin(values, labels)
+            held = held_labels(values, labels)
+            if held:
+                ignored = is_any(values, held)
                 uncounted = ignored if uncounted is None else uncounted | ignored
         if uncounted is None or not uncounted.any():
             return None

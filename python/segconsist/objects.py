@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from ._shared.arrays import held_labels, is_any
 from .tables import overlap
 
 #: The least IoU with which a component continues an object of the previous frame.
@@ -50,6 +51,15 @@ def label_components(mask: np.ndarray, *, min_size: int = 0, connectivity: int =
     >>> label_components(np.array([[1, 0, 0], [0, 1, 0], [0, 0, 0]]), connectivity=1).tolist()
     [[1, 0, 0], [0, 2, 0], [0, 0, 0]]
     """
+    labels, _, renumber = _components_and_renumbering(mask, min_size, connectivity)
+    return labels.astype(np.uint32) if renumber is None else renumber[labels]
+
+
+def _components_and_renumbering(mask: np.ndarray, min_size: int, connectivity: int):
+    """The components of ``mask`` as scipy numbers them (int32), their count, and the table
+    (uint32, by component) that drops those under ``min_size`` and numbers the rest 1..k in
+    raster order, or None when none is dropped: apart, so that a caller mapping components to
+    other ids reads the frame once (one table lookup) rather than twice."""
     from scipy import ndimage
 
     mask = np.asarray(mask)
@@ -62,10 +72,8 @@ def label_components(mask: np.ndarray, *, min_size: int = 0, connectivity: int =
         sizes = np.bincount(labels.ravel(), minlength=count + 1)
         keep = sizes >= min_size
         keep[0] = False
-        # Renumber the survivors 1..k, keeping their raster order.
-        renumber = np.where(keep, np.cumsum(keep), 0).astype(np.uint32)
-        return renumber[labels]
-    return labels.astype(np.uint32)
+        return labels, count, np.where(keep, np.cumsum(keep), 0).astype(np.uint32)
+    return labels, count, None
 
 
 def pair_table(previous: np.ndarray, current: np.ndarray):
@@ -338,13 +346,13 @@ class ObjectsOfA:
         return [int(v) for v in self.ignore] if self.mode == "labels" else [int(IGNORED)]
 
     def _ignored(self, raw: np.ndarray) -> np.ndarray | None:
-        # Only the values raw's dtype holds can be in it (and np.isin must not wrap the others).
-        kind = np.iinfo(raw.dtype) if raw.dtype.kind in "iu" else None
-        held = [v for v in self.ignore if kind is None or kind.min <= v <= kind.max]
-        return np.isin(raw, np.array(held, dtype=raw.dtype)) if held else None
+        held = held_labels(raw, self.ignore)
+        return is_any(raw, held) if held else None
 
     def _foreground(self, raw: np.ndarray, ignored: np.ndarray | None) -> np.ndarray:
         if self.foreground.size:
+            if raw.dtype.kind in "iu":
+                return is_any(raw, held_labels(raw, self.foreground.tolist()))
             return np.isin(raw, self.foreground)
         foreground = raw != self.background
         if ignored is not None:
@@ -404,10 +412,15 @@ class ObjectsOfA:
             return self(raw)[0]
         ignored = self._ignored(raw)
         if self.mode == "link-components":
-            components = self._components(self._foreground(raw, ignored))
-            table = np.zeros(int(components.max(initial=0)) + 1, dtype=np.uint32)
+            components, count, renumber = _components_and_renumbering(
+                self._foreground(raw, ignored), self.min_size, self.connectivity
+            )
+            if renumber is None:
+                renumber = np.arange(count + 1, dtype=np.uint32)
+            table = np.zeros(int(renumber.max(initial=0)) + 1, dtype=np.uint32)
             table[keys] = ids
-            return self._mark_ignored(table[components], ignored)
+            # stored ids by component as scipy numbers them: one lookup on the frame
+            return self._mark_ignored(table[renumber].take(components), ignored)
         instances = self._instances(raw, ignored)
         position = np.clip(np.searchsorted(keys, instances), 0, max(len(keys) - 1, 0))
         found = (instances != 0) & (keys[position] == instances) if len(keys) else instances != 0

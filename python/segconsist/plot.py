@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import functools
 import numbers
+import struct
 import textwrap
+import zlib
 
 import numpy as np
 
@@ -200,8 +202,9 @@ class CurveCanvas:
             ha="left",
         )
         self.title = main.set_title("")
-        # Blitting: what is the same for every object (the legends, the note, the y axes, the
-        # frames of the axes) is drawn once; draw() paints the rest over a copy of it.
+        # Blitting: what is the same for every object (the note, the y axes, the frames of the
+        # axes, and each legend on a copy of its own) is drawn once; draw() paints the rest
+        # over the copy with the legend it shows.
         self._dynamic = [
             main.lines[0],
             lower.lines[0],
@@ -217,7 +220,27 @@ class CurveCanvas:
         for artist in self._dynamic:
             artist.set_animated(True)
         self.canvas.draw()
-        self._background = self.canvas.copy_from_bbox(fig.bbox)
+        plain = self.canvas.copy_from_bbox(fig.bbox)
+        self._fix_axis_labels()
+        self._backgrounds = {}
+        for shown, legend in self._legends.items():
+            # outside the axes, where nothing drawn later reaches: the same pixels as a legend
+            # drawn last
+            self.canvas.restore_region(plain)
+            fig.draw_artist(legend)
+            self._backgrounds[shown] = self.canvas.copy_from_bbox(fig.bbox)
+
+    def _fix_axis_labels(self):
+        """Place the x axes' labels once, where matplotlib puts them, and keep them there.
+
+        Left to itself, every draw of an x axis measures the tick labels of both shared axes
+        to place its label: a third of the axis' cost. The tick labels are numbers of one
+        height on every curve, so the place found for one frame range is every curve's."""
+        self.main.set_xlim(0.0, 1000.0)
+        for axis in (self.main.xaxis, self.lower.xaxis):
+            self.figure.draw_artist(axis)  # lays the label out (the canvas is restored after)
+            label = axis.label
+            axis.set_label_coords(*label.get_position(), transform=label.get_transform())
 
     def _curve_legends(self):
         """One legend per set of curves an object can show (the weak curves are drawn only
@@ -272,10 +295,11 @@ class CurveCanvas:
             (np.abs(prefix - union) > _SAME) & (prefix > best + _SAME), prefix, np.nan
         )
         self.prefix.set_data(x, with_gaps(prefix_shown))
-        legend = self._shown_legend = self._legends[
+        shown = (
             bool(np.isfinite(self.union.get_ydata()).any()),
             bool(np.isfinite(prefix_shown).any()),
-        ]
+        )
+        self._shown_legend = self._legends[shown]
         self.lower_best.set_data(x, with_gaps(best))
         self.two.set_data(x, with_gaps(rows["consistency_k2"]))
         for shading in self._shading:
@@ -287,8 +311,8 @@ class CurveCanvas:
         low, high = (frames.min() - pad, frames.max() + pad) if frames.size else (0.0, 1.0)
         self.main.set_xlim(low, high)
         self.title.set_text(f"object {object}")
-        self.canvas.restore_region(self._background)
-        for artist in self._shading + self._dynamic + [legend]:
+        self.canvas.restore_region(self._backgrounds[shown])
+        for artist in self._shading + self._dynamic:
             self.figure.draw_artist(artist)
         left, bottom, width, height = self.MAIN
         lower_bottom = self.LOWER[1]
@@ -341,10 +365,43 @@ class CurveCanvas:
     def save(self, path):
         """Write the figure drawn last as an RGB PNG (the figure's exact pixel size) to a path
         or a binary file."""
-        from PIL import Image
+        data = _png_bytes(np.asarray(self.canvas.buffer_rgba())[..., :3])
+        if hasattr(path, "write"):
+            path.write(data)
+        else:
+            with open(path, "wb") as file:
+                file.write(data)
 
-        pixels = np.asarray(self.canvas.buffer_rgba())[..., :3]
-        Image.fromarray(pixels).save(path, format="PNG")
+
+def _png_bytes(pixels, *, level=3):
+    """An RGB uint8 picture (H, W, 3) as a PNG file's bytes: rows unfiltered, deflated at
+    zlib ``level``.
+
+    Pillow tries the five PNG row filters on every row and keeps the best, most of its time on
+    a plot; a plot is mostly runs of one colour, which deflate as small unfiltered (the curves
+    of the demo: a third of Pillow's time, files 3 % smaller than its default).
+    """
+    pixels = np.asarray(pixels, dtype=np.uint8)
+    if pixels.ndim != 3 or pixels.shape[2] != 3:
+        raise ValueError(f"expected an RGB picture (H, W, 3), got shape {pixels.shape}")
+    height, width = pixels.shape[:2]
+    rows = np.zeros((height, 1 + 3 * width), dtype=np.uint8)  # each row: filter 0, then RGB
+    rows[:, 1:] = pixels.reshape(height, 3 * width)
+    header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)  # 8 bits, RGB, no interlace
+
+    def chunk(kind, body):
+        return (
+            struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+        )
+
+    return b"".join(
+        (
+            b"\x89PNG\r\n\x1a\n",
+            chunk(b"IHDR", header),
+            chunk(b"IDAT", zlib.compress(rows.tobytes(), level)),
+            chunk(b"IEND", b""),
+        )
+    )
 
 
 def plot_series(

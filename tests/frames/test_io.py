@@ -767,6 +767,49 @@ def test_label_components_connectivity_and_min_size():
         label_components(mask, connectivity=3)
 
 
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.int32, np.uint64, np.int64])
+@pytest.mark.parametrize(
+    "options",
+    [
+        dict(components=True, link=True, min_size=3, foreground=(7, 9), ignore=(5,)),
+        dict(components=True, link=True, ignore=(5, 300)),
+        dict(components=True, link=True, min_size=2),
+        dict(link=True, ignore=(5,)),
+    ],
+)
+def test_replayed_objects_are_those_linked(dtype, options):
+    """What the crops read back (replay from the stored mapping) is what was compared, in every
+    link mode, with foreground values, ignored values (one out of uint8's range) and small
+    components dropped."""
+    rng = np.random.default_rng(3)
+    frames = [rng.choice(np.array([0, 5, 7, 9], dtype=dtype), size=(12, 16)) for _ in range(6)]
+    frames[2][:] = 0  # a frame with no object
+    linking = objects.ObjectsOfA(**options)
+    replaying = objects.ObjectsOfA(**options)
+    for raw in frames:
+        linked, (keys, ids) = linking(raw)
+        np.testing.assert_array_equal(replaying.replay(raw, keys, ids), linked)
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.int16, np.uint32, np.int64, np.uint64, bool])
+def test_is_any_matches_isin(dtype):
+    from segconsist._shared.arrays import held_labels, is_any
+
+    values = (np.arange(99).reshape(9, 11) * 7 % 40).astype(dtype)
+    if values.dtype.kind in "iu":
+        values[0, 0] = np.iinfo(values.dtype).max  # the top of the range looked up too
+    picks = [int(v) for v in np.unique(values)[-3:]] + [-1, 300, 2**64 - 1]
+    for chosen in (picks[:1], picks[:3], picks):  # one at a time, and np.isin past four
+        held = held_labels(values, chosen)
+        reference = np.isin(values, np.array(held, dtype=values.dtype))
+        np.testing.assert_array_equal(is_any(values, held), reference)
+        if values.dtype.kind in "iu":
+            # out-of-range labels are dropped, never wrapped into range
+            info = np.iinfo(values.dtype)
+            assert all(info.min <= v <= info.max for v in held)
+            assert not np.isin(values, [v for v in chosen if v not in held]).any()
+
+
 def frame_with(shape, *boxes):
     mask = np.zeros(shape, bool)
     for top, left, height, width in boxes:

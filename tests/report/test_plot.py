@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import io
+
 import numpy as np
 import pytest
 
@@ -175,3 +177,26 @@ def test_plot_overlay_frame_is_a_frame_number(scene):
         plot_overlay(np.zeros((3, 3)), a[0], b[0], 5)
     with pytest.raises(TypeError, match="margin"):
         plot_overlay(None, a[0], b[0], 5, margin=2.5)
+
+
+def test_curve_png_is_the_canvas_exactly(scene, tmp_path):
+    """The curves' own PNG writer: what Pillow reads back is the canvas' pixels, bit for bit;
+    a picture that is not RGB is refused."""
+    from PIL import Image
+
+    from segconsist.plot import CurveCanvas, _png_bytes
+
+    _, _, _, c = scene
+    canvas = CurveCanvas(c)
+    for obj in (5, 8):
+        canvas.draw(obj)
+        canvas.save(tmp_path / f"{obj}.png")
+        shown = np.asarray(canvas.canvas.buffer_rgba())[..., :3]
+        with Image.open(tmp_path / f"{obj}.png") as image:
+            assert image.mode == "RGB"
+            assert np.array_equal(np.asarray(image), shown)
+    picture = np.random.default_rng(0).integers(0, 256, (3, 5, 3), dtype=np.uint8)
+    with Image.open(io.BytesIO(_png_bytes(picture))) as image:
+        assert np.array_equal(np.asarray(image), picture)
+    with pytest.raises(ValueError, match=r"\(H, W, 3\), got shape \(3, 5\)"):
+        _png_bytes(picture[..., 0])

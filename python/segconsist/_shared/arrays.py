@@ -1,9 +1,10 @@
 """Array plumbing shared by several rooms: what counts as a stack of frames, pandas imported on
-demand, and one integer dtype for label columns gathered from frames of different dtypes."""
+demand, one integer dtype for label columns gathered from frames of different dtypes, and a
+few labels looked up in a frame."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -63,3 +64,23 @@ def join_labels(parts: Sequence[np.ndarray], dtype: np.dtype) -> np.ndarray:
     if not parts:
         return np.zeros(0, dtype)
     return np.concatenate([np.asarray(part).astype(dtype, copy=False) for part in parts])
+
+
+def held_labels(values: np.ndarray, labels: Iterable[int]) -> list[int]:
+    """The ``labels`` an integer array like ``values`` can hold (all of them for other dtypes):
+    a label out of the dtype's range would wrap into it when cast."""
+    kind = np.iinfo(values.dtype) if values.dtype.kind in "iu" else None
+    return [int(v) for v in labels if kind is None or kind.min <= v <= kind.max]
+
+
+def is_any(values: np.ndarray, labels: Sequence[int]) -> np.ndarray:
+    """Where ``values`` holds one of ``labels`` (see :func:`held_labels`; cast to its dtype).
+
+    ``np.isin``, but a few integer labels are compared one at a time: several times faster
+    than isin's sort on a frame."""
+    if len(labels) > 4 or values.dtype.kind not in "iu":
+        return np.isin(values, np.array(labels, dtype=values.dtype))
+    found = np.zeros(values.shape, dtype=bool)
+    for label in labels:
+        found |= values == values.dtype.type(label)
+    return found
