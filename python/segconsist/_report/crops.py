@@ -78,8 +78,6 @@ def _u8(colour: np.ndarray) -> tuple[int, int, int]:
 
 #: The fill of a best-segment crop's pixel by its code: 1 the object, 2 the best segment, 3 both.
 _CODE_PALETTE = [v for colour in ((0, 0, 0), _u8(GREEN), _u8(RED), _u8(BLUE)) for v in colour]
-#: 255 where a code paints something (for Pillow's ``point``).
-_PAINTED = [0] + [255] * 255
 
 
 def _edge(mask: np.ndarray) -> np.ndarray:
@@ -163,6 +161,8 @@ def _paint(
 
     ``best``: the best segment when the table already knows it (None: no segment);
     ``inside``: ``a == obj`` when the caller has it."""
+    from PIL import Image
+
     if inside is None:
         inside = a == obj
     if isinstance(best, str):
@@ -187,22 +187,34 @@ def _paint(
     enlarged = _enlarged(code, size)
     fills = enlarged.copy()
     fills.putpalette(_CODE_PALETTE)  # the codes' colours, looked up by Pillow in C
-    picture = _laid_over(base, fills.convert("RGB"), enlarged.point(_PAINTED), alpha)
     code = np.asarray(enlarged)
+    # painted where a code is set: a 1-bit mask (Image.point would first round its table)
+    picture = _laid_over(base, fills.convert("RGB"), Image.fromarray(code > 0), alpha)
     # outlines over the fills, one crop pixel wide
-    if best is not None:
-        picture[_edge(code >= 2)] = _u8(_OUTLINE_RED)
-    picture[_edge((code & 1) > 0)] = _u8(_OUTLINE_GREEN)
-    return picture, about
+    outlines = [(_edge(code >= 2), _OUTLINE_RED)] if best is not None else []
+    outlines.append((_edge((code & 1) > 0), _OUTLINE_GREEN))
+    return _outlined(picture, outlines), about
 
 
-def _laid_over(base: Any, fills: Any, cover: Any, alpha: float) -> np.ndarray:
+def _laid_over(base: Any, fills: Any, cover: Any, alpha: float) -> Any:
     """The fills (an RGB image of the base's size) blended over the base where the ``cover``
-    mask (an 8-bit image, 255 where painted) is set, as a uint8 array."""
+    mask (an 8-bit image, 255 where painted) is set, as a Pillow image."""
     from PIL import Image
 
     # Pillow blends and composites in C
-    return np.array(Image.composite(Image.blend(base, fills, alpha), base, cover))
+    return Image.composite(Image.blend(base, fills, alpha), base, cover)
+
+
+def _outlined(picture: Any, outlines: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """The Pillow image with each ``(mask, colour)`` painted in turn, as a uint8 array.
+
+    Pillow paints a colour through a mask in C; numpy's assignment through a boolean mask
+    cost more than the rest of a strip tile's painting."""
+    from PIL import Image
+
+    for mask, colour in outlines:
+        picture.paste(_u8(colour), mask=Image.fromarray(mask))
+    return np.array(picture)
 
 
 def _paint_segments(
@@ -244,8 +256,7 @@ def _paint_segments(
     cover = _enlarged(painted.astype(np.uint8) * np.uint8(255), size)
     picture = _laid_over(base, fills, cover, alpha)
     obj_big = np.asarray(_enlarged(obj_crop.astype(np.uint8), size)) > 0
-    picture[_edge(obj_big)] = _u8(_OUTLINE_GREEN)
-    return picture, largest
+    return _outlined(picture, [(_edge(obj_big), _OUTLINE_GREEN)]), largest
 
 
 def _legend_items(all_segments: bool, about: dict[str, Any]):
@@ -352,9 +363,10 @@ def _tile_box(a_shape: tuple[int, int], inside: np.ndarray, margin: int):
     else:
         h = int(round(w / aspect))
     h, w = min(h, height), min(w, width)
-    centre_r, centre_c = (r0 + r1) // 2, (c0 + c1) // 2
-    top = int(np.clip(centre_r - h // 2, 0, height - h))
-    left = int(np.clip(centre_c - w // 2, 0, width - w))
+    centre_r, centre_c = int(r0 + r1) // 2, int(c0 + c1) // 2
+    # in the frame (plain ints: np.clip on a number costs more than the rest of the box)
+    top = min(max(centre_r - h // 2, 0), height - h)
+    left = min(max(centre_c - w // 2, 0), width - w)
     return slice(top, top + h), slice(left, left + w)
 
 
