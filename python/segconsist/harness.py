@@ -208,8 +208,13 @@ class FrameReader:
         uncounted = self._uncounted(objects, frame_b)
         if uncounted is None:  # most comparisons: nothing to blank, and no copy of either
             return objects, frame_b
-        # Blank what the table did not count, so that the crop's |B_j| is the table's.
-        objects = np.where(uncounted, self.objects.background_label, objects)
+        # Blank what the table did not count, so that the crop's |B_j| is the table's: in place
+        # in A's objects when replaying made them (the components and link modes), never in
+        # the frames as read (a source may hand out arrays it keeps).
+        if np.may_share_memory(objects, raw_a):
+            objects = np.where(uncounted, self.objects.background_label, objects)
+        else:
+            objects[uncounted] = self.objects.background_label
         frame_b = np.where(uncounted, self.background_b, frame_b)
         return objects, frame_b
 

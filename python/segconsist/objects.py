@@ -370,9 +370,13 @@ class ObjectsOfA:
         return label_components(foreground, min_size=self.min_size, connectivity=self.connectivity)
 
     @staticmethod
-    def _mark_ignored(objects: np.ndarray, ignored: np.ndarray | None) -> np.ndarray:
+    def _mark_ignored(
+        objects: np.ndarray, ignored: np.ndarray | None, *, fresh: bool = False
+    ) -> np.ndarray:
+        """``objects`` with the ignored pixels IGNORED: a copy, unless ``fresh`` (an array
+        made for this call, which nothing else holds)."""
         if ignored is not None and ignored.any():
-            objects = objects.astype(np.uint32, copy=True)
+            objects = objects.astype(np.uint32, copy=not fresh)
             objects[ignored] = IGNORED
         return objects
 
@@ -420,12 +424,12 @@ class ObjectsOfA:
             table = np.zeros(int(renumber.max(initial=0)) + 1, dtype=np.uint32)
             table[keys] = ids
             # stored ids by component as scipy numbers them: one lookup on the frame
-            return self._mark_ignored(table[renumber].take(components), ignored)
+            return self._mark_ignored(table[renumber].take(components), ignored, fresh=True)
         instances = self._instances(raw, ignored)
         position = np.clip(np.searchsorted(keys, instances), 0, max(len(keys) - 1, 0))
         found = (instances != 0) & (keys[position] == instances) if len(keys) else instances != 0
         objects = np.where(found, ids[position] if len(keys) else 0, 0).astype(np.uint32)
-        return self._mark_ignored(objects, ignored)
+        return self._mark_ignored(objects, ignored, fresh=True)
 
     def state(self) -> dict[str, np.ndarray]:
         """The linker's state as the arrays a chunk stores (empty when not linking)."""
