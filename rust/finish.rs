@@ -323,7 +323,17 @@ fn fill<T: Label, I>(
     let index_a = &mut out.index_a[..];
     let labels_a = &mut out.labels_a[..];
     let areas_a = &mut out.areas_a[..];
-    let mut put = |p: usize, l: usize, key: u64, sum: u64| {
+    let a_of = |k: u64| k.checked_shr(pk.bits_b).unwrap_or(0);
+    let (mut p, mut l, mut sum) = (0, 0, 0);
+    // One place that writes a pair (at the end of its run), so that it is inlined: a
+    // closure called from two places was not, and cost a call and reloads per pair.
+    for (i, x) in items.iter().enumerate() {
+        let (key, n) = split(x);
+        sum += n;
+        let next = items.get(i + 1).map(|y| split(y).0);
+        if next == Some(key) {
+            continue;
+        }
         let (a, b) = pk.labels::<T>(key);
         pairs_a[p] = a;
         pairs_b[p] = b;
@@ -331,22 +341,10 @@ fn fill<T: Label, I>(
         index_a[p] = l as u32;
         labels_a[l] = a;
         areas_a[l] += sum;
-    };
-    let a_of = |k: u64| k.checked_shr(pk.bits_b).unwrap_or(0);
-    let (mut key, mut sum) = split(&items[0]);
-    let (mut p, mut l) = (0, 0);
-    for x in &items[1..] {
-        let (k, n) = split(x);
-        if k == key {
-            sum += n;
-            continue;
-        }
-        put(p, l, key, sum);
         p += 1;
-        l += usize::from(a_of(k) != a_of(key));
-        (key, sum) = (k, n);
+        sum = 0;
+        l += usize::from(next.is_some_and(|k| a_of(k) != a_of(key)));
     }
-    put(p, l, key, sum);
 }
 
 /// The `n` items of `items` in a vector on huge pages where that is many megabytes.
