@@ -17,7 +17,10 @@
 //! not the frame's area, and the bitsets of a label serve every pair it is in.
 
 use std::borrow::Cow;
+use std::io::Read;
+use std::path::Path;
 
+use crate::decode::{decode_png_into, Cast, DecodeError, Pixels};
 use crate::parallel::map_jobs;
 use crate::table::Label;
 
@@ -142,28 +145,25 @@ const CHUNK: usize = 32;
 
 /// Bit k set when the 2×2 block starting at `x + k` (rows r0, r1) is not uniform;
 /// None when the chunk does not fit before the last column. Labels are compared with XOR
-/// so that the test of a whole chunk is branch-free and vectorises.
+/// so that the test of a whole chunk is branch-free; the chunk is taken as arrays of a
+/// length known when compiling, so the test is a few vector instructions with no bounds
+/// checks (over slices it compiled to a byte-at-a-time loop, 3 ms of a 480×854 frame).
 #[inline(always)]
 fn chunk_edges<T: Label>(r0: &[T], r1: &[T], x: usize) -> Option<u32> {
-    let (Some(a), Some(b), Some(c), Some(d)) = (
-        r0.get(x..x + CHUNK),
-        r0.get(x + 1..x + CHUNK + 1),
-        r1.get(x..x + CHUNK),
-        r1.get(x + 1..x + CHUNK + 1),
-    ) else {
-        return None;
-    };
+    let top: &[T; CHUNK + 1] = r0.get(x..x + CHUNK + 1)?.try_into().ok()?;
+    let bottom: &[T; CHUNK + 1] = r1.get(x..x + CHUNK + 1)?.try_into().ok()?;
+    let differ =
+        |k: usize| (top[k] ^ top[k + 1]) | (top[k] ^ bottom[k]) | (bottom[k] ^ bottom[k + 1]);
     let mut acc = T::default();
     for k in 0..CHUNK {
-        acc = acc | (a[k] ^ b[k]) | (a[k] ^ c[k]) | (c[k] ^ d[k]);
+        acc = acc | differ(k);
     }
     if acc == T::default() {
         return Some(0);
     }
     let mut edges = 0u32;
     for k in 0..CHUNK {
-        let differ = (a[k] ^ b[k]) | (a[k] ^ c[k]) | (c[k] ^ d[k]);
-        edges |= u32::from(differ != T::default()) << k;
+        edges |= u32::from(differ(k) != T::default()) << k;
     }
     Some(edges)
 }
@@ -303,12 +303,28 @@ impl Reach {
                 }
                 let row = (py - y0) as usize * words;
                 let row = &mut bits[row..row + words];
-                for &x in xs {
-                    let c0 = (i64::from(x) - hi).max(x0);
-                    let c1 = (i64::from(x) - lo).min(x1);
+                let mut set = |c0: i64, c1: i64| {
+                    let (c0, c1) = (c0.max(x0), c1.min(x1));
                     if c0 <= c1 {
                         set_bits(row, (c0 - x0) as usize, (c1 - x0) as usize);
                     }
+                };
+                // The columns are increasing, so the ranges of neighbouring points (a
+                // boundary's horizontal stretches) are merged and each run is set once.
+                let mut run: Option<(i64, i64)> = None;
+                for &x in xs {
+                    let (c0, c1) = (i64::from(x) - hi, i64::from(x) - lo);
+                    run = match run {
+                        Some((r0, r1)) if c0 <= r1 + 1 => Some((r0, c1)),
+                        Some((r0, r1)) => {
+                            set(r0, r1);
+                            Some((c0, c1))
+                        }
+                        None => Some((c0, c1)),
+                    };
+                }
+                if let Some((r0, r1)) = run {
+                    set(r0, r1);
                 }
             }
         }
@@ -383,16 +399,7 @@ pub fn frame_counts<T: Label>(
     pairs_b: &[T],
     element: &StructuringElement,
 ) -> Vec<PairCounts> {
-    let dedup = |labels: &[T]| {
-        let mut out: Vec<T> = Vec::new();
-        for &l in labels {
-            if !out.contains(&l) {
-                out.push(l);
-            }
-        }
-        out
-    };
-    let (wanted_a, wanted_b) = (dedup(pairs_a), dedup(pairs_b));
+    let (wanted_a, wanted_b) = (distinct(pairs_a), distinct(pairs_b));
     let a = without_void(frame.a, frame.void);
     let b = without_void(frame.b, frame.void);
     let ba = boundaries(&a, h, w, &wanted_a);
@@ -428,6 +435,106 @@ pub fn frame_counts<T: Label>(
         .collect()
 }
 
+/// The pixels behind region similarity J of one pair in one frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RegionCounts {
+    /// Pixels in both masks, in A's mask, in B's mask.
+    pub both: u64,
+    pub area_a: u64,
+    pub area_b: u64,
+}
+
+/// The labels in first-seen order, each once.
+fn distinct<T: Label>(labels: &[T]) -> Vec<T> {
+    let mut out: Vec<T> = Vec::new();
+    for &l in labels {
+        if !out.contains(&l) {
+            out.push(l);
+        }
+    }
+    out
+}
+
+/// Region counts of every pair `(pairs_a[i], pairs_b[i])` of two equal-length label images,
+/// and the largest label of A. Only the pairs' labels are counted, so a frame of a few
+/// objects needs no contingency table: chunks where both images hold one label each (most
+/// of a mask) add to one slot at once, the others pixel by pixel.
+pub fn region_counts<T: Label>(
+    a: &[T],
+    b: &[T],
+    pairs_a: &[T],
+    pairs_b: &[T],
+) -> (Vec<RegionCounts>, T) {
+    let (wanted_a, wanted_b) = (distinct(pairs_a), distinct(pairs_b));
+    let nb = wanted_b.len();
+    let mut area_a = vec![0u64; wanted_a.len()];
+    let mut area_b = vec![0u64; nb];
+    let mut joint = vec![0u64; wanted_a.len() * nb];
+    // Neighbouring chunks mostly hold the same labels: their slots are looked up once.
+    let mut last: Option<(T, T, Option<usize>, Option<usize>)> = None;
+    let mut add = |la: T, lb: T, n: u64| {
+        let (ia, ib) = match last {
+            Some((pa, pb, ia, ib)) if pa == la && pb == lb => (ia, ib),
+            _ => {
+                let ia = wanted_a.iter().position(|&l| l == la);
+                let ib = wanted_b.iter().position(|&l| l == lb);
+                last = Some((la, lb, ia, ib));
+                (ia, ib)
+            }
+        };
+        if let Some(ia) = ia {
+            area_a[ia] += n;
+        }
+        if let Some(ib) = ib {
+            area_b[ib] += n;
+        }
+        if let (Some(ia), Some(ib)) = (ia, ib) {
+            joint[ia * nb + ib] += n;
+        }
+    };
+    let mut largest = T::default();
+    let (chunks_a, chunks_b) = (a.chunks_exact(CHUNK), b.chunks_exact(CHUNK));
+    let (tail_a, tail_b) = (chunks_a.remainder(), chunks_b.remainder());
+    for (ca, cb) in chunks_a.zip(chunks_b) {
+        let (Ok(ca), Ok(cb)) = (<&[T; CHUNK]>::try_from(ca), <&[T; CHUNK]>::try_from(cb)) else {
+            continue; // chunks_exact gives CHUNK items
+        };
+        let mut spread = T::default();
+        for k in 0..CHUNK {
+            spread = spread | (ca[k] ^ ca[0]) | (cb[k] ^ cb[0]);
+        }
+        // The largest label is taken only where a chunk's labels differ: a max in the
+        // vector loop compiled to a chain of scalar compares, most of the count's time.
+        if spread == T::default() {
+            largest = largest.max(ca[0]);
+            add(ca[0], cb[0], CHUNK as u64);
+        } else {
+            for k in 0..CHUNK {
+                largest = largest.max(ca[k]);
+                add(ca[k], cb[k], 1);
+            }
+        }
+    }
+    for (&la, &lb) in tail_a.iter().zip(tail_b) {
+        largest = largest.max(la);
+        add(la, lb, 1);
+    }
+    let counts = pairs_a
+        .iter()
+        .zip(pairs_b)
+        .map(|(la, lb)| {
+            let ia = wanted_a.iter().position(|l| l == la).unwrap_or(0);
+            let ib = wanted_b.iter().position(|l| l == lb).unwrap_or(0);
+            RegionCounts {
+                both: joint[ia * nb + ib],
+                area_a: area_a[ia],
+                area_b: area_b[ib],
+            }
+        })
+        .collect();
+    (counts, largest)
+}
+
 /// Why a set of frames cannot be counted.
 #[derive(Debug, PartialEq, Eq)]
 pub enum BoundaryError {
@@ -442,6 +549,8 @@ pub enum BoundaryError {
     Pairs { a: usize, b: usize },
     /// `threads` is out of bounds, or the worker threads could not be started.
     Parallel(crate::parallel::Error),
+    /// A frame file cannot be read or decoded, or holds labels this count does not take.
+    Decode(DecodeError),
 }
 
 impl std::fmt::Display for BoundaryError {
@@ -460,6 +569,7 @@ impl std::fmt::Display for BoundaryError {
                 write!(f, "{a} labels of A for {b} labels of B: pairs must match")
             }
             BoundaryError::Parallel(e) => e.fmt(f),
+            BoundaryError::Decode(e) => e.fmt(f),
         }
     }
 }
@@ -499,6 +609,181 @@ pub fn boundary_counts<T: Label>(
     // Frames on the crate's one pool, the workers capped by the frames, pixels and cores.
     let one = |(): &mut (), f: usize| frame_counts(&frames[f], h, w, pairs_a, pairs_b, element);
     map_jobs(frames.len(), frames.len() * n, threads, || (), one).map_err(BoundaryError::Parallel)
+}
+
+/// One frame as two PNG files (A's, B's), each named for messages.
+#[derive(Clone, Copy, Debug)]
+pub struct PngPair<'a> {
+    pub a: &'a Path,
+    pub b: &'a Path,
+    pub at_a: &'a str,
+    pub at_b: &'a str,
+}
+
+/// Everything DAVIS scores in one frame: per pair the boundary counts (F) and the region
+/// counts (J), and the largest label of A (the result ids the protocol checks).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct FrameCounts {
+    pub boundary: Vec<PairCounts>,
+    pub region: Vec<RegionCounts>,
+    pub largest_a: u64,
+}
+
+/// A worker's buffers, reused from frame to frame so that no frame pays for fresh pages.
+#[derive(Default)]
+struct Buffers {
+    file: Vec<u8>,
+    scratch: Vec<u8>,
+    a: Option<Pixels>,
+    b: Option<Pixels>,
+    wide_a: Vec<u16>,
+    wide_b: Vec<u16>,
+}
+
+/// The pairs' labels as `T`, None when one cannot be a pixel of that type.
+fn labels_as<T: TryFrom<u64>>(labels: &[u64]) -> Option<Vec<T>> {
+    labels.iter().map(|&l| T::try_from(l).ok()).collect()
+}
+
+/// The labels of a pair list as each pixel type a PNG decodes to.
+struct PairLabels {
+    u8s: Option<(Vec<u8>, Vec<u8>)>,
+    u16s: Option<(Vec<u16>, Vec<u16>)>,
+}
+
+fn read_png(
+    path: &Path,
+    at: &str,
+    buffers: &mut Buffers,
+    out: &mut Option<Pixels>,
+    max_pixels: usize,
+) -> Result<(usize, usize), BoundaryError> {
+    buffers.file.clear();
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_to_end(&mut buffers.file))
+        .map_err(|e| {
+            BoundaryError::Decode(DecodeError {
+                unsupported: false,
+                message: format!("{at}: cannot read {}: {e}", path.display()),
+            })
+        })?;
+    let pixels = out.get_or_insert(Pixels::U8(Vec::new()));
+    decode_png_into(&buffers.file, &mut buffers.scratch, pixels, max_pixels)
+        .map_err(|p| BoundaryError::Decode(p.at(at, false)))
+}
+
+fn count_frame<T: Label>(
+    a: &[T],
+    b: &[T],
+    (h, w): (usize, usize),
+    (pairs_a, pairs_b): (&[T], &[T]),
+    element: &StructuringElement,
+) -> FrameCounts {
+    let frame = Frame { a, b, void: None };
+    let (region, largest) = region_counts(a, b, pairs_a, pairs_b);
+    FrameCounts {
+        boundary: frame_counts(&frame, h, w, pairs_a, pairs_b, element),
+        region,
+        largest_a: largest.bits(),
+    }
+}
+
+/// One frame decoded into the worker's buffers and counted while its pixels are in cache.
+fn png_frame(
+    k: usize,
+    pair: &PngPair<'_>,
+    buffers: &mut Buffers,
+    shape: (usize, usize),
+    labels: &PairLabels,
+    element: &StructuringElement,
+    max_pixels: usize,
+) -> Result<FrameCounts, BoundaryError> {
+    let mut a = buffers.a.take();
+    let mut b = buffers.b.take();
+    let dims = [
+        (
+            read_png(pair.a, pair.at_a, buffers, &mut a, max_pixels)?,
+            "A",
+        ),
+        (
+            read_png(pair.b, pair.at_b, buffers, &mut b, max_pixels)?,
+            "B",
+        ),
+    ];
+    for ((fh, fw), what) in dims {
+        if (fh, fw) != shape {
+            return Err(BoundaryError::Size {
+                frame: k,
+                what,
+                len: fh * fw,
+                expected: shape.0 * shape.1,
+            });
+        }
+    }
+    let unsupported = |what: &str| {
+        BoundaryError::Decode(DecodeError {
+            unsupported: true,
+            message: format!("frame {k}: {what}"),
+        })
+    };
+    let counted = match (a.as_ref(), b.as_ref(), &labels.u8s, &labels.u16s) {
+        (Some(Pixels::U8(va)), Some(Pixels::U8(vb)), Some((la, lb)), _) => {
+            count_frame(va, vb, shape, (la, lb), element)
+        }
+        (
+            Some(pa @ (Pixels::U8(_) | Pixels::U16(_))),
+            Some(pb @ (Pixels::U8(_) | Pixels::U16(_))),
+            _,
+            Some((la, lb)),
+        ) => {
+            // 16-bit PNGs, or one of each: both as 16-bit labels.
+            let n = shape.0 * shape.1;
+            buffers.wide_a.resize(n, 0);
+            buffers.wide_b.resize(n, 0);
+            u16::cast_into(pa, &mut buffers.wide_a);
+            u16::cast_into(pb, &mut buffers.wide_b);
+            count_frame(&buffers.wide_a, &buffers.wide_b, shape, (la, lb), element)
+        }
+        (Some(Pixels::U8(_) | Pixels::U16(_)), Some(Pixels::U8(_) | Pixels::U16(_)), _, _) => {
+            return Err(unsupported("a pair's label does not fit the frames' dtype"));
+        }
+        _ => return Err(unsupported("the frames are not 8- or 16-bit label PNGs")),
+    };
+    buffers.a = a;
+    buffers.b = b;
+    Ok(counted)
+}
+
+/// Boundary and region counts of every pair in every frame of PNG files, each frame decoded
+/// and counted by one worker on the crate's one pool (its pixels never leave the worker's
+/// buffers), frames in order. Every file must be an 8- or 16-bit grey or palette PNG of
+/// `shape` (height, width); the first that is not, or cannot be read, is the error.
+pub fn png_pair_counts(
+    frames: &[PngPair<'_>],
+    shape: (usize, usize),
+    pairs_a: &[u64],
+    pairs_b: &[u64],
+    element: &StructuringElement,
+    threads: usize,
+    max_pixels: usize,
+) -> Result<Vec<FrameCounts>, BoundaryError> {
+    if pairs_a.len() != pairs_b.len() {
+        return Err(BoundaryError::Pairs {
+            a: pairs_a.len(),
+            b: pairs_b.len(),
+        });
+    }
+    let labels = PairLabels {
+        u8s: labels_as(pairs_a).zip(labels_as(pairs_b)),
+        u16s: labels_as(pairs_a).zip(labels_as(pairs_b)),
+    };
+    let pixels = frames.len() * 2 * shape.0 * shape.1;
+    let one = |buffers: &mut Buffers, k: usize| {
+        png_frame(k, &frames[k], buffers, shape, &labels, element, max_pixels)
+    };
+    let counted = map_jobs(frames.len(), pixels, threads, Buffers::default, one)
+        .map_err(BoundaryError::Parallel)?;
+    counted.into_iter().collect()
 }
 
 #[cfg(test)]
@@ -690,6 +975,169 @@ mod tests {
             }
         );
         assert!(boundary_counts(&frames, h, w, &[1], &[1, 2], &el, 1).is_err());
+    }
+
+    /// Region counts by their definition, pixel by pixel.
+    fn region_brute<T: Label>(a: &[T], b: &[T], la: T, lb: T) -> RegionCounts {
+        let mut c = RegionCounts::default();
+        for (&x, &y) in a.iter().zip(b) {
+            c.area_a += u64::from(x == la);
+            c.area_b += u64::from(y == lb);
+            c.both += u64::from(x == la && y == lb);
+        }
+        c
+    }
+
+    #[test]
+    fn region_counts_equal_their_definition() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(31);
+        for case in 0..200 {
+            // lengths around the chunk size, and frames with a tail past the last chunk
+            let (h, w) = (rng.gen_range(1..30), rng.gen_range(1..80));
+            let a = blobs(&mut rng, h, w, 3);
+            let b = blobs(&mut rng, h, w, 3);
+            let pairs_a: Vec<u8> = vec![1, 2, 3, 1, 0, 9];
+            let pairs_b: Vec<u8> = vec![1, 2, 1, 3, 0, 9];
+            let (got, largest) = region_counts(&a, &b, &pairs_a, &pairs_b);
+            assert_eq!(largest, a.iter().copied().max().unwrap(), "case {case}");
+            for (i, (&la, &lb)) in pairs_a.iter().zip(&pairs_b).enumerate() {
+                assert_eq!(got[i], region_brute(&a, &b, la, lb), "case {case} pair {i}");
+            }
+            // the same labels as 16- and 64-bit, shifted past the 8-bit range
+            let wide =
+                |img: &[u8]| -> Vec<u64> { img.iter().map(|&v| u64::from(v) << 40).collect() };
+            let (aw, bw) = (wide(&a), wide(&b));
+            let (pw_a, pw_b) = (wide(&pairs_a), wide(&pairs_b));
+            let (got_w, largest_w) = region_counts(&aw, &bw, &pw_a, &pw_b);
+            assert_eq!(got_w, got, "case {case}");
+            assert_eq!(largest_w, u64::from(largest) << 40);
+        }
+        let (none, largest) = region_counts::<u16>(&[], &[], &[1], &[1]);
+        assert_eq!((none, largest), (vec![RegionCounts::default()], 0));
+    }
+
+    fn png_file(
+        dir: &Path,
+        name: &str,
+        w: u32,
+        h: u32,
+        depth: png::BitDepth,
+        data: &[u8],
+    ) -> std::path::PathBuf {
+        let path = dir.join(name);
+        let file = std::fs::File::create(&path).unwrap();
+        let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(depth);
+        let mut writer = enc.write_header().unwrap();
+        writer.write_image_data(data).unwrap();
+        writer.finish().unwrap();
+        path
+    }
+
+    fn scratch_dir(name: &str) -> std::path::PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("segconsist-boundary-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn png_pairs_count_as_the_decoded_frames_do() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let dir = scratch_dir("pairs");
+        let (h, w) = (37, 101);
+        let el = StructuringElement::disk(3);
+        let (pairs_a, pairs_b) = ([1u64, 2, 2, 7], [1u64, 2, 1, 7]);
+        let mut files = Vec::new();
+        let mut want = Vec::new();
+        for t in 0..5 {
+            let a = blobs(&mut rng, h, w, 2);
+            let b = blobs(&mut rng, h, w, 2);
+            // frame 3's truth as a 16-bit PNG: both frames are then counted as 16-bit labels
+            let pb = if t == 3 {
+                let be: Vec<u8> = b.iter().flat_map(|&v| u16::from(v).to_be_bytes()).collect();
+                png_file(
+                    &dir,
+                    &format!("b{t}.png"),
+                    w as u32,
+                    h as u32,
+                    png::BitDepth::Sixteen,
+                    &be,
+                )
+            } else {
+                png_file(
+                    &dir,
+                    &format!("b{t}.png"),
+                    w as u32,
+                    h as u32,
+                    png::BitDepth::Eight,
+                    &b,
+                )
+            };
+            let pa = png_file(
+                &dir,
+                &format!("a{t}.png"),
+                w as u32,
+                h as u32,
+                png::BitDepth::Eight,
+                &a,
+            );
+            files.push((pa, pb));
+            let frame = Frame {
+                a: &a,
+                b: &b,
+                void: None,
+            };
+            let la: Vec<u8> = pairs_a.iter().map(|&l| l as u8).collect();
+            let lb: Vec<u8> = pairs_b.iter().map(|&l| l as u8).collect();
+            let (region, largest) = region_counts(&a, &b, &la, &lb);
+            want.push(FrameCounts {
+                boundary: frame_counts(&frame, h, w, &la, &lb, &el),
+                region,
+                largest_a: u64::from(largest),
+            });
+        }
+        let pairs: Vec<PngPair<'_>> = files
+            .iter()
+            .map(|(a, b)| PngPair {
+                a,
+                b,
+                at_a: "a",
+                at_b: "b",
+            })
+            .collect();
+        for threads in [1, 2] {
+            let got = png_pair_counts(&pairs, (h, w), &pairs_a, &pairs_b, &el, threads, 1 << 20);
+            assert_eq!(got.unwrap(), want, "{threads} threads");
+        }
+        // A frame of another size, a missing file, a label no 16-bit pixel holds.
+        let mut bad = pairs.clone();
+        let small = png_file(&dir, "small.png", 3, 2, png::BitDepth::Eight, &[0; 6]);
+        bad[2].a = &small;
+        let err = png_pair_counts(&bad, (h, w), &pairs_a, &pairs_b, &el, 1, 1 << 20).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            format!("frame 2: A holds 6 pixels, expected {}", h * w)
+        );
+        let missing = dir.join("missing.png");
+        bad[2].a = &missing;
+        bad[2].at_a = "result frame 00002";
+        let err = png_pair_counts(&bad, (h, w), &pairs_a, &pairs_b, &el, 1, 1 << 20).unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("result frame 00002: cannot read"),
+            "{err}"
+        );
+        let err = png_pair_counts(&pairs, (h, w), &[1 << 20], &[1], &el, 1, 1 << 20).unwrap_err();
+        assert!(matches!(
+            err,
+            BoundaryError::Decode(DecodeError {
+                unsupported: true,
+                ..
+            })
+        ));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

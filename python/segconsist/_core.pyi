@@ -117,3 +117,16 @@ def boundary_counts(
     rows: Sequence[tuple[int, int, int]],
     threads: int,
 ) -> np.ndarray: ...
+def png_pair_counts(
+    paths_a: Sequence[str],
+    paths_b: Sequence[str],
+    wheres_a: Sequence[str],
+    wheres_b: Sequence[str],
+    height: int,
+    width: int,
+    pairs_a: Sequence[int],
+    pairs_b: Sequence[int],
+    rows: Sequence[tuple[int, int, int]],
+    threads: int,
+    max_pixels: int = ...,
+) -> tuple[np.ndarray, np.ndarray]: ...

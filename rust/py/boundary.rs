@@ -3,12 +3,16 @@
 //! dtype; this layer borrows the frames, releases the GIL for the whole count and
 //! returns one flat int64 array. Whatever still goes wrong is a Python exception.
 
+use std::path::PathBuf;
+
 use numpy::{Element, PyArray1, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
+use pyo3::types::PyTuple;
 
 use super::error::{Error, Result};
 use super::{slice, threads_arg};
-use crate::boundary::{boundary_counts, Frame, StructuringElement};
+use crate::boundary::{boundary_counts, png_pair_counts, Frame, PngPair, StructuringElement};
+use crate::decode::DEFAULT_MAX_PIXELS;
 use crate::table::Label;
 
 fn slices<'a, T: Element>(
@@ -121,7 +125,94 @@ fn py_boundary_counts<'py>(
     }
 }
 
+/// png_pair_counts(paths_a, paths_b, wheres_a, wheres_b, height, width, pairs_a, pairs_b,
+///                 rows, threads, max_pixels=DEFAULT_MAX_PIXELS) -> (counts, largest_a)
+///
+/// Frame t is the PNGs `paths_a[t]` and `paths_b[t]` (named `wheres_a[t]`, `wheres_b[t]` in
+/// messages), each decoded and counted by one worker, the GIL released: for every pair, the
+/// four boundary counts of `boundary_counts` then the pixels in both masks, in A's and in
+/// B's, as int64 of length T * P * 7, and the largest label of each A frame (int64, T).
+/// A file that cannot be read, is not an 8- or 16-bit label PNG of height × width, or a
+/// label that no pixel can hold, is an error (`ValueError` or `NotImplementedError`).
+#[pyfunction]
+#[pyo3(name = "png_pair_counts")]
+#[pyo3(signature = (
+    paths_a, paths_b, wheres_a, wheres_b, height, width, pairs_a, pairs_b, rows, threads,
+    max_pixels=DEFAULT_MAX_PIXELS
+))]
+#[allow(clippy::too_many_arguments)]
+fn py_png_pair_counts<'py>(
+    py: Python<'py>,
+    paths_a: Vec<PathBuf>,
+    paths_b: Vec<PathBuf>,
+    wheres_a: Vec<String>,
+    wheres_b: Vec<String>,
+    height: usize,
+    width: usize,
+    pairs_a: Vec<u64>,
+    pairs_b: Vec<u64>,
+    rows: Vec<(i64, i64, i64)>,
+    threads: usize,
+    max_pixels: usize,
+) -> Result<Bound<'py, PyTuple>> {
+    let n = paths_a.len();
+    if [paths_b.len(), wheres_a.len(), wheres_b.len()] != [n; 3] {
+        return Err(Error::Value(format!(
+            "{n} paths of A, {} of B and {} and {} names: one each per frame",
+            paths_b.len(),
+            wheres_a.len(),
+            wheres_b.len()
+        )));
+    }
+    let threads = threads_arg(threads)?;
+    let element = StructuringElement::new(rows).map_err(Error::Value)?;
+    let frames: Vec<PngPair<'_>> = (0..n)
+        .map(|t| PngPair {
+            a: &paths_a[t],
+            b: &paths_b[t],
+            at_a: &wheres_a[t],
+            at_b: &wheres_b[t],
+        })
+        .collect();
+    let counted = py.detach(|| {
+        png_pair_counts(
+            &frames,
+            (height, width),
+            &pairs_a,
+            &pairs_b,
+            &element,
+            threads,
+            max_pixels,
+        )
+    })?;
+    let flat: Vec<i64> = counted
+        .iter()
+        .flat_map(|fc| fc.boundary.iter().zip(&fc.region))
+        .flat_map(|(c, r)| {
+            [
+                c.n_a,
+                c.n_b,
+                c.matched_a,
+                c.matched_b,
+                r.both,
+                r.area_a,
+                r.area_b,
+            ]
+        })
+        .map(|v| v as i64)
+        .collect();
+    let largest: Vec<i64> = counted.iter().map(|fc| fc.largest_a as i64).collect();
+    Ok(PyTuple::new(
+        py,
+        [
+            PyArray1::from_vec(py, flat).into_any(),
+            PyArray1::from_vec(py, largest).into_any(),
+        ],
+    )?)
+}
+
 /// Adds this file's functions to the extension module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_function(wrap_pyfunction!(py_boundary_counts, m)?)
+    m.add_function(wrap_pyfunction!(py_boundary_counts, m)?)?;
+    m.add_function(wrap_pyfunction!(py_png_pair_counts, m)?)
 }

@@ -65,6 +65,7 @@ impl From<BoundaryError> for Error {
     fn from(e: BoundaryError) -> Self {
         match e {
             BoundaryError::Parallel(p) => p.into(),
+            BoundaryError::Decode(d) => d.into(),
             other => Error::Value(other.to_string()),
         }
     }

@@ -85,6 +85,7 @@ from ._davis_boundary import (
     check_frames,
     db_eval_boundary,
     disk_radius,
+    disk_rows,
     f_from_counts,
     f_measure,
 )
@@ -273,11 +274,16 @@ def _pair_j(res, gt, n_res, n_gt, void=None, threads=None):
         both
     ]
     inter = inter[:, 1:, 1:]
-    union = area_res[:, 1:, None] + area_gt[:, None, 1:] - inter
+    j = _jaccard(inter, area_res[:, 1:, None] + area_gt[:, None, 1:] - inter)
+    return np.ascontiguousarray(j.transpose(1, 2, 0))
+
+
+def _jaccard(inter: np.ndarray, union: np.ndarray) -> np.ndarray:
+    """J from pixel counts: 1 where the union is empty (a pair absent from both images)."""
     with np.errstate(invalid="ignore", divide="ignore"):
         j = inter / union
     j[union == 0] = 1
-    return np.ascontiguousarray(j.transpose(1, 2, 0))
+    return j
 
 
 def evaluate_sequence(
@@ -644,8 +650,8 @@ class _Reader:
         if self.pool is not None:
             self.pool.shutdown(cancel_futures=True)
 
-    def sequence(self, seq: str):
-        """(gt, void, n_objects, frame_ids, res, n_results) of the scored frames."""
+    def _annotations(self, seq: str) -> tuple[str, list[str]]:
+        """The sequence's annotation folder and its sorted PNG names."""
         gt_dir = os.path.join(self.gt_root, seq)
         try:
             names = sorted(f for f in os.listdir(gt_dir) if f.endswith(".png") and f[0] != ".")
@@ -653,6 +659,16 @@ class _Reader:
             raise FileNotFoundError(f"sequence {seq}: no annotation folder {gt_dir}") from None
         if not names:
             raise FileNotFoundError(f"sequence {seq}: no .png annotations in {gt_dir}")
+        return gt_dir, names
+
+    def sequence(self, seq: str) -> _Sequence:
+        """The sequence's scored frames: counted already (:meth:`_counted`) where it can be,
+        else decoded for :func:`_score_frames`."""
+        gt_dir, names = self._annotations(seq)
+        if self.task == "semi-supervised":
+            counted = self._counted(seq, gt_dir, names)
+            if counted is not None:
+                return counted
         paths = [os.path.join(gt_dir, f) for f in names]
         gt = self._read(paths, [f"sequence {seq}: annotation"] * len(paths))
         for p, g in zip(paths, gt):
@@ -662,8 +678,7 @@ class _Reader:
                 )
         # Void pixels (255) are no object: DAVIS sets them to 0, which changes no
         # object's mask, so only the first frame's count and the void masks need them.
-        first = gt[0][gt[0] != VOID_LABEL]
-        n_objects = int(first.max()) if first.size else 0
+        n_objects = _object_count(gt[0])
         if n_objects >= VOID_LABEL:  # ids past 255 (16-bit PNGs): object 255 is void
             gt = [np.where(g == VOID_LABEL, 0, g) for g in gt]
         frame_ids = [_frame_id(f) for f in names]
@@ -681,8 +696,119 @@ class _Reader:
                 raise ValueError(
                     f"sequence {seq}: result frame {fid} is {r.shape}, its annotation {g.shape}"
                 )
-        n_results = _largest_id(res)
-        return gt, void, n_objects, frame_ids, res, n_results
+        return _Sequence(n_objects, frame_ids, _largest_id(res), None, _Frames(gt, void, res))
+
+    def _counted(self, seq: str, gt_dir: str, names: list[str]) -> _Sequence | None:
+        """A semi-supervised sequence decoded and counted in one call (rust/boundary.rs):
+        each frame pair is decoded and its J and F counted by one worker while its pixels
+        are in cache, with no stack of frames made. None when a file is not a label PNG of
+        the first annotation's size, or anything else is not as this call takes it: then
+        :meth:`sequence` reads the sequence as before, and raises its errors.
+        """
+        if len(names) < 3:  # no scored frame
+            return None
+        paths = [os.path.join(gt_dir, f) for f in names]
+        frame_ids = [_frame_id(f) for f in names[1:-1]]
+        res_paths = [os.path.join(self.results_dir, seq, f"{fid}.png") for fid in frame_ids]
+        if not all(_holds_ids(p) for p in (*paths, *res_paths)):
+            return None
+        try:
+            # The first annotation names the objects; the last is not scored but read, as
+            # the general path reads it.
+            ends = _core.decode_frames([paths[0], paths[-1]], [None, None], ["", ""], 1)
+        except (ValueError, NotImplementedError):
+            return None
+        n_objects = _object_count(ends[0])
+        if n_objects >= VOID_LABEL:
+            return None
+        height, width = ends.shape[1:]
+        ids = list(range(1, n_objects + 1))
+        try:
+            flat, largest = _core.png_pair_counts(
+                res_paths,
+                paths[1:-1],
+                [f"sequence {seq}: result frame {fid}" for fid in frame_ids],
+                [f"sequence {seq}: annotation {p}" for p in paths[1:-1]],
+                height,
+                width,
+                ids,
+                ids,
+                list(disk_rows(disk_radius((height, width), BOUND_TH))),
+                self.threads,
+            )
+        except (ValueError, NotImplementedError):
+            return None
+        counts = flat.reshape(len(frame_ids), n_objects, 7)
+        return _Sequence(n_objects, frame_ids, int(largest.max()), counts, None)
+
+
+#: The frames of a sequence as :func:`_score_frames` takes them: (T, H, W) stacks or lists of
+#: frames, and the void masks (None in the semi-supervised task).
+_Frames = namedtuple("_Frames", ["gt", "void", "res"])
+
+#: A sequence read for scoring: the objects, the scored frames' ids, the largest result id,
+#: and either ``counts`` (T, objects, 7) from :meth:`_Reader._counted` (the four boundary
+#: counts, then the pixels in both masks, the result's and the truth's, of result id k
+#: against object k) or the ``frames``.
+_Sequence = namedtuple("_Sequence", ["n_objects", "frame_ids", "n_results", "counts", "frames"])
+
+
+def _object_count(first) -> int:
+    """The objects of a sequence: the largest id of its first annotation, void left out."""
+    ids = first[first != VOID_LABEL]
+    return int(ids.max()) if ids.size else 0
+
+
+def _scores(seq: str, data: _Sequence, task: str, threads: int):
+    """J and F (each objects × frames) of a sequence, after the protocol's check of the ids."""
+    n_obj, n_res = data.n_objects, data.n_results
+    if task == "semi-supervised" and n_res > n_obj:
+        raise ValueError(
+            f"sequence {seq}: a result PNG holds id {n_res}, but the sequence has "
+            f"{n_obj} objects (ids 1..{n_obj} in its first annotation)"
+        )
+    if task == "unsupervised" and n_res > MAX_PROPOSALS:
+        raise ValueError(
+            f"sequence {seq}: a result PNG holds id {n_res}, more than the "
+            f"{MAX_PROPOSALS} proposals allowed"
+        )
+    if data.counts is not None:
+        both, area_res, area_gt = (data.counts[..., k] for k in (4, 5, 6))
+        j = _jaccard(both, area_res + area_gt - both)
+        f = f_from_counts(data.counts[..., :4])
+        return np.ascontiguousarray(j.T), np.ascontiguousarray(f.T)
+    return _score_frames(data.frames, n_obj, n_res, task, threads)
+
+
+def _score_frames(frames: _Frames, n_obj: int, n_res: int, task: str, threads: int):
+    """J and F of decoded frames: the tables' J, the boundary counts' F."""
+    gt, void, res = frames
+    radius = disk_radius(gt[0].shape, BOUND_TH) if len(gt) else 0.0
+    if task == "semi-supervised":
+        ids = np.arange(1, n_obj + 1)
+        j_all = _pair_j(res, gt, n_obj, n_obj, None, threads)
+        j = np.ascontiguousarray(j_all[ids - 1, ids - 1])
+        counts = boundary_counts(res, gt, None, ids, ids, radius, threads)
+        return j, np.ascontiguousarray(f_from_counts(counts).T)
+    n_prop = max(n_res, n_obj)
+    j_all = _pair_j(res, gt, n_prop, n_obj, void, threads)
+    props, objs = np.meshgrid(np.arange(1, n_prop + 1), np.arange(1, n_obj + 1), indexing="ij")
+    counts = boundary_counts(res, gt, void, props.ravel(), objs.ravel(), radius, threads)
+    f_all = f_from_counts(counts).reshape(len(gt), n_prop, n_obj)
+    f_all = np.ascontiguousarray(f_all.transpose(1, 2, 0))
+    score = (np.mean(j_all, axis=2) + np.mean(f_all, axis=2)) / 2
+    rows, cols = _linear_sum_assignment()(-score)
+    return j_all[rows, cols, :], f_all[rows, cols, :]
+
+
+def _linear_sum_assignment():
+    try:
+        from scipy.optimize import linear_sum_assignment
+    except ImportError as err:  # pragma: no cover - depends on the environment
+        raise ImportError(
+            "the unsupervised protocol needs scipy: pip install segconsist[compat]"
+        ) from err
+    return linear_sum_assignment
 
 
 def _evaluate(results_dir, davis_root, task, gt_set, sequences, resolution, threads, progress):
@@ -701,12 +827,7 @@ def _evaluate(results_dir, davis_root, task, gt_set, sequences, resolution, thre
     else:
         names_iter = names
     if task == "unsupervised":
-        try:
-            from scipy.optimize import linear_sum_assignment
-        except ImportError as err:  # pragma: no cover - depends on the environment
-            raise ImportError(
-                "the unsupervised protocol needs scipy: pip install segconsist[compat]"
-            ) from err
+        _linear_sum_assignment()  # a missing scipy stops the run before any file is read
     # With more than one thread, the next sequence is read while this one is counted.
     prefetch = ThreadPoolExecutor(max_workers=1) if threads > 1 else None
     pending = None
@@ -718,38 +839,8 @@ def _evaluate(results_dir, davis_root, task, gt_set, sequences, resolution, thre
                 data = (pending or prefetch.submit(reader.sequence, seq)).result()
                 more = i + 1 < len(names)
                 pending = prefetch.submit(reader.sequence, names[i + 1]) if more else None
-            gt, void, n_obj, frame_ids, res, n_res = data
-            radius = disk_radius(gt[0].shape, BOUND_TH) if len(gt) else 0.0
-            if task == "semi-supervised":
-                if n_res > n_obj:
-                    raise ValueError(
-                        f"sequence {seq}: a result PNG holds id {n_res}, but the sequence has "
-                        f"{n_obj} objects (ids 1..{n_obj} in its first annotation)"
-                    )
-                ids = np.arange(1, n_obj + 1)
-                j_all = _pair_j(res, gt, n_obj, n_obj, None, threads)
-                j = np.ascontiguousarray(j_all[ids - 1, ids - 1])
-                counts = boundary_counts(res, gt, None, ids, ids, radius, threads)
-                f = np.ascontiguousarray(f_from_counts(counts).T)
-            else:
-                if n_res > MAX_PROPOSALS:
-                    raise ValueError(
-                        f"sequence {seq}: a result PNG holds id {n_res}, more than the "
-                        f"{MAX_PROPOSALS} proposals allowed"
-                    )
-                n_prop = max(n_res, n_obj)
-                j_all = _pair_j(res, gt, n_prop, n_obj, void, threads)
-                props, objs = np.meshgrid(
-                    np.arange(1, n_prop + 1), np.arange(1, n_obj + 1), indexing="ij"
-                )
-                counts = boundary_counts(
-                    res, gt, void, props.ravel(), objs.ravel(), radius, threads
-                )
-                f_all = f_from_counts(counts).reshape(len(gt), n_prop, n_obj)
-                f_all = np.ascontiguousarray(f_all.transpose(1, 2, 0))
-                score = (np.mean(j_all, axis=2) + np.mean(f_all, axis=2)) / 2
-                rows, cols = linear_sum_assignment(-score)
-                j, f = j_all[rows, cols, :], f_all[rows, cols, :]
+            j, f = _scores(seq, data, task, threads)
+            n_obj, frame_ids = data.n_objects, data.frame_ids
             per_frame[seq] = (frame_ids, j, f)
             for k in range(n_obj):
                 for name, values in (("J", j[k]), ("F", f[k])):
