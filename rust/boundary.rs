@@ -18,6 +18,7 @@
 
 use std::borrow::Cow;
 use std::io::Read;
+use std::ops::Range;
 use std::path::Path;
 
 use crate::decode::{decode_png_into, Cast, DecodeError, Pixels};
@@ -171,23 +172,40 @@ fn chunk_edges<T: Label>(r0: &[T], r1: &[T], x: usize) -> Option<u32> {
 /// The boundary pixels of each label in `wanted` (in that order) of an H×W image: the
 /// raster pass built for AVX2 where the CPU has it (a chunk's test is then one vector wide
 /// for 8-bit labels, two SSE2 halves otherwise), the same code either way.
-fn boundaries<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boundary> {
+/// Only the blocks of rows `rows` are tested: a caller that knows where the labels are
+/// gives the rows from one above the first that holds one to the last.
+fn boundaries<T: Label>(
+    img: &[T],
+    (h, w): (usize, usize),
+    wanted: &[T],
+    rows: Range<usize>,
+) -> Vec<Boundary> {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, the only feature the function is built with.
-        return unsafe { boundaries_avx2(img, h, w, wanted) };
+        return unsafe { boundaries_avx2(img, (h, w), wanted, rows) };
     }
-    boundaries_any(img, h, w, wanted)
+    boundaries_any(img, (h, w), wanted, rows)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn boundaries_avx2<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boundary> {
-    boundaries_any(img, h, w, wanted)
+unsafe fn boundaries_avx2<T: Label>(
+    img: &[T],
+    shape: (usize, usize),
+    wanted: &[T],
+    rows: Range<usize>,
+) -> Vec<Boundary> {
+    boundaries_any(img, shape, wanted, rows)
 }
 
 #[inline(always)]
-fn boundaries_any<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boundary> {
+fn boundaries_any<T: Label>(
+    img: &[T],
+    (h, w): (usize, usize),
+    wanted: &[T],
+    rows: Range<usize>,
+) -> Vec<Boundary> {
     let mut out = Builder {
         rows: vec![Vec::new(); wanted.len()],
     };
@@ -204,7 +222,7 @@ fn boundaries_any<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<
             }
         }
     };
-    for y in 0..h {
+    for y in rows.start..rows.end.min(h) {
         let r0 = &img[y * w..(y + 1) * w];
         if y + 1 == h {
             // Last row: only the right neighbour counts; the last pixel never.
@@ -399,11 +417,25 @@ pub fn frame_counts<T: Label>(
     pairs_b: &[T],
     element: &StructuringElement,
 ) -> Vec<PairCounts> {
-    let (wanted_a, wanted_b) = (distinct(pairs_a), distinct(pairs_b));
     let a = without_void(frame.a, frame.void);
     let b = without_void(frame.b, frame.void);
-    let ba = boundaries(&a, h, w, &wanted_a);
-    let bb = boundaries(&b, h, w, &wanted_b);
+    let everywhere = (0..h, 0..h);
+    pair_counts(&a, &b, (h, w), (pairs_a, pairs_b), element, everywhere)
+}
+
+/// [`frame_counts`] of two images without void pixels, the boundaries sought only in the
+/// rows of blocks `rows` (of A, of B).
+fn pair_counts<T: Label>(
+    a: &[T],
+    b: &[T],
+    (h, w): (usize, usize),
+    (pairs_a, pairs_b): (&[T], &[T]),
+    element: &StructuringElement,
+    rows: (Range<usize>, Range<usize>),
+) -> Vec<PairCounts> {
+    let (wanted_a, wanted_b) = (distinct(pairs_a), distinct(pairs_b));
+    let ba = boundaries(a, (h, w), &wanted_a, rows.0);
+    let bb = boundaries(b, (h, w), &wanted_b, rows.1);
     let reach = |bs: &[Boundary]| -> Vec<Option<Reach>> {
         bs.iter().map(|bd| Reach::new(bd, element, h, w)).collect()
     };
@@ -444,6 +476,23 @@ pub struct RegionCounts {
     pub area_b: u64,
 }
 
+/// What one pass over a frame's two images finds for J: the pairs' counts, the largest label
+/// of A, and in each image the first and last pixel (flat index) that holds one of the
+/// pairs' labels, None where none does.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Regions<T> {
+    pub counts: Vec<RegionCounts>,
+    pub largest_a: T,
+    pub span_a: Option<(usize, usize)>,
+    pub span_b: Option<(usize, usize)>,
+}
+
+/// `span` widened to the pixels `start..start + n`.
+fn widen(span: &mut Option<(usize, usize)>, start: usize, n: usize) {
+    let last = start + n - 1;
+    *span = Some(span.map_or((start, last), |(f, l)| (f.min(start), l.max(last))));
+}
+
 /// The labels in first-seen order, each once.
 fn distinct<T: Label>(labels: &[T]) -> Vec<T> {
     let mut out: Vec<T> = Vec::new();
@@ -455,16 +504,46 @@ fn distinct<T: Label>(labels: &[T]) -> Vec<T> {
     out
 }
 
+/// Whether every label of a chunk is `label`, in a loop of a length known when compiling.
+#[inline(always)]
+fn holds_only<T: Label>(chunk: &[T], label: T) -> bool {
+    let Ok(chunk) = <&[T; CHUNK]>::try_from(chunk) else {
+        return false;
+    };
+    let mut spread = T::default();
+    for &v in chunk {
+        spread = spread | (v ^ label);
+    }
+    spread == T::default()
+}
+
 /// Region counts of every pair `(pairs_a[i], pairs_b[i])` of two equal-length label images,
 /// and the largest label of A. Only the pairs' labels are counted, so a frame of a few
 /// objects needs no contingency table: chunks where both images hold one label each (most
 /// of a mask) add to one slot at once, the others pixel by pixel.
-pub fn region_counts<T: Label>(
+pub fn region_counts<T: Label>(a: &[T], b: &[T], pairs_a: &[T], pairs_b: &[T]) -> Regions<T> {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, the only feature the function is built with.
+        return unsafe { region_counts_avx2(a, b, pairs_a, pairs_b) };
+    }
+    region_counts_any(a, b, pairs_a, pairs_b)
+}
+
+/// [`region_counts`] built for AVX2, as the raster pass is (a chunk's test in one vector).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn region_counts_avx2<T: Label>(
     a: &[T],
     b: &[T],
     pairs_a: &[T],
     pairs_b: &[T],
-) -> (Vec<RegionCounts>, T) {
+) -> Regions<T> {
+    region_counts_any(a, b, pairs_a, pairs_b)
+}
+
+#[inline(always)]
+fn region_counts_any<T: Label>(a: &[T], b: &[T], pairs_a: &[T], pairs_b: &[T]) -> Regions<T> {
     let (wanted_a, wanted_b) = (distinct(pairs_a), distinct(pairs_b));
     let nb = wanted_b.len();
     let mut area_a = vec![0u64; wanted_a.len()];
@@ -472,7 +551,9 @@ pub fn region_counts<T: Label>(
     let mut joint = vec![0u64; wanted_a.len() * nb];
     // Neighbouring chunks mostly hold the same labels: their slots are looked up once.
     let mut last: Option<(T, T, Option<usize>, Option<usize>)> = None;
-    let mut add = |la: T, lb: T, n: u64| {
+    let (mut span_a, mut span_b) = (None, None);
+    // `n` pixels from `start` hold la in A and lb in B.
+    let mut add = |la: T, lb: T, start: usize, n: usize| {
         let (ia, ib) = match last {
             Some((pa, pb, ia, ib)) if pa == la && pb == lb => (ia, ib),
             _ => {
@@ -483,41 +564,43 @@ pub fn region_counts<T: Label>(
             }
         };
         if let Some(ia) = ia {
-            area_a[ia] += n;
+            area_a[ia] += n as u64;
+            widen(&mut span_a, start, n);
         }
         if let Some(ib) = ib {
-            area_b[ib] += n;
+            area_b[ib] += n as u64;
+            widen(&mut span_b, start, n);
         }
         if let (Some(ia), Some(ib)) = (ia, ib) {
-            joint[ia * nb + ib] += n;
+            joint[ia * nb + ib] += n as u64;
         }
     };
     let mut largest = T::default();
-    let (chunks_a, chunks_b) = (a.chunks_exact(CHUNK), b.chunks_exact(CHUNK));
-    let (tail_a, tail_b) = (chunks_a.remainder(), chunks_b.remainder());
-    for (ca, cb) in chunks_a.zip(chunks_b) {
-        let (Ok(ca), Ok(cb)) = (<&[T; CHUNK]>::try_from(ca), <&[T; CHUNK]>::try_from(cb)) else {
-            continue; // chunks_exact gives CHUNK items
-        };
-        let mut spread = T::default();
-        for k in 0..CHUNK {
-            spread = spread | (ca[k] ^ ca[0]) | (cb[k] ^ cb[0]);
+    let n = a.len().min(b.len());
+    let mut i = 0;
+    while i + CHUNK <= n {
+        // A stretch of chunks that hold one label in each image (most of a frame) is
+        // one add; the scan over it is a vector loop.
+        let (la, lb) = (a[i], b[i]);
+        let start = i;
+        while i + CHUNK <= n && holds_only(&a[i..i + CHUNK], la) && holds_only(&b[i..i + CHUNK], lb)
+        {
+            i += CHUNK;
         }
-        // The largest label is taken only where a chunk's labels differ: a max in the
-        // vector loop compiled to a chain of scalar compares, most of the count's time.
-        if spread == T::default() {
-            largest = largest.max(ca[0]);
-            add(ca[0], cb[0], CHUNK as u64);
+        if i > start {
+            largest = largest.max(la);
+            add(la, lb, start, i - start);
         } else {
-            for k in 0..CHUNK {
-                largest = largest.max(ca[k]);
-                add(ca[k], cb[k], 1);
+            for k in i..i + CHUNK {
+                largest = largest.max(a[k]);
+                add(a[k], b[k], k, 1);
             }
+            i += CHUNK;
         }
     }
-    for (&la, &lb) in tail_a.iter().zip(tail_b) {
-        largest = largest.max(la);
-        add(la, lb, 1);
+    for k in i..n {
+        largest = largest.max(a[k]);
+        add(a[k], b[k], k, 1);
     }
     let counts = pairs_a
         .iter()
@@ -532,7 +615,12 @@ pub fn region_counts<T: Label>(
             }
         })
         .collect();
-    (counts, largest)
+    Regions {
+        counts,
+        largest_a: largest,
+        span_a,
+        span_b,
+    }
 }
 
 /// Why a set of frames cannot be counted.
@@ -676,15 +764,22 @@ fn count_frame<T: Label>(
     a: &[T],
     b: &[T],
     (h, w): (usize, usize),
-    (pairs_a, pairs_b): (&[T], &[T]),
+    pairs: (&[T], &[T]),
     element: &StructuringElement,
 ) -> FrameCounts {
-    let frame = Frame { a, b, void: None };
-    let (region, largest) = region_counts(a, b, pairs_a, pairs_b);
+    let regions = region_counts(a, b, pairs.0, pairs.1);
+    // A label's boundary lies in the blocks of the rows it is in and of the row above, so
+    // the raster pass skips the rest of the frame (most of it, for a few objects).
+    let rows = |span: Option<(usize, usize)>| {
+        span.map_or(0..0, |(first, last)| {
+            (first / w).saturating_sub(1)..last / w + 1
+        })
+    };
+    let rows = (rows(regions.span_a), rows(regions.span_b));
     FrameCounts {
-        boundary: frame_counts(&frame, h, w, pairs_a, pairs_b, element),
-        region,
-        largest_a: largest.bits(),
+        boundary: pair_counts(a, b, (h, w), pairs, element, rows),
+        region: regions.counts,
+        largest_a: regions.largest_a.bits(),
     }
 }
 
@@ -998,22 +1093,39 @@ mod tests {
             let b = blobs(&mut rng, h, w, 3);
             let pairs_a: Vec<u8> = vec![1, 2, 3, 1, 0, 9];
             let pairs_b: Vec<u8> = vec![1, 2, 1, 3, 0, 9];
-            let (got, largest) = region_counts(&a, &b, &pairs_a, &pairs_b);
-            assert_eq!(largest, a.iter().copied().max().unwrap(), "case {case}");
+            let got = region_counts(&a, &b, &pairs_a, &pairs_b);
+            assert_eq!(
+                got.largest_a,
+                a.iter().copied().max().unwrap(),
+                "case {case}"
+            );
             for (i, (&la, &lb)) in pairs_a.iter().zip(&pairs_b).enumerate() {
-                assert_eq!(got[i], region_brute(&a, &b, la, lb), "case {case} pair {i}");
+                assert_eq!(
+                    got.counts[i],
+                    region_brute(&a, &b, la, lb),
+                    "case {case} pair {i}"
+                );
             }
+            let span = |img: &[u8], labels: &[u8]| {
+                let at = |i: &usize| labels.contains(&img[*i]);
+                let first = (0..img.len()).find(at)?;
+                Some((first, (0..img.len()).rev().find(at)?))
+            };
+            assert_eq!(got.span_a, span(&a, &pairs_a), "case {case}");
+            assert_eq!(got.span_b, span(&b, &pairs_b), "case {case}");
             // the same labels as 16- and 64-bit, shifted past the 8-bit range
             let wide =
                 |img: &[u8]| -> Vec<u64> { img.iter().map(|&v| u64::from(v) << 40).collect() };
             let (aw, bw) = (wide(&a), wide(&b));
             let (pw_a, pw_b) = (wide(&pairs_a), wide(&pairs_b));
-            let (got_w, largest_w) = region_counts(&aw, &bw, &pw_a, &pw_b);
-            assert_eq!(got_w, got, "case {case}");
-            assert_eq!(largest_w, u64::from(largest) << 40);
+            let got_w = region_counts(&aw, &bw, &pw_a, &pw_b);
+            assert_eq!(got_w.counts, got.counts, "case {case}");
+            assert_eq!((got_w.span_a, got_w.span_b), (got.span_a, got.span_b));
+            assert_eq!(got_w.largest_a, u64::from(got.largest_a) << 40);
         }
-        let (none, largest) = region_counts::<u16>(&[], &[], &[1], &[1]);
-        assert_eq!((none, largest), (vec![RegionCounts::default()], 0));
+        let none = region_counts::<u16>(&[], &[], &[1], &[1]);
+        assert_eq!(none.counts, vec![RegionCounts::default()]);
+        assert_eq!((none.largest_a, none.span_a, none.span_b), (0, None, None));
     }
 
     fn png_file(
@@ -1091,11 +1203,11 @@ mod tests {
             };
             let la: Vec<u8> = pairs_a.iter().map(|&l| l as u8).collect();
             let lb: Vec<u8> = pairs_b.iter().map(|&l| l as u8).collect();
-            let (region, largest) = region_counts(&a, &b, &la, &lb);
+            let regions = region_counts(&a, &b, &la, &lb);
             want.push(FrameCounts {
                 boundary: frame_counts(&frame, h, w, &la, &lb, &el),
-                region,
-                largest_a: u64::from(largest),
+                region: regions.counts,
+                largest_a: u64::from(regions.largest_a),
             });
         }
         let pairs: Vec<PngPair<'_>> = files
@@ -1138,6 +1250,42 @@ mod tests {
             })
         ));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_rows_without_the_pairs_labels_are_skipped_exactly() {
+        // Small objects in a few rows (the first and last included) among labels no pair
+        // asks for: the raster pass over the objects' rows only counts what the whole does.
+        let mut rng = rand::rngs::StdRng::seed_from_u64(41);
+        for case in 0..300 {
+            let (h, w) = (rng.gen_range(1..50), rng.gen_range(1..70));
+            let mut img = || {
+                let mut img: Vec<u8> = (0..h * w).map(|i| if i % 11 < 3 { 9 } else { 0 }).collect();
+                for _ in 0..rng.gen_range(0..3) {
+                    let (y, x) = (rng.gen_range(0..h), rng.gen_range(0..w));
+                    let (y1, x1) = (
+                        (y + rng.gen_range(1..4)).min(h),
+                        (x + rng.gen_range(1..9)).min(w),
+                    );
+                    let label = rng.gen_range(1..3);
+                    for yy in y..y1 {
+                        img[yy * w + x..yy * w + x1].fill(label);
+                    }
+                }
+                img
+            };
+            let (a, b) = (img(), img());
+            let (pairs_a, pairs_b) = ([1u8, 2, 1], [1u8, 2, 2]);
+            let el = StructuringElement::disk(rng.gen_range(0..4));
+            let frame = Frame {
+                a: &a,
+                b: &b,
+                void: None,
+            };
+            let got = count_frame(&a, &b, (h, w), (&pairs_a, &pairs_b), &el);
+            let want = frame_counts(&frame, h, w, &pairs_a, &pairs_b, &el);
+            assert_eq!(got.boundary, want, "case {case}");
+        }
     }
 
     #[test]
