@@ -591,11 +591,16 @@ fn region_counts_any<T: Label>(a: &[T], b: &[T], pairs_a: &[T], pairs_b: &[T]) -
             largest = largest.max(la);
             add(la, lb, start, i - start);
         } else {
-            for k in i..i + CHUNK {
-                largest = largest.max(a[k]);
-                add(a[k], b[k], k, 1);
+            // A chunk where a label changes: one add per run of one pair.
+            let end = i + CHUNK;
+            while i < end {
+                let (la, lb, start) = (a[i], b[i], i);
+                while i < end && a[i] == la && b[i] == lb {
+                    i += 1;
+                }
+                largest = largest.max(la);
+                add(la, lb, start, i - start);
             }
-            i += CHUNK;
         }
     }
     for k in i..n {
@@ -739,6 +744,11 @@ struct PairLabels {
     u16s: Option<(Vec<u16>, Vec<u16>)>,
 }
 
+/// The PNG signature and the IHDR chunk header that must follow it.
+const PNG_START: &[u8] = b"\x89PNG\r\n\x1a\n\x00\x00\x00\x0dIHDR";
+/// Where IHDR's colour type is.
+const COLOUR_TYPE_AT: usize = 25;
+
 fn read_png(
     path: &Path,
     at: &str,
@@ -755,6 +765,18 @@ fn read_png(
                 message: format!("{at}: cannot read {}: {e}", path.display()),
             })
         })?;
+    // As the Python side reads them: only grey-level (colour type 0) and palette (3) PNGs
+    // hold object ids as they are; the decoder would also take grey saved as colour.
+    let colour = buffers.file.get(COLOUR_TYPE_AT).copied();
+    if !buffers.file.starts_with(PNG_START) || !matches!(colour, Some(0 | 3)) {
+        return Err(BoundaryError::Decode(DecodeError {
+            unsupported: true,
+            message: format!(
+                "{at}: {} is not a grey-level or palette PNG",
+                path.display()
+            ),
+        }));
+    }
     let pixels = out.get_or_insert(Pixels::U8(Vec::new()));
     decode_png_into(&buffers.file, &mut buffers.scratch, pixels, max_pixels)
         .map_err(|p| BoundaryError::Decode(p.at(at, false)))

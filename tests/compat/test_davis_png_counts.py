@@ -108,11 +108,11 @@ def test_bad_files_are_errors_that_name_them(tmp_path):
         count(tmp_path / "missing.png")
     with pytest.raises(ValueError, match="frame 0: A holds 110 pixels, expected 120"):
         count(small)
-    with pytest.raises(ValueError, match="result frame 00003"):
-        count(rgb)
+    # files the Python readers take their own way: colour, or not a PNG at all
     (tmp_path / "junk.png").write_bytes(b"not a png")
-    with pytest.raises(ValueError, match="result frame 00003: cannot read the PNG file"):
-        count(tmp_path / "junk.png")
+    for other in (rgb, tmp_path / "junk.png"):
+        with pytest.raises(NotImplementedError, match=f"00003: .*{other.name} is not a grey"):
+            count(other)
     with pytest.raises(NotImplementedError, match="does not fit"):
         count(good, pairs=(1 << 17,))
     flat, largest = count(good)

@@ -701,20 +701,21 @@ class _Reader:
     def _counted(self, seq: str, gt_dir: str, names: list[str]) -> _Sequence | None:
         """A semi-supervised sequence decoded and counted in one call (rust/boundary.rs):
         each frame pair is decoded and its J and F counted by one worker while its pixels
-        are in cache, with no stack of frames made. None when a file is not a label PNG of
-        the first annotation's size, or anything else is not as this call takes it: then
-        :meth:`sequence` reads the sequence as before, and raises its errors.
+        are in cache, with no stack of frames made. None when a file is not a grey-level or
+        palette PNG of the first annotation's size (the call checks what :func:`_holds_ids`
+        does), or anything else is not as this call takes it: then :meth:`sequence` reads
+        the sequence as before, and raises its errors.
         """
         if len(names) < 3:  # no scored frame
             return None
         paths = [os.path.join(gt_dir, f) for f in names]
         frame_ids = [_frame_id(f) for f in names[1:-1]]
         res_paths = [os.path.join(self.results_dir, seq, f"{fid}.png") for fid in frame_ids]
-        if not all(_holds_ids(p) for p in (*paths, *res_paths)):
+        # The first annotation names the objects; the last is not scored but read, as the
+        # general path reads it (the one call checks the others' colour types itself).
+        if not (_holds_ids(paths[0]) and _holds_ids(paths[-1])):
             return None
         try:
-            # The first annotation names the objects; the last is not scored but read, as
-            # the general path reads it.
             ends = _core.decode_frames([paths[0], paths[-1]], [None, None], ["", ""], 1)
         except (ValueError, NotImplementedError):
             return None
