@@ -733,6 +733,53 @@ struct Buffers {
     wide_b: Vec<u16>,
 }
 
+impl Buffers {
+    fn bytes(&self) -> usize {
+        let pixels = |p: &Option<Pixels>| {
+            p.as_ref()
+                .map_or(0, |p| p.len() * usize::from(p.kind().bits) / 8)
+        };
+        self.file.capacity()
+            + self.scratch.capacity()
+            + pixels(&self.a)
+            + pixels(&self.b)
+            + 2 * (self.wide_a.capacity() + self.wide_b.capacity())
+    }
+}
+
+/// The most bytes of buffers a thread keeps between calls (a 1080p frame's need ~10 MB).
+const KEPT_BYTES: usize = 32 << 20;
+
+thread_local! {
+    /// The buffers a thread used in its last call: a call is one sequence, and without them
+    /// its first frames paid for zeroing fresh pages (~1 ms of a 480p sequence).
+    static KEPT: std::cell::RefCell<Option<Buffers>> = const { std::cell::RefCell::new(None) };
+}
+
+/// A worker's buffers, taken from those its thread kept and given back when dropped.
+struct Kept(Buffers);
+
+impl Kept {
+    fn take() -> Kept {
+        Kept(
+            KEPT.try_with(|k| k.take())
+                .ok()
+                .flatten()
+                .unwrap_or_default(),
+        )
+    }
+}
+
+impl Drop for Kept {
+    fn drop(&mut self) {
+        let buffers = std::mem::take(&mut self.0);
+        if buffers.bytes() <= KEPT_BYTES {
+            // A thread that is exiting has no store left; its buffers are then freed.
+            let _ = KEPT.try_with(|k| *k.borrow_mut() = Some(buffers));
+        }
+    }
+}
+
 /// The pairs' labels as `T`, None when one cannot be a pixel of that type.
 fn labels_as<T: TryFrom<u64>>(labels: &[u64]) -> Option<Vec<T>> {
     labels.iter().map(|&l| T::try_from(l).ok()).collect()
@@ -895,12 +942,73 @@ pub fn png_pair_counts(
         u16s: labels_as(pairs_a).zip(labels_as(pairs_b)),
     };
     let pixels = frames.len() * 2 * shape.0 * shape.1;
-    let one = |buffers: &mut Buffers, k: usize| {
-        png_frame(k, &frames[k], buffers, shape, &labels, element, max_pixels)
+    let one = |kept: &mut Kept, k: usize| {
+        png_frame(
+            k,
+            &frames[k],
+            &mut kept.0,
+            shape,
+            &labels,
+            element,
+            max_pixels,
+        )
     };
-    let counted = map_jobs(frames.len(), pixels, threads, Buffers::default, one)
+    let counted = map_jobs(frames.len(), pixels, threads, Kept::take, one)
         .map_err(BoundaryError::Parallel)?;
     counted.into_iter().collect()
+}
+
+/// One PNG's size and largest label.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PngLabels {
+    pub height: usize,
+    pub width: usize,
+    /// The largest label other than the one skipped; 0 when there is none.
+    pub largest: u64,
+}
+
+/// Size and largest label other than `skip` of each PNG (`files`: path and name for
+/// messages), decoded with [`png_pair_counts`]'s checks and buffers: DAVIS's objects are
+/// the ids of a sequence's first annotation, void (255) left out.
+pub fn png_largest_labels(
+    files: &[(&Path, &str)],
+    skip: u64,
+    threads: usize,
+    max_pixels: usize,
+) -> Result<Vec<PngLabels>, BoundaryError> {
+    fn largest<T: Copy + Into<u64>>(v: &[T], skip: u64) -> u64 {
+        v.iter()
+            .map(|&x| x.into())
+            .filter(|&x| x != skip)
+            .max()
+            .unwrap_or(0)
+    }
+    let one = |kept: &mut Kept, k: usize| {
+        let (path, at) = files[k];
+        let buffers = &mut kept.0;
+        let mut pixels = buffers.a.take();
+        let (height, width) = read_png(path, at, buffers, &mut pixels, max_pixels)?;
+        let largest = match &pixels {
+            Some(Pixels::U8(v)) => largest(v, skip),
+            Some(Pixels::U16(v)) => largest(v, skip),
+            _ => {
+                return Err(BoundaryError::Decode(DecodeError {
+                    unsupported: true,
+                    message: format!("{at}: not an 8- or 16-bit label PNG"),
+                }))
+            }
+        };
+        buffers.a = pixels;
+        Ok(PngLabels {
+            height,
+            width,
+            largest,
+        })
+    };
+    let pixels = files.len() * (1 << 18); // the sizes are not known before decoding
+    let found =
+        map_jobs(files.len(), pixels, threads, Kept::take, one).map_err(BoundaryError::Parallel)?;
+    found.into_iter().collect()
 }
 
 #[cfg(test)]
@@ -1271,6 +1379,14 @@ mod tests {
                 ..
             })
         ));
+        // The largest labels of the files, one label skipped.
+        let (a0, b3) = (&files[0].0, &files[3].1);
+        let found = png_largest_labels(&[(a0, "a"), (b3, "b")], 2, 1, 1 << 20).unwrap();
+        let shape = |l: &PngLabels| (l.height, l.width);
+        assert_eq!(found.iter().map(shape).collect::<Vec<_>>(), vec![(h, w); 2]);
+        assert!(found.iter().all(|l| l.largest == 1), "{found:?}"); // blobs of labels 0..=2
+        let err = png_largest_labels(&[(&missing, "gone")], 2, 1, 1 << 20).unwrap_err();
+        assert!(err.to_string().starts_with("gone: cannot read"), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -130,3 +130,10 @@ def png_pair_counts(
     threads: int,
     max_pixels: int = ...,
 ) -> tuple[np.ndarray, np.ndarray]: ...
+def png_largest_labels(
+    paths: Sequence[str],
+    wheres: Sequence[str],
+    skip: int,
+    threads: int,
+    max_pixels: int = ...,
+) -> np.ndarray: ...

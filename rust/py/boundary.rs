@@ -5,13 +5,15 @@
 
 use std::path::PathBuf;
 
-use numpy::{Element, PyArray1, PyReadonlyArrayDyn};
+use numpy::{Element, PyArray1, PyArrayMethods, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
 use super::error::{Error, Result};
 use super::{slice, threads_arg};
-use crate::boundary::{boundary_counts, png_pair_counts, Frame, PngPair, StructuringElement};
+use crate::boundary::{
+    boundary_counts, png_largest_labels, png_pair_counts, Frame, PngPair, StructuringElement,
+};
 use crate::decode::DEFAULT_MAX_PIXELS;
 use crate::table::Label;
 
@@ -211,8 +213,47 @@ fn py_png_pair_counts<'py>(
     )?)
 }
 
+/// png_largest_labels(paths, wheres, skip, threads, max_pixels=DEFAULT_MAX_PIXELS) -> ndarray
+///
+/// Height, width and largest label other than `skip` (0 when none) of each PNG, as int64
+/// (N, 3), with the checks and errors of `png_pair_counts`.
+#[pyfunction]
+#[pyo3(name = "png_largest_labels")]
+#[pyo3(signature = (paths, wheres, skip, threads, max_pixels=DEFAULT_MAX_PIXELS))]
+fn py_png_largest_labels<'py>(
+    py: Python<'py>,
+    paths: Vec<PathBuf>,
+    wheres: Vec<String>,
+    skip: u64,
+    threads: usize,
+    max_pixels: usize,
+) -> Result<Bound<'py, PyAny>> {
+    if paths.len() != wheres.len() {
+        return Err(Error::Value(format!(
+            "{} paths and {} names: one name per path",
+            paths.len(),
+            wheres.len()
+        )));
+    }
+    let threads = threads_arg(threads)?;
+    let files: Vec<(&std::path::Path, &str)> = paths
+        .iter()
+        .zip(&wheres)
+        .map(|(p, w)| (p.as_path(), w.as_str()))
+        .collect();
+    let found = py.detach(|| png_largest_labels(&files, skip, threads, max_pixels))?;
+    let flat: Vec<i64> = found
+        .iter()
+        .flat_map(|l| [l.height as i64, l.width as i64, l.largest as i64])
+        .collect();
+    Ok(PyArray1::from_vec(py, flat)
+        .reshape([found.len(), 3])?
+        .into_any())
+}
+
 /// Adds this file's functions to the extension module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(py_boundary_counts, m)?)?;
-    m.add_function(wrap_pyfunction!(py_png_pair_counts, m)?)
+    m.add_function(wrap_pyfunction!(py_png_pair_counts, m)?)?;
+    m.add_function(wrap_pyfunction!(py_png_largest_labels, m)?)
 }

@@ -147,3 +147,19 @@ def test_a_16_bit_result_among_8_bit_ones_gives_the_official_numbers(tmp_path, m
     got = davis.evaluate_semisupervised(results, root, threads=1)
     for m in "JF":
         np.testing.assert_allclose(got.metrics[m]["M"], want[m]["M"], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["palette", "grey", "u16"])
+def test_largest_labels_leave_the_void_label_out(tmp_path, kind):
+    rng = np.random.default_rng(len(kind))
+    frames = [_labels(rng, 7, 11, 4) for _ in range(8)]
+    frames[0][:] = 255  # void only: no object
+    frames[1][:] = 0
+    if kind == "u16":
+        frames[2][3, 4] = 300
+    paths = [_save(tmp_path / f"{t}.png", f, kind) for t, f in enumerate(frames)]
+    got = _core.png_largest_labels(paths, ["f"] * len(paths), 255, 1)
+    want = [[7, 11, int(f[f != 255].max(initial=0))] for f in frames]
+    assert got.tolist() == want
+    with pytest.raises(ValueError, match="annotation 00000: cannot read"):
+        _core.png_largest_labels([str(tmp_path / "none.png")], ["annotation 00000"], 255, 1)

@@ -716,13 +716,12 @@ class _Reader:
         if not (_holds_ids(paths[0]) and _holds_ids(paths[-1])):
             return None
         try:
-            ends = _core.decode_frames([paths[0], paths[-1]], [None, None], ["", ""], 1)
+            ends = _core.png_largest_labels([paths[0], paths[-1]], ["", ""], VOID_LABEL, 1)
         except (ValueError, NotImplementedError):
             return None
-        n_objects = _object_count(ends[0])
-        if n_objects >= VOID_LABEL:
+        (height, width, n_objects), last = ends.tolist()
+        if last[:2] != [height, width] or n_objects >= VOID_LABEL:
             return None
-        height, width = ends.shape[1:]
         ids = list(range(1, n_objects + 1))
         try:
             flat, largest = _core.png_pair_counts(
