@@ -976,12 +976,16 @@ pub fn png_largest_labels(
     threads: usize,
     max_pixels: usize,
 ) -> Result<Vec<PngLabels>, BoundaryError> {
-    fn largest<T: Copy + Into<u64>>(v: &[T], skip: u64) -> u64 {
-        v.iter()
-            .map(|&x| x.into())
-            .filter(|&x| x != skip)
-            .max()
-            .unwrap_or(0)
+    // In the pixels' own type, the skipped label taken as 0: a max over widened, filtered
+    // values was a scalar loop, 2 ms of a sequence's two frames.
+    fn largest<T: Copy + Ord + Default + Into<u64> + TryFrom<u64>>(v: &[T], skip: u64) -> u64 {
+        let top = match T::try_from(skip) {
+            Ok(skip) => v.iter().fold(T::default(), |m, &x| {
+                m.max(if x == skip { T::default() } else { x })
+            }),
+            Err(_) => v.iter().copied().max().unwrap_or_default(),
+        };
+        top.into()
     }
     let one = |kept: &mut Kept, k: usize| {
         let (path, at) = files[k];
