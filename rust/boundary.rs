@@ -17,7 +17,11 @@
 //! not the frame's area, and the bitsets of a label serve every pair it is in.
 
 use std::borrow::Cow;
+use std::io::Read;
+use std::ops::Range;
+use std::path::Path;
 
+use crate::decode::{decode_png_into, Cast, DecodeError, Pixels};
 use crate::parallel::map_jobs;
 use crate::table::Label;
 
@@ -142,28 +146,25 @@ const CHUNK: usize = 32;
 
 /// Bit k set when the 2×2 block starting at `x + k` (rows r0, r1) is not uniform;
 /// None when the chunk does not fit before the last column. Labels are compared with XOR
-/// so that the test of a whole chunk is branch-free and vectorises.
+/// so that the test of a whole chunk is branch-free; the chunk is taken as arrays of a
+/// length known when compiling, so the test is a few vector instructions with no bounds
+/// checks (over slices it compiled to a byte-at-a-time loop, 3 ms of a 480×854 frame).
 #[inline(always)]
 fn chunk_edges<T: Label>(r0: &[T], r1: &[T], x: usize) -> Option<u32> {
-    let (Some(a), Some(b), Some(c), Some(d)) = (
-        r0.get(x..x + CHUNK),
-        r0.get(x + 1..x + CHUNK + 1),
-        r1.get(x..x + CHUNK),
-        r1.get(x + 1..x + CHUNK + 1),
-    ) else {
-        return None;
-    };
+    let top: &[T; CHUNK + 1] = r0.get(x..x + CHUNK + 1)?.try_into().ok()?;
+    let bottom: &[T; CHUNK + 1] = r1.get(x..x + CHUNK + 1)?.try_into().ok()?;
+    let differ =
+        |k: usize| (top[k] ^ top[k + 1]) | (top[k] ^ bottom[k]) | (bottom[k] ^ bottom[k + 1]);
     let mut acc = T::default();
     for k in 0..CHUNK {
-        acc = acc | (a[k] ^ b[k]) | (a[k] ^ c[k]) | (c[k] ^ d[k]);
+        acc = acc | differ(k);
     }
     if acc == T::default() {
         return Some(0);
     }
     let mut edges = 0u32;
     for k in 0..CHUNK {
-        let differ = (a[k] ^ b[k]) | (a[k] ^ c[k]) | (c[k] ^ d[k]);
-        edges |= u32::from(differ != T::default()) << k;
+        edges |= u32::from(differ(k) != T::default()) << k;
     }
     Some(edges)
 }
@@ -171,23 +172,40 @@ fn chunk_edges<T: Label>(r0: &[T], r1: &[T], x: usize) -> Option<u32> {
 /// The boundary pixels of each label in `wanted` (in that order) of an H×W image: the
 /// raster pass built for AVX2 where the CPU has it (a chunk's test is then one vector wide
 /// for 8-bit labels, two SSE2 halves otherwise), the same code either way.
-fn boundaries<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boundary> {
+/// Only the blocks of rows `rows` are tested: a caller that knows where the labels are
+/// gives the rows from one above the first that holds one to the last.
+fn boundaries<T: Label>(
+    img: &[T],
+    (h, w): (usize, usize),
+    wanted: &[T],
+    rows: Range<usize>,
+) -> Vec<Boundary> {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, the only feature the function is built with.
-        return unsafe { boundaries_avx2(img, h, w, wanted) };
+        return unsafe { boundaries_avx2(img, (h, w), wanted, rows) };
     }
-    boundaries_any(img, h, w, wanted)
+    boundaries_any(img, (h, w), wanted, rows)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn boundaries_avx2<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boundary> {
-    boundaries_any(img, h, w, wanted)
+unsafe fn boundaries_avx2<T: Label>(
+    img: &[T],
+    shape: (usize, usize),
+    wanted: &[T],
+    rows: Range<usize>,
+) -> Vec<Boundary> {
+    boundaries_any(img, shape, wanted, rows)
 }
 
 #[inline(always)]
-fn boundaries_any<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<Boundary> {
+fn boundaries_any<T: Label>(
+    img: &[T],
+    (h, w): (usize, usize),
+    wanted: &[T],
+    rows: Range<usize>,
+) -> Vec<Boundary> {
     let mut out = Builder {
         rows: vec![Vec::new(); wanted.len()],
     };
@@ -204,7 +222,7 @@ fn boundaries_any<T: Label>(img: &[T], h: usize, w: usize, wanted: &[T]) -> Vec<
             }
         }
     };
-    for y in 0..h {
+    for y in rows.start..rows.end.min(h) {
         let r0 = &img[y * w..(y + 1) * w];
         if y + 1 == h {
             // Last row: only the right neighbour counts; the last pixel never.
@@ -303,12 +321,28 @@ impl Reach {
                 }
                 let row = (py - y0) as usize * words;
                 let row = &mut bits[row..row + words];
-                for &x in xs {
-                    let c0 = (i64::from(x) - hi).max(x0);
-                    let c1 = (i64::from(x) - lo).min(x1);
+                let mut set = |c0: i64, c1: i64| {
+                    let (c0, c1) = (c0.max(x0), c1.min(x1));
                     if c0 <= c1 {
                         set_bits(row, (c0 - x0) as usize, (c1 - x0) as usize);
                     }
+                };
+                // The columns are increasing, so the ranges of neighbouring points (a
+                // boundary's horizontal stretches) are merged and each run is set once.
+                let mut run: Option<(i64, i64)> = None;
+                for &x in xs {
+                    let (c0, c1) = (i64::from(x) - hi, i64::from(x) - lo);
+                    run = match run {
+                        Some((r0, r1)) if c0 <= r1 + 1 => Some((r0, c1)),
+                        Some((r0, r1)) => {
+                            set(r0, r1);
+                            Some((c0, c1))
+                        }
+                        None => Some((c0, c1)),
+                    };
+                }
+                if let Some((r0, r1)) = run {
+                    set(r0, r1);
                 }
             }
         }
@@ -383,20 +417,25 @@ pub fn frame_counts<T: Label>(
     pairs_b: &[T],
     element: &StructuringElement,
 ) -> Vec<PairCounts> {
-    let dedup = |labels: &[T]| {
-        let mut out: Vec<T> = Vec::new();
-        for &l in labels {
-            if !out.contains(&l) {
-                out.push(l);
-            }
-        }
-        out
-    };
-    let (wanted_a, wanted_b) = (dedup(pairs_a), dedup(pairs_b));
     let a = without_void(frame.a, frame.void);
     let b = without_void(frame.b, frame.void);
-    let ba = boundaries(&a, h, w, &wanted_a);
-    let bb = boundaries(&b, h, w, &wanted_b);
+    let everywhere = (0..h, 0..h);
+    pair_counts(&a, &b, (h, w), (pairs_a, pairs_b), element, everywhere)
+}
+
+/// [`frame_counts`] of two images without void pixels, the boundaries sought only in the
+/// rows of blocks `rows` (of A, of B).
+fn pair_counts<T: Label>(
+    a: &[T],
+    b: &[T],
+    (h, w): (usize, usize),
+    (pairs_a, pairs_b): (&[T], &[T]),
+    element: &StructuringElement,
+    rows: (Range<usize>, Range<usize>),
+) -> Vec<PairCounts> {
+    let (wanted_a, wanted_b) = (distinct(pairs_a), distinct(pairs_b));
+    let ba = boundaries(a, (h, w), &wanted_a, rows.0);
+    let bb = boundaries(b, (h, w), &wanted_b, rows.1);
     let reach = |bs: &[Boundary]| -> Vec<Option<Reach>> {
         bs.iter().map(|bd| Reach::new(bd, element, h, w)).collect()
     };
@@ -428,6 +467,167 @@ pub fn frame_counts<T: Label>(
         .collect()
 }
 
+/// The pixels behind region similarity J of one pair in one frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RegionCounts {
+    /// Pixels in both masks, in A's mask, in B's mask.
+    pub both: u64,
+    pub area_a: u64,
+    pub area_b: u64,
+}
+
+/// What one pass over a frame's two images finds for J: the pairs' counts, the largest label
+/// of A, and in each image the first and last pixel (flat index) that holds one of the
+/// pairs' labels, None where none does.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Regions<T> {
+    pub counts: Vec<RegionCounts>,
+    pub largest_a: T,
+    pub span_a: Option<(usize, usize)>,
+    pub span_b: Option<(usize, usize)>,
+}
+
+/// `span` widened to the pixels `start..start + n`.
+fn widen(span: &mut Option<(usize, usize)>, start: usize, n: usize) {
+    let last = start + n - 1;
+    *span = Some(span.map_or((start, last), |(f, l)| (f.min(start), l.max(last))));
+}
+
+/// The labels in first-seen order, each once.
+fn distinct<T: Label>(labels: &[T]) -> Vec<T> {
+    let mut out: Vec<T> = Vec::new();
+    for &l in labels {
+        if !out.contains(&l) {
+            out.push(l);
+        }
+    }
+    out
+}
+
+/// Whether every label of a chunk is `label`, in a loop of a length known when compiling.
+#[inline(always)]
+fn holds_only<T: Label>(chunk: &[T], label: T) -> bool {
+    let Ok(chunk) = <&[T; CHUNK]>::try_from(chunk) else {
+        return false;
+    };
+    let mut spread = T::default();
+    for &v in chunk {
+        spread = spread | (v ^ label);
+    }
+    spread == T::default()
+}
+
+/// Region counts of every pair `(pairs_a[i], pairs_b[i])` of two equal-length label images,
+/// and the largest label of A. Only the pairs' labels are counted, so a frame of a few
+/// objects needs no contingency table: chunks where both images hold one label each (most
+/// of a mask) add to one slot at once, the others pixel by pixel.
+pub fn region_counts<T: Label>(a: &[T], b: &[T], pairs_a: &[T], pairs_b: &[T]) -> Regions<T> {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, the only feature the function is built with.
+        return unsafe { region_counts_avx2(a, b, pairs_a, pairs_b) };
+    }
+    region_counts_any(a, b, pairs_a, pairs_b)
+}
+
+/// [`region_counts`] built for AVX2, as the raster pass is (a chunk's test in one vector).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn region_counts_avx2<T: Label>(
+    a: &[T],
+    b: &[T],
+    pairs_a: &[T],
+    pairs_b: &[T],
+) -> Regions<T> {
+    region_counts_any(a, b, pairs_a, pairs_b)
+}
+
+#[inline(always)]
+fn region_counts_any<T: Label>(a: &[T], b: &[T], pairs_a: &[T], pairs_b: &[T]) -> Regions<T> {
+    let (wanted_a, wanted_b) = (distinct(pairs_a), distinct(pairs_b));
+    let nb = wanted_b.len();
+    let mut area_a = vec![0u64; wanted_a.len()];
+    let mut area_b = vec![0u64; nb];
+    let mut joint = vec![0u64; wanted_a.len() * nb];
+    // Neighbouring chunks mostly hold the same labels: their slots are looked up once.
+    let mut last: Option<(T, T, Option<usize>, Option<usize>)> = None;
+    let (mut span_a, mut span_b) = (None, None);
+    // `n` pixels from `start` hold la in A and lb in B.
+    let mut add = |la: T, lb: T, start: usize, n: usize| {
+        let (ia, ib) = match last {
+            Some((pa, pb, ia, ib)) if pa == la && pb == lb => (ia, ib),
+            _ => {
+                let ia = wanted_a.iter().position(|&l| l == la);
+                let ib = wanted_b.iter().position(|&l| l == lb);
+                last = Some((la, lb, ia, ib));
+                (ia, ib)
+            }
+        };
+        if let Some(ia) = ia {
+            area_a[ia] += n as u64;
+            widen(&mut span_a, start, n);
+        }
+        if let Some(ib) = ib {
+            area_b[ib] += n as u64;
+            widen(&mut span_b, start, n);
+        }
+        if let (Some(ia), Some(ib)) = (ia, ib) {
+            joint[ia * nb + ib] += n as u64;
+        }
+    };
+    let mut largest = T::default();
+    let n = a.len().min(b.len());
+    let mut i = 0;
+    while i + CHUNK <= n {
+        // A stretch of chunks that hold one label in each image (most of a frame) is
+        // one add; the scan over it is a vector loop.
+        let (la, lb) = (a[i], b[i]);
+        let start = i;
+        while i + CHUNK <= n && holds_only(&a[i..i + CHUNK], la) && holds_only(&b[i..i + CHUNK], lb)
+        {
+            i += CHUNK;
+        }
+        if i > start {
+            largest = largest.max(la);
+            add(la, lb, start, i - start);
+        } else {
+            // A chunk where a label changes: one add per run of one pair.
+            let end = i + CHUNK;
+            while i < end {
+                let (la, lb, start) = (a[i], b[i], i);
+                while i < end && a[i] == la && b[i] == lb {
+                    i += 1;
+                }
+                largest = largest.max(la);
+                add(la, lb, start, i - start);
+            }
+        }
+    }
+    for k in i..n {
+        largest = largest.max(a[k]);
+        add(a[k], b[k], k, 1);
+    }
+    let counts = pairs_a
+        .iter()
+        .zip(pairs_b)
+        .map(|(la, lb)| {
+            let ia = wanted_a.iter().position(|l| l == la).unwrap_or(0);
+            let ib = wanted_b.iter().position(|l| l == lb).unwrap_or(0);
+            RegionCounts {
+                both: joint[ia * nb + ib],
+                area_a: area_a[ia],
+                area_b: area_b[ib],
+            }
+        })
+        .collect();
+    Regions {
+        counts,
+        largest_a: largest,
+        span_a,
+        span_b,
+    }
+}
+
 /// Why a set of frames cannot be counted.
 #[derive(Debug, PartialEq, Eq)]
 pub enum BoundaryError {
@@ -442,6 +642,8 @@ pub enum BoundaryError {
     Pairs { a: usize, b: usize },
     /// `threads` is out of bounds, or the worker threads could not be started.
     Parallel(crate::parallel::Error),
+    /// A frame file cannot be read or decoded, or holds labels this count does not take.
+    Decode(DecodeError),
 }
 
 impl std::fmt::Display for BoundaryError {
@@ -460,6 +662,7 @@ impl std::fmt::Display for BoundaryError {
                 write!(f, "{a} labels of A for {b} labels of B: pairs must match")
             }
             BoundaryError::Parallel(e) => e.fmt(f),
+            BoundaryError::Decode(e) => e.fmt(f),
         }
     }
 }
@@ -499,6 +702,317 @@ pub fn boundary_counts<T: Label>(
     // Frames on the crate's one pool, the workers capped by the frames, pixels and cores.
     let one = |(): &mut (), f: usize| frame_counts(&frames[f], h, w, pairs_a, pairs_b, element);
     map_jobs(frames.len(), frames.len() * n, threads, || (), one).map_err(BoundaryError::Parallel)
+}
+
+/// One frame as two PNG files (A's, B's), each named for messages.
+#[derive(Clone, Copy, Debug)]
+pub struct PngPair<'a> {
+    pub a: &'a Path,
+    pub b: &'a Path,
+    pub at_a: &'a str,
+    pub at_b: &'a str,
+}
+
+/// Everything DAVIS scores in one frame: per pair the boundary counts (F) and the region
+/// counts (J), and the largest label of A (the result ids the protocol checks).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct FrameCounts {
+    pub boundary: Vec<PairCounts>,
+    pub region: Vec<RegionCounts>,
+    pub largest_a: u64,
+}
+
+/// A worker's buffers, reused from frame to frame so that no frame pays for fresh pages.
+#[derive(Default)]
+struct Buffers {
+    file: Vec<u8>,
+    scratch: Vec<u8>,
+    a: Option<Pixels>,
+    b: Option<Pixels>,
+    wide_a: Vec<u16>,
+    wide_b: Vec<u16>,
+}
+
+impl Buffers {
+    fn bytes(&self) -> usize {
+        let pixels = |p: &Option<Pixels>| {
+            p.as_ref()
+                .map_or(0, |p| p.len() * usize::from(p.kind().bits) / 8)
+        };
+        self.file.capacity()
+            + self.scratch.capacity()
+            + pixels(&self.a)
+            + pixels(&self.b)
+            + 2 * (self.wide_a.capacity() + self.wide_b.capacity())
+    }
+}
+
+/// The most bytes of buffers a thread keeps between calls (a 1080p frame's need ~10 MB).
+const KEPT_BYTES: usize = 32 << 20;
+
+thread_local! {
+    /// The buffers a thread used in its last call: a call is one sequence, and without them
+    /// its first frames paid for zeroing fresh pages (~1 ms of a 480p sequence).
+    static KEPT: std::cell::RefCell<Option<Buffers>> = const { std::cell::RefCell::new(None) };
+}
+
+/// A worker's buffers, taken from those its thread kept and given back when dropped.
+struct Kept(Buffers);
+
+impl Kept {
+    fn take() -> Kept {
+        Kept(
+            KEPT.try_with(|k| k.take())
+                .ok()
+                .flatten()
+                .unwrap_or_default(),
+        )
+    }
+}
+
+impl Drop for Kept {
+    fn drop(&mut self) {
+        let buffers = std::mem::take(&mut self.0);
+        if buffers.bytes() <= KEPT_BYTES {
+            // A thread that is exiting has no store left; its buffers are then freed.
+            let _ = KEPT.try_with(|k| *k.borrow_mut() = Some(buffers));
+        }
+    }
+}
+
+/// The pairs' labels as `T`, None when one cannot be a pixel of that type.
+fn labels_as<T: TryFrom<u64>>(labels: &[u64]) -> Option<Vec<T>> {
+    labels.iter().map(|&l| T::try_from(l).ok()).collect()
+}
+
+/// The labels of a pair list as each pixel type a PNG decodes to.
+struct PairLabels {
+    u8s: Option<(Vec<u8>, Vec<u8>)>,
+    u16s: Option<(Vec<u16>, Vec<u16>)>,
+}
+
+/// The PNG signature and the IHDR chunk header that must follow it.
+const PNG_START: &[u8] = b"\x89PNG\r\n\x1a\n\x00\x00\x00\x0dIHDR";
+/// Where IHDR's colour type is.
+const COLOUR_TYPE_AT: usize = 25;
+
+fn read_png(
+    path: &Path,
+    at: &str,
+    buffers: &mut Buffers,
+    out: &mut Option<Pixels>,
+    max_pixels: usize,
+) -> Result<(usize, usize), BoundaryError> {
+    buffers.file.clear();
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_to_end(&mut buffers.file))
+        .map_err(|e| {
+            BoundaryError::Decode(DecodeError {
+                unsupported: false,
+                message: format!("{at}: cannot read {}: {e}", path.display()),
+            })
+        })?;
+    // As the Python side reads them: only grey-level (colour type 0) and palette (3) PNGs
+    // hold object ids as they are; the decoder would also take grey saved as colour.
+    let colour = buffers.file.get(COLOUR_TYPE_AT).copied();
+    if !buffers.file.starts_with(PNG_START) || !matches!(colour, Some(0 | 3)) {
+        return Err(BoundaryError::Decode(DecodeError {
+            unsupported: true,
+            message: format!(
+                "{at}: {} is not a grey-level or palette PNG",
+                path.display()
+            ),
+        }));
+    }
+    let pixels = out.get_or_insert(Pixels::U8(Vec::new()));
+    decode_png_into(&buffers.file, &mut buffers.scratch, pixels, max_pixels)
+        .map_err(|p| BoundaryError::Decode(p.at(at, false)))
+}
+
+fn count_frame<T: Label>(
+    a: &[T],
+    b: &[T],
+    (h, w): (usize, usize),
+    pairs: (&[T], &[T]),
+    element: &StructuringElement,
+) -> FrameCounts {
+    let regions = region_counts(a, b, pairs.0, pairs.1);
+    // A label's boundary lies in the blocks of the rows it is in and of the row above, so
+    // the raster pass skips the rest of the frame (most of it, for a few objects).
+    let rows = |span: Option<(usize, usize)>| {
+        span.map_or(0..0, |(first, last)| {
+            (first / w).saturating_sub(1)..last / w + 1
+        })
+    };
+    let rows = (rows(regions.span_a), rows(regions.span_b));
+    FrameCounts {
+        boundary: pair_counts(a, b, (h, w), pairs, element, rows),
+        region: regions.counts,
+        largest_a: regions.largest_a.bits(),
+    }
+}
+
+/// One frame decoded into the worker's buffers and counted while its pixels are in cache.
+fn png_frame(
+    k: usize,
+    pair: &PngPair<'_>,
+    buffers: &mut Buffers,
+    shape: (usize, usize),
+    labels: &PairLabels,
+    element: &StructuringElement,
+    max_pixels: usize,
+) -> Result<FrameCounts, BoundaryError> {
+    let mut a = buffers.a.take();
+    let mut b = buffers.b.take();
+    let dims = [
+        (
+            read_png(pair.a, pair.at_a, buffers, &mut a, max_pixels)?,
+            "A",
+        ),
+        (
+            read_png(pair.b, pair.at_b, buffers, &mut b, max_pixels)?,
+            "B",
+        ),
+    ];
+    for ((fh, fw), what) in dims {
+        if (fh, fw) != shape {
+            return Err(BoundaryError::Size {
+                frame: k,
+                what,
+                len: fh * fw,
+                expected: shape.0 * shape.1,
+            });
+        }
+    }
+    let unsupported = |what: &str| {
+        BoundaryError::Decode(DecodeError {
+            unsupported: true,
+            message: format!("frame {k}: {what}"),
+        })
+    };
+    let counted = match (a.as_ref(), b.as_ref(), &labels.u8s, &labels.u16s) {
+        (Some(Pixels::U8(va)), Some(Pixels::U8(vb)), Some((la, lb)), _) => {
+            count_frame(va, vb, shape, (la, lb), element)
+        }
+        (
+            Some(pa @ (Pixels::U8(_) | Pixels::U16(_))),
+            Some(pb @ (Pixels::U8(_) | Pixels::U16(_))),
+            _,
+            Some((la, lb)),
+        ) => {
+            // 16-bit PNGs, or one of each: both as 16-bit labels.
+            let n = shape.0 * shape.1;
+            buffers.wide_a.resize(n, 0);
+            buffers.wide_b.resize(n, 0);
+            u16::cast_into(pa, &mut buffers.wide_a);
+            u16::cast_into(pb, &mut buffers.wide_b);
+            count_frame(&buffers.wide_a, &buffers.wide_b, shape, (la, lb), element)
+        }
+        (Some(Pixels::U8(_) | Pixels::U16(_)), Some(Pixels::U8(_) | Pixels::U16(_)), _, _) => {
+            return Err(unsupported("a pair's label does not fit the frames' dtype"));
+        }
+        _ => return Err(unsupported("the frames are not 8- or 16-bit label PNGs")),
+    };
+    buffers.a = a;
+    buffers.b = b;
+    Ok(counted)
+}
+
+/// Boundary and region counts of every pair in every frame of PNG files, each frame decoded
+/// and counted by one worker on the crate's one pool (its pixels never leave the worker's
+/// buffers), frames in order. Every file must be an 8- or 16-bit grey or palette PNG of
+/// `shape` (height, width); the first that is not, or cannot be read, is the error.
+pub fn png_pair_counts(
+    frames: &[PngPair<'_>],
+    shape: (usize, usize),
+    pairs_a: &[u64],
+    pairs_b: &[u64],
+    element: &StructuringElement,
+    threads: usize,
+    max_pixels: usize,
+) -> Result<Vec<FrameCounts>, BoundaryError> {
+    if pairs_a.len() != pairs_b.len() {
+        return Err(BoundaryError::Pairs {
+            a: pairs_a.len(),
+            b: pairs_b.len(),
+        });
+    }
+    let labels = PairLabels {
+        u8s: labels_as(pairs_a).zip(labels_as(pairs_b)),
+        u16s: labels_as(pairs_a).zip(labels_as(pairs_b)),
+    };
+    let pixels = frames.len() * 2 * shape.0 * shape.1;
+    let one = |kept: &mut Kept, k: usize| {
+        png_frame(
+            k,
+            &frames[k],
+            &mut kept.0,
+            shape,
+            &labels,
+            element,
+            max_pixels,
+        )
+    };
+    let counted = map_jobs(frames.len(), pixels, threads, Kept::take, one)
+        .map_err(BoundaryError::Parallel)?;
+    counted.into_iter().collect()
+}
+
+/// One PNG's size and largest label.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PngLabels {
+    pub height: usize,
+    pub width: usize,
+    /// The largest label other than the one skipped; 0 when there is none.
+    pub largest: u64,
+}
+
+/// Size and largest label other than `skip` of each PNG (`files`: path and name for
+/// messages), decoded with [`png_pair_counts`]'s checks and buffers: DAVIS's objects are
+/// the ids of a sequence's first annotation, void (255) left out.
+pub fn png_largest_labels(
+    files: &[(&Path, &str)],
+    skip: u64,
+    threads: usize,
+    max_pixels: usize,
+) -> Result<Vec<PngLabels>, BoundaryError> {
+    // In the pixels' own type, the skipped label taken as 0: a max over widened, filtered
+    // values was a scalar loop, 2 ms of a sequence's two frames.
+    fn largest<T: Copy + Ord + Default + Into<u64> + TryFrom<u64>>(v: &[T], skip: u64) -> u64 {
+        let top = match T::try_from(skip) {
+            Ok(skip) => v.iter().fold(T::default(), |m, &x| {
+                m.max(if x == skip { T::default() } else { x })
+            }),
+            Err(_) => v.iter().copied().max().unwrap_or_default(),
+        };
+        top.into()
+    }
+    let one = |kept: &mut Kept, k: usize| {
+        let (path, at) = files[k];
+        let buffers = &mut kept.0;
+        let mut pixels = buffers.a.take();
+        let (height, width) = read_png(path, at, buffers, &mut pixels, max_pixels)?;
+        let largest = match &pixels {
+            Some(Pixels::U8(v)) => largest(v, skip),
+            Some(Pixels::U16(v)) => largest(v, skip),
+            _ => {
+                return Err(BoundaryError::Decode(DecodeError {
+                    unsupported: true,
+                    message: format!("{at}: not an 8- or 16-bit label PNG"),
+                }))
+            }
+        };
+        buffers.a = pixels;
+        Ok(PngLabels {
+            height,
+            width,
+            largest,
+        })
+    };
+    let pixels = files.len() * (1 << 18); // the sizes are not known before decoding
+    let found =
+        map_jobs(files.len(), pixels, threads, Kept::take, one).map_err(BoundaryError::Parallel)?;
+    found.into_iter().collect()
 }
 
 #[cfg(test)]
@@ -690,6 +1204,230 @@ mod tests {
             }
         );
         assert!(boundary_counts(&frames, h, w, &[1], &[1, 2], &el, 1).is_err());
+    }
+
+    /// Region counts by their definition, pixel by pixel.
+    fn region_brute<T: Label>(a: &[T], b: &[T], la: T, lb: T) -> RegionCounts {
+        let mut c = RegionCounts::default();
+        for (&x, &y) in a.iter().zip(b) {
+            c.area_a += u64::from(x == la);
+            c.area_b += u64::from(y == lb);
+            c.both += u64::from(x == la && y == lb);
+        }
+        c
+    }
+
+    #[test]
+    fn region_counts_equal_their_definition() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(31);
+        for case in 0..200 {
+            // lengths around the chunk size, and frames with a tail past the last chunk
+            let (h, w) = (rng.gen_range(1..30), rng.gen_range(1..80));
+            let a = blobs(&mut rng, h, w, 3);
+            let b = blobs(&mut rng, h, w, 3);
+            let pairs_a: Vec<u8> = vec![1, 2, 3, 1, 0, 9];
+            let pairs_b: Vec<u8> = vec![1, 2, 1, 3, 0, 9];
+            let got = region_counts(&a, &b, &pairs_a, &pairs_b);
+            assert_eq!(
+                got.largest_a,
+                a.iter().copied().max().unwrap(),
+                "case {case}"
+            );
+            for (i, (&la, &lb)) in pairs_a.iter().zip(&pairs_b).enumerate() {
+                assert_eq!(
+                    got.counts[i],
+                    region_brute(&a, &b, la, lb),
+                    "case {case} pair {i}"
+                );
+            }
+            let span = |img: &[u8], labels: &[u8]| {
+                let at = |i: &usize| labels.contains(&img[*i]);
+                let first = (0..img.len()).find(at)?;
+                Some((first, (0..img.len()).rev().find(at)?))
+            };
+            assert_eq!(got.span_a, span(&a, &pairs_a), "case {case}");
+            assert_eq!(got.span_b, span(&b, &pairs_b), "case {case}");
+            // the same labels as 16- and 64-bit, shifted past the 8-bit range
+            let wide =
+                |img: &[u8]| -> Vec<u64> { img.iter().map(|&v| u64::from(v) << 40).collect() };
+            let (aw, bw) = (wide(&a), wide(&b));
+            let (pw_a, pw_b) = (wide(&pairs_a), wide(&pairs_b));
+            let got_w = region_counts(&aw, &bw, &pw_a, &pw_b);
+            assert_eq!(got_w.counts, got.counts, "case {case}");
+            assert_eq!((got_w.span_a, got_w.span_b), (got.span_a, got.span_b));
+            assert_eq!(got_w.largest_a, u64::from(got.largest_a) << 40);
+        }
+        let none = region_counts::<u16>(&[], &[], &[1], &[1]);
+        assert_eq!(none.counts, vec![RegionCounts::default()]);
+        assert_eq!((none.largest_a, none.span_a, none.span_b), (0, None, None));
+    }
+
+    fn png_file(
+        dir: &Path,
+        name: &str,
+        w: u32,
+        h: u32,
+        depth: png::BitDepth,
+        data: &[u8],
+    ) -> std::path::PathBuf {
+        let path = dir.join(name);
+        let file = std::fs::File::create(&path).unwrap();
+        let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(depth);
+        let mut writer = enc.write_header().unwrap();
+        writer.write_image_data(data).unwrap();
+        writer.finish().unwrap();
+        path
+    }
+
+    fn scratch_dir(name: &str) -> std::path::PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("segconsist-boundary-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn png_pairs_count_as_the_decoded_frames_do() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let dir = scratch_dir("pairs");
+        let (h, w) = (37, 101);
+        let el = StructuringElement::disk(3);
+        let (pairs_a, pairs_b) = ([1u64, 2, 2, 7], [1u64, 2, 1, 7]);
+        let mut files = Vec::new();
+        let mut want = Vec::new();
+        for t in 0..5 {
+            let a = blobs(&mut rng, h, w, 2);
+            let b = blobs(&mut rng, h, w, 2);
+            // frame 3's truth as a 16-bit PNG: both frames are then counted as 16-bit labels
+            let pb = if t == 3 {
+                let be: Vec<u8> = b.iter().flat_map(|&v| u16::from(v).to_be_bytes()).collect();
+                png_file(
+                    &dir,
+                    &format!("b{t}.png"),
+                    w as u32,
+                    h as u32,
+                    png::BitDepth::Sixteen,
+                    &be,
+                )
+            } else {
+                png_file(
+                    &dir,
+                    &format!("b{t}.png"),
+                    w as u32,
+                    h as u32,
+                    png::BitDepth::Eight,
+                    &b,
+                )
+            };
+            let pa = png_file(
+                &dir,
+                &format!("a{t}.png"),
+                w as u32,
+                h as u32,
+                png::BitDepth::Eight,
+                &a,
+            );
+            files.push((pa, pb));
+            let frame = Frame {
+                a: &a,
+                b: &b,
+                void: None,
+            };
+            let la: Vec<u8> = pairs_a.iter().map(|&l| l as u8).collect();
+            let lb: Vec<u8> = pairs_b.iter().map(|&l| l as u8).collect();
+            let regions = region_counts(&a, &b, &la, &lb);
+            want.push(FrameCounts {
+                boundary: frame_counts(&frame, h, w, &la, &lb, &el),
+                region: regions.counts,
+                largest_a: u64::from(regions.largest_a),
+            });
+        }
+        let pairs: Vec<PngPair<'_>> = files
+            .iter()
+            .map(|(a, b)| PngPair {
+                a,
+                b,
+                at_a: "a",
+                at_b: "b",
+            })
+            .collect();
+        for threads in [1, 2] {
+            let got = png_pair_counts(&pairs, (h, w), &pairs_a, &pairs_b, &el, threads, 1 << 20);
+            assert_eq!(got.unwrap(), want, "{threads} threads");
+        }
+        // A frame of another size, a missing file, a label no 16-bit pixel holds.
+        let mut bad = pairs.clone();
+        let small = png_file(&dir, "small.png", 3, 2, png::BitDepth::Eight, &[0; 6]);
+        bad[2].a = &small;
+        let err = png_pair_counts(&bad, (h, w), &pairs_a, &pairs_b, &el, 1, 1 << 20).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            format!("frame 2: A holds 6 pixels, expected {}", h * w)
+        );
+        let missing = dir.join("missing.png");
+        bad[2].a = &missing;
+        bad[2].at_a = "result frame 00002";
+        let err = png_pair_counts(&bad, (h, w), &pairs_a, &pairs_b, &el, 1, 1 << 20).unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with("result frame 00002: cannot read"),
+            "{err}"
+        );
+        let err = png_pair_counts(&pairs, (h, w), &[1 << 20], &[1], &el, 1, 1 << 20).unwrap_err();
+        assert!(matches!(
+            err,
+            BoundaryError::Decode(DecodeError {
+                unsupported: true,
+                ..
+            })
+        ));
+        // The largest labels of the files, one label skipped.
+        let (a0, b3) = (&files[0].0, &files[3].1);
+        let found = png_largest_labels(&[(a0, "a"), (b3, "b")], 2, 1, 1 << 20).unwrap();
+        let shape = |l: &PngLabels| (l.height, l.width);
+        assert_eq!(found.iter().map(shape).collect::<Vec<_>>(), vec![(h, w); 2]);
+        assert!(found.iter().all(|l| l.largest == 1), "{found:?}"); // blobs of labels 0..=2
+        let err = png_largest_labels(&[(&missing, "gone")], 2, 1, 1 << 20).unwrap_err();
+        assert!(err.to_string().starts_with("gone: cannot read"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_rows_without_the_pairs_labels_are_skipped_exactly() {
+        // Small objects in a few rows (the first and last included) among labels no pair
+        // asks for: the raster pass over the objects' rows only counts what the whole does.
+        let mut rng = rand::rngs::StdRng::seed_from_u64(41);
+        for case in 0..300 {
+            let (h, w) = (rng.gen_range(1..50), rng.gen_range(1..70));
+            let mut img = || {
+                let mut img: Vec<u8> = (0..h * w).map(|i| if i % 11 < 3 { 9 } else { 0 }).collect();
+                for _ in 0..rng.gen_range(0..3) {
+                    let (y, x) = (rng.gen_range(0..h), rng.gen_range(0..w));
+                    let (y1, x1) = (
+                        (y + rng.gen_range(1..4)).min(h),
+                        (x + rng.gen_range(1..9)).min(w),
+                    );
+                    let label = rng.gen_range(1..3);
+                    for yy in y..y1 {
+                        img[yy * w + x..yy * w + x1].fill(label);
+                    }
+                }
+                img
+            };
+            let (a, b) = (img(), img());
+            let (pairs_a, pairs_b) = ([1u8, 2, 1], [1u8, 2, 2]);
+            let el = StructuringElement::disk(rng.gen_range(0..4));
+            let frame = Frame {
+                a: &a,
+                b: &b,
+                void: None,
+            };
+            let got = count_frame(&a, &b, (h, w), (&pairs_a, &pairs_b), &el);
+            let want = frame_counts(&frame, h, w, &pairs_a, &pairs_b, &el);
+            assert_eq!(got.boundary, want, "case {case}");
+        }
     }
 
     #[test]
