@@ -354,14 +354,10 @@ fn collected<X>(n: usize, items: impl Iterator<Item = X>) -> Vec<X> {
     v
 }
 
-/// `n` default items on huge pages where that is many megabytes (`table::huge_pages`). For
-/// the numbers this is used with, `vec!` of zeros takes fresh zeroed pages from the allocator
-/// (calloc) rather than writing the zeros: on noise the result's arrays are a hundred
-/// megabytes, and writing them twice cost a tenth of the count.
+/// `n` default items on huge pages where that is many megabytes (`table::huge_vec`).
 fn zeroed<X: Clone + Default>(n: usize) -> Vec<X> {
-    let mut v = vec![X::default(); n];
-    // The pages are not touched yet, so the hint still decides how they are backed.
-    crate::table::huge_pages(v.as_mut_ptr() as *mut u8, n * std::mem::size_of::<X>());
+    let mut v = huge_vec(n);
+    v.resize(n, X::default());
     v
 }
 

@@ -41,6 +41,9 @@ pub const MAX_THREADS: usize = 1024;
 
 /// Below this many pixels a block of a frame is not worth its own unit.
 const MIN_BLOCK: usize = 1 << 16;
+/// Pixels per cell below which a frame counted densely pixel by pixel is not split between
+/// workers (`counting_workers`).
+const DENSE_SPLIT_PIXELS: u64 = 256;
 /// No unit is longer than this, so that workers see an interruption within a few
 /// milliseconds (a unit of the slowest input, random noise, takes ~20 ms).
 const MAX_UNIT: usize = 1 << 20;
@@ -124,6 +127,18 @@ fn workers_for(pixels: usize, jobs: usize, threads: usize) -> usize {
 /// Workers worth starting to count `frames` as `plans` say, at most `threads`: one per
 /// `MIN_COUNT_WORK` of work, so that a frame too small to split is counted on the caller.
 fn counting_workers<T>(frames: &[FramePair<'_, T>], plans: &[Plan], threads: usize) -> usize {
+    // A frame counted densely pixel by pixel splits badly where its cells are many for its
+    // pixels: each further worker's table is emptied and merged by a sort, which costs about
+    // what that worker saved (noise of 256 labels a side, 65,536 cells for 4 M pixels, ran at
+    // 0.7-0.9x one worker on two). Fewer such frames than threads are counted on one.
+    let splits_badly = |(f, p): (&FramePair<'_, T>, &Plan)| {
+        p.strategy == Strategy::Dense
+            && p.per_pixel
+            && (f.a.len() as u64) < DENSE_SPLIT_PIXELS * p.range.cells()
+    };
+    if frames.len() < threads && frames.iter().zip(plans).all(splits_badly) {
+        return 1;
+    }
     let work: usize = frames
         .iter()
         .zip(plans)
@@ -712,6 +727,27 @@ mod tests {
         let p = plan(&short, &short, Strategy::Runs);
         assert!(p.starts_per_kpx > 300, "{}", p.starts_per_kpx);
         assert_eq!(counting_workers(&crowded, &[p], 2), 2);
+        // A frame counted pixel by pixel into 65,536 dense cells: too few pixels per cell
+        // to split (merging the second table costs what it saves); 16 cells: split.
+        let noise = vec![0u32; 1 << 21];
+        let dense_noise = [FramePair {
+            a: &noise,
+            b: &noise,
+            mask: None,
+        }];
+        let grid = |side: u64| Plan {
+            strategy: Strategy::Dense,
+            range: crate::strategy::KeyRange {
+                min_a: 0,
+                max_a: side - 1,
+                min_b: 0,
+                max_b: side - 1,
+            },
+            per_pixel: true,
+            starts_per_kpx: 1024,
+        };
+        assert_eq!(counting_workers(&dense_noise, &[grid(256)], 2), 1);
+        assert_eq!(counting_workers(&dense_noise, &[grid(4)], 2), 2);
         // The boundary: one worker below 2 x MIN_COUNT_WORK of work, two at it.
         let flat = vec![1u8; 2 * MIN_COUNT_WORK];
         let at = [FramePair {
