@@ -369,7 +369,9 @@ def tiff_page_labels(page: Any, where: str, max_pixels: int = DEFAULT_MAX_PIXELS
             f"{where}: RGB with {samples - 3} extra samples that are not alpha; save labels "
             "as one grey channel"
         )
-    pixels = page.asarray()
+    # One thread a file: the reader already decodes files in parallel, and tifffile's own
+    # threads over one page's segments crashed its codecs once on a corrupt file (a fuzz case).
+    pixels = page.asarray(maxworkers=1)
     if "S" in axes and pixels.ndim == 3:
         pixels = np.moveaxis(pixels, axes.index("S"), -1)
         has_alpha = bool(extra)
