@@ -161,6 +161,15 @@ fn look<T: Label>(a: &[T], b: &[T]) -> Look {
     }
 }
 
+/// The largest key (`Label::key`) a label of `T` has.
+fn last_key<T: Label>() -> u64 {
+    if T::BYTES == 8 {
+        u64::MAX
+    } else {
+        (1u64 << (8 * T::BYTES)) - 1
+    }
+}
+
 /// The ranges a dense table of `T` needs at least: the whole type for 8-bit labels, else what
 /// the look saw with a margin for ids it missed, within the type's keys.
 fn dense_range<T: Label>(seen: KeyRange) -> KeyRange {
@@ -172,11 +181,7 @@ fn dense_range<T: Label>(seen: KeyRange) -> KeyRange {
             max_b: 255,
         };
     }
-    let top = if T::BYTES == 8 {
-        u64::MAX
-    } else {
-        (1u64 << (8 * T::BYTES)) - 1
-    };
+    let top = last_key::<T>();
     let widen = |lo: u64, hi: u64| {
         let margin = (hi - lo) / 16 + 1;
         (
@@ -213,11 +218,7 @@ fn fit(mut range: KeyRange) -> KeyRange {
 /// makes it count that piece again with them); `range` fitted where that grid would be too
 /// large.
 fn per_pixel_range<T: Label>(seen: KeyRange, range: KeyRange) -> KeyRange {
-    let top = if T::BYTES == 8 {
-        u64::MAX
-    } else {
-        (1u64 << (8 * T::BYTES)) - 1
-    };
+    let top = last_key::<T>();
     // A side of 2^k keys from `lo` (moved down where it would pass the type's last key).
     let side = |lo: u64, hi: u64| {
         let n = (hi - lo).checked_add(1)?.checked_next_power_of_two()?;
