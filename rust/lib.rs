@@ -11,6 +11,7 @@ pub mod decode;
 pub mod finish;
 pub mod parallel;
 pub mod radix;
+pub mod starts;
 pub mod strategy;
 pub mod table;
 

@@ -3,9 +3,8 @@
 //!
 //! Label images are piecewise constant, so the pass walks *runs* of identical
 //! (a, b) along memory order and touches the table once per run, not once per
-//! pixel. Run starts are found by comparing every pixel with its left neighbour,
-//! 32 bytes at a time with AVX2 where the CPU has it (a portable branch-free loop
-//! otherwise); masked images split runs where the mask changes, eight bytes at a
+//! pixel. Run starts are found by comparing every pixel with its left neighbour
+//! (`starts.rs`); masked images split runs where the mask changes, eight bytes at a
 //! time.
 //!
 //! Tables: 8-bit labels go into a direct 256 x 256 array; wider labels into an
@@ -18,6 +17,7 @@ use std::hash::Hash;
 use std::ops::{BitOr, BitXor};
 
 pub use crate::finish::{finish, Contingency};
+use crate::starts::{has_avx2, STARTS_SLACK};
 
 /// A label type the kernels count: the eight integer widths, signed or not. The bit
 /// operations serve the boundary measure (`boundary.rs`), whose uniform-block test is a
@@ -53,105 +53,6 @@ pub trait Label:
 
 /// Runs ahead of the current one whose slot is prefetched.
 const AHEAD: usize = 8;
-
-/// Extra room `find_starts` may scribble on past the last start.
-pub const STARTS_SLACK: usize = 40;
-
-/// Portable run-start detection: branch-free, one pixel at a time.
-#[inline(always)]
-fn find_starts_scalar<T: PartialEq + Copy>(
-    a: &[T],
-    b: &[T],
-    starts: &mut [u32],
-    from: usize,
-    mut k: usize,
-) -> usize {
-    let n = a.len();
-    if n == 0 {
-        return 0;
-    }
-    let starts = &mut starts[..n + STARTS_SLACK];
-    for i in from.max(1)..n {
-        starts[k] = i as u32;
-        k += ((a[i] != a[i - 1]) | (b[i] != b[i - 1])) as usize;
-    }
-    starts[k] = n as u32;
-    k
-}
-
-/// Run-start detection with AVX2: each pixel is compared with its left neighbour,
-/// 32 bytes of each image at a time; the set bits of the difference mask are the
-/// starts. Four of them are written unconditionally per chunk so that the loop has
-/// no data-dependent branch in the common case.
-macro_rules! avx2_starts {
-    ($name:ident, $t:ty, $cmp:ident, $low:expr) => {
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx2,popcnt,bmi1")]
-        unsafe fn $name(a: &[$t], b: &[$t], starts: &mut [u32]) -> usize {
-            use std::arch::x86_64::*;
-            const E: usize = 32 / std::mem::size_of::<$t>();
-            const SHIFT: u32 = std::mem::size_of::<$t>().trailing_zeros();
-            let n = a.len();
-            if n == 0 {
-                return 0;
-            }
-            assert!(b.len() == n && starts.len() >= n + STARTS_SLACK);
-            let sp = starts.as_mut_ptr();
-            let (pa, pb) = (a.as_ptr(), b.as_ptr());
-            *sp = 0;
-            let (mut k, mut i) = (1usize, 1usize);
-            // The bits of the run starts among the E pixels from `at`.
-            let mask_at = |at: usize| -> u32 {
-                let ea = $cmp(
-                    _mm256_loadu_si256(pa.add(at) as *const __m256i),
-                    _mm256_loadu_si256(pa.add(at - 1) as *const __m256i),
-                );
-                let eb = $cmp(
-                    _mm256_loadu_si256(pb.add(at) as *const __m256i),
-                    _mm256_loadu_si256(pb.add(at - 1) as *const __m256i),
-                );
-                !(_mm256_movemask_epi8(_mm256_and_si256(ea, eb)) as u32) & $low
-            };
-            // Write the starts of mask `m` of the pixels from `at`: four unconditionally,
-            // so that the common case has no data-dependent branch.
-            let emit = |mut m: u32, at: usize, k: &mut usize| {
-                let c = m.count_ones() as usize;
-                for j in 0..4 {
-                    *sp.add(*k + j) = at as u32 + (m.trailing_zeros() >> SHIFT);
-                    m &= m.wrapping_sub(1);
-                }
-                let mut j = 4;
-                while m != 0 {
-                    *sp.add(*k + j) = at as u32 + (m.trailing_zeros() >> SHIFT);
-                    m &= m - 1;
-                    j += 1;
-                }
-                *k += c;
-            };
-            // SAFETY: loads stay within [i - 1, i + 2E) with i + 2E <= n; stores stay
-            // below k + E <= at + E <= n + STARTS_SLACK, as k never exceeds at.
-            while i + 2 * E <= n {
-                let (m0, m1) = (mask_at(i), mask_at(i + E));
-                // Long runs (most pixels of most images) skip 64 bytes at a time.
-                if (m0 | m1) != 0 {
-                    emit(m0, i, &mut k);
-                    emit(m1, i + E, &mut k);
-                }
-                i += 2 * E;
-            }
-            if i + E <= n {
-                emit(mask_at(i), i, &mut k);
-                i += E;
-            }
-            find_starts_scalar(a, b, starts, i, k)
-        }
-    };
-}
-
-avx2_starts!(starts_avx2_8, u8, _mm256_cmpeq_epi8, 0xFFFF_FFFFu32);
-avx2_starts!(starts_avx2_16, u16, _mm256_cmpeq_epi16, 0x5555_5555u32);
-avx2_starts!(starts_avx2_32, u32, _mm256_cmpeq_epi32, 0x1111_1111u32);
-avx2_starts!(starts_avx2_64, u64, _mm256_cmpeq_epi64, 0x0101_0101u32);
 
 /// Reinterpret a slice of one integer type as another of the same width.
 #[inline(always)]
@@ -327,16 +228,19 @@ pub fn huge_pages(at: *mut u8, bytes: usize) {
 /// Ask the memory system for slot `i` (a hint: nothing where the target has no prefetch).
 #[inline(always)]
 fn prefetch_slot<T>(slots: &[Slot<T>], i: usize) {
+    prefetch(slots.as_ptr().wrapping_add(i));
+}
+
+/// Ask the memory system for the line at `at` (a hint: nothing where the target has none).
+#[inline(always)]
+fn prefetch<X>(at: *const X) {
     #[cfg(target_arch = "x86_64")]
     // SAFETY: prefetching is a hint and never faults, whatever the address.
     unsafe {
-        std::arch::x86_64::_mm_prefetch(
-            slots.as_ptr().wrapping_add(i) as *const i8,
-            std::arch::x86_64::_MM_HINT_T0,
-        )
+        std::arch::x86_64::_mm_prefetch(at as *const i8, std::arch::x86_64::_MM_HINT_T0)
     };
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = (slots, i);
+    let _ = at;
 }
 
 #[derive(Clone, Copy, Default)]
@@ -394,6 +298,41 @@ fn fold_mul(x: u64, y: u64) -> u64 {
     (p as u64) ^ ((p >> 64) as u64)
 }
 
+/// Add the pair `(x, y)` with count `n` to `slots` (linear probing, from slot `from` of the
+/// sequence that starts at `home`; `used` gets a new pair's slot). `Err(i)` where the probe
+/// reached slot `i`, `limit` steps from `home`, before finding the pair or a free slot.
+#[inline(always)]
+fn probe<T: Label>(
+    slots: &mut [Slot<T>],
+    used: &mut Vec<u32>,
+    from: usize,
+    home: usize,
+    (x, y, n): (T, T, u64),
+    limit: usize,
+) -> Result<(), usize> {
+    assert!(slots.len().is_power_of_two());
+    let mask = slots.len() - 1;
+    let mut i = from & mask;
+    loop {
+        // SAFETY: `i` is masked by the table's length (a power of two) less one.
+        let slot = unsafe { slots.get_unchecked_mut(i) };
+        if slot.n == 0 {
+            *slot = Slot { a: x, b: y, n };
+            used.push(i as u32);
+            return Ok(());
+        }
+        if (slot.a == x) & (slot.b == y) {
+            slot.n += n;
+            return Ok(());
+        }
+        i = (i + 1) & mask;
+        // Only a collision pays for the test of the probe's length.
+        if (i.wrapping_sub(home) & mask) >= limit {
+            return Err(i);
+        }
+    }
+}
+
 /// A probe sequence this long at a load of one half at most is a sign of ids chosen to
 /// collide (with random keys its chance is below 2^-40 per insert): draw a new key.
 const LONG_PROBE: usize = 96;
@@ -417,6 +356,7 @@ pub struct HashTable<T> {
 }
 
 const MIN_BITS: u32 = 8;
+
 /// Distinct pairs (a table of 8 MiB or more) before runs may be appended instead.
 const APPEND_FROM: usize = 1 << 18;
 
@@ -485,51 +425,49 @@ impl<T: Label> HashTable<T> {
     }
 
     /// Add runs `from..` of a block (see `PairTable::add_runs`) with room for all of them
-    /// as new pairs. Each run's home is hashed once, `AHEAD` runs before it is added, and
-    /// prefetched then. Returns where it stopped: the end, or the run after one that saw a
-    /// long probe sequence and drew a new key (the homes hashed ahead are stale then).
+    /// as new pairs, `CHUNK` runs at a time: first each run's pair, length and home, every
+    /// home's slot prefetched as soon as it is known (a loop without branches, whose misses
+    /// overlap), then the adds. Returns where it stopped: the end, or the run after one that
+    /// saw a long probe sequence and drew a new key (the homes hashed ahead are stale then).
     #[inline(always)]
     fn add_runs_from(&mut self, a: &[T], b: &[T], starts: &[u32], from: usize) -> usize {
+        const CHUNK: usize = 64;
         let runs = starts.len() - 1;
+        // Both images at one length, so that one bounds test serves a pixel of each.
+        let b = &b[..a.len()];
         let (key, shift) = (self.key, self.shift);
-        let home = |r: usize| {
-            let s = starts[r] as usize;
-            (key.pair(a[s].bits(), b[s].bits()) >> shift) as usize
-        };
         let slots = &mut self.slots[..];
-        let mask = slots.len() - 1;
-        let mut homes = [0usize; AHEAD];
-        for r in from..runs.min(from + AHEAD) {
-            homes[r % AHEAD] = home(r);
-            prefetch_slot(slots, homes[r % AHEAD]);
-        }
-        for r in from..runs {
-            let h = homes[r % AHEAD];
-            if r + AHEAD < runs {
-                let next = home(r + AHEAD);
-                prefetch_slot(slots, next);
-                homes[r % AHEAD] = next;
+        let mut pairs = [(T::default(), T::default()); CHUNK];
+        let mut lens = [0u64; CHUNK];
+        let mut homes = [0usize; CHUNK];
+        let mut r = from;
+        while r < runs {
+            let m = CHUNK.min(runs - r);
+            let ends = &starts[r..=r + m];
+            for j in 0..m {
+                let (s, e) = (ends[j] as usize, ends[j + 1] as usize);
+                let (x, y) = (a[s], b[s]);
+                let h = (key.pair(x.bits(), y.bits()) >> shift) as usize;
+                (pairs[j], lens[j], homes[j]) = ((x, y), (e - s) as u64, h);
+                prefetch(slots.as_ptr().wrapping_add(h));
             }
-            let (s, e) = (starts[r] as usize, starts[r + 1] as usize);
-            let (x, y, n) = (a[s], b[s], (e - s) as u64);
-            let mut i = h;
-            loop {
-                let slot = &mut slots[i];
-                if slot.n == 0 {
-                    *slot = Slot { a: x, b: y, n };
-                    self.used.push(i as u32);
-                    break;
+            for j in 0..m {
+                let ((x, y), n, h) = (pairs[j], lens[j], homes[j]);
+                if let Err(at) = probe(slots, &mut self.used, h, h, (x, y, n), LONG_PROBE) {
+                    // Count the run on from there, then rehash: the homes are stale.
+                    let _ = probe(
+                        &mut self.slots,
+                        &mut self.used,
+                        at,
+                        at,
+                        (x, y, n),
+                        usize::MAX,
+                    );
+                    self.long_probe();
+                    return r + j + 1;
                 }
-                if slot.a == x && slot.b == y {
-                    slot.n += n;
-                    break;
-                }
-                i = (i + 1) & mask;
             }
-            if (i.wrapping_sub(h) & mask) >= LONG_PROBE {
-                self.long_probe();
-                return r + 1;
-            }
+            r += m;
         }
         runs
     }
@@ -641,7 +579,7 @@ impl<T: Label> PairTable<T> for HashTable<T> {
 }
 
 macro_rules! label_impl {
-    ($($t:ty => $table:ty, $unsigned:ty, $avx2:ident);* $(;)?) => {
+    ($($t:ty => $table:ty, $unsigned:ty);* $(;)?) => {
         $(impl Label for $t {
             type Table = $table;
             #[inline(always)]
@@ -660,28 +598,22 @@ macro_rules! label_impl {
             }
             #[inline(always)]
             fn find_starts(a: &[Self], b: &[Self], starts: &mut [u32], avx2: bool) -> usize {
-                #[cfg(target_arch = "x86_64")]
-                if avx2 {
-                    // Equality does not care about sign: compare as unsigned of the same width.
-                    // SAFETY: the caller saw AVX2 on this CPU.
-                    return unsafe { $avx2(same_width(a), same_width(b), starts) };
-                }
-                let _ = avx2;
-                find_starts_scalar(a, b, starts, 1, 1)
+                // Equality does not care about sign: compare as unsigned of the same width.
+                crate::starts::find_starts::<$unsigned>(same_width(a), same_width(b), starts, avx2)
             }
         })*
     };
 }
 
 label_impl! {
-    u8 => DenseTable, u8, starts_avx2_8;
-    i8 => DenseTable, u8, starts_avx2_8;
-    u16 => HashTable<u16>, u16, starts_avx2_16;
-    i16 => HashTable<i16>, u16, starts_avx2_16;
-    u32 => HashTable<u32>, u32, starts_avx2_32;
-    i32 => HashTable<i32>, u32, starts_avx2_32;
-    u64 => HashTable<u64>, u64, starts_avx2_64;
-    i64 => HashTable<i64>, u64, starts_avx2_64;
+    u8 => DenseTable, u8;
+    i8 => DenseTable, u8;
+    u16 => HashTable<u16>, u16;
+    i16 => HashTable<i16>, u16;
+    u32 => HashTable<u32>, u32;
+    i32 => HashTable<i32>, u32;
+    u64 => HashTable<u64>, u64;
+    i64 => HashTable<i64>, u64;
 }
 
 /// The bytes of a label slice (every `Label` is a plain integer).
@@ -818,19 +750,6 @@ const fn block_len<T>() -> usize {
         by_bytes
     } else {
         4096
-    }
-}
-
-fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2")
-            && std::is_x86_feature_detected!("popcnt")
-            && std::is_x86_feature_detected!("bmi1")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
     }
 }
 
