@@ -301,8 +301,12 @@ fn fold_mul(x: u64, y: u64) -> u64 {
 /// Add the pair `(x, y)` with count `n` to `slots` (linear probing, from slot `from` of the
 /// sequence that starts at `home`; `used` gets a new pair's slot). `Err(i)` where the probe
 /// reached slot `i`, `limit` steps from `home`, before finding the pair or a free slot.
+///
+/// # Safety
+/// `slots.len()` must be a power of two (a table's always is: the callers assert it once
+/// for many probes, which this runs once a run).
 #[inline(always)]
-fn probe<T: Label>(
+unsafe fn probe<T: Label>(
     slots: &mut [Slot<T>],
     used: &mut Vec<u32>,
     from: usize,
@@ -310,7 +314,6 @@ fn probe<T: Label>(
     (x, y, n): (T, T, u64),
     limit: usize,
 ) -> Result<(), usize> {
-    assert!(slots.len().is_power_of_two());
     let mask = slots.len() - 1;
     let mut i = from & mask;
     loop {
@@ -437,6 +440,7 @@ impl<T: Label> HashTable<T> {
         let b = &b[..a.len()];
         let (key, shift) = (self.key, self.shift);
         let slots = &mut self.slots[..];
+        assert!(slots.len().is_power_of_two());
         let mut pairs = [(T::default(), T::default()); CHUNK];
         let mut lens = [0u64; CHUNK];
         let mut homes = [0usize; CHUNK];
@@ -452,17 +456,13 @@ impl<T: Label> HashTable<T> {
                 prefetch(slots.as_ptr().wrapping_add(h));
             }
             for j in 0..m {
-                let ((x, y), n, h) = (pairs[j], lens[j], homes[j]);
-                if let Err(at) = probe(slots, &mut self.used, h, h, (x, y, n), LONG_PROBE) {
+                let run = (pairs[j].0, pairs[j].1, lens[j]);
+                let h = homes[j];
+                // SAFETY: the length of `slots` was asserted a power of two above.
+                if let Err(at) = unsafe { probe(slots, &mut self.used, h, h, run, LONG_PROBE) } {
                     // Count the run on from there, then rehash: the homes are stale.
-                    let _ = probe(
-                        &mut self.slots,
-                        &mut self.used,
-                        at,
-                        at,
-                        (x, y, n),
-                        usize::MAX,
-                    );
+                    // SAFETY: as above (the table has not changed since).
+                    let _ = unsafe { probe(slots, &mut self.used, at, at, run, usize::MAX) };
                     self.long_probe();
                     return r + j + 1;
                 }
