@@ -13,6 +13,7 @@
 use crate::radix::sort_by_bits;
 use crate::strategy::{full_range, key_span, KeyRange};
 use crate::table::{huge_vec, Label};
+use std::mem::MaybeUninit;
 
 /// The finished table of one image pair: pairs sorted by (a, b), and the marginals.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -279,85 +280,93 @@ impl<F> Items<F> {
 /// The table of items sorted by key, `split` giving an item's (key, count): repeats
 /// summed, and A's marginal (in the same order).
 fn emit<T: Label, I>(items: &[I], pk: Packing, split: impl Fn(&I) -> (u64, u64)) -> Contingency<T> {
-    let Some(first) = items.first() else {
-        return Contingency::default();
-    };
-    // One pass for the sizes (pairs, and labels of A: keys whose bits above B's differ), so
-    // that every array is made once at its size and filled by position: on noise, a pair
-    // per pixel, pushes to seven growing arrays cost more than the sort.
-    let a_of = |k: u64| k.checked_shr(pk.bits_b).unwrap_or(0);
-    let (mut pairs, mut labels) = (1, 1);
-    let mut last = split(first).0;
-    for x in &items[1..] {
-        let k = split(x).0;
-        pairs += usize::from(k != last);
-        labels += usize::from(a_of(k) != a_of(last));
-        last = k;
-    }
+    // Every array is made at the most it can hold (a pair or a label per item) and written
+    // once, in one pass, then cut to what was written: a pass to count the pairs first and
+    // zeroed arrays cost a read of the items and a write of every array more (on noise, a pair
+    // per pixel, that was a third of the finish). Pages past the written part are never
+    // touched, and shrinking a mapped allocation gives them back without a copy.
+    let n = items.len();
     let mut out = Contingency {
-        pairs_a: zeroed(pairs),
-        pairs_b: zeroed(pairs),
-        counts: zeroed(pairs),
-        index_a: zeroed(pairs),
-        labels_a: zeroed(labels),
-        areas_a: zeroed(labels),
+        pairs_a: huge_vec(n),
+        pairs_b: huge_vec(n),
+        counts: huge_vec(n),
+        index_a: huge_vec(n),
+        labels_a: huge_vec(n),
+        areas_a: huge_vec(n),
         ..Contingency::default()
     };
-    fill(&mut out, items, pk, split);
+    let (pairs, labels) = fill(&mut out, items, pk, split);
+    // SAFETY: `fill` wrote the first `pairs` places of the pair arrays and the first `labels`
+    // of A's, each at most `n`, the capacity of every array.
+    unsafe {
+        out.pairs_a.set_len(pairs);
+        out.pairs_b.set_len(pairs);
+        out.counts.set_len(pairs);
+        out.index_a.set_len(pairs);
+        out.labels_a.set_len(labels);
+        out.areas_a.set_len(labels);
+    }
+    out.pairs_a.shrink_to_fit();
+    out.pairs_b.shrink_to_fit();
+    out.counts.shrink_to_fit();
+    out.index_a.shrink_to_fit();
+    out.labels_a.shrink_to_fit();
+    out.areas_a.shrink_to_fit();
     out
 }
 
-/// `emit`'s second pass: every array of `out` (made at its size) filled by position, through
-/// slices taken out first, so that no store makes the compiler load an array's place again
-/// (they are fields behind `&mut`, which any store of a label might have changed for all it
-/// knows: that doubled the instructions of a pair).
+/// `emit`'s pass: the spare capacity (at least `items.len()`) of every array of `out` written
+/// from the start, through slices taken out first, so that no store makes the compiler load
+/// an array's place again (they are fields behind `&mut`, which any store of a label might
+/// have changed for all it knows: that doubled the instructions of a pair). Returns how many
+/// pairs and labels of A were written.
 fn fill<T: Label, I>(
     out: &mut Contingency<T>,
     items: &[I],
     pk: Packing,
     split: impl Fn(&I) -> (u64, u64),
-) {
-    let pairs_a = &mut out.pairs_a[..];
-    let pairs_b = &mut out.pairs_b[..];
-    let counts = &mut out.counts[..];
-    let index_a = &mut out.index_a[..];
-    let labels_a = &mut out.labels_a[..];
-    let areas_a = &mut out.areas_a[..];
+) -> (usize, usize) {
+    let n = items.len();
+    let pairs_a = &mut out.pairs_a.spare_capacity_mut()[..n];
+    let pairs_b = &mut out.pairs_b.spare_capacity_mut()[..n];
+    let counts = &mut out.counts.spare_capacity_mut()[..n];
+    let index_a = &mut out.index_a.spare_capacity_mut()[..n];
+    let labels_a = &mut out.labels_a.spare_capacity_mut()[..n];
+    let areas_a = &mut out.areas_a.spare_capacity_mut()[..n];
     let a_of = |k: u64| k.checked_shr(pk.bits_b).unwrap_or(0);
-    let (mut p, mut l, mut sum) = (0, 0, 0);
-    // One place that writes a pair (at the end of its run), so that it is inlined: a
-    // closure called from two places was not, and cost a call and reloads per pair.
+    let (mut p, mut l, mut sum, mut area) = (0, 0, 0, 0);
+    // One place that writes a pair (at the end of its run) and one that writes a label (at
+    // the end of its pairs), so that both are inlined: a closure called from two places was
+    // not, and cost a call and reloads per pair.
     for (i, x) in items.iter().enumerate() {
-        let (key, n) = split(x);
-        sum += n;
+        let (key, count) = split(x);
+        sum += count;
         let next = items.get(i + 1).map(|y| split(y).0);
         if next == Some(key) {
             continue;
         }
         let (a, b) = pk.labels::<T>(key);
-        pairs_a[p] = a;
-        pairs_b[p] = b;
-        counts[p] = sum;
-        index_a[p] = l as u32;
-        labels_a[l] = a;
-        areas_a[l] += sum;
+        pairs_a[p].write(a);
+        pairs_b[p].write(b);
+        counts[p].write(sum);
+        index_a[p].write(l as u32);
+        area += sum;
         p += 1;
         sum = 0;
-        l += usize::from(next.is_some_and(|k| a_of(k) != a_of(key)));
+        if next.is_none_or(|k| a_of(k) != a_of(key)) {
+            labels_a[l].write(a);
+            areas_a[l].write(area);
+            l += 1;
+            area = 0;
+        }
     }
+    (p, l)
 }
 
 /// The `n` items of `items` in a vector on huge pages where that is many megabytes.
 fn collected<X>(n: usize, items: impl Iterator<Item = X>) -> Vec<X> {
     let mut v = huge_vec(n);
     v.extend(items);
-    v
-}
-
-/// `n` default items on huge pages where that is many megabytes (`table::huge_vec`).
-fn zeroed<X: Clone + Default>(n: usize) -> Vec<X> {
-    let mut v = huge_vec(n);
-    v.resize(n, X::default());
     v
 }
 
@@ -397,34 +406,60 @@ fn finish_wide<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) 
 /// where that range is small next to the pairs, else a sort of (b, pair, count) items.
 fn margin_b<T: Label>(out: &mut Contingency<T>) {
     let p = out.pairs_b.len();
-    let (lo, hi) = key_span(&out.pairs_b);
-    out.index_b = zeroed(p);
     if p == 0 {
         return;
     }
+    let (lo, hi) = key_span(&out.pairs_b);
+    // Written once, every place by either branch (no zeroed array filled again).
+    let mut index_b: Vec<u32> = huge_vec(p);
     let span = hi - lo;
     if span < (4 * p as u64).max(1 << 16) {
-        // Position of each present label among the present ones, by a prefix count.
-        let mut slot = vec![0u32; span as usize + 1];
-        for b in &out.pairs_b {
-            slot[(b.key() - lo) as usize] = 1;
-        }
-        let mut next = 0u32;
-        for (k, s) in slot.iter_mut().enumerate() {
-            if *s != 0 {
-                out.labels_b.push(T::from_key(lo + k as u64));
-                *s = next;
-                next += 1;
-            }
-        }
-        out.areas_b = vec![0; next as usize];
-        for (i, (b, &n)) in out.pairs_b.iter().zip(&out.counts).enumerate() {
-            let j = slot[(b.key() - lo) as usize];
-            out.index_b[i] = j;
-            out.areas_b[j as usize] += n;
-        }
-        return;
+        margin_b_dense(out, lo, span, &mut index_b.spare_capacity_mut()[..p]);
+    } else {
+        margin_b_sorted(out, lo, span, &mut index_b.spare_capacity_mut()[..p]);
     }
+    // SAFETY: both branches wrote every place of `index_b[..p]` (one per pair).
+    unsafe { index_b.set_len(p) };
+    out.index_b = index_b;
+}
+
+/// `margin_b` over B's key range `lo..=lo + span`: the position of each present label among
+/// the present ones, by a prefix count.
+fn margin_b_dense<T: Label>(
+    out: &mut Contingency<T>,
+    lo: u64,
+    span: u64,
+    index_b: &mut [MaybeUninit<u32>],
+) {
+    let mut slot = vec![0u32; span as usize + 1];
+    for b in &out.pairs_b {
+        slot[(b.key() - lo) as usize] = 1;
+    }
+    let mut next = 0u32;
+    for (k, s) in slot.iter_mut().enumerate() {
+        if *s != 0 {
+            out.labels_b.push(T::from_key(lo + k as u64));
+            *s = next;
+            next += 1;
+        }
+    }
+    let mut areas_b = vec![0; next as usize];
+    for ((b, &n), place) in out.pairs_b.iter().zip(&out.counts).zip(index_b) {
+        let j = slot[(b.key() - lo) as usize];
+        place.write(j);
+        areas_b[j as usize] += n;
+    }
+    out.areas_b = areas_b;
+}
+
+/// `margin_b` by sorting (b, pair, count) items by B's key (`span` past `lo` at most).
+fn margin_b_sorted<T: Label>(
+    out: &mut Contingency<T>,
+    lo: u64,
+    span: u64,
+    index_b: &mut [MaybeUninit<u32>],
+) {
+    let p = out.pairs_b.len();
     let bits = bits_of(span);
     let ones = out.counts.iter().all(|&n| n == 1);
     if bits <= 32 && ones {
@@ -434,7 +469,7 @@ fn margin_b<T: Label>(out: &mut Contingency<T>) {
             (out.pairs_b.iter().enumerate()).map(|(i, b)| ((b.key() - lo) << 32) | i as u64),
         );
         sort_by_bits(&mut by_b, bits, |&x| x >> 32);
-        number_b(out, lo, &by_b, |&x| (x >> 32, x & 0xFFFF_FFFF, 1));
+        number_b(out, lo, &by_b, index_b, |&x| (x >> 32, x & 0xFFFF_FFFF, 1));
     } else if bits <= 32 {
         let mut by_b: Vec<(u64, u64)> = collected(
             p,
@@ -442,7 +477,9 @@ fn margin_b<T: Label>(out: &mut Contingency<T>) {
                 .map(|(i, (b, &n))| (((b.key() - lo) << 32) | i as u64, n)),
         );
         sort_by_bits(&mut by_b, bits, |x| x.0 >> 32);
-        number_b(out, lo, &by_b, |x| (x.0 >> 32, x.0 & 0xFFFF_FFFF, x.1));
+        number_b(out, lo, &by_b, index_b, |x| {
+            (x.0 >> 32, x.0 & 0xFFFF_FFFF, x.1)
+        });
     } else {
         // Keys of more than 32 bits: (b, pair), and the count looked up (64-bit ids only).
         let mut by_b: Vec<(u64, u64)> = collected(
@@ -451,41 +488,48 @@ fn margin_b<T: Label>(out: &mut Contingency<T>) {
         );
         sort_by_bits(&mut by_b, bits, |x| x.0);
         let counts = std::mem::take(&mut out.counts);
-        number_b(out, lo, &by_b, |x| (x.0, x.1, counts[x.1 as usize]));
+        number_b(out, lo, &by_b, index_b, |x| {
+            (x.0, x.1, counts[x.1 as usize])
+        });
         out.counts = counts;
     }
 }
 
 /// Labels, areas and positions of B from items sorted by B's key, `split` giving an item's
-/// (key - lo, pair, count).
+/// (key - lo, pair, count); `index_b` gets the place of every pair.
 fn number_b<T: Label, I>(
     out: &mut Contingency<T>,
     lo: u64,
     by_b: &[I],
+    index_b: &mut [MaybeUninit<u32>],
     split: impl Fn(&I) -> (u64, u64, u64),
 ) {
-    let Some(first) = by_b.first() else {
-        return;
-    };
-    // The labels counted first, so that both arrays are made once at their size.
-    let labels = 1 + by_b
-        .windows(2)
-        .filter(|w| split(&w[0]).0 != split(&w[1]).0)
-        .count();
-    out.labels_b = zeroed(labels);
-    out.areas_b = zeroed(labels);
-    let (mut last, mut j) = (split(first).0, 0);
-    out.labels_b[0] = T::from_key(lo + last);
-    for x in by_b {
-        let (kb, i, n) = split(x);
-        if kb != last {
-            last = kb;
+    // At most a label per item, written in one pass and cut to size (as in `emit`).
+    let n = by_b.len();
+    let mut labels_b: Vec<T> = huge_vec(n);
+    let mut areas_b: Vec<u64> = huge_vec(n);
+    let labels = &mut labels_b.spare_capacity_mut()[..n];
+    let areas = &mut areas_b.spare_capacity_mut()[..n];
+    let (mut j, mut area) = (0, 0);
+    for (at, x) in by_b.iter().enumerate() {
+        let (kb, i, count) = split(x);
+        index_b[i as usize].write(j as u32);
+        area += count;
+        if by_b.get(at + 1).is_none_or(|y| split(y).0 != kb) {
+            labels[j].write(T::from_key(lo + kb));
+            areas[j].write(area);
             j += 1;
-            out.labels_b[j] = T::from_key(lo + kb);
+            area = 0;
         }
-        out.index_b[i as usize] = j as u32;
-        out.areas_b[j] += n;
     }
+    // SAFETY: the first `j` places of both were written, and `j <= n`, their capacity.
+    unsafe {
+        labels_b.set_len(j);
+        areas_b.set_len(j);
+    }
+    labels_b.shrink_to_fit();
+    areas_b.shrink_to_fit();
+    (out.labels_b, out.areas_b) = (labels_b, areas_b);
 }
 
 #[cfg(test)]
