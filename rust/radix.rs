@@ -133,7 +133,9 @@ fn in_cache<I: Copy>(bucket: &mut [I], spare: &mut [I], bits: u32, key: impl Fn(
     for x in bucket.iter() {
         start[part(x) + 1] += 1;
     }
+    let mut largest = 0;
     for k in 0..1 << width {
+        largest = largest.max(start[k + 1]);
         start[k + 1] += start[k];
     }
     let mut next = start.clone();
@@ -141,6 +143,14 @@ fn in_cache<I: Copy>(bucket: &mut [I], spare: &mut [I], bits: u32, key: impl Fn(
         let k = part(x);
         spare[next[k] as usize] = *x;
         next[k] += 1;
+    }
+    if (largest as usize) < INSERTION_BELOW {
+        // Every part small: the parts are in order, so one insertion pass over the whole
+        // bucket moves items only within their part, and costs a compare an item where a
+        // walk over the parts mispredicted a branch on every part's size.
+        insertion(spare, |x| low(key(x), bits));
+        bucket.copy_from_slice(spare);
+        return;
     }
     for k in 0..1 << width {
         let (s, e) = (start[k] as usize, start[k + 1] as usize);
@@ -167,30 +177,43 @@ fn insertion<I: Copy>(v: &mut [I], key: impl Fn(&I) -> u64) {
     }
 }
 
+/// Bits of an LSD digit at most where the items are many: 4,096 counters a digit, which a
+/// bucket of the first pass (about 16,384 items, in the cache) amortises, and 24 bits in two
+/// passes rather than three.
+const WIDE_DIGIT_BITS: u32 = 12;
+
 /// Stable LSD passes over the low `bits` bits of the keys, one per digit that not every
 /// key shares, alternating between `v` and `spare` (of the same length). Returns true when
 /// the sorted items ended in `spare`.
 fn lsd<I: Copy>(v: &mut [I], spare: &mut [I], bits: u32, key: impl Fn(&I) -> u64) -> bool {
-    const MAX_DIGITS: usize = 8;
-    const RADIX: usize = 1 << DIGIT_BITS;
     let n = v.len();
-    let digits = bits.div_ceil(DIGIT_BITS) as usize;
-    assert!(digits <= MAX_DIGITS && spare.len() == n);
+    // The fewest digits of equal width: up to 12 bits where the items are many enough that
+    // the counters (4,096 a digit) cost little beside them, 8 otherwise.
+    let most = if n >= 2 << WIDE_DIGIT_BITS {
+        WIDE_DIGIT_BITS
+    } else {
+        DIGIT_BITS
+    };
+    let digits = bits.div_ceil(most);
+    let width = bits.div_ceil(digits);
+    let radix = 1usize << width;
+    let mask = radix - 1;
+    assert!(spare.len() == n);
     // The sorted bits alone: the top digit may be narrower than the others.
     let sorted = |x: &I| low(key(x), bits);
-    let mut hist = [[0usize; RADIX]; MAX_DIGITS];
+    let mut hist = vec![0usize; digits as usize * radix];
     for x in v.iter() {
         let k = sorted(x);
-        for (d, h) in hist[..digits].iter_mut().enumerate() {
-            h[(k >> (DIGIT_BITS as usize * d)) as usize % RADIX] += 1;
+        for d in 0..digits as usize {
+            hist[d * radix + ((k >> (width as usize * d)) as usize & mask)] += 1;
         }
     }
     let mut in_spare = false;
-    for (d, h) in hist[..digits].iter().enumerate() {
+    for (d, h) in hist.chunks_exact(radix).enumerate() {
         if h.contains(&n) {
             continue; // every key has the same digit here
         }
-        let mut next = [0usize; RADIX];
+        let mut next = vec![0usize; radix];
         let mut sum = 0;
         for (slot, &c) in next.iter_mut().zip(h.iter()) {
             *slot = sum;
@@ -202,9 +225,9 @@ fn lsd<I: Copy>(v: &mut [I], spare: &mut [I], bits: u32, key: impl Fn(&I) -> u64
             (&*v, &mut *spare)
         };
         let out = to.as_mut_ptr();
-        let shift = DIGIT_BITS as usize * d;
+        let shift = width as usize * d;
         for x in from {
-            let k = (sorted(x) >> shift) as usize % RADIX;
+            let k = (sorted(x) >> shift) as usize & mask;
             // SAFETY: `next[k]` runs over the positions of digit k, which the histogram
             // sized; together the digits cover 0..n once, and `to` holds n items.
             unsafe { out.add(next[k]).write(*x) };
@@ -219,6 +242,41 @@ fn lsd<I: Copy>(v: &mut [I], spare: &mut [I], bits: u32, key: impl Fn(&I) -> u64
 mod tests {
     use super::*;
     use rand::{rngs::StdRng, Rng, SeedableRng};
+
+    #[test]
+    fn in_cache_passes_at_every_width() {
+        // A bucket as the first pass leaves it: wide LSD digits (from 8,192 items), narrow
+        // ones below, and sparse keys whose parts are all small (one insertion pass over the
+        // bucket) or not (clustered keys: parts sorted one by one).
+        let mut rng = StdRng::seed_from_u64(11);
+        for n in [100usize, 8191, 8192, 20_000] {
+            for bits in [9u32, 13, 20, 24, 25, 30, 40, 56, 64] {
+                for clustered in [false, true] {
+                    let v: Vec<u64> = (0..n)
+                        .map(|_| {
+                            let k = if clustered {
+                                rng.gen_range(0..50u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                            } else {
+                                rng.gen()
+                            };
+                            low(k, bits) | if bits < 64 { 1u64 << 63 } else { 0 }
+                        })
+                        .collect();
+                    let mut got = v.clone();
+                    let mut spare = vec![0u64; n];
+                    in_cache(&mut got, &mut spare, bits, |&x| x);
+                    let mut want = v;
+                    want.sort_unstable_by_key(|&x| low(x, bits));
+                    let sorted: Vec<u64> = got.iter().map(|&x| low(x, bits)).collect();
+                    let expected: Vec<u64> = want.iter().map(|&x| low(x, bits)).collect();
+                    assert_eq!(
+                        sorted, expected,
+                        "n {n}, bits {bits}, clustered {clustered}"
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn sorts_by_the_low_bits_at_every_size() {
