@@ -186,34 +186,42 @@ const WIDE_DIGIT_BITS: u32 = 12;
 /// key shares, alternating between `v` and `spare` (of the same length). Returns true when
 /// the sorted items ended in `spare`.
 fn lsd<I: Copy>(v: &mut [I], spare: &mut [I], bits: u32, key: impl Fn(&I) -> u64) -> bool {
-    let n = v.len();
-    // The fewest digits of equal width: up to 12 bits where the items are many enough that
-    // the counters (4,096 a digit) cost little beside them, 8 otherwise.
-    let most = if n >= 2 << WIDE_DIGIT_BITS {
-        WIDE_DIGIT_BITS
+    // Digits of 12 bits where the items are many enough that the counters (4,096 a digit)
+    // cost little beside them, of 8 otherwise.
+    if v.len() >= 2 << WIDE_DIGIT_BITS && bits > DIGIT_BITS {
+        lsd_digits::<{ 1 << WIDE_DIGIT_BITS }, I>(v, spare, bits, key)
     } else {
-        DIGIT_BITS
-    };
-    let digits = bits.div_ceil(most);
-    let width = bits.div_ceil(digits);
-    let radix = 1usize << width;
-    let mask = radix - 1;
-    assert!(spare.len() == n);
+        lsd_digits::<{ 1 << DIGIT_BITS }, I>(v, spare, bits, key)
+    }
+}
+
+/// `lsd` with digits of `RADIX` values (a power of two), a constant so that a digit is a
+/// mask and the counters are indexed without bounds checks.
+fn lsd_digits<const RADIX: usize, I: Copy>(
+    v: &mut [I],
+    spare: &mut [I],
+    bits: u32,
+    key: impl Fn(&I) -> u64,
+) -> bool {
+    let width = RADIX.trailing_zeros();
+    let n = v.len();
+    let digits = bits.div_ceil(width) as usize;
+    assert!(digits <= 64 && spare.len() == n);
     // The sorted bits alone: the top digit may be narrower than the others.
     let sorted = |x: &I| low(key(x), bits);
-    let mut hist = vec![0usize; digits as usize * radix];
+    let mut hist = vec![[0usize; RADIX]; digits];
     for x in v.iter() {
         let k = sorted(x);
-        for d in 0..digits as usize {
-            hist[d * radix + ((k >> (width as usize * d)) as usize & mask)] += 1;
+        for (d, h) in hist.iter_mut().enumerate() {
+            h[(k >> (width as usize * d)) as usize % RADIX] += 1;
         }
     }
     let mut in_spare = false;
-    for (d, h) in hist.chunks_exact(radix).enumerate() {
+    let mut next = vec![0usize; RADIX];
+    for (d, h) in hist.iter().enumerate() {
         if h.contains(&n) {
             continue; // every key has the same digit here
         }
-        let mut next = vec![0usize; radix];
         let mut sum = 0;
         for (slot, &c) in next.iter_mut().zip(h.iter()) {
             *slot = sum;
@@ -227,7 +235,7 @@ fn lsd<I: Copy>(v: &mut [I], spare: &mut [I], bits: u32, key: impl Fn(&I) -> u64
         let out = to.as_mut_ptr();
         let shift = width as usize * d;
         for x in from {
-            let k = (sorted(x) >> shift) as usize & mask;
+            let k = (sorted(x) >> shift) as usize % RADIX;
             // SAFETY: `next[k]` runs over the positions of digit k, which the histogram
             // sized; together the digits cover 0..n once, and `to` holds n items.
             unsafe { out.add(next[k]).write(*x) };
