@@ -139,6 +139,11 @@ fn counting_workers<T>(frames: &[FramePair<'_, T>], plans: &[Plan], threads: usi
     if frames.len() < threads && frames.iter().zip(plans).all(splits_badly) {
         return 1;
     }
+    // A frame the sort strategy counts is one job, of its finish: a worker beyond one per
+    // such frame would only wait (one 2048² noise frame ran at 0.87x on two threads).
+    if plans.iter().all(|p| p.strategy == Strategy::Sort) {
+        return threads.min(frames.len()).max(1);
+    }
     let work: usize = frames
         .iter()
         .zip(plans)
@@ -748,6 +753,15 @@ mod tests {
         };
         assert_eq!(counting_workers(&dense_noise, &[grid(256)], 2), 1);
         assert_eq!(counting_workers(&dense_noise, &[grid(4)], 2), 2);
+        // Frames counted by sorting: one worker a frame, whatever their work.
+        let sort = Plan {
+            strategy: Strategy::Sort,
+            ..grid(256)
+        };
+        assert!(sort.work(noise.len()) > 4 * MIN_COUNT_WORK);
+        assert_eq!(counting_workers(&dense_noise, &[sort], 2), 1);
+        let two = [dense_noise[0]; 2];
+        assert_eq!(counting_workers(&two, &[sort; 2], 4), 2);
         // The boundary: one worker below 2 x MIN_COUNT_WORK of work, two at it.
         let flat = vec![1u8; 2 * MIN_COUNT_WORK];
         let at = [FramePair {
