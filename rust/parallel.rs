@@ -139,20 +139,21 @@ fn counting_workers<T>(frames: &[FramePair<'_, T>], plans: &[Plan], threads: usi
     if frames.len() < threads && frames.iter().zip(plans).all(splits_badly) {
         return 1;
     }
-    // A frame the sort strategy counts is one job, of its finish: a worker beyond one per
-    // such frame would only wait (one 2048² noise frame ran at 0.87x on two threads).
-    if plans.iter().all(|p| p.strategy == Strategy::Sort) {
-        return threads.min(frames.len()).max(1);
-    }
     let work: usize = frames
         .iter()
         .zip(plans)
         .map(|(f, p)| p.work(f.a.len()))
         .fold(0, usize::saturating_add);
-    threads
-        .min(units(frames, threads).len())
-        .min(work / MIN_COUNT_WORK)
-        .max(1)
+    // The jobs there are to share: a frame the sort strategy counts is one, its finish (a
+    // worker beyond one per such frame would only wait: one 2048² noise frame ran at 0.87x on
+    // two threads), any other is its units.
+    let sorted = |f: usize| plans[f].strategy == Strategy::Sort;
+    let jobs = units(frames, threads)
+        .iter()
+        .filter(|u| !sorted(u.frame))
+        .count()
+        + (0..frames.len()).filter(|&f| sorted(f)).count();
+    threads.min(jobs).min(work / MIN_COUNT_WORK).max(1)
 }
 
 /// Tables of every frame pair, in frame order, with up to `threads` workers (the
