@@ -299,20 +299,26 @@ fn emit<T: Label, I>(items: &[I], pk: Packing, split: impl Fn(&I) -> (u64, u64))
     // SAFETY: `fill` wrote the first `pairs` places of the pair arrays and the first `labels`
     // of A's, each at most `n`, the capacity of every array.
     unsafe {
-        out.pairs_a.set_len(pairs);
-        out.pairs_b.set_len(pairs);
-        out.counts.set_len(pairs);
-        out.index_a.set_len(pairs);
-        out.labels_a.set_len(labels);
-        out.areas_a.set_len(labels);
+        cut_to(&mut out.pairs_a, pairs);
+        cut_to(&mut out.pairs_b, pairs);
+        cut_to(&mut out.counts, pairs);
+        cut_to(&mut out.index_a, pairs);
+        cut_to(&mut out.labels_a, labels);
+        cut_to(&mut out.areas_a, labels);
     }
-    out.pairs_a.shrink_to_fit();
-    out.pairs_b.shrink_to_fit();
-    out.counts.shrink_to_fit();
-    out.index_a.shrink_to_fit();
-    out.labels_a.shrink_to_fit();
-    out.areas_a.shrink_to_fit();
     out
+}
+
+/// Make the first `len` places of the empty `v`'s spare capacity its items, and give the
+/// rest of its capacity back (pages never touched are returned without a copy).
+///
+/// # Safety
+/// Those `len` places were written, and `len` is at most the capacity.
+unsafe fn cut_to<X>(v: &mut Vec<X>, len: usize) {
+    debug_assert!(v.is_empty() && len <= v.capacity());
+    // SAFETY: the caller wrote the places, within the capacity.
+    unsafe { v.set_len(len) };
+    v.shrink_to_fit();
 }
 
 /// `emit`'s pass: the spare capacity (at least `items.len()`) of every array of `out` written
@@ -524,11 +530,9 @@ fn number_b<T: Label, I>(
     }
     // SAFETY: the first `j` places of both were written, and `j <= n`, their capacity.
     unsafe {
-        labels_b.set_len(j);
-        areas_b.set_len(j);
+        cut_to(&mut labels_b, j);
+        cut_to(&mut areas_b, j);
     }
-    labels_b.shrink_to_fit();
-    areas_b.shrink_to_fit();
     (out.labels_b, out.areas_b) = (labels_b, areas_b);
 }
 
