@@ -359,7 +359,6 @@ pub struct HashTable<T> {
 }
 
 const MIN_BITS: u32 = 8;
-
 /// Distinct pairs (a table of 8 MiB or more) before runs may be appended instead.
 const APPEND_FROM: usize = 1 << 18;
 
@@ -500,33 +499,33 @@ impl<T: Label> PairTable<T> for HashTable<T> {
             return;
         }
         self.runs += 1;
-        let mask = self.slots.len() - 1;
         let home = self.home(a, b);
-        let mut i = home;
-        loop {
-            let s = &mut self.slots[i];
-            if s.n == 0 {
-                *s = Slot { a, b, n };
-                self.used.push(i as u32);
-                if self.used.len() >= APPEND_FROM && self.used.len() * 4 > self.runs * 3 {
-                    self.append = true;
-                }
-                // Keep the load at or below one half so probes stay short.
-                if self.used.len() * 2 > self.slots.len() {
-                    self.grow();
-                } else if (i.wrapping_sub(home) & mask) >= LONG_PROBE {
-                    self.long_probe();
-                }
+        let before = self.used.len();
+        let run = (a, b, n);
+        assert!(self.slots.len().is_power_of_two());
+        // SAFETY: the length of the slots was asserted a power of two just above.
+        let far = match unsafe {
+            probe(&mut self.slots, &mut self.used, home, home, run, LONG_PROBE)
+        } {
+            Ok(()) => false,
+            Err(at) => {
+                // SAFETY: as above (the table has not changed since).
+                let _ = unsafe { probe(&mut self.slots, &mut self.used, at, at, run, usize::MAX) };
+                true
+            }
+        };
+        if self.used.len() > before {
+            if self.used.len() >= APPEND_FROM && self.used.len() * 4 > self.runs * 3 {
+                self.append = true;
+            }
+            // Keep the load at or below one half so probes stay short.
+            if self.used.len() * 2 > self.slots.len() {
+                self.grow();
                 return;
             }
-            if s.a == a && s.b == b {
-                s.n += n;
-                if (i.wrapping_sub(home) & mask) >= LONG_PROBE {
-                    self.long_probe();
-                }
-                return;
-            }
-            i = (i + 1) & mask;
+        }
+        if far {
+            self.long_probe();
         }
     }
 
