@@ -10,7 +10,7 @@
 //! B's marginal is sorted the same way, carrying each pair's count, so that no pass
 //! gathers from the whole table in random order.
 
-use crate::radix::sort_by_bits;
+use crate::radix::{sort_by_bits, sort_by_bits_with};
 use crate::strategy::{full_range, key_span, KeyRange};
 use crate::table::{huge_vec, Label};
 use std::mem::MaybeUninit;
@@ -22,8 +22,8 @@ pub struct Contingency<T> {
     pub pairs_b: Vec<T>,
     pub counts: Vec<u64>,
     /// Position of each pair's labels in `labels_a` / `labels_b`.
-    pub index_a: Vec<u32>,
-    pub index_b: Vec<u32>,
+    pub index_a: Vec<i64>,
+    pub index_b: Vec<i64>,
     pub labels_a: Vec<T>,
     pub areas_a: Vec<u64>,
     pub labels_b: Vec<T>,
@@ -43,7 +43,7 @@ impl<T: Label> Contingency<T> {
             self.labels_a.push(a);
             self.areas_a.push(n);
         }
-        self.index_a.push((self.labels_a.len() - 1) as u32);
+        self.index_a.push((self.labels_a.len() - 1) as i64);
     }
 }
 
@@ -147,7 +147,7 @@ pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -
         // from the raw triples, without packing them into sort items first.
         let mut out = emit(&raw, pk, |p| (pk.key(p.0, p.1), p.2));
         drop(raw);
-        margin_b(&mut out);
+        margin_b(&mut out, Spare::default());
         return out;
     }
     let kept = |p: &(T, T, u64)| kept_pair(ignore_a, ignore_b, &p.0, &p.1);
@@ -191,7 +191,8 @@ pub fn by_sort<T: Label>(
         return Some(Contingency::default());
     }
     // Ranges of every pixel, masked or not: a superset of the counted ones, cheap to find.
-    let (pk, bits) = Packing::fit(&full_range(a, b))?;
+    let range = full_range(a, b);
+    let (pk, bits) = Packing::fit(&range)?;
     let pixels = Pixels {
         a,
         b,
@@ -199,16 +200,23 @@ pub fn by_sort<T: Label>(
         ignore_a,
         ignore_b,
     };
+    let mut spare = Spare::default();
     let mut out = if bits <= 32 {
         let mut keys = pixels.keys(|x, y| pk.key(x, y) as u32);
         sort_by_bits(&mut keys, bits, |&k| k as u64);
         emit(&keys, pk, |&k| (k as u64, 1))
     } else {
-        let mut keys = pixels.keys(|x, y| pk.key(x, y));
-        sort_by_bits(&mut keys, bits, |&k| k);
-        emit(&keys, pk, |&k| (k, 1))
+        let (mut keys, mut tmp) = (pixels.keys(|x, y| pk.key(x, y)), Vec::new());
+        sort_by_bits_with(&mut keys, &mut tmp, bits, |&k| k);
+        let out = emit(&keys, pk, |&k| (k, 1));
+        // B's marginal will sort as many items (at most) when its range is wide: it takes the
+        // key buffers over. Otherwise they go now, before it makes its own arrays.
+        if sorts_b(range.max_b - range.min_b, a.len()) {
+            spare.0 = vec![keys, tmp];
+        }
+        out
     };
-    margin_b(&mut out);
+    margin_b(&mut out, spare);
     Some(out)
 }
 
@@ -272,7 +280,7 @@ impl<F> Items<F> {
         sort_by_bits(&mut items, self.sort_bits, move |x| split(x).0);
         let mut out = emit(&items, self.pk, split);
         drop(items);
-        margin_b(&mut out);
+        margin_b(&mut out, Spare::default());
         out
     }
 }
@@ -355,7 +363,7 @@ fn fill<T: Label, I>(
         pairs_a[p].write(a);
         pairs_b[p].write(b);
         counts[p].write(sum);
-        index_a[p].write(l as u32);
+        index_a[p].write(l as i64);
         area += sum;
         p += 1;
         sum = 0;
@@ -404,25 +412,53 @@ fn finish_wide<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) 
         let n = run.iter().map(|x| x.1).sum();
         out.push_pair(T::from_key(k.hi), T::from_key(k.lo), n);
     }
-    margin_b(&mut out);
+    margin_b(&mut out, Spare::default());
     out
 }
 
+/// Buffers of u64 that one step of a frame's finish is done with and a later step takes, so
+/// that the later step writes pages mapped already instead of faulting in fresh ones (at
+/// 2^32 labels a side, zeroing fresh pages was a sixth of the call).
+#[derive(Default)]
+struct Spare(Vec<Vec<u64>>);
+
+impl Spare {
+    /// An empty vector with room for `n` items: a kept one if one is large enough.
+    fn take(&mut self, n: usize) -> Vec<u64> {
+        match self.0.iter().position(|v| v.capacity() >= n) {
+            Some(i) => {
+                let mut v = self.0.swap_remove(i);
+                v.clear();
+                v
+            }
+            None => huge_vec(n),
+        }
+    }
+}
+
+/// Whether `margin_b` sorts `pairs` pairs whose B keys span `span`: when no array over the
+/// span would be small next to them.
+fn sorts_b(span: u64, pairs: usize) -> bool {
+    span >= (4 * pairs as u64).max(1 << 16)
+}
+
 /// B's marginal and `index_b`, which need B's own order: a direct array over B's key range
-/// where that range is small next to the pairs, else a sort of (b, pair, count) items.
-fn margin_b<T: Label>(out: &mut Contingency<T>) {
+/// where that range is small next to the pairs, else a sort of (b, pair, count) items, with
+/// the buffers of `spare` where they serve.
+fn margin_b<T: Label>(out: &mut Contingency<T>, spare: Spare) {
     let p = out.pairs_b.len();
     if p == 0 {
         return;
     }
     let (lo, hi) = key_span(&out.pairs_b);
     // Written once, every place by either branch (no zeroed array filled again).
-    let mut index_b: Vec<u32> = huge_vec(p);
+    let mut index_b: Vec<i64> = huge_vec(p);
     let span = hi - lo;
-    if span < (4 * p as u64).max(1 << 16) {
-        margin_b_dense(out, lo, span, &mut index_b.spare_capacity_mut()[..p]);
+    if sorts_b(span, p) {
+        margin_b_sorted(out, lo, span, &mut index_b.spare_capacity_mut()[..p], spare);
     } else {
-        margin_b_sorted(out, lo, span, &mut index_b.spare_capacity_mut()[..p]);
+        drop(spare);
+        margin_b_dense(out, lo, span, &mut index_b.spare_capacity_mut()[..p]);
     }
     // SAFETY: both branches wrote every place of `index_b[..p]` (one per pair).
     unsafe { index_b.set_len(p) };
@@ -435,7 +471,7 @@ fn margin_b_dense<T: Label>(
     out: &mut Contingency<T>,
     lo: u64,
     span: u64,
-    index_b: &mut [MaybeUninit<u32>],
+    index_b: &mut [MaybeUninit<i64>],
 ) {
     let mut slot = vec![0u32; span as usize + 1];
     for b in &out.pairs_b {
@@ -452,7 +488,7 @@ fn margin_b_dense<T: Label>(
     let mut areas_b = vec![0; next as usize];
     for ((b, &n), place) in out.pairs_b.iter().zip(&out.counts).zip(index_b) {
         let j = slot[(b.key() - lo) as usize];
-        place.write(j);
+        place.write(j as i64);
         areas_b[j as usize] += n;
     }
     out.areas_b = areas_b;
@@ -463,19 +499,22 @@ fn margin_b_sorted<T: Label>(
     out: &mut Contingency<T>,
     lo: u64,
     span: u64,
-    index_b: &mut [MaybeUninit<u32>],
+    index_b: &mut [MaybeUninit<i64>],
+    mut spare: Spare,
 ) {
     let p = out.pairs_b.len();
     let bits = bits_of(span);
     let ones = out.counts.iter().all(|&n| n == 1);
     if bits <= 32 && ones {
         // (b, pair) in one word; every count is one.
-        let mut by_b: Vec<u64> = collected(
-            p,
+        let mut by_b = spare.take(p);
+        by_b.extend(
             (out.pairs_b.iter().enumerate()).map(|(i, b)| ((b.key() - lo) << 32) | i as u64),
         );
-        sort_by_bits(&mut by_b, bits, |&x| x >> 32);
-        number_b(out, lo, &by_b, index_b, |&x| (x >> 32, x & 0xFFFF_FFFF, 1));
+        let mut tmp = spare.take(p);
+        sort_by_bits_with(&mut by_b, &mut tmp, bits, |&x| x >> 32);
+        let split = |&x: &u64| (x >> 32, x & 0xFFFF_FFFF, 1);
+        number_b(out, lo, &by_b, index_b, split, &mut tmp);
     } else if bits <= 32 {
         let mut by_b: Vec<(u64, u64)> = collected(
             p,
@@ -483,9 +522,8 @@ fn margin_b_sorted<T: Label>(
                 .map(|(i, (b, &n))| (((b.key() - lo) << 32) | i as u64, n)),
         );
         sort_by_bits(&mut by_b, bits, |x| x.0 >> 32);
-        number_b(out, lo, &by_b, index_b, |x| {
-            (x.0 >> 32, x.0 & 0xFFFF_FFFF, x.1)
-        });
+        let split = |x: &(u64, u64)| (x.0 >> 32, x.0 & 0xFFFF_FFFF, x.1);
+        number_b(out, lo, &by_b, index_b, split, &mut spare.take(p));
     } else {
         // Keys of more than 32 bits: (b, pair), and the count looked up (64-bit ids only).
         let mut by_b: Vec<(u64, u64)> = collected(
@@ -494,21 +532,76 @@ fn margin_b_sorted<T: Label>(
         );
         sort_by_bits(&mut by_b, bits, |x| x.0);
         let counts = std::mem::take(&mut out.counts);
-        number_b(out, lo, &by_b, index_b, |x| {
-            (x.0, x.1, counts[x.1 as usize])
-        });
+        let split = |x: &(u64, u64)| (x.0, x.1, counts[x.1 as usize]);
+        number_b(out, lo, &by_b, index_b, split, &mut spare.take(p));
         out.counts = counts;
     }
 }
 
+/// Pairs from which `number_b` writes `index_b` in groups: past this its places (8 bytes
+/// each) spread over more than the L2 cache, and writing them in B's order, each at a random
+/// place, misses the cache at nearly every write (at 2^32 labels a side those writes were a
+/// fifth of the call).
+const GROUPED_FROM: usize = 1 << 17;
+/// A group's pairs, log2: 16,384 places, 128 KiB of `index_b`, in L2 while it is written.
+const GROUP_BITS: u32 = 14;
+/// Groups at most, log2: the write streams of the grouping pass.
+const GROUPS_BITS: u32 = 10;
+
 /// Labels, areas and positions of B from items sorted by B's key, `split` giving an item's
-/// (key - lo, pair, count); `index_b` gets the place of every pair.
+/// (key - lo, pair, count), where each pair is in `by_b` once; `index_b` gets the place of
+/// every pair. Many pairs are first grouped by their position, in `scratch`, so that each
+/// group's places are written while they are in the cache.
 fn number_b<T: Label, I>(
     out: &mut Contingency<T>,
     lo: u64,
     by_b: &[I],
-    index_b: &mut [MaybeUninit<u32>],
+    index_b: &mut [MaybeUninit<i64>],
     split: impl Fn(&I) -> (u64, u64, u64),
+    scratch: &mut Vec<u64>,
+) {
+    let n = by_b.len();
+    if n < GROUPED_FROM {
+        number_b_walk(out, lo, by_b, &split, |i, j| {
+            index_b[i as usize].write(j as i64);
+        });
+        return;
+    }
+    // Group g holds the pairs `g << shift ..` up to the next group's first: each pair is in
+    // `by_b` once, so a group's items fill exactly its own range of `scratch`.
+    let shift = GROUP_BITS.max(bits_of(n as u64 - 1).saturating_sub(GROUPS_BITS));
+    let groups = ((n - 1) >> shift) + 1;
+    let end = |g: usize| ((g + 1) << shift).min(n);
+    let mut next: Vec<usize> = (0..groups).map(|g| g << shift).collect();
+    scratch.clear();
+    scratch.reserve(n);
+    let grouped = &mut scratch.spare_capacity_mut()[..n];
+    number_b_walk(out, lo, by_b, &split, |i, j| {
+        let g = (i >> shift) as usize;
+        grouped[next[g]].write((i << 32) | j as u64);
+        next[g] += 1;
+    });
+    // Each group got as many items as its range holds (not more: the ranges are disjoint), so
+    // every place of `grouped` was written once.
+    assert!(
+        (0..groups).all(|g| next[g] == end(g)),
+        "a pair is missing from B's order"
+    );
+    // SAFETY: all n places were written, by the assertion just above.
+    unsafe { scratch.set_len(n) };
+    for &x in scratch.iter() {
+        index_b[(x >> 32) as usize].write((x & 0xFFFF_FFFF) as i64);
+    }
+}
+
+/// `number_b`'s pass over the items in B's order: B's labels and areas written, and `place`
+/// told the place `j` of each pair `i`.
+fn number_b_walk<T: Label, I>(
+    out: &mut Contingency<T>,
+    lo: u64,
+    by_b: &[I],
+    split: impl Fn(&I) -> (u64, u64, u64),
+    mut place: impl FnMut(u64, u32),
 ) {
     // At most a label per item, written in one pass and cut to size (as in `emit`).
     let n = by_b.len();
@@ -519,7 +612,7 @@ fn number_b<T: Label, I>(
     let (mut j, mut area) = (0, 0);
     for (at, x) in by_b.iter().enumerate() {
         let (kb, i, count) = split(x);
-        index_b[i as usize].write(j as u32);
+        place(i, j as u32);
         area += count;
         if by_b.get(at + 1).is_none_or(|y| split(y).0 != kb) {
             labels[j].write(T::from_key(lo + kb));
@@ -570,8 +663,8 @@ mod tests {
         for k in 0..out.counts.len() {
             let ia = out.labels_a.binary_search(&out.pairs_a[k]).unwrap();
             let ib = out.labels_b.binary_search(&out.pairs_b[k]).unwrap();
-            out.index_a.push(ia as u32);
-            out.index_b.push(ib as u32);
+            out.index_a.push(ia as i64);
+            out.index_b.push(ib as i64);
             out.areas_a[ia] += out.counts[k];
             out.areas_b[ib] += out.counts[k];
         }
@@ -650,6 +743,38 @@ mod tests {
     finish_test!(finish_i32, i32);
     finish_test!(finish_u64, u64);
     finish_test!(finish_i64, i64);
+
+    #[test]
+    fn b_numbered_in_groups_past_the_cache() {
+        // Enough pairs that `number_b` groups its writes, B spread over its whole type (B's
+        // marginal sorted), in each of its three item shapes: u32 keys with counts of one and
+        // with counts, and 64-bit keys; the group count not a power of two.
+        let mut rng = StdRng::seed_from_u64(5);
+        let n = 3 * GROUPED_FROM + 12_345;
+        for counts in [1u64, 50] {
+            let raw: Vec<(u32, u32, u64)> = (0..n)
+                .map(|_| (rng.gen_range(0..70), rng.gen(), rng.gen_range(1..=counts)))
+                .collect();
+            check_finish(raw, &[0, u32::MAX]);
+        }
+        let raw: Vec<(u64, u64, u64)> = (0..n).map(|_| (rng.gen(), rng.gen(), 1)).collect();
+        check_finish(raw, &[0, u64::MAX]);
+    }
+
+    #[test]
+    fn sorted_pixels_give_the_table_of_their_triples() {
+        // The sort strategy on noise over the whole u32 range (64-bit keys, its buffers taken
+        // over by B's marginal) and over a narrow one (u32 keys), against the plain way.
+        let mut rng = StdRng::seed_from_u64(9);
+        let n = 2 * GROUPED_FROM + 777;
+        for top in [u32::MAX, 3000] {
+            let a: Vec<u32> = (0..n).map(|_| rng.gen_range(0..=top)).collect();
+            let b: Vec<u32> = (0..n).map(|_| rng.gen_range(0..=top)).collect();
+            let got = by_sort(&a, &b, None, &[], &[]).unwrap();
+            let raw = a.iter().zip(&b).map(|(&x, &y)| (x, y, 1)).collect();
+            assert_eq!(got, by_comparison(raw, &[], &[]), "labels up to {top}");
+        }
+    }
 
     #[test]
     fn keys_sort_like_labels() {

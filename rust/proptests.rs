@@ -48,7 +48,7 @@ fn reference<T: Label>(
         *area_a.entry(x).or_insert(0u64) += n;
         *area_b.entry(y).or_insert(0u64) += n;
     }
-    let position = |m: &BTreeMap<T, u64>, x: T| m.keys().position(|&k| k == x).unwrap() as u32;
+    let position = |m: &BTreeMap<T, u64>, x: T| m.keys().position(|&k| k == x).unwrap() as i64;
     Contingency {
         pairs_a: pairs.keys().map(|k| k.0).collect(),
         pairs_b: pairs.keys().map(|k| k.1).collect(),

@@ -33,6 +33,19 @@ fn low(key: u64, bits: u32) -> u64 {
 /// adjacent in an unspecified order (the callers merge or number them, and their result
 /// does not depend on the order).
 pub fn sort_by_bits<I: Copy>(v: &mut Vec<I>, bits: u32, key: impl Fn(&I) -> u64 + Copy) {
+    sort_by_bits_with(v, &mut Vec::new(), bits, key);
+}
+
+/// `sort_by_bits` with `tmp` as its scratch (emptied first, and grown only where it holds
+/// fewer than `v.len()` items): a buffer of an earlier step of the caller's, whose pages are
+/// mapped already. The sorted items may end in either vector's allocation; `tmp` comes back
+/// with the other one, its contents unspecified.
+pub fn sort_by_bits_with<I: Copy>(
+    v: &mut Vec<I>,
+    tmp: &mut Vec<I>,
+    bits: u32,
+    key: impl Fn(&I) -> u64 + Copy,
+) {
     let n = v.len();
     if bits == 0 || n < 2 {
         return;
@@ -41,21 +54,24 @@ pub fn sort_by_bits<I: Copy>(v: &mut Vec<I>, bits: u32, key: impl Fn(&I) -> u64 
         v.sort_unstable_by_key(|x| low(key(x), bits));
         return;
     }
-    let mut tmp: Vec<I> = crate::table::huge_vec(n);
+    tmp.clear();
+    if tmp.capacity() < n {
+        *tmp = crate::table::huge_vec(n);
+    }
     let fits = CACHE_BYTES / size_of::<I>().max(1);
     // In the cache already, or two digits at most: plain LSD passes.
     if bits <= 2 * DIGIT_BITS {
         // SAFETY: `lsd` writes all of `tmp[..n]` before reading any of it (every pass
         // writes every position), and it is only read where a pass wrote it.
         unsafe { tmp.set_len(n) };
-        if lsd(v, &mut tmp, bits, key) {
-            v.copy_from_slice(&tmp);
+        if lsd(v, tmp, bits, key) {
+            v.copy_from_slice(tmp);
         }
         return;
     }
     if n <= fits {
         tmp.extend_from_slice(v);
-        in_cache(v, &mut tmp, bits, key);
+        in_cache(v, tmp, bits, key);
         return;
     }
     // Bits of the first pass: enough buckets that each fits the cache.
@@ -89,7 +105,7 @@ pub fn sort_by_bits<I: Copy>(v: &mut Vec<I>, bits: u32, key: impl Fn(&I) -> u64 
         }
         in_cache(&mut tmp[s..e], &mut v[s..e], shift, key);
     }
-    std::mem::swap(v, &mut tmp);
+    std::mem::swap(v, tmp);
 }
 
 /// Below this many items a bucket is sorted by insertion.

@@ -194,20 +194,14 @@ fn one_to_python<T: Label + Element>(py: Python<'_>, t: Contingency<T>) -> Frame
         // Counts fit i64 (no frame has 2^63 pixels): the same bits, reused in place.
         array(py, v.into_iter().map(|c| c as i64).collect::<Vec<i64>>())
     }
-    fn widened(py: Python<'_>, v: Vec<u32>) -> Py<PyAny> {
-        let mut wide: Vec<i64> = huge_vec(v.len());
-        wide.extend(v.iter().map(|&i| i as i64));
-        drop(v);
-        array(py, wide)
-    }
     let offsets = |n: usize| array(py, vec![0i64, n as i64]);
     let (p, na, nb) = (t.counts.len(), t.labels_a.len(), t.labels_b.len());
     FrameTables {
         pairs_a: array(py, t.pairs_a),
         pairs_b: array(py, t.pairs_b),
         intersections: signed(py, t.counts),
-        index_a: widened(py, t.index_a),
-        index_b: widened(py, t.index_b),
+        index_a: array(py, t.index_a),
+        index_b: array(py, t.index_b),
         pair_offsets: offsets(p),
         labels_a: array(py, t.labels_a),
         areas_a: signed(py, t.areas_a),
@@ -247,8 +241,8 @@ pub(super) fn to_python<T: Label + Element>(
         pairs_a.extend_from_slice(&t.pairs_a);
         pairs_b.extend_from_slice(&t.pairs_b);
         counts.extend(t.counts.iter().map(|&c| c as i64));
-        index_a.extend(t.index_a.iter().map(|&i| base_a + i as i64));
-        index_b.extend(t.index_b.iter().map(|&i| base_b + i as i64));
+        index_a.extend(t.index_a.iter().map(|&i| base_a + i));
+        index_b.extend(t.index_b.iter().map(|&i| base_b + i));
         labels_a.extend_from_slice(&t.labels_a);
         areas_a.extend(t.areas_a.iter().map(|&c| c as i64));
         labels_b.extend_from_slice(&t.labels_b);
