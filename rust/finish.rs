@@ -455,7 +455,10 @@ fn margin_b<T: Label>(out: &mut Contingency<T>, spare: Spare) {
     let mut index_b: Vec<i64> = huge_vec(p);
     let span = hi - lo;
     if sorts_b(span, p) {
-        margin_b_sorted(out, lo, span, &mut index_b.spare_capacity_mut()[..p], spare);
+        let places = &mut index_b.spare_capacity_mut()[..p];
+        if !margin_b_hashed(out, places) {
+            margin_b_sorted(out, lo, span, places, spare);
+        }
     } else {
         drop(spare);
         margin_b_dense(out, lo, span, &mut index_b.spare_capacity_mut()[..p]);
@@ -492,6 +495,77 @@ fn margin_b_dense<T: Label>(
         areas_b[j as usize] += n;
     }
     out.areas_b = areas_b;
+}
+
+/// B's labels at most, for every this many pairs, that `margin_b_hashed` counts; past them
+/// sorting the pairs costs less than numbering a label per pair or two.
+const PAIRS_PER_HASHED_LABEL: usize = 4;
+/// Probe steps a lookup takes on average at most before `margin_b_hashed` gives up (keys
+/// that collide in its table, as ids of a regular stride might): sorting costs the same
+/// whatever the keys.
+const HASHED_PROBES: usize = 4;
+
+/// `margin_b` where B has few labels next to its pairs (a label in several pairs, as where
+/// the images overlap in larger objects) and a wide key range: each pair's label numbered
+/// through a hash table of B's labels, and only those sorted, rather than a sort of every
+/// pair. Returns false, having written nothing of `out`, where the labels are more than one
+/// in `PAIRS_PER_HASHED_LABEL` pairs or collide: then the caller sorts. Each pair's
+/// place is first its label's slot, then the label's place among the sorted labels.
+fn margin_b_hashed<T: Label>(out: &mut Contingency<T>, index_b: &mut [MaybeUninit<i64>]) -> bool {
+    let p = out.pairs_b.len();
+    let most = p / PAIRS_PER_HASHED_LABEL;
+    // At most half full, so that probes stay short.
+    let slots = (2 * most).next_power_of_two().max(16);
+    let shift = 64 - slots.trailing_zeros();
+    const EMPTY: u32 = u32::MAX;
+    // (label key, the label's number in first-seen order) a slot.
+    let mut table = vec![(0u64, EMPTY); slots];
+    let mut seen: Vec<u64> = Vec::with_capacity(most);
+    let (mut probes, budget) = (0usize, HASHED_PROBES * p);
+    for (b, place) in out.pairs_b.iter().zip(index_b.iter_mut()) {
+        let key = b.key();
+        let mut at = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> shift) as usize;
+        loop {
+            let (k, id) = table[at];
+            if id == EMPTY {
+                if seen.len() == most {
+                    return false;
+                }
+                table[at] = (key, seen.len() as u32);
+                seen.push(key);
+                break;
+            }
+            if k == key {
+                break;
+            }
+            at = (at + 1) & (slots - 1);
+            probes += 1;
+        }
+        if probes > budget {
+            return false;
+        }
+        place.write(table[at].1 as i64);
+    }
+    // The labels sorted, and each one's place among them by its first-seen number.
+    let mut order: Vec<u32> = (0..seen.len() as u32).collect();
+    order.sort_unstable_by_key(|&id| seen[id as usize]);
+    let mut place_of = vec![0i64; seen.len()];
+    for (j, &id) in order.iter().enumerate() {
+        place_of[id as usize] = j as i64;
+    }
+    let mut areas_b = vec![0u64; seen.len()];
+    for (place, &n) in index_b.iter_mut().zip(&out.counts) {
+        // SAFETY: the loop above wrote every place (it returned before any it did not).
+        let j = place_of[unsafe { place.assume_init() } as usize];
+        place.write(j);
+        areas_b[j as usize] += n;
+    }
+    out.labels_b = order
+        .iter()
+        .map(|&id| T::from_key(seen[id as usize]))
+        .collect();
+    out.areas_b = areas_b;
+    true
 }
 
 /// `margin_b` by sorting (b, pair, count) items by B's key (`span` past `lo` at most).
@@ -759,6 +833,38 @@ mod tests {
         }
         let raw: Vec<(u64, u64, u64)> = (0..n).map(|_| (rng.gen(), rng.gen(), 1)).collect();
         check_finish(raw, &[0, u64::MAX]);
+    }
+
+    #[test]
+    fn few_wide_b_labels_numbered_through_their_table() {
+        // B's labels few next to the pairs but spread over the whole type (B's marginal by
+        // hashing), just under and over the labels it takes (then sorted), with repeats.
+        let mut rng = StdRng::seed_from_u64(13);
+        for (n, labels) in [
+            (40usize, 3usize),
+            (3000, 60),
+            (3000, 749),
+            (3000, 751),
+            (100_000, 2000),
+        ] {
+            let wide: Vec<u64> = (0..labels).map(|_| rng.gen()).collect();
+            for counts in [1u64, 50] {
+                let raw32: Vec<(u32, u32, u64)> = (0..n)
+                    .map(|_| {
+                        let b = wide[rng.gen_range(0..labels)] as u32;
+                        (rng.gen_range(0..100), b, rng.gen_range(1..=counts))
+                    })
+                    .collect();
+                check_finish(raw32, &[0, u32::MAX]);
+                let raw64: Vec<(i64, i64, u64)> = (0..n)
+                    .map(|_| {
+                        let b = wide[rng.gen_range(0..labels)] as i64;
+                        (rng.gen_range(-50..50), b, rng.gen_range(1..=counts))
+                    })
+                    .collect();
+                check_finish(raw64, &[0, i64::MAX]);
+            }
+        }
     }
 
     #[test]
