@@ -518,9 +518,9 @@ fn margin_b_hashed<T: Label>(out: &mut Contingency<T>, index_b: &mut [MaybeUnini
     let slots = (2 * most).next_power_of_two().max(16);
     let shift = 64 - slots.trailing_zeros();
     const EMPTY: u32 = u32::MAX;
-    // (label key, the label's number in first-seen order) a slot.
+    // (label key, the label's number in first-seen order) a slot, and a label.
     let mut table = vec![(0u64, EMPTY); slots];
-    let mut seen: Vec<u64> = Vec::with_capacity(most);
+    let mut seen: Vec<(u64, u32)> = Vec::with_capacity(most);
     let (mut probes, budget) = (0usize, HASHED_PROBES * p);
     for (b, place) in out.pairs_b.iter().zip(index_b.iter_mut()) {
         let key = b.key();
@@ -532,7 +532,7 @@ fn margin_b_hashed<T: Label>(out: &mut Contingency<T>, index_b: &mut [MaybeUnini
                     return false;
                 }
                 table[at] = (key, seen.len() as u32);
-                seen.push(key);
+                seen.push(table[at]);
                 break;
             }
             if k == key {
@@ -547,10 +547,9 @@ fn margin_b_hashed<T: Label>(out: &mut Contingency<T>, index_b: &mut [MaybeUnini
         place.write(table[at].1 as i64);
     }
     // The labels sorted, and each one's place among them by its first-seen number.
-    let mut order: Vec<u32> = (0..seen.len() as u32).collect();
-    order.sort_unstable_by_key(|&id| seen[id as usize]);
+    seen.sort_unstable_by_key(|x| x.0);
     let mut place_of = vec![0i64; seen.len()];
-    for (j, &id) in order.iter().enumerate() {
+    for (j, &(_, id)) in seen.iter().enumerate() {
         place_of[id as usize] = j as i64;
     }
     let mut areas_b = vec![0u64; seen.len()];
@@ -560,10 +559,7 @@ fn margin_b_hashed<T: Label>(out: &mut Contingency<T>, index_b: &mut [MaybeUnini
         place.write(j);
         areas_b[j as usize] += n;
     }
-    out.labels_b = order
-        .iter()
-        .map(|&id| T::from_key(seen[id as usize]))
-        .collect();
+    out.labels_b = seen.iter().map(|x| T::from_key(x.0)).collect();
     out.areas_b = areas_b;
     true
 }

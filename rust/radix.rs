@@ -173,10 +173,27 @@ fn in_cache<I: Copy>(bucket: &mut [I], spare: &mut [I], bits: u32, key: impl Fn(
         match e - s {
             0 | 1 => {}
             m if m < INSERTION_BELOW => insertion(&mut spare[s..e], |x| low(key(x), shift)),
-            _ => in_cache(&mut spare[s..e], &mut bucket[s..e], shift, key),
+            // Keys that cluster (a label in many pairs) may share more top bits than the
+            // part's: those cost no pass.
+            _ => {
+                let part = &mut spare[s..e];
+                let bits = differing_bits(part, shift, key);
+                in_cache(part, &mut bucket[s..e], bits, key)
+            }
         }
     }
     bucket.copy_from_slice(spare);
+}
+
+/// The low bits of the keys of `v` (their low `bits` bits) below and at the highest bit that
+/// not all of them share: sorting on those sorts them the same, the shared ones above cost no
+/// pass. 0 where the keys are all equal.
+fn differing_bits<I>(v: &[I], bits: u32, key: impl Fn(&I) -> u64) -> u32 {
+    let Some(first) = v.first().map(|x| low(key(x), bits)) else {
+        return 0;
+    };
+    let differ = v.iter().fold(0, |d, x| d | (low(key(x), bits) ^ first));
+    64 - differ.leading_zeros()
 }
 
 /// Insertion sort by `key`: the fastest for the few items of an MSD part.
