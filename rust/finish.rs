@@ -500,6 +500,11 @@ fn margin_b_dense<T: Label>(
 /// B's labels at most, for every this many pairs, that `margin_b_hashed` counts; past them
 /// sorting the pairs costs less than numbering a label per pair or two.
 const PAIRS_PER_HASHED_LABEL: usize = 4;
+/// B's labels at most that `margin_b_hashed` counts in any table: its slots (16 bytes, twice
+/// as many) fill the L2 cache, and where there are more, finding out (a pass that stops at
+/// the first label past them) costs little beside the sort that follows (noise: every pair
+/// a new label, a table of a quarter of the pairs was a seventh of the call).
+const HASHED_LABELS_MAX: usize = 1 << 16;
 /// Probe steps a lookup takes on average at most before `margin_b_hashed` gives up (keys
 /// that collide in its table, as ids of a regular stride might): sorting costs the same
 /// whatever the keys.
@@ -513,7 +518,7 @@ const HASHED_PROBES: usize = 4;
 /// place is first its label's slot, then the label's place among the sorted labels.
 fn margin_b_hashed<T: Label>(out: &mut Contingency<T>, index_b: &mut [MaybeUninit<i64>]) -> bool {
     let p = out.pairs_b.len();
-    let most = p / PAIRS_PER_HASHED_LABEL;
+    let most = (p / PAIRS_PER_HASHED_LABEL).min(HASHED_LABELS_MAX);
     // At most half full, so that probes stay short.
     let slots = (2 * most).next_power_of_two().max(16);
     let shift = 64 - slots.trailing_zeros();
