@@ -228,14 +228,7 @@ pub fn huge_pages(at: *mut u8, bytes: usize) {
 /// Ask the memory system for slot `i` (a hint: nothing where the target has no prefetch).
 #[inline(always)]
 fn prefetch_slot<T>(slots: &[Slot<T>], i: usize) {
-    let at = slots.as_ptr().wrapping_add(i);
-    prefetch(at);
-    // A slot whose size does not divide a cache line (24 bytes for 64-bit labels) straddles
-    // two lines now and then, its count (read first) in the second: ask for its last byte too.
-    let size = std::mem::size_of::<Slot<T>>();
-    if 64 % size != 0 {
-        prefetch((at as *const u8).wrapping_add(size - 1));
-    }
+    prefetch(slots.as_ptr().wrapping_add(i));
 }
 
 /// Ask the memory system for the line at `at` (a hint: nothing where the target has none).
@@ -459,7 +452,7 @@ impl<T: Label> HashTable<T> {
                 let (x, y) = (a[s], b[s]);
                 let h = (key.pair(x.bits(), y.bits()) >> shift) as usize;
                 (pairs[j], lens[j], homes[j]) = ((x, y), (e - s) as u64, h);
-                prefetch_slot(slots, h);
+                prefetch(slots.as_ptr().wrapping_add(h));
             }
             for j in 0..m {
                 let run = (pairs[j].0, pairs[j].1, lens[j]);
@@ -572,20 +565,8 @@ impl<T: Label> PairTable<T> for HashTable<T> {
     }
 
     fn drain_into(&mut self, out: &mut Vec<(T, T, u64)>) {
-        let more = self.used.len() + self.appended.len();
-        out.reserve(more);
-        huge_pages(
-            out.as_mut_ptr().wrapping_add(out.len()) as *mut u8,
-            more * std::mem::size_of::<(T, T, u64)>(),
-        );
-        // The used slots lie at random over the table: past the first-level cache, ask for
-        // the slot a few entries ahead so that the misses overlap rather than queue.
-        const DRAIN_AHEAD: usize = 16;
-        let ahead = if self.is_large() { DRAIN_AHEAD } else { 0 };
-        for (k, &i) in self.used.iter().enumerate() {
-            if let Some(&far) = self.used.get(k + ahead) {
-                prefetch_slot(&self.slots, far as usize);
-            }
+        out.reserve(self.used.len() + self.appended.len());
+        for &i in &self.used {
             let s = std::mem::take(&mut self.slots[i as usize]);
             out.push((s.a, s.b, s.n));
         }
