@@ -359,6 +359,8 @@ pub struct HashTable<T> {
 }
 
 const MIN_BITS: u32 = 8;
+/// Tables below this many bytes grow at a load of one quarter, larger ones at one half.
+const SPREAD_BELOW: usize = 1 << 20;
 /// Distinct pairs (a table of 8 MiB or more) before runs may be appended instead.
 const APPEND_FROM: usize = 1 << 18;
 
@@ -381,6 +383,17 @@ impl<T: Label> HashTable<T> {
     #[inline(always)]
     fn home(&self, a: T, b: T) -> usize {
         (self.key.pair(a.bits(), b.bits()) >> self.shift) as usize
+    }
+
+    /// Slots per stored pair at least: 4 while the table is small enough to stay in the
+    /// second-level cache at that load (fewer collisions, each a mispredicted branch), 2 past it.
+    #[inline(always)]
+    fn spread(&self) -> usize {
+        if self.slots.len() * std::mem::size_of::<Slot<T>>() < SPREAD_BELOW {
+            4
+        } else {
+            2
+        }
     }
 
     /// Rebuild the table with `bits` index bits (and the current key).
@@ -519,7 +532,7 @@ impl<T: Label> PairTable<T> for HashTable<T> {
                 self.append = true;
             }
             // Keep the load at or below one half so probes stay short.
-            if self.used.len() * 2 > self.slots.len() {
+            if self.used.len() * self.spread() > self.slots.len() {
                 self.grow();
                 return;
             }
@@ -546,7 +559,7 @@ impl<T: Label> PairTable<T> for HashTable<T> {
         }
         // Room for every run of the block to be a new pair, so that the table does not grow
         // (and the homes computed ahead stay right) while the block is added.
-        while (self.used.len() + runs) * 2 > self.slots.len() {
+        while (self.used.len() + runs) * self.spread() > self.slots.len() {
             self.grow();
         }
         let mut r = 0;
