@@ -208,10 +208,15 @@ pub fn by_sort<T: Label>(
     } else {
         let (mut keys, mut tmp) = (pixels.keys(|x, y| pk.key(x, y)), Vec::new());
         sort_by_bits_with(&mut keys, &mut tmp, bits, |&k| k);
+        // B's marginal may sort as many items (at most) when its range is wide: it takes the
+        // key buffers over. Otherwise the sort's scratch goes before the table is written (the
+        // 8000^2 noise pair's peak was 234 MiB higher with it kept), and the keys after.
+        let keep = sorts_b(range.max_b - range.min_b, a.len());
+        if !keep {
+            drop(std::mem::take(&mut tmp));
+        }
         let out = emit(&keys, pk, |&k| (k, 1));
-        // B's marginal will sort as many items (at most) when its range is wide: it takes the
-        // key buffers over. Otherwise they go now, before it makes its own arrays.
-        if sorts_b(range.max_b - range.min_b, a.len()) {
+        if keep {
             spare.0 = vec![keys, tmp];
         }
         out
@@ -591,6 +596,9 @@ fn margin_b_sorted<T: Label>(
         let split = |&x: &u64| (x >> 32, x & 0xFFFF_FFFF, 1);
         number_b(out, lo, &by_b, index_b, split, &mut tmp);
     } else if bits <= 32 {
+        // Items of two words, which the spare buffers cannot hold: they go before the items
+        // are made, and the grouping scratch is made after the sort has freed its own.
+        drop(spare);
         let mut by_b: Vec<(u64, u64)> = collected(
             p,
             (out.pairs_b.iter().zip(&out.counts).enumerate())
@@ -598,9 +606,10 @@ fn margin_b_sorted<T: Label>(
         );
         sort_by_bits(&mut by_b, bits, |x| x.0 >> 32);
         let split = |x: &(u64, u64)| (x.0 >> 32, x.0 & 0xFFFF_FFFF, x.1);
-        number_b(out, lo, &by_b, index_b, split, &mut spare.take(p));
+        number_b(out, lo, &by_b, index_b, split, &mut Vec::new());
     } else {
         // Keys of more than 32 bits: (b, pair), and the count looked up (64-bit ids only).
+        drop(spare);
         let mut by_b: Vec<(u64, u64)> = collected(
             p,
             (out.pairs_b.iter().enumerate()).map(|(i, b)| (b.key() - lo, i as u64)),
@@ -608,7 +617,7 @@ fn margin_b_sorted<T: Label>(
         sort_by_bits(&mut by_b, bits, |x| x.0);
         let counts = std::mem::take(&mut out.counts);
         let split = |x: &(u64, u64)| (x.0, x.1, counts[x.1 as usize]);
-        number_b(out, lo, &by_b, index_b, split, &mut spare.take(p));
+        number_b(out, lo, &by_b, index_b, split, &mut Vec::new());
         out.counts = counts;
     }
 }
