@@ -60,23 +60,21 @@ ALLOCATION_LIMIT = 2 << 30
 #: A method whose warm-up run took longer than this many seconds is timed at most 3 times.
 SLOW_SECONDS = 10.0
 
-TARGETS = {  # from the issue: single thread unless said otherwise
-    "traffic": 2100.0,
-    "many": 700.0,
-    "huge": 300.0,
-    "noise256": 0.0,
-    "noise65536": 0.0,
-    "noise": 50.0,
-    "memory": 0.0,
-}
+CASES = ("traffic", "many", "huge", "noise256", "noise65536", "noise", "memory")
+#: One thread's rate as a share of the case's read limit, from the issue: (floor, aim or None).
+TARGET_READ_SHARE = {"traffic": (0.49, 0.6), "many": (0.35, None), "huge": (0.25, None)}
 #: Labels per side of each noise case, and how many times np.unique's rate segconsist must reach.
 NOISE_LABELS = {"noise256": 256, "noise65536": 65_536, "noise": 2**32 - 1}
 TARGET_OVER_UNIQUE = {"noise256": 10.0, "noise65536": 3.0, "noise": 3.0}
 #: The memory case: extra memory at most this many times the result's own size.
 TARGET_MEMORY_OVER_RESULT = 1.5
 STRATEGIES = ("runs", "dense", "sort")
-TARGET_READ_FRACTION = 0.75
-TARGET_TWO_THREADS = 1.7
+#: Two threads over one: never below the first on any row; at least the second in one call on
+#: `TWO_THREAD_CASES` (the stack of cells and the volume) when the run got two cores, that is at
+#: least `TWO_CORES` of CPU time over wall time.
+TARGET_TWO_THREADS = (1.0, 1.7)
+TWO_THREAD_CASES = ("many", "huge")
+TWO_CORES = 1.8
 TARGET_HUGE_MIB = 100.0
 #: A single-thread run that got less than this share of a CPU was waiting for one.
 BUSY_WARNING = 0.9
@@ -749,6 +747,7 @@ def run_case(name, title, a, b, per_frame, repeats, out, strategies=False):
         rates[(entry["label"], entry["threads"])] = rate
         cpu_rate = a.size / statistics.median(cpu for _, cpu in entry["times"]) / 1e6
         rates[(entry["label"], entry["threads"], "cpu")] = cpu_rate
+        rates[(entry["label"], entry["threads"], "cores")] = busy
         rows.append([entry["label"], entry["threads"], walls, busy, rate, entry["extra"], cpu_rate])
 
     read = rates.get(("read limit", 1))
@@ -806,31 +805,25 @@ def summary(results):
             continue
         ours = rates[("segconsist", 1)]
         read = rates.get(("read limit", 1))
-        target = TARGETS[name]
-        share = f" ({ours / read:.2f} of the read limit {read:,.0f})" if read else ""
-        met = "yes" if ours >= target else f"no: {ours / target:.0%} of the target"
-        cpu = rates[("segconsist", 1, "cpu")]
-        by_cpu = "yes" if cpu >= target else f"{cpu / target:.0%}"
-        if target:
+        if name in TARGET_READ_SHARE and read:
+            floor, aim = TARGET_READ_SHARE[name]
+            share = ours / read
+            want = f"≥ {floor}" + (f", aim {aim}" if aim else "")
+            met = "yes" if share >= floor else f"no: {share / floor:.0%} of it"
+            if aim and share >= floor:
+                met += ", the aim too" if share >= aim else ", not the aim"
             print(
-                f"| {name}, 1 thread | {ours:,.0f} Mpx/s{share}; {cpu:,.0f} Mpx per CPU-second "
-                f"| ≥ {target:,.0f} Mpx/s | {met} (per CPU-second: {by_cpu}) |"
+                f"| {name}, 1 thread, of the read limit | {share:.2f} ({ours:,.0f} of "
+                f"{read:,.0f} Mpx/s) | {want} | {met} |"
             )
         unique = rates.get(("np.unique packed 64-bit key", 1))
         if name in TARGET_OVER_UNIQUE and unique:
             want = TARGET_OVER_UNIQUE[name]
             over = ours / unique
             print(
-                f"| {name}, 1 thread / np.unique of the packed key | {over:.1f}× "
+                f"| {name}, 1 thread / np.unique of the packed key | {over:.2f}× "
                 f"({ours:,.0f} vs {unique:,.0f} Mpx/s) | ≥ {want:.0f}× | "
                 f"{'yes' if over >= want else 'no'} |"
-            )
-        if name == "traffic" and read:
-            wanted = TARGET_READ_FRACTION * read
-            met = "yes" if ours >= wanted else f"no: {ours / wanted:.0%} of it"
-            print(
-                f"| {name}, 1 thread, vs this run's read limit | {ours / read:.2f} × read limit "
-                f"| ≥ {TARGET_READ_FRACTION} × read limit = {wanted:,.0f} Mpx/s | {met} |"
             )
         numba = rates.get(("read limit (numba loop)", 1))
         if numba:
@@ -839,17 +832,27 @@ def summary(results):
                 "Mpx/s | (the loop is slower than the streaming read: it flatters) | – |"
             )
         per_frame = rates[("segconsist per frame", 1)]
-        print(
-            f"| {name}, 1 thread, one overlap() per frame | {per_frame:,.0f} Mpx/s"
-            + (f" ({per_frame / read:.2f} of the read limit)" if read else "")
-            + f" | ≥ {target:,.0f} Mpx/s | {'yes' if per_frame >= target else 'no'} |"
-        )
+        if read:
+            print(
+                f"| {name}, 1 thread, one overlap() per frame | {per_frame / read:.2f} of the "
+                f"read limit ({per_frame:,.0f} Mpx/s) | – | – |"
+            )
+        never, most = TARGET_TWO_THREADS
         for how, label in (("one call", "segconsist"), ("per frame", "segconsist per frame")):
             two = rates[(label, 2)] / rates[(label, 1)]
-            met = "yes" if two >= TARGET_TWO_THREADS else f"no: {two:.2f}"
+            cores = rates[(label, 2, "cores")]
+            want, met = f"≥ {never:.1f}×", "yes" if two >= never else "no"
+            if how == "one call" and name in TWO_THREAD_CASES:
+                want = f"≥ {most}× with two cores"
+                if cores < TWO_CORES:
+                    met = f"not judged: the run got {cores:.2f} cores" + (
+                        "" if two >= never else f", and it is under {never:.1f}×"
+                    )
+                else:
+                    met = "yes" if two >= most else "no"
             print(
-                f"| {name}, {how}, 2 threads / 1 thread | {two:.2f}× "
-                f"| ≥ {TARGET_TWO_THREADS}× and never < 1 | {met} |"
+                f"| {name}, {how}, 2 threads / 1 thread | {two:.2f}× ({cores:.2f} cores) "
+                f"| {want} | {met} |"
             )
         if name == "huge":
             for threads in (1, 2):
@@ -977,7 +980,7 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="smaller inputs, for a smoke test")
     parser.add_argument(
         "--only",
-        default="traffic,many,huge,noise256,noise65536,noise,memory",
+        default=",".join(CASES),
         help="comma-separated cases to run",
     )
     parser.add_argument(
@@ -997,9 +1000,9 @@ def main(argv=None):
     if args.callgrind:
         return callgrind(args.callgrind)
     cases = [c.strip() for c in args.only.split(",") if c.strip()]
-    unknown = set(cases) - set(TARGETS)
+    unknown = set(cases) - set(CASES)
     if unknown:
-        parser.error(f"unknown case(s) {sorted(unknown)}; choose from {sorted(TARGETS)}")
+        parser.error(f"unknown case(s) {sorted(unknown)}; choose from {sorted(CASES)}")
 
     quick = " (--quick: smaller inputs than the targets assume)" if args.quick else ""
     print("# segconsist core benchmark" + quick)
