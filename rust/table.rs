@@ -531,7 +531,7 @@ impl<T: Label> PairTable<T> for HashTable<T> {
             if self.used.len() >= APPEND_FROM && self.used.len() * 4 > self.runs * 3 {
                 self.append = true;
             }
-            // Keep the load at or below one half so probes stay short.
+            // Keep the load at or below a quarter or a half (`spread`) so probes stay short.
             if self.used.len() * self.spread() > self.slots.len() {
                 self.grow();
                 return;
