@@ -12,7 +12,7 @@
 
 use crate::radix::{sort_by_bits, sort_by_bits_with};
 use crate::strategy::{full_range, key_span, KeyRange};
-use crate::table::{huge_vec, Label};
+use crate::table::{huge_vec, HashKey, Label};
 use std::mem::MaybeUninit;
 
 /// The finished table of one image pair: pairs sorted by (a, b), and the marginals.
@@ -532,9 +532,11 @@ fn margin_b_hashed<T: Label>(out: &mut Contingency<T>, index_b: &mut [MaybeUnini
     let mut table = vec![(0u64, EMPTY); slots];
     let mut seen: Vec<(u64, u32)> = Vec::with_capacity(most);
     let (mut probes, budget) = (0usize, HASHED_PROBES * p);
+    // The process's keyed hash, as the pair tables use: ids cannot be chosen to collide.
+    let hash = HashKey::process();
     for (b, place) in out.pairs_b.iter().zip(index_b.iter_mut()) {
         let key = b.key();
-        let mut at = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> shift) as usize;
+        let mut at = (hash.one(key) >> shift) as usize;
         loop {
             let (k, id) = table[at];
             if id == EMPTY {
