@@ -150,7 +150,8 @@ pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -
         margin_b(&mut out, Spare::default());
         return out;
     }
-    let kept = |p: &(T, T, u64)| kept_pair(ignore_a, ignore_b, &p.0, &p.1);
+    let ignores = !(ignore_a.is_empty() && ignore_b.is_empty());
+    let kept = ignores.then_some(|p: &(T, T, u64)| kept_pair(ignore_a, ignore_b, &p.0, &p.1));
     let items = Items {
         kept,
         sort_bits: if s.sorted { 0 } else { bits },
@@ -258,10 +259,10 @@ impl<T: Label> Pixels<'_, T> {
     }
 }
 
-/// How the raw table becomes sort items: which triples are kept, the key bits to sort (0:
-/// sorted already) and how keys are packed.
+/// How the raw table becomes sort items: which triples are kept (all where `kept` is None),
+/// the key bits to sort (0: sorted already) and how keys are packed.
 struct Items<F> {
-    kept: F,
+    kept: Option<F>,
     sort_bits: u32,
     pk: Packing,
 }
@@ -279,8 +280,11 @@ impl<F> Items<F> {
     where
         F: Fn(&(T, T, u64)) -> bool,
     {
-        let mut items: Vec<I> =
-            collected(raw.len(), raw.iter().filter(|p| (self.kept)(p)).map(make));
+        // Without a filter the items are written by one loop of known length, not pushed.
+        let mut items: Vec<I> = match &self.kept {
+            None => collected(raw.len(), raw.iter().map(make)),
+            Some(kept) => collected(raw.len(), raw.iter().filter(|p| kept(p)).map(make)),
+        };
         drop(raw);
         sort_by_bits(&mut items, self.sort_bits, move |x| split(x).0);
         let mut out = emit(&items, self.pk, split);
@@ -389,33 +393,30 @@ fn collected<X>(n: usize, items: impl Iterator<Item = X>) -> Vec<X> {
     v
 }
 
-/// A pair as one sort key when both labels are 64-bit and together need more than 64 bits.
-#[derive(Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Debug)]
-struct PairKey {
-    hi: u64,
-    lo: u64,
-}
-
-/// `finish` for 64-bit labels whose ranges need more than 64 bits together: rare (ids spread
-/// over more than 2^64 possible pairs), so a comparison sort of (a, b) keys.
+/// `finish` for 64-bit labels whose ranges need more than 64 bits together (ids spread over
+/// more than 2^64 possible pairs: 40-bit ids of a volume's supervoxels). No single key holds a
+/// pair, so the triples are radix sorted by A's key alone, and each run of one label of A
+/// (a label of A meets few of B) is then sorted by B's key.
 fn finish_wide<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -> Contingency<T> {
-    let mut items: Vec<(PairKey, u64)> = raw
+    // In place where the triples are as wide as the items (64-bit labels, the usual case).
+    let mut items: Vec<(u64, u64, u64)> = raw
         .into_iter()
         .filter(|(a, b, _)| kept_pair(ignore_a, ignore_b, a, b))
-        .map(|(a, b, n)| {
-            let k = PairKey {
-                hi: a.key(),
-                lo: b.key(),
-            };
-            (k, n)
-        })
+        .map(|(a, b, n)| (a.key(), b.key(), n))
         .collect();
-    items.sort_unstable_by_key(|x| x.0);
+    let (lo, hi) = items
+        .iter()
+        .fold((u64::MAX, 0), |(lo, hi), x| (lo.min(x.0), hi.max(x.0)));
+    if !items.is_empty() {
+        sort_by_bits(&mut items, bits_of(hi - lo), |x| x.0 - lo);
+    }
     let mut out = Contingency::default();
-    for run in items.chunk_by(|x, y| x.0 == y.0) {
-        let k = run[0].0;
-        let n = run.iter().map(|x| x.1).sum();
-        out.push_pair(T::from_key(k.hi), T::from_key(k.lo), n);
+    for group in items.chunk_by_mut(|x, y| x.0 == y.0) {
+        group.sort_unstable_by_key(|x| x.1);
+        for run in group.chunk_by(|x, y| x.1 == y.1) {
+            let n = run.iter().map(|x| x.2).sum();
+            out.push_pair(T::from_key(run[0].0), T::from_key(run[0].1), n);
+        }
     }
     margin_b(&mut out, Spare::default());
     out
