@@ -140,7 +140,7 @@ pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -
     }
     let s = survey(&raw);
     let Some((pk, bits)) = Packing::fit(&s.range) else {
-        return finish_wide(raw, ignore_a, ignore_b);
+        return finish_wide(raw, &s.range, ignore_a, ignore_b);
     };
     if s.sorted && ignore_a.is_empty() && ignore_b.is_empty() {
         // In order already (the dense strategy's cells), nothing to drop: the table straight
@@ -396,20 +396,22 @@ fn collected<X>(n: usize, items: impl Iterator<Item = X>) -> Vec<X> {
 /// `finish` for 64-bit labels whose ranges need more than 64 bits together (ids spread over
 /// more than 2^64 possible pairs: 40-bit ids of a volume's supervoxels). No single key holds a
 /// pair, so the triples are radix sorted by A's key alone, and each run of one label of A
-/// (a label of A meets few of B) is then sorted by B's key.
-fn finish_wide<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -> Contingency<T> {
-    // In place where the triples are as wide as the items (64-bit labels, the usual case).
+/// (a label of A meets few of B) is then sorted by B's key. `range` holds the key ranges of
+/// `raw` (`survey`'s).
+fn finish_wide<T: Label>(
+    raw: Vec<(T, T, u64)>,
+    range: &KeyRange,
+    ignore_a: &[T],
+    ignore_b: &[T],
+) -> Contingency<T> {
+    // In place: the triples of 64-bit labels are as wide as the items.
     let mut items: Vec<(u64, u64, u64)> = raw
         .into_iter()
         .filter(|(a, b, _)| kept_pair(ignore_a, ignore_b, a, b))
         .map(|(a, b, n)| (a.key(), b.key(), n))
         .collect();
-    let (lo, hi) = items
-        .iter()
-        .fold((u64::MAX, 0), |(lo, hi), x| (lo.min(x.0), hi.max(x.0)));
-    if !items.is_empty() {
-        sort_by_bits(&mut items, bits_of(hi - lo), |x| x.0 - lo);
-    }
+    let lo = range.min_a;
+    sort_by_bits(&mut items, bits_of(range.max_a - lo), |x| x.0 - lo);
     let mut out = Contingency::default();
     for group in items.chunk_by_mut(|x, y| x.0 == y.0) {
         group.sort_unstable_by_key(|x| x.1);
