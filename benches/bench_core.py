@@ -15,7 +15,9 @@ Four deterministic inputs, the ones of the kernel issues' targets:
 Every case prints the strategy segconsist's "auto" chose for it (``--strategies`` also times each
 strategy forced). Peers: the read-both limit, numba, np.bincount, scikit-image, np.unique of the
 packed key, polars, bioimage-cpp (``bioimage_cpp.utils.segmentation_overlap``, the C++ count;
-only its construction is timed, and a peer that is not installed is skipped).
+only its construction is timed, and a peer that is not installed is skipped). The noise cases also
+time writing arrays of the lengths and dtypes of segconsist's result into fresh memory, counting
+nothing: the floor of any method that returns that table, against which np.unique's rate is read.
 
 Each method is warmed up once (numba compiles then), then timed ``--repeats`` times; the table shows
 the median as Mpx/s (pixels of one image per second) and as ratios to the read limit and to
@@ -442,6 +444,23 @@ PER_IMAGE = {
 }
 
 
+#: The entry that writes only the arrays of segconsist's result (noise cases).
+RESULT_ALONE = "segconsist's result arrays alone, written fresh"
+
+
+def result_alone(result):
+    """A run that writes arrays of the lengths and dtypes of `result` (segconsist's Overlap of
+    one image pair) into fresh memory, and counts nothing: what returning that table costs
+    before any counting, the floor of any method that returns it."""
+    arrays = [getattr(result, name) for name in type(result).__slots__]
+    shapes = [(x.shape, x.dtype) for x in arrays if isinstance(x, np.ndarray)]
+
+    def run(a, b, per_frame):
+        return [np.ones(shape, dtype) for shape, dtype in shapes]
+
+    return run
+
+
 def method_runner(name, threads):
     if name == "read limit":
         return run_read_limit
@@ -691,6 +710,15 @@ def run_case(name, title, a, b, per_frame, repeats, out, strategies=False):
                 }
             )
 
+        if name in TARGET_OVER_UNIQUE:
+            entries.append(
+                {
+                    "label": RESULT_ALONE,
+                    "threads": 1,
+                    "run": result_alone(segconsist.overlap(first_a, first_b)),
+                    "extra": None,
+                }
+            )
         for label, table_of in PER_IMAGE.items():
             reason = skip_reason(label, a, b)
             if reason is not None:
@@ -825,6 +853,13 @@ def summary(results):
                 f"({ours:,.0f} vs {unique:,.0f} Mpx/s) | ≥ {want:.0f}× | "
                 f"{'yes' if over >= want else 'no'} |"
             )
+            alone = rates.get((RESULT_ALONE, 1))
+            if alone:
+                print(
+                    f"| {name}, its result's arrays alone written fresh / np.unique | "
+                    f"{alone / unique:.2f}× ({alone:,.0f} Mpx/s) | – | the most any code "
+                    "returning this table reaches here, counting nothing |"
+                )
         numba = rates.get(("read limit (numba loop)", 1))
         if numba:
             print(

@@ -142,3 +142,15 @@ def test_peer_skips_are_decided_from_the_id_range(huge):
     small = np.zeros((4, 4), np.uint16)
     assert bench_core.dense_skip(small, small) is None
     assert bench_core.skimage_skip(small, small) is None
+
+
+def test_result_alone_writes_arrays_of_the_result_and_nothing_else():
+    rng = np.random.default_rng(4)
+    a, b = (rng.integers(0, 300, (1, 64, 64), dtype=np.uint32) for _ in range(2))
+    result = segconsist.overlap(a[0], b[0])
+    written = bench_core.result_alone(result)(a, b, True)
+    arrays = [getattr(result, name) for name in type(result).__slots__]
+    arrays = [x for x in arrays if isinstance(x, np.ndarray)]
+    assert [(x.shape, x.dtype) for x in written] == [(x.shape, x.dtype) for x in arrays]
+    assert all((x == 1).all() for x in written)
+    assert sum(x.nbytes for x in written) == bench_core.result_bytes(result) > 0
