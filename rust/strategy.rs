@@ -483,7 +483,7 @@ fn count_each<T: Label>(
             // a branch.
             counts[(ia * grid.width + ib) as usize] += kept as u32;
         } else if kept {
-            keep_aside(aside, x, y);
+            keep_aside(aside, x, y, 1);
         }
     }
 }
@@ -555,11 +555,13 @@ fn count_unchecked<T: Label>(
     seen_a < grid.height && seen_b < grid.width
 }
 
-/// Out of the per-pixel loop's way: the look's margin makes pairs outside the range rare.
+/// `n` pixels of a pair outside the dense range, kept aside: out of the way of the adds' and
+/// the per-pixel loops, whose registers it would otherwise take (the look's margin makes such
+/// pairs rare).
 #[cold]
 #[inline(never)]
-fn keep_aside<T: Copy>(aside: &mut Vec<(T, T, u64)>, a: T, b: T) {
-    aside.push((a, b, 1));
+fn keep_aside<T: Copy>(aside: &mut Vec<(T, T, u64)>, a: T, b: T, n: u64) {
+    aside.push((a, b, n));
 }
 
 impl<T: Label> PairTable<T> for DenseCounts<T> {
@@ -571,6 +573,34 @@ impl<T: Label> PairTable<T> for DenseCounts<T> {
                 self.counts[i] += n as u32;
             }
             None => self.aside.push((a, b, n)),
+        }
+    }
+
+    /// The runs of a block (see `PairTable::add_runs`) with the range and the counters held
+    /// in locals, and room made once for the block's pixels: a run's add is then its cell and
+    /// one increment, where `add` reloads every field behind `&mut self` at every run (long
+    /// runs of few pairs, traffic: those loads were a third of the adds' instructions).
+    fn add_runs(&mut self, a: &[T], b: &[T], starts: &[u32]) {
+        let runs = starts.len().saturating_sub(1);
+        if runs == 0 {
+            return;
+        }
+        self.reserve((starts[runs] - starts[0]) as u64);
+        let b = &b[..a.len()];
+        let (min_a, min_b) = (self.range.min_a, self.range.min_b);
+        let (height, width) = (self.height, self.width);
+        let counts = &mut self.counts[..(height * width) as usize];
+        let mut s = starts[0] as usize;
+        for &e in &starts[1..=runs] {
+            let e = e as usize;
+            let ia = a[s].key().wrapping_sub(min_a);
+            let ib = b[s].key().wrapping_sub(min_b);
+            if ia < height && ib < width {
+                counts[(ia * width + ib) as usize] += (e - s) as u32;
+            } else {
+                keep_aside(&mut self.aside, a[s], b[s], (e - s) as u64);
+            }
+            s = e;
         }
     }
 
@@ -694,6 +724,50 @@ mod tests {
         out.clear();
         t.drain_into(&mut out);
         assert!(out.is_empty(), "a drained table is empty");
+    }
+
+    #[test]
+    fn dense_runs_of_a_block_count_as_their_adds_one_by_one() {
+        // A block's runs in the range and outside it (A's label, then B's), added at once to
+        // counters nearly full (the block's room is made first, emptying them), against the
+        // same runs added one by one.
+        let a: Vec<u16> = vec![10, 10, 10, 11, 11, 99, 99, 12, 12, 12];
+        let b: Vec<u16> = vec![0, 0, 1, 1, 1, 0, 0, 5, 5, 0];
+        let starts = [0u32, 2, 3, 5, 7, 9, 10];
+        let range = KeyRange {
+            min_a: 10,
+            max_a: 12,
+            min_b: 0,
+            max_b: 1,
+        };
+        let full = u32::MAX as u64 - 4;
+        let mut tables: [DenseCounts<u16>; 2] = Default::default();
+        for t in &mut tables {
+            t.set_range(range);
+            t.add(11, 1, full);
+        }
+        tables[0].add_runs(&a, &b, &starts);
+        for w in starts.windows(2) {
+            let s = w[0] as usize;
+            tables[1].add(a[s], b[s], (w[1] - w[0]) as u64);
+        }
+        let [runs, one_by_one] = tables.map(|mut t| {
+            let mut out = Vec::new();
+            t.drain_into(&mut out);
+            out.sort_unstable();
+            out
+        });
+        let want = vec![
+            (10, 0, 2),
+            (10, 1, 1),
+            (11, 1, 2),
+            (11, 1, full),
+            (12, 0, 1),
+            (12, 5, 2),
+            (99, 0, 2),
+        ];
+        assert_eq!(runs, want);
+        assert_eq!(one_by_one, want);
     }
 
     #[test]

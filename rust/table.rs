@@ -177,6 +177,27 @@ impl<T: Byte> PairTable<T> for DenseTable {
         *c += n;
     }
 
+    /// The runs of a block (see `PairTable::add_runs`) with the counters and the list of used
+    /// slots held in locals, which `add` would reload from `self` at every run.
+    fn add_runs(&mut self, a: &[T], b: &[T], starts: &[u32]) {
+        let Some((&first, ends)) = starts.split_first() else {
+            return;
+        };
+        let b = &b[..a.len()];
+        let (counts, used) = (&mut self.counts[..1 << 16], &mut self.used);
+        let mut s = first as usize;
+        for &e in ends {
+            let e = e as usize;
+            let slot = ((a[s].byte() as usize) << 8) | b[s].byte() as usize;
+            let c = &mut counts[slot];
+            if *c == 0 {
+                used.push(slot as u16);
+            }
+            *c += (e - s) as u64;
+            s = e;
+        }
+    }
+
     fn drain_into(&mut self, out: &mut Vec<(T, T, u64)>) {
         for &slot in &self.used {
             let c = std::mem::take(&mut self.counts[slot as usize]);
