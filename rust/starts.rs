@@ -138,12 +138,16 @@ mod avx2 {
         *k += m.count_ones() as usize;
     }
 
-    /// `find_starts` with AVX2.
+    /// `find_starts` with AVX2; `SPARSE` where the runs are long (see `find_starts`).
     ///
     /// # Safety
     /// The CPU must have AVX2 and POPCNT.
     #[target_feature(enable = "avx2,popcnt")]
-    pub unsafe fn find_starts<T: Lanes>(a: &[T], b: &[T], starts: &mut [u32]) -> usize {
+    pub unsafe fn find_starts<T: Lanes, const SPARSE: bool>(
+        a: &[T],
+        b: &[T],
+        starts: &mut [u32],
+    ) -> usize {
         let n = a.len();
         if n == 0 {
             return 0;
@@ -161,10 +165,21 @@ mod avx2 {
         // k + 8 <= at + 8 <= n + 8, as k never exceeds the pixels already seen.
         while i + 32 <= n {
             let m = T::changes(pa.add(i), pb.add(i));
-            // Long runs (most pixels of most images) skip 32 pixels at once.
+            // Long runs (most pixels of most images) skip 32 pixels at once. Where runs are
+            // long, the one or two starts among 32 pixels are written from their bit
+            // positions; more, by a compress-store a byte (a branch on their number would be
+            // mispredicted where runs are short).
             if m != 0 {
-                for j in 0..4 {
-                    emit8(sp, &mut k, (m >> (8 * j)) & 0xFF, i + 8 * j);
+                if SPARSE && m.count_ones() <= 2 {
+                    let rest = m & (m - 1);
+                    *sp.add(k) = (i + m.trailing_zeros() as usize) as u32;
+                    // Past the last start where there is one only: written over later.
+                    *sp.add(k + 1) = (i + rest.trailing_zeros() as usize) as u32;
+                    k += m.count_ones() as usize;
+                } else {
+                    for j in 0..4 {
+                        emit8(sp, &mut k, (m >> (8 * j)) & 0xFF, i + 8 * j);
+                    }
                 }
             }
             i += 32;
@@ -175,15 +190,24 @@ mod avx2 {
 
 /// Write to `starts` the index of every pixel that starts a run of equal (a, b), beginning
 /// with 0, then `a.len()`; return the number of runs. `starts` must hold `a.len() +
-/// STARTS_SLACK` entries; `avx2` says the CPU has AVX2 and POPCNT.
+/// STARTS_SLACK` entries; `avx2` says the CPU has AVX2 and POPCNT. `sparse` says the runs
+/// are expected long (tens of pixels): the starts are then written the way that suits one
+/// or two in 32 pixels. Either way the starts are the same.
 #[inline(always)]
 #[cfg(target_arch = "x86_64")]
-pub fn find_starts<T: Lanes>(a: &[T], b: &[T], starts: &mut [u32], avx2: bool) -> usize {
-    if avx2 {
-        // SAFETY: the caller saw AVX2 and POPCNT on this CPU.
-        return unsafe { avx2::find_starts(a, b, starts) };
+pub fn find_starts<T: Lanes>(
+    a: &[T],
+    b: &[T],
+    starts: &mut [u32],
+    avx2: bool,
+    sparse: bool,
+) -> usize {
+    // SAFETY (both calls): the caller saw AVX2 and POPCNT on this CPU.
+    match (avx2, sparse) {
+        (true, true) => unsafe { avx2::find_starts::<T, true>(a, b, starts) },
+        (true, false) => unsafe { avx2::find_starts::<T, false>(a, b, starts) },
+        (false, _) => find_starts_scalar(a, b, starts, 1, 1),
     }
-    find_starts_scalar(a, b, starts, 1, 1)
 }
 
 /// Write to `starts` the index of every pixel that starts a run of equal (a, b): the
@@ -195,6 +219,7 @@ pub fn find_starts<T: Copy + PartialEq>(
     b: &[T],
     starts: &mut [u32],
     _avx2: bool,
+    _sparse: bool,
 ) -> usize {
     find_starts_scalar(a, b, starts, 1, 1)
 }
@@ -277,15 +302,17 @@ mod tests {
             };
             let longest = [1, 2, 7, 40, 300][case % 5];
             let (a, b) = runs::<T>(&mut rng, n, longest);
-            let mut s = vec![u32::MAX; n + STARTS_SLACK];
-            let runs = find_starts(&a, &b, &mut s, true);
             let want = by_definition(&a, &b);
-            let got = if n == 0 {
-                Vec::new()
-            } else {
-                s[..=runs].to_vec()
-            };
-            assert_eq!(got, want, "n {n}, runs up to {longest}");
+            for sparse in [false, true] {
+                let mut s = vec![u32::MAX; n + STARTS_SLACK];
+                let runs = find_starts(&a, &b, &mut s, true, sparse);
+                let got = if n == 0 {
+                    Vec::new()
+                } else {
+                    s[..=runs].to_vec()
+                };
+                assert_eq!(got, want, "n {n}, runs up to {longest}, sparse {sparse}");
+            }
         }
     }
 

@@ -47,8 +47,9 @@ pub trait Label:
     fn from_key(k: u64) -> Self;
     /// Write to `starts` the index of every pixel that starts a run of equal
     /// (a, b), beginning with 0, then `a.len()`; return the number of runs.
-    /// `starts` must hold `a.len() + STARTS_SLACK` entries.
-    fn find_starts(a: &[Self], b: &[Self], starts: &mut [u32], avx2: bool) -> usize;
+    /// `starts` must hold `a.len() + STARTS_SLACK` entries; `sparse`: the runs are
+    /// expected long (`starts::find_starts`).
+    fn find_starts(a: &[Self], b: &[Self], starts: &mut [u32], avx2: bool, sparse: bool) -> usize;
 }
 
 /// Runs ahead of the current one whose slot is prefetched.
@@ -568,6 +569,8 @@ impl<T: Label> PairTable<T> for HashTable<T> {
         self.slots.len() * std::mem::size_of::<Slot<T>>() > 1 << 16
     }
 
+    // Its own function: the block loop around it would otherwise take registers from its adds.
+    #[inline(never)]
     fn add_runs(&mut self, a: &[T], b: &[T], starts: &[u32]) {
         let runs = starts.len().saturating_sub(1);
         if self.append {
@@ -630,9 +633,16 @@ macro_rules! label_impl {
                 (k as $unsigned ^ (<$t>::MIN as $unsigned)) as $t
             }
             #[inline(always)]
-            fn find_starts(a: &[Self], b: &[Self], starts: &mut [u32], avx2: bool) -> usize {
+            fn find_starts(
+                a: &[Self],
+                b: &[Self],
+                starts: &mut [u32],
+                avx2: bool,
+                sparse: bool,
+            ) -> usize {
                 // Equality does not care about sign: compare as unsigned of the same width.
-                crate::starts::find_starts::<$unsigned>(same_width(a), same_width(b), starts, avx2)
+                let (a, b) = (same_width(a), same_width(b));
+                crate::starts::find_starts::<$unsigned>(a, b, starts, avx2, sparse)
             }
         })*
     };
@@ -786,14 +796,21 @@ const fn block_len<T>() -> usize {
     }
 }
 
+/// Mean run length (pixels) of a block from which the next block's starts are found the way
+/// that suits one or two starts in 32 pixels (`starts::find_starts`'s `sparse`).
+const LONG_RUN: usize = 16;
+
 /// Unmasked counting in two phases per block: find every run start with wide
 /// compares (no data-dependent branches), then add the block's runs to the table.
 fn count_blocks<T: Label, P: PairTable<T>>(a: &[T], b: &[T], table: &mut P) {
     let avx2 = has_avx2();
     let block = block_len::<T>();
     let mut starts = vec![0u32; block + STARTS_SLACK];
+    let mut sparse = false;
     for (a, b) in a.chunks(block).zip(b.chunks(block)) {
-        let runs = T::find_starts(a, b, &mut starts, avx2);
+        let runs = T::find_starts(a, b, &mut starts, avx2, sparse);
+        // The next block's runs are likely about as long as this one's.
+        sparse = runs * LONG_RUN <= a.len();
         table.add_runs(a, b, &starts[..=runs]);
     }
 }
