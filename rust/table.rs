@@ -481,7 +481,9 @@ impl<T: Label> HashTable<T> {
         let mut r = from;
         while r < runs {
             let m = CHUNK.min(runs - r);
-            let ends = &starts[r..=r + m];
+            // Cut to m + 1 starts as such, so that the compiler sees every `ends[j + 1]` below in
+            // bounds (from `r..=r + m` it did not: a test and a branch a run).
+            let ends = &starts[r..][..=m];
             for j in 0..m {
                 let (s, e) = (ends[j] as usize, ends[j + 1] as usize);
                 let (x, y) = (a[s], b[s]);
