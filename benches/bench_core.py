@@ -16,7 +16,7 @@ Every case prints the strategy segconsist's "auto" chose for it (``--strategies`
 strategy forced). Peers: the read-both limit, numba, np.bincount, scikit-image, np.unique of the
 packed key, polars, bioimage-cpp (``bioimage_cpp.utils.segmentation_overlap``, the C++ count;
 only its construction is timed, and a peer that is not installed is skipped). The noise cases also
-time writing arrays of the lengths and dtypes of segconsist's result into fresh memory, counting
+time allocating and writing arrays of the lengths and dtypes of segconsist's result, counting
 nothing: the floor of any method that returns that table, against which np.unique's rate is read.
 
 Each method is warmed up once (numba compiles then), then timed ``--repeats`` times; the table shows
@@ -445,13 +445,15 @@ PER_IMAGE = {
 
 
 #: The entry that writes only the arrays of segconsist's result (noise cases).
-RESULT_ALONE = "segconsist's result arrays alone, written fresh"
+RESULT_ALONE = "segconsist's result arrays alone, allocated and written"
 
 
 def result_alone(result):
-    """A run that writes arrays of the lengths and dtypes of `result` (segconsist's Overlap of
-    one image pair) into fresh memory, and counts nothing: what returning that table costs
-    before any counting, the floor of any method that returns it."""
+    """A run that allocates arrays of the lengths and dtypes of `result` (segconsist's Overlap
+    of one image pair) and writes every element, counting nothing: what returning that table
+    costs before any counting, the floor of any method that returns it. Timed in the same loop
+    of calls as the methods, it gets memory from the allocator as their calls do (freed by the
+    call before, where the allocator keeps it)."""
     arrays = [getattr(result, name) for name in type(result).__slots__]
     shapes = [(x.shape, x.dtype) for x in arrays if isinstance(x, np.ndarray)]
 
@@ -856,7 +858,7 @@ def summary(results):
             alone = rates.get((RESULT_ALONE, 1))
             if alone:
                 print(
-                    f"| {name}, its result's arrays alone written fresh / np.unique | "
+                    f"| {name}, its result's arrays alone, allocated and written / np.unique | "
                     f"{alone / unique:.2f}× ({alone:,.0f} Mpx/s) | – | the most any code "
                     "returning this table reaches here, counting nothing |"
                 )
