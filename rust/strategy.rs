@@ -382,12 +382,15 @@ impl<T: Label> DenseCounts<T> {
         }
     }
 
-    /// The counter of (a, b), or None outside the range.
+    /// The table's shape, to be held in locals by loops over many pairs.
     #[inline(always)]
-    fn cell(&self, a: T, b: T) -> Option<usize> {
-        let ia = a.key().wrapping_sub(self.range.min_a);
-        let ib = b.key().wrapping_sub(self.range.min_b);
-        (ia < self.height && ib < self.width).then(|| (ia * self.width + ib) as usize)
+    fn grid(&self) -> Grid {
+        Grid {
+            min_a: self.range.min_a,
+            min_b: self.range.min_b,
+            height: self.height,
+            width: self.width,
+        }
     }
 
     /// Make room for `n` more pixels in the u32 counters.
@@ -425,12 +428,7 @@ impl<T: Label> DenseCounts<T> {
         for start in (0..a.len()).step_by(PIECE) {
             let end = (start + PIECE).min(a.len());
             self.reserve((end - start) as u64);
-            let grid = Grid {
-                min_a: self.range.min_a,
-                min_b: self.range.min_b,
-                height: self.height,
-                width: self.width,
-            };
+            let grid = self.grid();
             let cells = (self.height * self.width) as usize;
             let counts = &mut self.counts[..cells];
             let (a, b) = (&a[start..end], &b[start..end]);
@@ -459,6 +457,16 @@ struct Grid {
     min_b: u64,
     height: u64,
     width: u64,
+}
+
+impl Grid {
+    /// The counter of (a, b), or None outside the grid.
+    #[inline(always)]
+    fn cell<T: Label>(self, a: T, b: T) -> Option<usize> {
+        let ia = a.key().wrapping_sub(self.min_a);
+        let ib = b.key().wrapping_sub(self.min_b);
+        (ia < self.height && ib < self.width).then(|| (ia * self.width + ib) as usize)
+    }
 }
 
 /// Add one to the counter of each pixel's pair where `keep(i)`; pairs outside `grid` go to
@@ -567,7 +575,7 @@ fn keep_aside<T: Copy>(aside: &mut Vec<(T, T, u64)>, a: T, b: T, n: u64) {
 impl<T: Label> PairTable<T> for DenseCounts<T> {
     #[inline(always)]
     fn add(&mut self, a: T, b: T, n: u64) {
-        match self.cell(a, b) {
+        match self.grid().cell(a, b) {
             Some(i) => {
                 self.reserve(n);
                 self.counts[i] += n as u32;
@@ -587,18 +595,14 @@ impl<T: Label> PairTable<T> for DenseCounts<T> {
         }
         self.reserve((starts[runs] - starts[0]) as u64);
         let b = &b[..a.len()];
-        let (min_a, min_b) = (self.range.min_a, self.range.min_b);
-        let (height, width) = (self.height, self.width);
-        let counts = &mut self.counts[..(height * width) as usize];
+        let grid = self.grid();
+        let counts = &mut self.counts[..(grid.height * grid.width) as usize];
         let mut s = starts[0] as usize;
         for &e in &starts[1..=runs] {
             let e = e as usize;
-            let ia = a[s].key().wrapping_sub(min_a);
-            let ib = b[s].key().wrapping_sub(min_b);
-            if ia < height && ib < width {
-                counts[(ia * width + ib) as usize] += (e - s) as u32;
-            } else {
-                keep_aside(&mut self.aside, a[s], b[s], (e - s) as u64);
+            match grid.cell(a[s], b[s]) {
+                Some(i) => counts[i] += (e - s) as u32,
+                None => keep_aside(&mut self.aside, a[s], b[s], (e - s) as u64),
             }
             s = e;
         }
