@@ -17,7 +17,9 @@ strategy forced). Peers: the read-both limit, numba, np.bincount, scikit-image, 
 packed key, polars, bioimage-cpp (``bioimage_cpp.utils.segmentation_overlap``, the C++ count;
 only its construction is timed, and a peer that is not installed is skipped). The noise cases also
 time allocating and writing arrays of the lengths and dtypes of segconsist's result, counting
-nothing: the floor of any method that returns that table, against which np.unique's rate is read.
+nothing: the floor of any method that returns that table, against which np.unique's rate is read;
+and np.sort alone of the pixels' pair keys packed into the fewest bits, the sort that a table in
+pair order needs where every pixel is a new pair.
 
 Each method is warmed up once (numba compiles then), then timed ``--repeats`` times; the table shows
 the median as Mpx/s (pixels of one image per second) and as ratios to the read limit and to
@@ -463,6 +465,36 @@ def result_alone(result):
     return run
 
 
+#: The entry that sorts the packed pair keys alone (noise cases).
+SORT_ALONE = "np.sort of the packed key alone, in the fewest bits"
+
+
+def packed_key(a, b):
+    """Each pixel's pair as one key of the fewest bits both label ranges need (A's offset above
+    B's), in the smallest unsigned dtype that holds it: the keys a sort of this table sorts."""
+    a, b = (x.reshape(-1).astype(np.uint64) for x in (a, b))
+    low_a, low_b = int(a.min()), int(b.min())
+    bits_b = max(int(b.max()) - low_b, 1).bit_length()
+    bits = bits_b + max(int(a.max()) - low_a, 1).bit_length()
+    if bits > 64:
+        raise ValueError(f"the label ranges need {bits} bits together, more than a 64-bit key")
+    key = ((a - np.uint64(low_a)) << np.uint64(bits_b)) | (b - np.uint64(low_b))
+    return key.astype(np.uint32) if bits <= 32 else key
+
+
+def sort_alone(a, b):
+    """A run that sorts the pixels' packed pair keys (`packed_key`, made beforehand) with
+    np.sort, and does nothing else: numpy's vectorised sort, the fastest sort of these keys at
+    hand. A table sorted by pair, every pixel a new pair, needs that sort or one like it, and
+    the result's arrays besides (`result_alone`)."""
+    key = packed_key(a, b)
+
+    def run(a, b, per_frame):
+        return np.sort(key)
+
+    return run
+
+
 def method_runner(name, threads):
     if name == "read limit":
         return run_read_limit
@@ -721,6 +753,9 @@ def run_case(name, title, a, b, per_frame, repeats, out, strategies=False):
                     "extra": None,
                 }
             )
+            entries.append(
+                {"label": SORT_ALONE, "threads": 1, "run": sort_alone(a, b), "extra": None}
+            )
         for label, table_of in PER_IMAGE.items():
             reason = skip_reason(label, a, b)
             if reason is not None:
@@ -861,6 +896,22 @@ def summary(results):
                     f"| {name}, its result's arrays alone, allocated and written / np.unique | "
                     f"{alone / unique:.2f}× ({alone:,.0f} Mpx/s) | – | the most any code "
                     "returning this table reaches here, counting nothing |"
+                )
+            by_sort = rates.get((SORT_ALONE, 1))
+            if by_sort:
+                print(
+                    f"| {name}, np.sort of its packed keys alone / np.unique | "
+                    f"{by_sort / unique:.2f}× ({by_sort:,.0f} Mpx/s) | – | numpy's vectorised "
+                    "sort of the keys, nothing else |"
+                )
+            if alone and by_sort:
+                # The sort and the arrays one after the other: their times add up.
+                both = 1 / (1 / alone + 1 / by_sort)
+                print(
+                    f"| {name}, that sort and the result's arrays together / np.unique | "
+                    f"{both / unique:.2f}× | ≥ {want:.0f}× | "
+                    f"{'within reach' if both / unique >= want else 'under the target'}: "
+                    "the most a method that sorts the keys as fast reaches here |"
                 )
         numba = rates.get(("read limit (numba loop)", 1))
         if numba:

@@ -154,3 +154,20 @@ def test_result_alone_writes_arrays_of_the_result_and_nothing_else():
     assert [(x.shape, x.dtype) for x in written] == [(x.shape, x.dtype) for x in arrays]
     assert all((x == 1).all() for x in written)
     assert sum(x.nbytes for x in written) == bench_core.result_bytes(result) > 0
+
+
+def test_sort_alone_sorts_keys_that_order_pixels_as_their_pairs():
+    rng = np.random.default_rng(5)
+    for high, dtype in ((300, np.uint32), (2**32 - 1, np.uint64)):
+        a, b = (rng.integers(5, high, (1, 64, 64), dtype=np.uint32) for _ in range(2))
+        key = bench_core.packed_key(a, b)
+        assert key.dtype == dtype
+        # the keys order the pixels as (a, b) does, and equal keys are equal pairs
+        order = np.lexsort((b.reshape(-1), a.reshape(-1)))
+        assert (np.diff(key[order].astype(np.int64)) >= 0).all()
+        pairs = np.unique(np.stack([a.ravel(), b.ravel()]), axis=1).shape[1]
+        assert len(np.unique(key)) == pairs
+        assert np.array_equal(bench_core.sort_alone(a, b)(a, b, True), np.sort(key))
+    wide = np.array([[[0, 2**40]]], np.uint64)
+    with pytest.raises(ValueError, match="82 bits"):
+        bench_core.packed_key(wide, wide)
