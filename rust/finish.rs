@@ -10,8 +10,9 @@
 //! B's marginal is sorted the same way, carrying each pair's count, so that no pass
 //! gathers from the whole table in random order.
 
-use crate::radix::{sort_by_bits, sort_by_bits_with};
-use crate::strategy::{full_range, key_span, KeyRange};
+use crate::parallel::both;
+use crate::radix::{sort_by_bits, sort_by_bits_on};
+use crate::strategy::{key_span, KeyRange};
 use crate::table::{huge_vec, HashKey, Label};
 use std::mem::MaybeUninit;
 
@@ -147,7 +148,7 @@ pub fn finish<T: Label>(raw: Vec<(T, T, u64)>, ignore_a: &[T], ignore_b: &[T]) -
         // from the raw triples, without packing them into sort items first.
         let mut out = emit(&raw, pk, |p| (pk.key(p.0, p.1), p.2));
         drop(raw);
-        margin_b(&mut out, Spare::default());
+        margin_b(&mut out, Spare::default(), None);
         return out;
     }
     let ignores = !(ignore_a.is_empty() && ignore_b.is_empty());
@@ -187,12 +188,31 @@ pub fn by_sort<T: Label>(
     ignore_a: &[T],
     ignore_b: &[T],
 ) -> Option<Contingency<T>> {
+    by_sort_on(a, b, mask, ignore_a, ignore_b, None)
+}
+
+/// `by_sort`, its passes over the pixels and the sort of their keys shared with a thread of
+/// `helper` where one is given (a frame whose table is the whole call's work): the same table.
+pub fn by_sort_on<T: Label>(
+    a: &[T],
+    b: &[T],
+    mask: Option<&[bool]>,
+    ignore_a: &[T],
+    ignore_b: &[T],
+    helper: Option<&rayon::ThreadPool>,
+) -> Option<Contingency<T>> {
     assert_eq!(a.len(), b.len(), "label slices of different lengths");
     if a.is_empty() {
         return Some(Contingency::default());
     }
     // Ranges of every pixel, masked or not: a superset of the counted ones, cheap to find.
-    let range = full_range(a, b);
+    let ((min_a, max_a), (min_b, max_b)) = both(helper, || key_span(a), || key_span(b));
+    let range = KeyRange {
+        min_a,
+        max_a,
+        min_b,
+        max_b,
+    };
     let (pk, bits) = Packing::fit(&range)?;
     let pixels = Pixels {
         a,
@@ -203,12 +223,12 @@ pub fn by_sort<T: Label>(
     };
     let mut spare = Spare::default();
     let mut out = if bits <= 32 {
-        let mut keys = pixels.keys(|x, y| pk.key(x, y) as u32);
-        sort_by_bits(&mut keys, bits, |&k| k as u64);
+        let mut keys = pixels.keys(|x, y| pk.key(x, y) as u32, helper);
+        sort_by_bits_on(&mut keys, &mut Vec::new(), bits, |&k| k as u64, helper);
         emit(&keys, pk, |&k| (k as u64, 1))
     } else {
-        let (mut keys, mut tmp) = (pixels.keys(|x, y| pk.key(x, y)), Vec::new());
-        sort_by_bits_with(&mut keys, &mut tmp, bits, |&k| k);
+        let (mut keys, mut tmp) = (pixels.keys(|x, y| pk.key(x, y), helper), Vec::new());
+        sort_by_bits_on(&mut keys, &mut tmp, bits, |&k| k, helper);
         // B's marginal may sort as many items (at most) when its range is wide: it takes the
         // key buffers over. Otherwise the sort's scratch goes before the table is written (the
         // 8000^2 noise pair's peak was 234 MiB higher with it kept), and the keys after.
@@ -222,7 +242,7 @@ pub fn by_sort<T: Label>(
         }
         out
     };
-    margin_b(&mut out, spare);
+    margin_b(&mut out, spare, helper);
     Some(out)
 }
 
@@ -236,14 +256,30 @@ struct Pixels<'a, T> {
 }
 
 impl<T: Label> Pixels<'_, T> {
-    /// The key `key` makes of each counted pixel, in pixel order.
-    fn keys<K>(&self, key: impl Fn(T, T) -> K) -> Vec<K> {
+    /// The key `key` makes of each counted pixel, in pixel order; where every pixel counts,
+    /// the two halves of the frame at once on the calling thread and one of `helper`'s.
+    fn keys<K: Send>(
+        &self,
+        key: impl Fn(T, T) -> K + Sync,
+        helper: Option<&rayon::ThreadPool>,
+    ) -> Vec<K> {
         let pairs = self.a.iter().copied().zip(self.b.iter().copied());
         let filter = !self.ignore_a.is_empty() || !self.ignore_b.is_empty();
-        let mut keys = huge_vec(self.a.len());
+        let n = self.a.len();
+        let mut keys = huge_vec(n);
         if self.mask.is_none() && !filter {
-            // The common case, as one loop the compiler can vectorise.
-            keys.extend(pairs.map(|(x, y)| key(x, y)));
+            // The common case, as loops the compiler can vectorise.
+            let half = if helper.is_some() { n / 2 } else { n };
+            let (first, second) = keys.spare_capacity_mut()[..n].split_at_mut(half);
+            let write = |to: &mut [MaybeUninit<K>], from: usize| {
+                let pairs = self.a[from..].iter().zip(&self.b[from..]);
+                for (place, (&x, &y)) in to.iter_mut().zip(pairs) {
+                    place.write(key(x, y));
+                }
+            };
+            both(helper, || write(first, 0), || write(second, half));
+            // SAFETY: the two halves wrote every place of `keys[..n]`, within its capacity n.
+            unsafe { keys.set_len(n) };
             return keys;
         }
         let kept = |i: usize, x: &T, y: &T| {
@@ -271,11 +307,11 @@ impl<F> Items<F> {
     /// The table of `raw` through items made by `make`, `split` giving an item's (key,
     /// count). The raw table is freed before the sort's scratch is made, and the items
     /// before B's marginal, so that at most two of the three live at once.
-    fn finish<T: Label, I: Copy>(
+    fn finish<T: Label, I: Copy + Send + Sync>(
         self,
         raw: Vec<(T, T, u64)>,
         make: impl Fn(&(T, T, u64)) -> I,
-        split: impl Fn(&I) -> (u64, u64) + Copy,
+        split: impl Fn(&I) -> (u64, u64) + Copy + Sync,
     ) -> Contingency<T>
     where
         F: Fn(&(T, T, u64)) -> bool,
@@ -289,7 +325,7 @@ impl<F> Items<F> {
         sort_by_bits(&mut items, self.sort_bits, move |x| split(x).0);
         let mut out = emit(&items, self.pk, split);
         drop(items);
-        margin_b(&mut out, Spare::default());
+        margin_b(&mut out, Spare::default(), None);
         out
     }
 }
@@ -420,7 +456,7 @@ fn finish_wide<T: Label>(
             out.push_pair(T::from_key(run[0].0), T::from_key(run[0].1), n);
         }
     }
-    margin_b(&mut out, Spare::default());
+    margin_b(&mut out, Spare::default(), None);
     out
 }
 
@@ -452,8 +488,8 @@ fn sorts_b(span: u64, pairs: usize) -> bool {
 
 /// B's marginal and `index_b`, which need B's own order: a direct array over B's key range
 /// where that range is small next to the pairs, else a sort of (b, pair, count) items, with
-/// the buffers of `spare` where they serve.
-fn margin_b<T: Label>(out: &mut Contingency<T>, spare: Spare) {
+/// the buffers of `spare` where they serve, and a thread of `helper` to share that sort.
+fn margin_b<T: Label>(out: &mut Contingency<T>, spare: Spare, helper: Option<&rayon::ThreadPool>) {
     let p = out.pairs_b.len();
     if p == 0 {
         return;
@@ -465,7 +501,7 @@ fn margin_b<T: Label>(out: &mut Contingency<T>, spare: Spare) {
     if sorts_b(span, p) {
         let places = &mut index_b.spare_capacity_mut()[..p];
         if !margin_b_hashed(out, places) {
-            margin_b_sorted(out, lo, span, places, spare);
+            margin_b_sorted(out, lo, span, places, spare, helper);
         }
     } else {
         drop(spare);
@@ -586,6 +622,7 @@ fn margin_b_sorted<T: Label>(
     span: u64,
     index_b: &mut [MaybeUninit<i64>],
     mut spare: Spare,
+    helper: Option<&rayon::ThreadPool>,
 ) {
     let p = out.pairs_b.len();
     let bits = bits_of(span);
@@ -597,7 +634,7 @@ fn margin_b_sorted<T: Label>(
             (out.pairs_b.iter().enumerate()).map(|(i, b)| ((b.key() - lo) << 32) | i as u64),
         );
         let mut tmp = spare.take(p);
-        sort_by_bits_with(&mut by_b, &mut tmp, bits, |&x| x >> 32);
+        sort_by_bits_on(&mut by_b, &mut tmp, bits, |&x| x >> 32, helper);
         let split = |&x: &u64| (x >> 32, x & 0xFFFF_FFFF, 1);
         number_b(out, lo, &by_b, index_b, split, &mut tmp);
     } else if bits <= 32 {
@@ -894,6 +931,33 @@ mod tests {
             let got = by_sort(&a, &b, None, &[], &[]).unwrap();
             let raw = a.iter().zip(&b).map(|(&x, &y)| (x, y, 1)).collect();
             assert_eq!(got, by_comparison(raw, &[], &[]), "labels up to {top}");
+        }
+    }
+
+    #[test]
+    fn sorted_pixels_on_two_threads_give_the_table_of_one() {
+        // A frame large enough that its passes split, with keys of 32 and 64 bits, unmasked
+        // (the keys written in two halves) and masked with an ignored label (in one pass).
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let mut rng = StdRng::seed_from_u64(19);
+        let n = crate::radix::SPLIT_FROM + 4321;
+        let m: Vec<bool> = (0..n).map(|i| i % 7 != 0).collect();
+        for top in [u32::MAX, 60_000] {
+            let a: Vec<u32> = (0..n).map(|_| rng.gen_range(0..=top)).collect();
+            let b: Vec<u32> = (0..n).map(|_| rng.gen_range(0..=top)).collect();
+            for (mask, ignore) in [(None, &[][..]), (Some(&m[..]), &[0u32, 5][..])] {
+                let one = by_sort_on(&a, &b, mask, ignore, &[], None).unwrap();
+                let two = by_sort_on(&a, &b, mask, ignore, &[], Some(&pool)).unwrap();
+                assert_eq!(one, two, "labels up to {top}, masked {}", mask.is_some());
+                let raw = (0..n)
+                    .filter(|&i| mask.is_none_or(|m| m[i]))
+                    .map(|i| (a[i], b[i], 1))
+                    .collect();
+                assert_eq!(one, by_comparison(raw, ignore, &[]));
+            }
         }
     }
 

@@ -20,7 +20,8 @@ use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
-use crate::finish::by_sort;
+use crate::finish::by_sort_on;
+use crate::radix::SPLIT_FROM;
 use crate::strategy::{plan, Appended, DenseCounts, Plan, Strategy};
 use crate::table::{count_pairs, finish, Contingency, Footprint, Label, PairTable};
 
@@ -144,16 +145,27 @@ fn counting_workers<T>(frames: &[FramePair<'_, T>], plans: &[Plan], threads: usi
         .zip(plans)
         .map(|(f, p)| p.work(f.a.len()))
         .fold(0, usize::saturating_add);
-    // The jobs there are to share: a frame the sort strategy counts is one, its finish (a
-    // worker beyond one per such frame would only wait: one 2048² noise frame ran at 0.87x on
-    // two threads), any other is its units.
+    // The jobs there are to share: a frame the sort strategy counts is one, its finish, or
+    // two where it is the call's only frame and large, since its passes then split in two
+    // (`finish::by_sort_on`); any other frame is its units.
     let sorted = |f: usize| plans[f].strategy == Strategy::Sort;
+    let sort_jobs = |f: usize| 1 + usize::from(splits_its_sort(frames, f));
     let jobs = units(frames, threads)
         .iter()
         .filter(|u| !sorted(u.frame))
         .count()
-        + (0..frames.len()).filter(|&f| sorted(f)).count();
+        + (0..frames.len())
+            .filter(|&f| sorted(f))
+            .map(sort_jobs)
+            .sum::<usize>();
     threads.min(jobs).min(work / MIN_COUNT_WORK).max(1)
+}
+
+/// Whether frame `f`, if the sort strategy counts it, shares its sort with a second worker:
+/// where it is the only frame (more frames share the workers between them) and large enough
+/// that a second thread pays for its waking.
+fn splits_its_sort<T>(frames: &[FramePair<'_, T>], f: usize) -> bool {
+    frames.len() == 1 && frames[f].a.len() >= SPLIT_FROM
 }
 
 /// Tables of every frame pair, in frame order, with up to `threads` workers (the
@@ -297,6 +309,17 @@ pub fn contingency_frames_with<T: Label>(
         }
     }
 
+    // A frame that shares its sort is the only one: it is counted on the calling thread, the
+    // pool's thread helping it.
+    if let Some((pool, _)) = pool.filter(|_| by_sorting(0) && splits_its_sort(frames, 0)) {
+        if interrupted() {
+            return Err(Error::Interrupted);
+        }
+        return Ok(Counted {
+            tables: vec![sorted_table(&frames[0], ignore_a, ignore_b, Some(pool))],
+            strategies: vec![plans[0].strategy],
+        });
+    }
     // Finish every frame: sort, sum duplicates from the partial tables, marginals.
     let finished: Vec<Vec<(usize, Contingency<T>)>> = jobs(
         frames.len(),
@@ -306,7 +329,7 @@ pub fn contingency_frames_with<T: Label>(
         Vec::new,
         |out, f| {
             let table = if by_sorting(f) {
-                sorted_table(&frames[f], ignore_a, ignore_b)
+                sorted_table(&frames[f], ignore_a, ignore_b, None)
             } else {
                 let mut slot = per_frame[f].lock().unwrap_or_else(|e| e.into_inner());
                 finish(std::mem::take(&mut *slot), ignore_a, ignore_b)
@@ -325,14 +348,16 @@ pub fn contingency_frames_with<T: Label>(
     })
 }
 
-/// The table of a frame that the sort strategy counts: its pixels' keys sorted, or, where
-/// the two label ranges need more than a 64-bit key, its runs appended and finished.
+/// The table of a frame that the sort strategy counts: its pixels' keys sorted (with a
+/// thread of `helper` where one is given), or, where the two label ranges need more than a
+/// 64-bit key, its runs appended and finished.
 fn sorted_table<T: Label>(
     pair: &FramePair<'_, T>,
     ignore_a: &[T],
     ignore_b: &[T],
+    helper: Option<&rayon::ThreadPool>,
 ) -> Contingency<T> {
-    by_sort(pair.a, pair.b, pair.mask, ignore_a, ignore_b).unwrap_or_else(|| {
+    by_sort_on(pair.a, pair.b, pair.mask, ignore_a, ignore_b, helper).unwrap_or_else(|| {
         let mut runs = Appended::default();
         runs.expect(pair.a.len());
         count_pairs(pair.a, pair.b, pair.mask, &mut runs);
@@ -452,6 +477,24 @@ fn jobs<S, R: Send>(
         return Err(Error::Interrupted);
     }
     Ok(results.into_inner().unwrap_or_else(|e| e.into_inner()))
+}
+
+/// Run `a` and `b`, on the calling thread and a thread of `helper` at once where one is
+/// given, else one after the other.
+pub(crate) fn both<A: Send, B: Send>(
+    helper: Option<&rayon::ThreadPool>,
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B + Send,
+) -> (A, B) {
+    let Some(pool) = helper else {
+        return (a(), b());
+    };
+    let mut second = None;
+    let first = pool.in_place_scope(|s| {
+        s.spawn(|_| second = Some(b()));
+        a()
+    });
+    (first, second.expect("the scope waits for its spawned job"))
 }
 
 /// Tables kept between calls. A grown table's memory has already been touched, and
@@ -640,6 +683,42 @@ mod tests {
     }
 
     #[test]
+    fn a_lone_frame_sorted_on_two_workers_equals_one() {
+        // Noise, every pixel a new pair: the sort strategy, and one frame large enough that
+        // its sort is shared with the pool's thread. Two frames are not split (each is a job).
+        CORES.with(|c| c.set(Some(2)));
+        let mut x = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x as u32
+        };
+        let n = SPLIT_FROM + 999;
+        let a: Vec<u32> = (0..n).map(|_| next()).collect();
+        let b: Vec<u32> = (0..n).map(|_| next() % 50_000).collect();
+        let frame = FramePair {
+            a: &a,
+            b: &b,
+            mask: None,
+        };
+        let plans = [plan(&a, &b, Strategy::Auto)];
+        assert_eq!(plans[0].strategy, Strategy::Sort);
+        assert!(splits_its_sort(&[frame], 0) && !splits_its_sort(&[frame, frame], 0));
+        assert_eq!(counting_workers(&[frame], &plans, 2), 2);
+        let want = contingency(&a, &b, None, &[7], &[]);
+        for threads in [1, 2] {
+            assert_eq!(count(&[frame], &[7], &[], threads), vec![want.clone()]);
+        }
+        let mut asked = false;
+        let stopped = contingency_frames(&[frame], &[], &[], 2, &mut || {
+            asked = true;
+            true
+        });
+        assert!(asked && stopped == Err(Error::Interrupted));
+    }
+
+    #[test]
     fn split_and_parallel_equal_single_thread() {
         // More workers than a small machine's cores, to see partial tables merged.
         CORES.with(|c| c.set(Some(8)));
@@ -754,15 +833,24 @@ mod tests {
         };
         assert_eq!(counting_workers(&dense_noise, &[grid(256)], 2), 1);
         assert_eq!(counting_workers(&dense_noise, &[grid(4)], 2), 2);
-        // Frames counted by sorting: one worker a frame, whatever their work.
+        // Frames counted by sorting: one worker a frame, whatever their work, but two for a
+        // lone frame large enough to share its sort.
         let sort = Plan {
             strategy: Strategy::Sort,
             ..grid(256)
         };
         assert!(sort.work(noise.len()) > 4 * MIN_COUNT_WORK);
-        assert_eq!(counting_workers(&dense_noise, &[sort], 2), 1);
+        assert_eq!(counting_workers(&dense_noise, &[sort], 2), 2);
+        assert_eq!(counting_workers(&dense_noise, &[sort], 4), 2);
         let two = [dense_noise[0]; 2];
         assert_eq!(counting_workers(&two, &[sort; 2], 4), 2);
+        let small = [FramePair {
+            a: &noise[..SPLIT_FROM - 1],
+            b: &noise[..SPLIT_FROM - 1],
+            mask: None,
+        }];
+        assert!(sort.work(small[0].a.len()) > 2 * MIN_COUNT_WORK);
+        assert_eq!(counting_workers(&small, &[sort], 2), 1);
         // The boundary: one worker below 2 x MIN_COUNT_WORK of work, two at it.
         let flat = vec![1u8; 2 * MIN_COUNT_WORK];
         let at = [FramePair {

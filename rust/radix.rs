@@ -9,6 +9,9 @@
 //! key are sorted on: the finish packs both labels into the fewest bits their ranges need.
 
 use std::mem::size_of;
+use std::ops::Range;
+
+use crate::parallel::both;
 
 /// Below this many items the standard sort is faster than the radix passes.
 pub const RADIX_FROM: usize = 512;
@@ -32,19 +35,30 @@ fn low(key: u64, bits: u32) -> u64 {
 /// Sort `v` by the low `bits` bits of `key(item)`. Items with equal sort bits end up
 /// adjacent in an unspecified order (the callers merge or number them, and their result
 /// does not depend on the order).
-pub fn sort_by_bits<I: Copy>(v: &mut Vec<I>, bits: u32, key: impl Fn(&I) -> u64 + Copy) {
-    sort_by_bits_with(v, &mut Vec::new(), bits, key);
+pub fn sort_by_bits<I: Copy + Send + Sync>(
+    v: &mut Vec<I>,
+    bits: u32,
+    key: impl Fn(&I) -> u64 + Copy + Sync,
+) {
+    sort_by_bits_on(v, &mut Vec::new(), bits, key, None);
 }
 
 /// `sort_by_bits` with `tmp` as its scratch (emptied first, and grown only where it holds
 /// fewer than `v.len()` items): a buffer of an earlier step of the caller's, whose pages are
 /// mapped already. The sorted items may end in either vector's allocation; `tmp` comes back
 /// with the other one, its contents unspecified.
-pub fn sort_by_bits_with<I: Copy>(
+///
+/// With a `helper` and many items, the passes over the whole array are shared with one of
+/// its threads: the first pass's histogram and scatter each split in two halves of the items,
+/// and the buckets after it in two runs of about half the items each. The items end in the
+/// same order as on one thread (a bucket's items of the first half before the second's, as
+/// one pass in order puts them).
+pub fn sort_by_bits_on<I: Copy + Send + Sync>(
     v: &mut Vec<I>,
     tmp: &mut Vec<I>,
     bits: u32,
-    key: impl Fn(&I) -> u64 + Copy,
+    key: impl Fn(&I) -> u64 + Copy + Sync,
+    helper: Option<&rayon::ThreadPool>,
 ) {
     let n = v.len();
     if bits == 0 || n < 2 {
@@ -79,33 +93,93 @@ pub fn sort_by_bits_with<I: Copy>(
     let top = want.clamp(DIGIT_BITS, MSD_BITS).min(bits);
     let shift = bits - top;
     let buckets = 1usize << top;
+    let bucket = move |x: &I| (low(key(x), bits) >> shift) as usize;
+    let helper = helper.filter(|_| n >= SPLIT_FROM);
+    // The items in two halves, each with its own histogram and its own places in each
+    // bucket: the first half's from the bucket's start, the second's after them.
+    let (first, second) = v.split_at(if helper.is_some() { n / 2 } else { n });
+    let histogram = |part: &[I]| {
+        let mut h = vec![0usize; buckets];
+        for x in part {
+            h[bucket(x)] += 1;
+        }
+        h
+    };
+    let (h1, h2) = both(helper, || histogram(first), || histogram(second));
     let mut start = vec![0usize; buckets + 1];
-    for x in v.iter() {
-        start[(low(key(x), bits) >> shift) as usize + 1] += 1;
-    }
     for k in 0..buckets {
-        start[k + 1] += start[k];
+        start[k + 1] = start[k] + h1[k] + h2[k];
     }
-    let mut next = start.clone();
-    let out = tmp.as_mut_ptr();
-    for x in v.iter() {
-        let k = (low(key(x), bits) >> shift) as usize;
-        // SAFETY: `next[k]` runs over bucket k's positions, which the histogram sized;
-        // together the buckets cover 0..n once, and `tmp` has capacity n.
+    let mut next1 = start[..buckets].to_vec();
+    let mut next2: Vec<usize> = next1.iter().zip(&h1).map(|(s, c)| s + c).collect();
+    let out = Places(tmp.as_mut_ptr());
+    let (out1, out2) = (&out, &out);
+    both(
+        helper,
+        // SAFETY: each half's `next[k]` runs over the places of its own items of bucket k,
+        // which its histogram counted; together the halves and buckets cover 0..n once,
+        // within `tmp`'s capacity n, and no place is written by both halves.
+        || unsafe { scatter(first, out1.0, &mut next1, bucket) },
+        || unsafe { scatter(second, out2.0, &mut next2, bucket) },
+    );
+    // SAFETY: every position of 0..n was written above.
+    unsafe { tmp.set_len(n) };
+    // Each bucket by its remaining bits, with the same range of `v` (now spare) as scratch:
+    // the buckets in two runs of about half the items each, a run for each thread.
+    let split = if helper.is_some() {
+        start.partition_point(|&s| s < n / 2).min(buckets)
+    } else {
+        buckets
+    };
+    let at = start[split];
+    let (sorted1, sorted2) = tmp.split_at_mut(at);
+    let (spare1, spare2) = v.split_at_mut(at);
+    let sort_buckets = |sorted: &mut [I], spare: &mut [I], ks: Range<usize>, base: usize| {
+        for k in ks {
+            let (s, e) = (start[k] - base, start[k + 1] - base);
+            if e - s < 2 || shift == 0 {
+                continue;
+            }
+            in_cache(&mut sorted[s..e], &mut spare[s..e], shift, key);
+        }
+    };
+    both(
+        helper,
+        || sort_buckets(sorted1, spare1, 0..split, 0),
+        || sort_buckets(sorted2, spare2, split..buckets, at),
+    );
+    std::mem::swap(v, tmp);
+}
+
+/// Items at least for the passes of `sort_by_bits_on` to be shared with a second thread:
+/// below, waking it costs about what it would save.
+pub const SPLIT_FROM: usize = 1 << 18;
+
+/// The start of an array that two threads write at disjoint places.
+struct Places<I>(*mut I);
+
+// SAFETY: `Places` only carries the pointer to the threads of one `sort_by_bits_on`, which
+// write disjoint places of the array it points to, while that array is borrowed.
+unsafe impl<I: Send> Sync for Places<I> {}
+
+/// Write each item of `from` at its bucket's next place of `out`, and move that place on.
+///
+/// # Safety
+/// `bucket` of every item is an index of `next`, and the places `next[k]` runs over (as many
+/// as `from` has items of bucket k) are places of `out`'s allocation that nothing else
+/// reads or writes meanwhile.
+unsafe fn scatter<I: Copy>(
+    from: &[I],
+    out: *mut I,
+    next: &mut [usize],
+    bucket: impl Fn(&I) -> usize,
+) {
+    for x in from {
+        let k = bucket(x);
+        // SAFETY: the caller's contract.
         unsafe { out.add(next[k]).write(*x) };
         next[k] += 1;
     }
-    // SAFETY: every position of 0..n was written above.
-    unsafe { tmp.set_len(n) };
-    // Each bucket by its remaining bits, with the same range of `v` (now spare) as scratch.
-    for k in 0..buckets {
-        let (s, e) = (start[k], start[k + 1]);
-        if e - s < 2 || shift == 0 {
-            continue;
-        }
-        in_cache(&mut tmp[s..e], &mut v[s..e], shift, key);
-    }
-    std::mem::swap(v, tmp);
 }
 
 /// Below this many items a bucket is sorted by insertion.
@@ -315,6 +389,39 @@ mod tests {
                         "n {n}, bits {bits}, clustered {clustered}"
                     );
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn two_threads_sort_as_one() {
+        // Items from where the passes split in two, odd counts, keys of a narrow and a wide
+        // range and few distinct ones (buckets that the halfway point falls inside), with a
+        // payload the sort ignores: the same items, in the same order, whether one of the
+        // pool's threads helps or not.
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let mut rng = StdRng::seed_from_u64(17);
+        for n in [SPLIT_FROM, SPLIT_FROM + 1, 3 * SPLIT_FROM + 7] {
+            for (bits, distinct) in [(20u32, u64::MAX), (32, u64::MAX), (64, u64::MAX), (40, 5)] {
+                let v: Vec<(u64, u32)> = (0..n)
+                    .map(|i| {
+                        let k = rng
+                            .gen_range(0..distinct)
+                            .wrapping_mul(0x9E37_79B9_7F4A_7C15);
+                        (low(k, bits), i as u32)
+                    })
+                    .collect();
+                let (mut one, mut two) = (v.clone(), v);
+                sort_by_bits_on(&mut one, &mut Vec::new(), bits, |x| x.0, None);
+                sort_by_bits_on(&mut two, &mut Vec::new(), bits, |x| x.0, Some(&pool));
+                assert!(
+                    one.windows(2).all(|w| w[0].0 <= w[1].0),
+                    "n {n}, bits {bits}"
+                );
+                assert_eq!(one, two, "n {n}, bits {bits}");
             }
         }
     }

@@ -261,12 +261,15 @@ def test_every_kernel_path_gives_the_reference(dtype, layout):
 @pytest.mark.parametrize("dtype", INT_DTYPES, ids=lambda d: np.dtype(d).name)
 @pytest.mark.slow
 def test_random_noise_labels_give_the_reference(dtype):
-    """Every pixel its own pair: the most pairs per pixel the table and the sort see."""
+    """Every pixel its own pair: the most pairs per pixel the table and the sort see. The
+    frame is large enough (over 2^18 pixels) that on two threads its sort is shared."""
     rng = np.random.default_rng(5)
     info = np.iinfo(dtype)
-    a = rng.integers(int(info.min), int(info.max), (300, 300), dtype=dtype, endpoint=True)
-    b = rng.integers(int(info.min), int(info.max), (300, 300), dtype=dtype, endpoint=True)
+    a = rng.integers(int(info.min), int(info.max), (520, 520), dtype=dtype, endpoint=True)
+    b = rng.integers(int(info.min), int(info.max), (520, 520), dtype=dtype, endpoint=True)
+    mask = rng.random(a.shape) < 0.9
     for threads in (1, 2):
         assert_reference(overlap(a, b, threads=threads), a, b)
+        assert_reference(overlap(a, b, mask=mask, threads=threads), a, b, mask=mask)
     frames = segconsist.overlap_frames(np.stack([a, b]), np.stack([b, a]), threads=2)
     assert_reference(frames[1], b, a)
