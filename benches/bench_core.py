@@ -18,8 +18,8 @@ packed key, polars, bioimage-cpp (``bioimage_cpp.utils.segmentation_overlap``, t
 only its construction is timed, and a peer that is not installed is skipped). The noise cases also
 time allocating and writing arrays of the lengths and dtypes of segconsist's result, counting
 nothing: the floor of any method that returns that table, against which np.unique's rate is read;
-and np.sort alone of the pixels' pair keys packed into the fewest bits, the sort that a table in
-pair order needs where every pixel is a new pair.
+and, where most pixels are pairs of their own, np.sort alone of the pixels' pair keys packed into
+the fewest bits: the sort that a table in pair order then needs.
 
 Each method is warmed up once (numba compiles then), then timed ``--repeats`` times; the table shows
 the median as Mpx/s (pixels of one image per second) and as ratios to the read limit and to
@@ -745,17 +745,16 @@ def run_case(name, title, a, b, per_frame, repeats, out, strategies=False):
             )
 
         if name in TARGET_OVER_UNIQUE:
+            result = segconsist.overlap(first_a, first_b)
             entries.append(
-                {
-                    "label": RESULT_ALONE,
-                    "threads": 1,
-                    "run": result_alone(segconsist.overlap(first_a, first_b)),
-                    "extra": None,
-                }
+                {"label": RESULT_ALONE, "threads": 1, "run": result_alone(result), "extra": None}
             )
-            entries.append(
-                {"label": SORT_ALONE, "threads": 1, "run": sort_alone(a, b), "extra": None}
-            )
+            # The sort of every pixel's key only where most pixels are pairs of their own: with
+            # few pairs (256 labels a side) a table needs no sort of the pixels.
+            if 2 * len(result) >= first_a.size:
+                entries.append(
+                    {"label": SORT_ALONE, "threads": 1, "run": sort_alone(a, b), "extra": None}
+                )
         for label, table_of in PER_IMAGE.items():
             reason = skip_reason(label, a, b)
             if reason is not None:
