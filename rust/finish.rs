@@ -206,13 +206,8 @@ pub fn by_sort_on<T: Label>(
         return Some(Contingency::default());
     }
     // Ranges of every pixel, masked or not: a superset of the counted ones, cheap to find.
-    let ((min_a, max_a), (min_b, max_b)) = both(helper, || key_span(a), || key_span(b));
-    let range = KeyRange {
-        min_a,
-        max_a,
-        min_b,
-        max_b,
-    };
+    let (span_a, span_b) = both(helper, || key_span(a), || key_span(b));
+    let range = KeyRange::from_spans(span_a, span_b);
     let (pk, bits) = Packing::fit(&range)?;
     let pixels = Pixels {
         a,

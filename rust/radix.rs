@@ -339,15 +339,12 @@ fn lsd_digits<const RADIX: usize, I: Copy>(
         } else {
             (&*v, &mut *spare)
         };
-        let out = to.as_mut_ptr();
         let shift = width as usize * d;
-        for x in from {
-            let k = (sorted(x) >> shift) as usize % RADIX;
-            // SAFETY: `next[k]` runs over the positions of digit k, which the histogram
-            // sized; together the digits cover 0..n once, and `to` holds n items.
-            unsafe { out.add(next[k]).write(*x) };
-            next[k] += 1;
-        }
+        let digit = |x: &I| (sorted(x) >> shift) as usize % RADIX;
+        // SAFETY: every digit is below RADIX, the length of `next`; `next[k]` runs over the
+        // positions of digit k, which the histogram sized, and together the digits cover 0..n
+        // once, within `to`'s n items, which nothing else touches meanwhile.
+        unsafe { scatter(from, to.as_mut_ptr(), &mut next, digit) };
         in_spare = !in_spare;
     }
     in_spare

@@ -113,6 +113,16 @@ pub struct KeyRange {
 }
 
 impl KeyRange {
+    /// The ranges of A and of B from their (smallest, largest) keys, as `key_span` gives them.
+    pub fn from_spans((min_a, max_a): (u64, u64), (min_b, max_b): (u64, u64)) -> KeyRange {
+        KeyRange {
+            min_a,
+            max_a,
+            min_b,
+            max_b,
+        }
+    }
+
     /// Counters a dense table of these ranges needs (saturating).
     pub fn cells(&self) -> u64 {
         let na = (self.max_a - self.min_a).saturating_add(1);
@@ -317,13 +327,7 @@ pub fn full_range<T: Label>(a: &[T], b: &[T]) -> KeyRange {
     if a.is_empty() {
         return KeyRange::default();
     }
-    let ((min_a, max_a), (min_b, max_b)) = (key_span(a), key_span(b));
-    KeyRange {
-        min_a,
-        max_a,
-        min_b,
-        max_b,
-    }
+    KeyRange::from_spans(key_span(a), key_span(b))
 }
 
 /// The smallest and largest key (`Label::key`) of `v`, (u64::MAX, 0) when it is empty: one
